@@ -1,0 +1,64 @@
+# rotorlink top-level build. `make demo` and `make test` work on a fresh
+# Debian machine: both run tools/bootstrap.sh first (idempotent).
+#
+# Each part of the tree adds its own rules in mk/*.mk and appends to:
+#   C_TESTS      host C unit-test binaries (built with ASan+UBSan, run by test-c)
+#   GENERATED    generated files checked by check-generated
+#   BENCHES      benchmark commands run by `make bench`
+SHELL := /bin/bash
+.DEFAULT_GOAL := help
+
+ROOT    := $(abspath .)
+BUILD   := $(ROOT)/build
+VENV    := $(ROOT)/.venv
+PY      := $(VENV)/bin/python
+STAMP   := $(VENV)/.rotorlink-deps
+
+HOST_CC      ?= gcc
+HOST_CFLAGS  := -std=c11 -Wall -Wextra -Werror -Wshadow -Wconversion -Wno-sign-conversion \
+                -g -O1 -fno-omit-frame-pointer
+SAN_FLAGS    := -fsanitize=address,undefined -fno-sanitize-recover=all
+C_INCLUDES   := -I$(ROOT)/board/hal -I$(ROOT)/board/core -I$(ROOT)/board/drivers \
+                -I$(ROOT)/board/port/host
+
+C_TESTS   :=
+GENERATED :=
+BENCHES   :=
+
+.PHONY: help bootstrap demo test test-c test-py lint check-generated firmware bench fuzz clean
+
+help:
+	@echo "make demo     run a thrust-stand step test against the emulator"
+	@echo "make test     run every test (C under ASan/UBSan, Python, QEMU)"
+	@echo "make firmware build the STM32F405 image and print its size"
+	@echo "make bench    run the benchmarks in tests/bench/"
+	@echo "make fuzz     run the protocol fuzzer for longer"
+
+bootstrap: $(STAMP)
+$(STAMP): pyproject.toml tools/bootstrap.sh
+	@bash tools/bootstrap.sh
+
+include $(sort $(wildcard mk/*.mk))
+
+check-generated: bootstrap
+	@$(PY) protocol/gen.py --check
+
+lint: bootstrap
+	@$(VENV)/bin/ruff check host sim tests protocol tools
+
+test-c: bootstrap $(C_TESTS)
+	@set -e; for t in $(C_TESTS); do echo "== $$t"; $$t; done
+
+test-py: bootstrap
+	@$(PY) -m pytest -q tests
+
+test: bootstrap check-generated lint test-c test-py
+
+demo: bootstrap
+	@$(PY) -m rotorlink.demo
+
+bench: bootstrap
+	@set -e; for b in $(BENCHES); do echo "== $$b"; eval "$$b"; done
+
+clean:
+	rm -rf $(BUILD)
