@@ -4,6 +4,7 @@
 # Each part of the tree adds its own rules in mk/*.mk and appends to:
 #   C_TESTS      host C unit-test binaries (built with ASan+UBSan, run by test-c)
 #   GENERATED    generated files checked by check-generated
+#   TEST_CMDS    further test commands run by test-c (fuzz smoke run, ...)
 #   BENCHES      benchmark commands run by `make bench`
 SHELL := /bin/bash
 .DEFAULT_GOAL := help
@@ -22,6 +23,7 @@ C_INCLUDES   := -I$(ROOT)/board/hal -I$(ROOT)/board/core -I$(ROOT)/board/drivers
                 -I$(ROOT)/board/port/host
 
 C_TESTS   :=
+TEST_CMDS :=
 GENERATED :=
 BENCHES   :=
 
@@ -48,6 +50,7 @@ lint: bootstrap
 
 test-c: bootstrap $(C_TESTS)
 	@set -e; for t in $(C_TESTS); do echo "== $$t"; $$t; done
+	@set -e; for c in $(TEST_CMDS); do echo "== $$c"; eval "$$c"; done
 
 test-py: bootstrap
 	@$(PY) -m pytest -q tests
