@@ -4,8 +4,8 @@
 # Each part of the tree adds its own rules in mk/*.mk and appends to:
 #   C_TESTS      host C unit-test binaries (built with ASan+UBSan, run by test-c)
 #   GENERATED    generated files checked by check-generated
-#   TEST_CMDS    further test commands run by test-c (fuzz smoke run, ...)
-#   BENCHES      benchmark commands run by `make bench`
+#   TEST_TARGETS further phony targets that test-c runs (fuzz smoke run, ...)
+#   BENCHES      phony benchmark targets run by `make bench`
 SHELL := /bin/bash
 .DEFAULT_GOAL := help
 
@@ -23,7 +23,7 @@ C_INCLUDES   := -I$(ROOT)/board/hal -I$(ROOT)/board/core -I$(ROOT)/board/drivers
                 -I$(ROOT)/board/port/host
 
 C_TESTS   :=
-TEST_CMDS :=
+TEST_TARGETS :=
 GENERATED :=
 BENCHES   :=
 
@@ -50,7 +50,7 @@ lint: bootstrap
 
 test-c: bootstrap $(C_TESTS)
 	@set -e; for t in $(C_TESTS); do echo "== $$t"; $$t; done
-	@set -e; for c in $(TEST_CMDS); do echo "== $$c"; eval "$$c"; done
+	@$(MAKE) --no-print-directory $(TEST_TARGETS) </dev/null
 
 test-py: bootstrap
 	@$(PY) -m pytest -q tests
@@ -60,8 +60,9 @@ test: bootstrap check-generated lint test-c test-py
 demo: bootstrap
 	@$(PY) -m rotorlink.demo
 
+# BENCHES holds phony targets, each printing its figures and ratios.
 bench: bootstrap
-	@set -e; for b in $(BENCHES); do echo "== $$b"; eval "$$b"; done
+	@$(MAKE) --no-print-directory $(BENCHES)
 
 clean:
 	rm -rf $(BUILD)
