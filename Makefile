@@ -50,7 +50,7 @@ lint: bootstrap
 
 test-c: bootstrap $(C_TESTS)
 	@set -e; for t in $(C_TESTS); do echo "== $$t"; $$t; done
-	@$(MAKE) --no-print-directory $(TEST_TARGETS) </dev/null
+	$(if $(strip $(TEST_TARGETS)),@$(MAKE) --no-print-directory $(TEST_TARGETS) </dev/null)
 
 test-py: bootstrap
 	@$(PY) -m pytest -q tests
@@ -62,7 +62,7 @@ demo: bootstrap
 
 # BENCHES holds phony targets, each printing its figures and ratios.
 bench: bootstrap
-	@$(MAKE) --no-print-directory $(BENCHES)
+	$(if $(strip $(BENCHES)),@$(MAKE) --no-print-directory $(BENCHES))
 
 clean:
 	rm -rf $(BUILD)
