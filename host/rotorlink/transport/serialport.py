@@ -1,0 +1,130 @@
+"""Serial devices and every pyserial URL (`socket://`, `loop://`, `rfc2217://`,
+`spy://`, ...) through `serial.serial_for_url()`.
+
+Open errors become specific, actionable exceptions: a missing device names
+the serial ports that do exist, a refused open says to join the `dialout`
+group, a path that is not a terminal says so."""
+
+from __future__ import annotations
+
+import errno
+import importlib.util
+import os
+import sys
+from typing import ClassVar
+
+import serial
+from serial.tools import list_ports
+
+from rotorlink.errors import (
+    BadUrl,
+    NoSuchPort,
+    NotASerialPort,
+    PortBusy,
+    PortPermissionDenied,
+    TransportError,
+)
+from rotorlink.transport.base import (
+    DEFAULT_READ_TIMEOUT,
+    Transport,
+    register_fallback,
+    register_transport,
+)
+
+DEFAULT_BAUD = 921600
+"""USART1 on the board runs 921600 8N1 (protocol/SPEC.md section 5)."""
+
+WRITE_TIMEOUT = 2.0
+"""Seconds a write may block before the link counts as dead."""
+
+
+def _pyserial_has_scheme(scheme: str) -> bool:
+    if not scheme:
+        return False
+    return importlib.util.find_spec(f"serial.urlhandler.protocol_{scheme}") is not None
+
+
+def existing_ports() -> list[str]:
+    """Device names of the serial ports the OS lists."""
+    return sorted(p.device for p in list_ports.comports())
+
+
+def _permission_advice(port: str) -> str:
+    if sys.platform.startswith("linux"):
+        return (
+            f"permission denied opening {port}: add your user to the dialout group "
+            "(sudo usermod -aG dialout $USER), then log out and in again"
+        )
+    return f"permission denied opening {port}: another program may hold it, or you lack access"
+
+
+@register_transport
+class SerialTransport(Transport):
+    """A serial port or any pyserial URL."""
+
+    schemes: ClassVar[tuple[str, ...]] = ("", "socket", "loop", "rfc2217", "spy", "serial")
+
+    def __init__(
+        self,
+        url: str,
+        read_timeout: float = DEFAULT_READ_TIMEOUT,
+        baudrate: int = DEFAULT_BAUD,
+    ) -> None:
+        super().__init__(url, read_timeout)
+        self._link_errors = (serial.SerialException, OSError)
+        port = url[len("serial://"):] if url.lower().startswith("serial://") else url
+        is_device = "://" not in port
+        try:
+            if is_device:
+                self._ser = serial.Serial(
+                    port,
+                    baudrate=baudrate,
+                    timeout=read_timeout,
+                    write_timeout=WRITE_TIMEOUT,
+                    exclusive=True,
+                )
+            else:
+                self._ser = serial.serial_for_url(
+                    port, baudrate=baudrate, timeout=read_timeout, write_timeout=WRITE_TIMEOUT
+                )
+        except ValueError as exc:
+            raise BadUrl(f"cannot open {url!r}: {exc}") from exc
+        except (serial.SerialException, OSError) as exc:
+            raise _open_error(port, is_device, exc) from exc
+
+    def _read_chunk(self) -> bytes:
+        data: bytes = self._ser.read(1)
+        if data:
+            waiting = self._ser.in_waiting
+            if waiting:
+                data += self._ser.read(waiting)
+        return data
+
+    def _write_chunk(self, data: bytes) -> None:
+        self._ser.write(data)
+
+    def _close(self) -> None:
+        self._ser.close()
+
+
+def _open_error(port: str, is_device: bool, exc: BaseException) -> TransportError:
+    code = getattr(exc, "errno", None)
+    text = str(exc)
+    if code is None and isinstance(exc.__context__, OSError):
+        code = exc.__context__.errno
+    if code in (errno.EACCES, errno.EPERM) or "Permission denied" in text:
+        return PortPermissionDenied(_permission_advice(port))
+    if code == errno.ENOENT or (is_device and not os.path.exists(port) and os.name == "posix"):
+        present = existing_ports()
+        listing = ", ".join(present) if present else "none"
+        return NoSuchPort(f"no such port: {port} (serial ports present: {listing})")
+    if code == errno.EBUSY or "Resource temporarily unavailable" in text or "exclusively" in text:
+        return PortBusy(f"{port} is in use by another program: {text}")
+    if "Inappropriate ioctl" in text or code == errno.ENOTTY:
+        return NotASerialPort(f"{port} exists but is not a serial port (a terminal device)")
+    if "Connection refused" in text:
+        return NoSuchPort(f"nothing listens at {port} (connection refused)")
+    return TransportError(f"cannot open {port}: {text}")
+
+
+register_fallback(lambda scheme: SerialTransport if _pyserial_has_scheme(scheme) else None)
