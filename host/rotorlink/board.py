@@ -56,7 +56,7 @@ import time
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 from rotorlink.errors import (
     NACK_EXCEPTIONS,
@@ -78,8 +78,9 @@ from rotorlink.protocol.catalogue import (
     message_spec,
 )
 from rotorlink.protocol.codec import DecodeError, Encoder, StreamDecoder
-from rotorlink.protocol.errors import CatalogueMismatch
 from rotorlink.protocol.message import Message
+from rotorlink.protocol.messages import HELLO
+from rotorlink.protocol.session import check_hello
 from rotorlink.transport import DEFAULT_BAUD, Transport, open_transport
 
 __all__ = [
@@ -430,9 +431,9 @@ class Board:
             with contextlib.suppress(RotorlinkError):
                 self.disarm(timeout=min(self.timeout, 0.5))
         self._closing = True
-        self.transport.close()
         if self._reader is not threading.current_thread():
-            self._reader.join(timeout=1.0)
+            self._reader.join(timeout=self.transport.read_timeout + 1.0)
+        self.transport.close()
         for sub in list(self._subs):
             sub._wake()
         self._fail_pending(BoardLost(f"{self.transport.url}: session closed"))
@@ -479,18 +480,8 @@ class Board:
                 with self._lock:
                     hellos, self._hellos = self._hellos, []
                 for hello in hellos:
-                    d = hello.to_dict()
-                    if (d["proto_version"], d["catalogue_hash"]) != (
-                        PROTOCOL_VERSION,
-                        CATALOGUE_HASH,
-                    ):
-                        raise CatalogueMismatch(
-                            PROTOCOL_VERSION,
-                            CATALOGUE_HASH,
-                            d["proto_version"],
-                            d["catalogue_hash"],
-                        )
-                    if d["session_open"]:
+                    check_hello(cast(HELLO, hello))
+                    if hello.field("session_open"):
                         self.info = BoardInfo.from_hello(hello)
                         self.timesync()
                         return
@@ -803,9 +794,14 @@ class Board:
                 self._set_lost(BoardLost(f"board lost: {exc}"))
                 return
             now_ns = time.time_ns()
-            if data:
-                self._on_bytes(data, now_ns)
-            self._watch_silence()
+            try:
+                if data:
+                    self._on_bytes(data, now_ns)
+                self._watch_silence()
+            except Exception as exc:  # a bug must not silently kill the reader
+                log.exception("reader failed")
+                self._set_lost(BoardLost(f"host reader failed: {exc!r}"))
+                return
 
     def _watch_silence(self) -> None:
         if self.info is None or self._lost is not None or self._closing:

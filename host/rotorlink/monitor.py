@@ -1,0 +1,209 @@
+"""`rotorlink monitor URL`: a live terminal dashboard of every stream.
+
+One row per message type seen: rate, count, age and the last values in SI
+units (enums by name); then sensor health and the link counters, host side
+and board side (STATUS). `--duration S` stops after S seconds, `--once`
+collects for a second and prints one snapshot (for scripts and tests)."""
+
+from __future__ import annotations
+
+import argparse
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+from rich.console import Console, Group
+from rich.live import Live
+from rich.table import Table
+
+from rotorlink.board import Board, Sample, enum_name
+from rotorlink.cliutil import add_connection_args, open_session
+from rotorlink.protocol.catalogue import ENUMS
+from rotorlink.protocol.message import Message
+
+REFRESH_HZ = 4.0
+ONCE_SECONDS = 1.0
+
+
+def format_value(msg: Message, name: str) -> str:
+    """One field of `msg` in engineering units: enums by name, tails as text."""
+    f = msg.spec.by_name[name]
+    if f.is_tail:
+        raw = msg.field(name)
+        return repr(raw.decode("utf-8", "replace"))
+    if f.enum:
+        return enum_name(f.enum, msg.field(name))
+    value = msg.scaled(name) if (f.scale != 1.0 or f.offset != 0.0) else msg.field(name)
+    if isinstance(value, tuple):
+        text = "(" + ", ".join(_num(v) for v in value) + ")"
+    else:
+        text = _num(value)
+    return f"{text} {f.unit}" if f.unit else text
+
+
+def _num(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return str(v)
+
+
+def format_message(msg: Message) -> str:
+    """Every field but the board timestamp, `name=value unit`."""
+    return "  ".join(
+        f"{f.name}={format_value(msg, f.name)}"
+        for f in msg.spec.fields
+        if f.name not in ("t_us", "t0_us")
+    )
+
+
+@dataclass
+class StreamState:
+    count: int = 0
+    last: Sample | None = None
+    rate_hz: float = 0.0
+    _mark_count: int = 0
+    _mark_time: float = field(default_factory=time.monotonic)
+
+
+class StreamStats:
+    """Per-message counts, rates and last samples, fed from a subscription
+    callback (thread-safe)."""
+
+    def __init__(self) -> None:
+        self.streams: dict[str, StreamState] = {}
+        self._lock = threading.Lock()
+
+    def feed(self, sample: Sample) -> None:
+        with self._lock:
+            st = self.streams.get(sample.name)
+            if st is None:
+                st = self.streams[sample.name] = StreamState()
+            st.count += 1
+            st.last = sample
+
+    def update_rates(self, min_window: float = 0.5) -> None:
+        now = time.monotonic()
+        with self._lock:
+            for st in self.streams.values():
+                dt = now - st._mark_time
+                if dt >= min_window:
+                    st.rate_hz = (st.count - st._mark_count) / dt
+                    st._mark_count, st._mark_time = st.count, now
+
+    def snapshot(self) -> dict[str, StreamState]:
+        with self._lock:
+            return {
+                k: StreamState(v.count, v.last, v.rate_hz) for k, v in sorted(self.streams.items())
+            }
+
+
+def render(board: Board, stats: StreamStats) -> Group:
+    """The dashboard as a rich renderable."""
+    now_ns = time.time_ns()
+    streams = Table(title=f"rotorlink monitor: {board.transport.url}", expand=True)
+    streams.add_column("stream")
+    streams.add_column("rate Hz", justify="right")
+    streams.add_column("count", justify="right")
+    streams.add_column("age ms", justify="right")
+    streams.add_column("last values (SI)", overflow="fold")
+    for name, st in stats.snapshot().items():
+        assert st.last is not None
+        age = (now_ns - st.last.t_host_ns) / 1e6
+        streams.add_row(
+            name, f"{st.rate_hz:.1f}", str(st.count), f"{age:.0f}", format_message(st.last.msg)
+        )
+    health = Table(title="board", expand=True, show_header=False)
+    health.add_column("what")
+    health.add_column("value", overflow="fold")
+    info = board.info
+    if info is not None:
+        health.add_row(
+            "identity",
+            f"0x{info.board_id:04x} #{info.board_serial} {info.platform} firmware "
+            f"{info.firmware} build {info.build_id:08x} image {info.image_state}",
+        )
+    status = board.status
+    if status is not None:
+        d = status.to_dict()
+        sensors = []
+        for n, bit in sorted(ENUMS["sensor_bit"].items(), key=lambda kv: kv[1]):
+            if d["sensors_present"] >> bit & 1:
+                ok = d["sensors_healthy"] >> bit & 1
+                sensors.append(f"[{'green' if ok else 'red'}]{n} {'ok' if ok else 'BAD'}[/]")
+        health.add_row("sensors", "  ".join(sensors) or "none present")
+        health.add_row(
+            "state",
+            f"{enum_name('arm_state', d['arm_state'])}, failsafe "
+            f"{enum_name('failsafe_state', d['failsafe'])}, outputs from "
+            f"{enum_name('output_source', d['output_source'])}, up {d['uptime_ms'] / 1000:.1f} s, "
+            f"load {float(status.scaled('load_permille')):.1f} %, loop max {d['loop_max_us']} us",
+        )
+        health.add_row(
+            "board link",
+            f"frames_ok {d['frames_ok']} crc_errors {d['crc_errors']} seq_gaps {d['seq_gaps']} "
+            f"decode_errors {d['decode_errors']} rx_overruns {d['rx_overruns']} "
+            f"tx_dropped {d['tx_dropped']}",
+        )
+    c = board.counters
+    errs = " ".join(f"{k} {v}" for k, v in sorted(c.decode_errors.items())) or "no decode errors"
+    health.add_row(
+        "host link",
+        f"frames_ok {c.frames_ok} seq_gaps {c.seq_gaps} {errs} queue_drops {c.queue_drops} "
+        f"in {c.bytes_in} B out {c.bytes_out} B",
+    )
+    if board.clock is not None:
+        health.add_row("clock", f"aligned +-{board.clock.uncertainty_ns / 1000:.0f} us")
+    return Group(streams, health)
+
+
+def monitor(
+    board: Board,
+    duration: float | None = None,
+    console: Console | None = None,
+    live: bool = True,
+) -> StreamStats:
+    """Show the dashboard until `duration` seconds pass (None: until Ctrl-C).
+    Without `live` (or on a non-terminal) it prints one final snapshot."""
+    console = console or Console()
+    stats = StreamStats()
+    sub = board.subscribe("*", callback=stats.feed)
+    deadline = None if duration is None else time.monotonic() + duration
+    try:
+        if live and console.is_terminal:
+            with Live(render(board, stats), console=console, refresh_per_second=REFRESH_HZ) as lv:
+                while deadline is None or time.monotonic() < deadline:
+                    time.sleep(1 / REFRESH_HZ)
+                    board.check()
+                    stats.update_rates()
+                    lv.update(render(board, stats))
+        else:
+            start = time.monotonic()
+            while deadline is None or time.monotonic() < deadline:
+                time.sleep(0.05)
+                board.check()
+                if time.monotonic() - start >= 0.5:
+                    stats.update_rates(min_window=0.5)
+                    start = time.monotonic()
+            stats.update_rates(min_window=0.0)
+            console.print(render(board, stats))
+    finally:
+        sub.close()
+    return stats
+
+
+def run(args: argparse.Namespace) -> int:
+    duration = ONCE_SECONDS if args.once else args.duration
+    console = Console(width=args.width) if args.width else Console()
+    with open_session(args) as board:
+        monitor(board, duration, console, live=not args.once)
+    return 0
+
+
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = sub.add_parser("monitor", help="live dashboard of every stream")
+    add_connection_args(p, url_required=False)
+    p.add_argument("--duration", type=float, help="stop after this many seconds")
+    p.add_argument("--once", action="store_true", help="collect 1 s, print one snapshot, exit")
+    p.add_argument("--width", type=int, help="terminal width for the table")
+    p.set_defaults(func=run)
