@@ -7,6 +7,7 @@ Library first (esptool style): :func:`rotorlink.flash.image.load_image` and
 """
 
 from rotorlink.flash.errors import (
+    BoardArmedError,
     BootloaderError,
     ChipMismatchError,
     EnterBootloaderError,
@@ -26,6 +27,8 @@ _LAZY = {
     "check_image": "rotorlink.flash.image",
     "load_image": "rotorlink.flash.image",
     "stamp_file": "rotorlink.flash.image",
+    "FlashResult": "rotorlink.flash.flasher",
+    "flash_image": "rotorlink.flash.flasher",
 }
 
 
@@ -39,11 +42,13 @@ def __getattr__(name: str) -> object:
 
 
 __all__ = [
+    "BoardArmedError",
     "BootloaderError",
     "ChipMismatchError",
     "EnterBootloaderError",
     "FirmwareImage",
     "FlashError",
+    "FlashResult",
     "ImageError",
     "ImageHeader",
     "NackError",
@@ -51,6 +56,7 @@ __all__ = [
     "PostFlashError",
     "VerifyError",
     "check_image",
+    "flash_image",
     "load_image",
     "stamp_file",
 ]

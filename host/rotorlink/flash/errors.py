@@ -39,6 +39,10 @@ class EnterBootloaderError(FlashError):
     """The running firmware could not be sent to its bootloader (e.g. it is armed)."""
 
 
+class BoardArmedError(EnterBootloaderError):
+    """The firmware refused REBOOT to bootloader because the board is armed."""
+
+
 class VerifyError(FlashError):
     """Read-back differs from the image; ``address`` is the first bad byte."""
 

@@ -1,0 +1,458 @@
+"""Put an image on a board: check, enter the ROM bootloader, erase, write,
+verify, GO, and confirm the board runs what was written.
+
+Library first (the CLI only calls these)::
+
+    from rotorlink.flash.flasher import flash_image
+    result = flash_image("build/fw.elf", "/dev/ttyUSB0")
+    print(result.header.version_str, result.write_rate)
+
+Entering the bootloader (``enter=``):
+
+* ``"auto"`` (default): a ROM that already answers the sync is used as it
+  is (recovery after an interrupted flash); otherwise the running firmware
+  gets REBOOT to bootloader over the protocol; if nothing answers that, a
+  ROM stuck inside an interrupted command is brought back by a resync;
+* ``"reboot"``: only the protocol's REBOOT (refused while armed);
+* ``"lines"``: the adapter's DTR drives BOOT0 and RTS drives NRST (asserted
+  = BOOT0 high / NRST low; ``invert_lines`` for the opposite wiring);
+* ``"bootloader"``: the board is already in its ROM bootloader.
+
+The flash is written in 256-byte blocks; blocks that are all 0xFF are not
+sent (the sector erase left them so) but are verified like every other.
+Only the sectors the image touches are erased.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import stat
+import termios
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import serial
+
+from rotorlink.errors import RotorlinkError
+from rotorlink.flash.an3155 import BLOCK, ENTER_ADVICE, Bootloader
+from rotorlink.flash.errors import (
+    BoardArmedError,
+    EnterBootloaderError,
+    FlashError,
+    NoSyncError,
+    PostFlashError,
+    VerifyError,
+)
+from rotorlink.flash.image import (
+    FLASH_BASE,
+    FirmwareImage,
+    ImageHeader,
+    check_image,
+    load_image,
+)
+
+log = logging.getLogger("rotorlink.flash")
+
+#: The ROM bootloader's line: it autobauds up to 115200 on the F4 (AN2606,
+#: USART bootloader: 1200-115200 baud), 8 data bits, even parity, 1 stop bit.
+BOOTLOADER_BAUD = 115200
+#: The bootloader port's read timeout: the client polls with its own deadlines.
+PORT_READ_TIMEOUT = 0.02
+#: The firmware's protocol link (protocol/SPEC.md section 5).
+PROTOCOL_BAUD = 921600
+
+#: (start address, size) of the STM32F405's flash sectors 0-11 (RM0090
+#: rev 19, 3.3, table 5): four of 16 KiB, one of 64 KiB, seven of 128 KiB.
+SECTORS: tuple[tuple[int, int], ...] = tuple(
+    [(FLASH_BASE + i * 0x4000, 0x4000) for i in range(4)]
+    + [(FLASH_BASE + 0x1_0000, 0x1_0000)]
+    + [(FLASH_BASE + 0x2_0000 * (i - 4), 0x2_0000) for i in range(5, 12)]
+)
+
+ENTER_MODES = ("auto", "reboot", "lines", "bootloader")
+
+Progress = Callable[[str, int, int], None]
+"""progress(phase, done, total): phase is "erase", "write" or "verify"; bytes
+(sectors for erase)."""
+
+
+def sectors_for(image: FirmwareImage) -> list[int]:
+    """The sector numbers the image's bytes touch, ascending."""
+    needed = []
+    for i, (start, size) in enumerate(SECTORS):
+        end = start + size
+        if any(seg.address < end and seg.end > start for seg in image.segments):
+            needed.append(i)
+    return needed
+
+
+@dataclass(frozen=True)
+class Block:
+    address: int
+    data: bytes
+
+
+def blocks_for(image: FirmwareImage) -> list[Block]:
+    """The image in 256-byte blocks aligned to the image base, padded to 4 bytes."""
+    data = image.contiguous()
+    out = []
+    for off in range(0, len(data), BLOCK):
+        chunk = data[off : off + BLOCK]
+        if len(chunk) % 4:
+            chunk += b"\xff" * (4 - len(chunk) % 4)
+        out.append(Block(image.base + off, chunk))
+    return out
+
+
+@dataclass(frozen=True)
+class FlashResult:
+    """What flash_image did, with timings for the throughput figure."""
+
+    header: ImageHeader
+    image_bytes: int
+    bytes_sent: int
+    sectors: tuple[int, ...]
+    entered: str  # "fresh", "synced", "recovered" (ROM state found) or "reboot"/"lines"
+    erase_s: float
+    write_s: float
+    verify_s: float
+    board: Any | None  # rotorlink.board.BoardInfo after the post-GO check
+
+    @property
+    def write_rate(self) -> float:
+        """Image bytes written per second (write phase only)."""
+        return self.image_bytes / self.write_s if self.write_s else 0.0
+
+    @property
+    def write_verify_rate(self) -> float:
+        """Image bytes written and verified per second (write + verify phases)."""
+        t = self.write_s + self.verify_s
+        return self.image_bytes / t if t else 0.0
+
+
+# ---------------------------------------------------------------- ports
+
+
+def is_pty(path: str) -> bool:
+    """True for a Unix98 pseudo-terminal slave (/dev/pts/N, majors 136-143)."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        return False
+    return stat.S_ISCHR(st.st_mode) and 136 <= os.major(st.st_rdev) <= 143
+
+
+def open_bootloader_port(url: str, baudrate: int = BOOTLOADER_BAUD) -> serial.SerialBase:
+    """Open ``url`` at the ROM's line settings: 8 data bits, even parity, 1 stop bit.
+
+    A Linux pty has no parity: the kernel clears PARENB and, once the pty
+    has been configured, refuses the request with EINVAL. There (only there:
+    the emulator, which cannot observe parity) the port is opened 8N1. A real
+    adapter must run 8E1 or the ROM ignores every byte.
+    """
+    settings: dict[str, Any] = {
+        "baudrate": baudrate,
+        "bytesize": serial.EIGHTBITS,
+        "stopbits": serial.STOPBITS_ONE,
+        "timeout": PORT_READ_TIMEOUT,
+        "write_timeout": 5.0,
+    }
+    try:
+        if "://" in url:
+            return serial.serial_for_url(url, parity=serial.PARITY_EVEN, **settings)
+        try:
+            return serial.Serial(url, parity=serial.PARITY_EVEN, exclusive=True, **settings)
+        except (serial.SerialException, termios.error) as exc:
+            if not is_pty(url):
+                raise
+            log.debug("%s is a pty, which has no parity (%s): opening 8N1", url, exc)
+            return serial.Serial(url, parity=serial.PARITY_NONE, exclusive=True, **settings)
+    except (serial.SerialException, termios.error, OSError, ValueError) as exc:
+        raise FlashError(f"cannot open {url} for the bootloader ({baudrate} 8E1): {exc}") from exc
+
+
+def reboot_to_bootloader(url: str, baudrate: int = PROTOCOL_BAUD, timeout: float = 1.0) -> Any:
+    """Send REBOOT(BOOTLOADER) to the running firmware; returns its BoardInfo.
+
+    EnterBootloaderError if the board refuses (armed) or does not answer.
+    """
+    from rotorlink.board import connect
+    from rotorlink.errors import CommandRefused
+
+    try:
+        board = connect(url, baudrate=baudrate, timeout=timeout)
+    except RotorlinkError as exc:
+        raise EnterBootloaderError(
+            f"no rotorlink firmware answers on {url} ({exc}); " + ENTER_ADVICE
+        ) from exc
+    try:
+        info = board.info
+        try:
+            board.reboot("BOOTLOADER")
+        except CommandRefused as exc:
+            if exc.error_name == "REFUSED_SAFETY" and exc.detail_name == "ARMED":
+                raise BoardArmedError(
+                    "the board is armed and refuses REBOOT to bootloader: disarm it "
+                    "(stop the bench run or `rotorlink` session that armed it) and retry"
+                ) from exc
+            raise EnterBootloaderError(f"the board refused REBOOT to bootloader: {exc}") from exc
+        except RotorlinkError as exc:
+            raise EnterBootloaderError(f"REBOOT to bootloader failed: {exc}") from exc
+    finally:
+        # No DISARM on the way out: those bytes would go to the ROM's autobaud.
+        board.close(disarm=False)
+    return info
+
+
+def pulse_lines(port: serial.SerialBase, invert: bool = False) -> None:
+    """BOOT0 high (DTR), NRST pulsed low (RTS), then NRST released: the ROM runs."""
+    on, off = (not invert), invert
+    try:
+        port.dtr = on  # BOOT0 high
+        port.rts = on  # NRST low
+        time.sleep(0.05)
+        port.rts = off  # NRST released: the chip boots its ROM (BOOT0 = 1)
+        time.sleep(0.1)
+    except (serial.SerialException, OSError) as exc:
+        raise EnterBootloaderError(
+            f"cannot drive DTR/RTS on this port ({exc}): enter the bootloader another way"
+        ) from exc
+
+
+def release_lines(port: serial.SerialBase, invert: bool = False) -> None:
+    """BOOT0 low again, so the next reset boots the firmware."""
+    try:
+        port.dtr = invert
+    except (serial.SerialException, OSError):
+        return
+
+
+# ---------------------------------------------------------------- steps
+
+
+def enter_bootloader(
+    url: str,
+    enter: str = "auto",
+    *,
+    baudrate: int = BOOTLOADER_BAUD,
+    protocol_baudrate: int = PROTOCOL_BAUD,
+    invert_lines: bool = False,
+    retries: int = 3,
+    timeout: float = 1.0,
+) -> tuple[serial.SerialBase, Bootloader, str]:
+    """Get the board to its ROM bootloader's prompt: (port, client, how)."""
+    if enter not in ENTER_MODES:
+        raise FlashError(f"unknown way to enter the bootloader {enter!r}: one of {ENTER_MODES}")
+    port = open_bootloader_port(url, baudrate)
+    try:
+        rom = Bootloader(port, retries=retries, timeout=timeout)
+        if enter == "auto":
+            state = rom.probe()
+            if state is not None:
+                return port, rom, state
+            port.close()
+            try:
+                reboot_to_bootloader(url, protocol_baudrate, timeout)
+            except BoardArmedError:
+                raise
+            except EnterBootloaderError:
+                port = open_bootloader_port(url, baudrate)
+                rom = Bootloader(port, retries=retries, timeout=timeout)
+                return port, rom, rom.sync()  # a ROM stuck mid-command, or NoSyncError
+            time.sleep(0.2)
+            port = open_bootloader_port(url, baudrate)
+            rom = Bootloader(port, retries=retries, timeout=timeout)
+            rom.sync()
+            return port, rom, "reboot"
+        if enter == "reboot":
+            port.close()
+            reboot_to_bootloader(url, protocol_baudrate, timeout)
+            time.sleep(0.2)
+            port = open_bootloader_port(url, baudrate)
+            rom = Bootloader(port, retries=retries, timeout=timeout)
+            rom.sync()
+            return port, rom, "reboot"
+        if enter == "lines":
+            pulse_lines(port, invert_lines)
+            rom.sync()
+            return port, rom, "lines"
+        return port, rom, rom.sync()
+    except BaseException:
+        port.close()
+        raise
+
+
+def write_and_verify(
+    rom: Bootloader,
+    image: FirmwareImage,
+    *,
+    verify: bool = True,
+    progress: Progress | None = None,
+) -> tuple[int, float, float, float, tuple[int, ...]]:
+    """Erase the needed sectors, write, verify.
+
+    Returns (bytes sent, erase_s, write_s, verify_s, sectors erased).
+    """
+    sectors = sectors_for(image)
+    blocks = blocks_for(image)
+    total = sum(len(b.data) for b in blocks)
+
+    t0 = time.monotonic()
+    if progress:
+        progress("erase", 0, len(sectors))
+    rom.extended_erase(sectors)
+    if progress:
+        progress("erase", len(sectors), len(sectors))
+    t1 = time.monotonic()
+
+    sent = 0
+    done = 0
+    for block in blocks:
+        if block.data.count(0xFF) != len(block.data):
+            rom.write_memory(block.address, block.data)
+            sent += len(block.data)
+        done += len(block.data)
+        if progress:
+            progress("write", done, total)
+    t2 = time.monotonic()
+
+    if verify:
+        done = 0
+        for block in blocks:
+            back = rom.read_memory(block.address, len(block.data))
+            if back != block.data:
+                i = next(i for i, (a, b) in enumerate(zip(block.data, back, strict=True)) if a != b)
+                raise VerifyError(block.address + i, block.data[i], back[i])
+            done += len(block.data)
+            if progress:
+                progress("verify", done, total)
+    t3 = time.monotonic()
+    return sent, t1 - t0, t2 - t1, t3 - t2, tuple(sectors)
+
+
+def confirm_running(
+    url: str,
+    header: ImageHeader,
+    *,
+    baudrate: int = PROTOCOL_BAUD,
+    within: float = 10.0,
+    timeout: float = 1.0,
+) -> Any:
+    """Reconnect after GO; PostFlashError unless HELLO reports this image."""
+    from rotorlink.board import connect
+
+    deadline = time.monotonic() + within
+    last: Exception | None = None
+    while time.monotonic() < deadline:
+        try:
+            board = connect(url, baudrate=baudrate, timeout=timeout)
+        except RotorlinkError as exc:
+            last = exc
+            time.sleep(0.2)
+            continue
+        info = board.info
+        board.close(disarm=False)
+        if info is None:
+            raise PostFlashError(f"{url}: the board answered without HELLO after GO")
+        if tuple(info.fw_version) != header.version or info.build_id != header.build_id:
+            raise PostFlashError(
+                f"after GO the board runs firmware {info.firmware} build "
+                f"0x{info.build_id:08X}, not the {header.version_str} build "
+                f"0x{header.build_id:08X} just written"
+            )
+        if info.image_state == "INVALID":
+            raise PostFlashError(
+                f"the board runs {info.firmware} but reports its image invalid (CRC): "
+                f"flash again"
+            )
+        return info
+    raise PostFlashError(
+        f"no rotorlink firmware answered on {url} within {within:g} s after GO ({last}); "
+        f"the board may still be in its bootloader (BOOT0 high?): run the same command again"
+    )
+
+
+def flash_image(
+    image: str | Path | FirmwareImage,
+    url: str,
+    *,
+    base: int | None = None,
+    enter: str = "auto",
+    baudrate: int = BOOTLOADER_BAUD,
+    protocol_baudrate: int = PROTOCOL_BAUD,
+    invert_lines: bool = False,
+    verify: bool = True,
+    go: bool = True,
+    confirm: bool = True,
+    retries: int = 3,
+    timeout: float = 1.0,
+    confirm_within: float = 10.0,
+    progress: Progress | None = None,
+) -> FlashResult:
+    """Check ``image``, flash it on the board at ``url``, start it and confirm it runs.
+
+    Every check of the file happens before the board is touched. Running
+    the same call again after an interruption completes the job (the board
+    stays in its bootloader until a GO).
+    """
+    img = image if isinstance(image, FirmwareImage) else load_image(image, base=base)
+    header = check_image(img)
+    port, rom, entered = enter_bootloader(
+        url,
+        enter,
+        baudrate=baudrate,
+        protocol_baudrate=protocol_baudrate,
+        invert_lines=invert_lines,
+        retries=retries,
+        timeout=timeout,
+    )
+    try:
+        rom.check_chip()
+        sent, erase_s, write_s, verify_s, sectors = write_and_verify(
+            rom, img, verify=verify, progress=progress
+        )
+        if go:
+            if enter == "lines":
+                release_lines(port, invert_lines)
+            rom.go(img.base)
+    finally:
+        port.close()
+    info = None
+    if go and confirm:
+        info = confirm_running(
+            url, header, baudrate=protocol_baudrate, within=confirm_within, timeout=timeout
+        )
+    return FlashResult(
+        header=header,
+        image_bytes=img.span,
+        bytes_sent=sent,
+        sectors=sectors,
+        entered=entered,
+        erase_s=erase_s,
+        write_s=write_s,
+        verify_s=verify_s,
+        board=info,
+    )
+
+
+__all__ = [
+    "BOOTLOADER_BAUD",
+    "ENTER_MODES",
+    "PROTOCOL_BAUD",
+    "SECTORS",
+    "FlashResult",
+    "NoSyncError",
+    "Progress",
+    "blocks_for",
+    "confirm_running",
+    "enter_bootloader",
+    "flash_image",
+    "open_bootloader_port",
+    "reboot_to_bootloader",
+    "sectors_for",
+    "write_and_verify",
+]
