@@ -7,6 +7,7 @@ emulator (no telemetry, no safety logic): only what each test scripts."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import threading
 import time
@@ -119,10 +120,8 @@ class PtyPeer:
         self._stop = True
         self._thread.join(timeout=1.0)
         for fd in (self.master, self.slave):
-            try:
+            with contextlib.suppress(OSError):
                 os.close(fd)
-            except OSError:
-                pass
 
     def __enter__(self) -> PtyPeer:
         return self
