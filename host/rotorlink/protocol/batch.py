@@ -1,0 +1,373 @@
+"""Batch decode of a recorded byte stream into numpy, vectorised (SPEC.md section 2).
+
+The stream is cut at every 0x00; frames are grouped by their encoded length,
+and each group is COBS-decoded and CRC-checked column by column across all
+its frames at once (the CRC by per-position lookup tables, which CRC-32's
+linearity allows), in blocks small enough to stay in cache. No Python code
+runs per frame. The outcome of every frame is exactly the streaming
+decoder's: a test runs every golden vector through both.
+"""
+
+from __future__ import annotations
+
+import os
+import zlib
+from collections.abc import Iterable
+from functools import cache
+from typing import Any, Final
+
+import numpy as np
+
+from rotorlink.protocol.catalogue import (
+    CATALOGUE_HASH,
+    MESSAGES,
+    MESSAGES_BY_ID,
+    PROTOCOL_VERSION,
+    MessageSpec,
+    message_spec,
+)
+from rotorlink.protocol.codec import CRC_RESIDUE, MAX_COLLECTED, MIN_FRAME, Outcome
+from rotorlink.protocol.errors import CatalogueMismatch, UnexpectedFieldError
+from rotorlink.protocol.log import LogReader
+
+__all__ = ["ERROR_DTYPE", "Capture", "decode_log", "message_dtype"]
+
+_BLOCK: Final = 16384
+_KINDS: Final = tuple(Outcome)
+_KIND_CODE: Final = {k: i for i, k in enumerate(_KINDS)}
+#: dtype of Capture.errors (plus ``t_host_ns`` when decoded from a log file).
+ERROR_DTYPE: Final = np.dtype([("offset", "<i8"), ("kind", "U13"), ("seq", "<i2"),
+                               ("msg_id", "<i2"), ("version", "<i2")])
+
+
+def _crc_table() -> np.ndarray:
+    t = np.arange(256, dtype=np.uint32)
+    for _ in range(8):
+        t = np.where(t & 1, (t >> 1) ^ np.uint32(0xEDB88320), t >> 1).astype(np.uint32)
+    return t
+
+
+_T: Final = _crc_table()
+
+
+@cache
+def _position_tables(n: int) -> tuple[np.ndarray, int, tuple[int, ...]]:
+    """For n-byte frames: TT with crc32(d) == C ^ XOR_i TT[i][d[i]], C for our version,
+    and C for versions 0..15 (the linear part does not depend on the initial value)."""
+    tt = np.empty((n, 256), np.uint32)
+    row = _T.copy()
+    for i in range(n - 1, -1, -1):
+        tt[i] = row
+        row = _T[row & 0xFF] ^ (row >> 8)
+    zeros = bytes(n)
+    consts = tuple(zlib.crc32(zeros, zlib.crc32(bytes([v]))) for v in range(16))
+    return tt, consts[PROTOCOL_VERSION], consts
+
+
+def message_dtype(spec: MessageSpec, host_time: bool = False) -> np.dtype[Any]:
+    """The structured dtype of a message's rows in a :class:`Capture`.
+
+    ``offset`` (stream offset of the frame's first byte), ``seq``, then
+    ``t_host_ns`` when decoded from a log file, then the raw fields under their
+    catalogue names (arrays as subarrays); a bytes tail ``text`` becomes
+    ``text`` (``S<max>``) and ``text_len``.
+    """
+    items: list[Any] = [("offset", "<i8"), ("seq", "u1")]
+    if host_time:
+        items.append(("t_host_ns", "<i8"))
+    pay = spec.payload_dtype()
+    items += [(name, pay.fields[name][0]) for name in pay.names or ()]
+    tail = spec.tail
+    if tail is not None:
+        items += [(tail.name, f"S{tail.count}"), (tail.name + "_len", "u1")]
+    return np.dtype(items)
+
+
+class Capture:
+    """A decoded capture: one structured array per message type, errors, counters."""
+
+    def __init__(self, arrays: dict[str, np.ndarray], errors: np.ndarray,
+                 counters: dict[str, int], host_time: bool, pending_bytes: int,
+                 protocol_version: int | None, catalogue_hash: int | None) -> None:
+        self._arrays = arrays
+        self.errors = errors
+        self.counters = counters
+        self.host_time = host_time
+        self.pending_bytes = pending_bytes
+        self.protocol_version = protocol_version
+        self.catalogue_hash = catalogue_hash
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        """The rows of one message type, in stream order (empty if none was received)."""
+        arr = self._arrays.get(name)
+        if arr is None:
+            return np.empty(0, message_dtype(message_spec(name), self.host_time))
+        return arr
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._arrays
+
+    def names(self) -> list[str]:
+        """The message types present, in catalogue order."""
+        return [n for n in MESSAGES if n in self._arrays]
+
+    def scaled(self, name: str, field: str) -> np.ndarray:
+        """A field's engineering values, ``raw * scale + offset`` (float64)."""
+        spec = message_spec(name)
+        f = spec.by_name.get(field)
+        if f is None or f.is_tail:
+            raise UnexpectedFieldError(name, field, "no such numeric field")
+        return self[name][field] * f.scale + f.offset
+
+    def __len__(self) -> int:
+        return sum(len(a) for a in self._arrays.values())
+
+    def __repr__(self) -> str:
+        body = ", ".join(f"{n}: {len(a)}" for n, a in self._arrays.items())
+        return f"Capture({body}; errors: {len(self.errors)})"
+
+
+def _cobs_crc_block(a: np.ndarray, starts: np.ndarray, L: int, n: int,
+                    tt: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """COBS-decode k frames of L encoded bytes starting at ``starts``.
+
+    Returns (decoded bytes as an (L-1, k) array, COBS-valid mask, CRC accumulator).
+    """
+    k = len(starts)
+    sp = starts.copy()
+    rem = np.take(a, sp)
+    rem -= 1
+    dec = np.empty((n, k), np.uint8)
+    acc = np.zeros(k, np.uint32)
+    isc = np.empty(k, bool)
+    for c in range(1, L):
+        sp += 1
+        row = np.take(a, sp)
+        np.equal(rem, 0, out=isc)
+        d = dec[c - 1]
+        np.copyto(d, row)
+        np.copyto(d, 0, where=isc)
+        np.copyto(rem, row, where=isc)
+        rem -= 1
+        if tt is not None:
+            acc ^= np.take(tt[c - 1], d)
+    return dec, rem == 0, acc
+
+
+class _Collector:
+    def __init__(self) -> None:
+        self.err_off: list[np.ndarray] = []
+        self.err_kind: list[np.ndarray] = []
+        self.err_seq: list[np.ndarray] = []
+        self.err_id: list[np.ndarray] = []
+        self.err_ver: list[np.ndarray] = []
+        self.valid_off: list[np.ndarray] = []
+        self.valid_seq: list[np.ndarray] = []
+        self.msgs: dict[int, list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None,
+                                        int]]] = {}
+
+    def error(self, off: np.ndarray, kind: Outcome, seq: np.ndarray | None = None,
+              msg_id: np.ndarray | None = None, version: np.ndarray | None = None) -> None:
+        if len(off) == 0:
+            return
+        k = len(off)
+        self.err_off.append(off)
+        self.err_kind.append(np.full(k, _KIND_CODE[kind], np.uint8))
+        neg = np.full(k, -1, np.int16)
+        self.err_seq.append(neg if seq is None else seq.astype(np.int16))
+        self.err_id.append(neg if msg_id is None else msg_id.astype(np.int16))
+        self.err_ver.append(neg if version is None else version.astype(np.int16))
+
+
+def _judge_group(a: np.ndarray, starts: np.ndarray, L: int, col: _Collector) -> None:
+    n = L - 1
+    tt: np.ndarray | None = None
+    consts: tuple[int, ...] = ()
+    ours = 0
+    if n >= MIN_FRAME:
+        tt, ours, consts = _position_tables(n)
+    for b0 in range(0, len(starts), _BLOCK):
+        st = starts[b0:b0 + _BLOCK]
+        dec, ok, acc = _cobs_crc_block(a, st, L, n, tt)
+        if not ok.all():
+            col.error(st[~ok], Outcome.COBS)
+            st, dec, acc = st[ok], dec[:, ok], acc[ok]
+        if n < MIN_FRAME:
+            col.error(st, Outcome.TOO_SHORT)
+            continue
+        good = acc == np.uint32(ours ^ CRC_RESIDUE)
+        if not good.all():
+            bad = ~good
+            bacc, boff, bdec = acc[bad], st[bad], dec[:2, bad]
+            ver = np.full(len(bacc), -1, np.int16)
+            for v, cv in enumerate(consts):
+                if v != PROTOCOL_VERSION:
+                    ver[bacc == np.uint32(cv ^ CRC_RESIDUE)] = v
+            wv = ver >= 0
+            col.error(boff[~wv], Outcome.CRC)
+            col.error(boff[wv], Outcome.WRONG_VERSION, bdec[0, wv], bdec[1, wv], ver[wv])
+            st, dec = st[good], dec[:, good]
+        if len(st) == 0:
+            continue
+        seqs, ids = dec[0], dec[1]
+        col.valid_off.append(st)
+        col.valid_seq.append(seqs)
+        present = np.flatnonzero(np.bincount(ids, minlength=256))
+        for mid in present.tolist():
+            sel = ids == mid if len(present) > 1 else None
+            off = st if sel is None else st[sel]
+            spec = MESSAGES_BY_ID.get(mid)
+            if spec is None:
+                col.error(off, Outcome.UNKNOWN_ID, seqs if sel is None else seqs[sel],
+                          np.full(len(off), mid))
+                continue
+            lo = spec.fixed_size + MIN_FRAME
+            if not (n == lo or (spec.max_tail and lo < n <= lo + spec.max_tail)):
+                col.error(off, Outcome.BAD_LENGTH, seqs if sel is None else seqs[sel],
+                          np.full(len(off), mid))
+                continue
+            body = dec[:n - 4] if sel is None else dec[:n - 4, sel]
+            col.msgs.setdefault(mid, []).append(
+                (off, body[0].copy(), np.ascontiguousarray(body[2:lo - 4].T),
+                 np.ascontiguousarray(body[lo - 4:].T) if n > lo else None, n - lo))
+
+
+def _decode(data: bytes | bytearray | memoryview, rec_ends: np.ndarray | None,
+            rec_times: np.ndarray | None, only: frozenset[int] | None) -> Capture:
+    a = np.frombuffer(data, np.uint8)
+    host_time = rec_times is not None
+    z = np.flatnonzero(a == 0)
+    col = _Collector()
+    pending = len(a) - (int(z[-1]) + 1 if len(z) else 0)
+    starts = np.empty(len(z), np.int64)
+    if len(z):
+        starts[0] = 0
+        starts[1:] = z[:-1] + 1
+    lens = z - starts
+    over = lens > MAX_COLLECTED
+    if over.any():
+        col.error(starts[over], Outcome.OVERSIZE)
+    cand = (lens > 0) & ~over
+    cstarts = starts[cand]
+    clens = lens[cand].astype(np.uint8)
+    order = np.argsort(clens, kind="stable")
+    slens = clens[order]
+    bounds = np.flatnonzero(np.diff(slens)) + 1
+    for g0, g1 in zip([0, *bounds.tolist()], [*bounds.tolist(), len(slens)], strict=True):
+        if g1 > g0:
+            _judge_group(a, cstarts[order[g0:g1]], int(slens[g0]), col)
+    return _assemble(col, starts, z, rec_ends, rec_times, host_time, pending, only)
+
+
+def _times(off: np.ndarray, starts: np.ndarray, z: np.ndarray, rec_ends: np.ndarray,
+           rec_times: np.ndarray) -> np.ndarray:
+    """Receive time of each frame: that of the record holding its delimiter."""
+    delim = z[np.searchsorted(starts, off)]
+    return rec_times[np.searchsorted(rec_ends, delim, side="right")]
+
+
+def _cat(parts: list[np.ndarray], dtype: Any) -> np.ndarray:
+    return np.concatenate(parts) if parts else np.empty(0, dtype)
+
+
+def _assemble(col: _Collector, starts: np.ndarray, z: np.ndarray,
+              rec_ends: np.ndarray | None, rec_times: np.ndarray | None, host_time: bool,
+              pending: int, only: frozenset[int] | None) -> Capture:
+    arrays: dict[str, np.ndarray] = {}
+    frames_ok = 0
+    for mid in sorted(col.msgs):
+        spec = MESSAGES_BY_ID[mid]
+        groups = col.msgs[mid]
+        frames_ok += sum(len(g[0]) for g in groups)
+        if only is not None and mid not in only:
+            continue
+        dt = message_dtype(spec, host_time)
+        total = sum(len(g[0]) for g in groups)
+        out = np.empty(total, dt)
+        pay_dt = spec.payload_dtype()
+        tail = spec.tail
+        i = 0
+        for off, seq, pay, tail_bytes, tail_len in groups:
+            k = len(off)
+            seg = out[i:i + k]
+            seg["offset"] = off
+            seg["seq"] = seq
+            if pay_dt.itemsize:
+                pv = pay.view(pay_dt).reshape(k)
+                for name in pay_dt.names or ():
+                    seg[name] = pv[name]
+            if tail is not None:
+                tb = np.zeros((k, tail.count), np.uint8)
+                if tail_bytes is not None:
+                    tb[:, :tail_len] = tail_bytes
+                seg[tail.name] = tb.view(f"S{tail.count}").reshape(k)
+                seg[tail.name + "_len"] = tail_len
+            i += k
+        if len(groups) > 1:
+            out = out[np.argsort(out["offset"], kind="stable")]
+        if host_time and rec_ends is not None and rec_times is not None:
+            out["t_host_ns"] = _times(out["offset"], starts, z, rec_ends, rec_times)
+        arrays[spec.name] = out
+    # Sequence gaps over every frame with a valid CRC, in stream order.
+    voff = _cat(col.valid_off, np.int64)
+    vseq = _cat(col.valid_seq, np.uint8)
+    if len(col.valid_off) > 1:
+        vseq = vseq[np.argsort(voff, kind="stable")]
+    s = vseq.astype(np.int16)
+    seq_gaps = int(((s[1:] - s[:-1] - 1) & 0xFF).sum()) if len(s) > 1 else 0
+    edt = ERROR_DTYPE if not host_time else np.dtype([*ERROR_DTYPE.descr, ("t_host_ns", "<i8")])
+    eoff = _cat(col.err_off, np.int64)
+    errors = np.empty(len(eoff), edt)
+    codes = _cat(col.err_kind, np.uint8)
+    if len(eoff):
+        order = np.argsort(eoff, kind="stable")
+        errors["offset"] = eoff[order]
+        errors["kind"] = np.array([k.value for k in _KINDS])[codes[order]]
+        errors["seq"] = _cat(col.err_seq, np.int16)[order]
+        errors["msg_id"] = _cat(col.err_id, np.int16)[order]
+        errors["version"] = _cat(col.err_ver, np.int16)[order]
+        codes = codes[order]
+        if host_time and rec_ends is not None and rec_times is not None:
+            errors["t_host_ns"] = _times(errors["offset"], starts, z, rec_ends, rec_times)
+    per_kind = np.bincount(codes, minlength=len(_KINDS)) if len(codes) else \
+        np.zeros(len(_KINDS), np.int64)
+    by_kind = {k: int(per_kind[i]) for i, k in enumerate(_KINDS)}
+    counters = {
+        "frames_ok": frames_ok,
+        "cobs_errors": by_kind[Outcome.COBS],
+        "too_short": by_kind[Outcome.TOO_SHORT],
+        "oversize": by_kind[Outcome.OVERSIZE],
+        "crc_errors": by_kind[Outcome.CRC],
+        "wrong_version": by_kind[Outcome.WRONG_VERSION],
+        "unknown_id": by_kind[Outcome.UNKNOWN_ID],
+        "bad_length": by_kind[Outcome.BAD_LENGTH],
+        "seq_gaps": seq_gaps,
+    }
+    return Capture(arrays, errors, counters, host_time, pending, None, None)
+
+
+def decode_log(source: bytes | bytearray | memoryview | str | os.PathLike[str], *,
+               messages: Iterable[str] | None = None, check_catalogue: bool = True) -> Capture:
+    """Decode a whole capture into numpy structured arrays, one per message type.
+
+    ``source`` is the raw received byte stream (``bytes``), or the path of a
+    rotorlink log (:class:`~rotorlink.protocol.LogWriter`), whose rows then carry
+    ``t_host_ns``, the host receive time. ``messages`` limits the arrays built
+    (counters always cover every frame). A log recorded with another catalogue
+    raises :class:`CatalogueMismatch` unless ``check_catalogue=False``. Bytes
+    after the last delimiter are an unfinished frame: ``Capture.pending_bytes``.
+    """
+    only = None if messages is None else frozenset(message_spec(m).msg_id for m in messages)
+    if isinstance(source, bytes | bytearray | memoryview):
+        return _decode(source, None, None, only)
+    reader = LogReader(source)
+    h = reader.header
+    if check_catalogue and (h.protocol_version, h.catalogue_hash) != (PROTOCOL_VERSION,
+                                                                      CATALOGUE_HASH):
+        raise CatalogueMismatch(PROTOCOL_VERSION, CATALOGUE_HASH, h.protocol_version,
+                                h.catalogue_hash)
+    data, ends, times = reader.stream()
+    cap = _decode(data, ends, times, only)
+    cap.protocol_version = h.protocol_version
+    cap.catalogue_hash = h.catalogue_hash
+    return cap

@@ -1,0 +1,347 @@
+"""Framing (SPEC.md sections 1 and 2): the encoder and the streaming decoder."""
+
+from __future__ import annotations
+
+import zlib
+from collections.abc import Iterable
+from enum import StrEnum
+from typing import Any, Final
+
+from cobs.cobs import DecodeError as _CobsDecodeError
+from cobs.cobs import decode as _cobs_decode
+from cobs.cobs import encode as _cobs_encode
+
+from rotorlink.protocol.catalogue import (
+    MESSAGES,
+    PROTOCOL_VERSION,
+    MessageSpec,
+    message_spec,
+)
+from rotorlink.protocol.errors import ProtocolError, SequenceError, UnknownMessageError
+from rotorlink.protocol.message import Message, check_fields
+from rotorlink.protocol.messages import BY_ID
+
+__all__ = [
+    "COUNTERS",
+    "CRC_INIT",
+    "CRC_RESIDUE",
+    "MAX_COLLECTED",
+    "MIN_FRAME",
+    "DecodeError",
+    "Encoder",
+    "Outcome",
+    "StreamDecoder",
+    "decode_frame",
+    "encode_frame",
+    "encode_message",
+    "frame_crc",
+]
+
+#: Most bytes a receiver collects for one frame (COBS of the 246-byte maximum).
+MAX_COLLECTED: Final = 247
+#: Fewest bytes of a decoded frame: seq, id, CRC.
+MIN_FRAME: Final = 6
+#: zlib.crc32 state after the implicit protocol version byte.
+CRC_INIT: Final = zlib.crc32(bytes([PROTOCOL_VERSION]))
+#: zlib.crc32 of any frame followed by its own little-endian CRC-32.
+CRC_RESIDUE: Final = 0x2144DF1C
+_OTHER_VERSIONS: Final = tuple((v, zlib.crc32(bytes([v]))) for v in range(16)
+                               if v != PROTOCOL_VERSION)
+
+#: The decoder's counters, in the order the vectors list them.
+COUNTERS: Final = ("frames_ok", "cobs_errors", "too_short", "oversize", "crc_errors",
+                   "wrong_version", "unknown_id", "bad_length", "seq_gaps")
+
+
+class Outcome(StrEnum):
+    """Why a frame was not delivered (SPEC.md section 2); compares equal to its name."""
+
+    OVERSIZE = "OVERSIZE"
+    COBS = "COBS"
+    TOO_SHORT = "TOO_SHORT"
+    CRC = "CRC"
+    WRONG_VERSION = "WRONG_VERSION"
+    UNKNOWN_ID = "UNKNOWN_ID"
+    BAD_LENGTH = "BAD_LENGTH"
+
+
+class DecodeError:
+    """A frame the receiver rejected: an event in the decoder's output, not an exception.
+
+    ``kind`` is the :class:`Outcome`; ``data`` the bytes collected for the frame
+    (at most 247, without the delimiter); ``seq`` and ``msg_id`` are set when the
+    CRC checked out (UNKNOWN_ID, BAD_LENGTH, WRONG_VERSION), so a board can NACK
+    the frame; ``version`` is the protocol version a WRONG_VERSION frame checks under.
+    """
+
+    __slots__ = ("data", "kind", "msg_id", "seq", "version")
+
+    def __init__(self, kind: Outcome, data: bytes = b"", seq: int | None = None,
+                 msg_id: int | None = None, version: int | None = None) -> None:
+        self.kind = kind
+        self.data = data
+        self.seq = seq
+        self.msg_id = msg_id
+        self.version = version
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, DecodeError):
+            return NotImplemented
+        return (self.kind, self.data, self.seq, self.msg_id, self.version) == (
+            other.kind, other.data, other.seq, other.msg_id, other.version)
+
+    def __hash__(self) -> int:
+        return hash((self.kind, self.data, self.seq, self.msg_id, self.version))
+
+    def __repr__(self) -> str:
+        extra = "".join(f", {k}={getattr(self, k)!r}" for k in ("seq", "msg_id", "version")
+                        if getattr(self, k) is not None)
+        return f"DecodeError({self.kind.value}, {len(self.data)} bytes{extra})"
+
+
+def frame_crc(seq: int, msg_id: int, payload: bytes) -> int:
+    """The CRC of a frame (SPEC.md section 1)."""
+    return zlib.crc32(bytes((seq, msg_id)) + payload, CRC_INIT)
+
+
+def _pack(spec: MessageSpec, seq: int, values: list[Any]) -> bytes:
+    """The unencoded frame: seq, id, payload, CRC."""
+    if spec.max_tail:
+        body = (bytes((seq, spec.msg_id)) + spec.payload_struct.pack(*values[:-1])
+                + values[-1])
+    else:
+        body = bytes((seq, spec.msg_id)) + spec.payload_struct.pack(*values)
+    return body + zlib.crc32(body, CRC_INIT).to_bytes(4, "little")
+
+
+def _spec_of(message: str | type[Message] | MessageSpec) -> MessageSpec:
+    if isinstance(message, MessageSpec):
+        return message
+    if isinstance(message, str):
+        return message_spec(message)
+    if isinstance(message, type) and issubclass(message, Message) and message.name:
+        return message.spec
+    raise UnknownMessageError(f"{message!r} is not a message name or message class")
+
+
+def encode_frame(message: str | type[Message] | MessageSpec, seq: int, /,
+                 **fields: Any) -> bytes:
+    """One frame as it goes on the wire (COBS-encoded, with its 0x00 delimiter)."""
+    spec = _spec_of(message)
+    if isinstance(seq, bool) or not isinstance(seq, int) or not 0 <= seq <= 255:
+        raise SequenceError(f"{spec.name}: seq {seq!r} is not an integer in 0..255")
+    return _cobs_encode(_pack(spec, seq, check_fields(spec, fields))) + b"\0"
+
+
+def encode_message(msg: Message, seq: int | None = None) -> bytes:
+    """The wire bytes of a message object (with its own seq unless ``seq`` is given)."""
+    spec = msg.spec
+    s = msg[0] if seq is None else seq
+    if isinstance(s, bool) or not isinstance(s, int) or not 0 <= s <= 255:
+        raise SequenceError(f"{spec.name}: seq {s!r} is not an integer in 0..255")
+    return _cobs_encode(_pack(spec, s, list(msg[2:]))) + b"\0"
+
+
+class Encoder:
+    """Encodes messages for one direction of a link; owns that direction's sequence number."""
+
+    def __init__(self, first_seq: int = 0) -> None:
+        if isinstance(first_seq, bool) or not isinstance(first_seq, int) \
+                or not 0 <= first_seq <= 255:
+            raise SequenceError(f"first seq {first_seq!r} is not an integer in 0..255")
+        self._seq = first_seq
+
+    @property
+    def next_seq(self) -> int:
+        """The sequence number the next :meth:`encode` will use."""
+        return self._seq
+
+    def encode(self, message: str | type[Message] | Message, /, **fields: Any) -> bytes:
+        """Wire bytes of one message with the next sequence number.
+
+        ``message`` is a name (``"IMU"``), a class (``messages.IMU``) with the raw
+        field values as keywords, or a message object (its own seq is replaced).
+        Values are checked: a bad one raises a :class:`FieldError` naming the field.
+        """
+        seq = self._seq
+        if isinstance(message, Message):
+            if fields:
+                raise UnknownMessageError("give either a message object or field values")
+            out = encode_message(message, seq)
+        else:
+            out = encode_frame(message, seq, **fields)
+        self._seq = (seq + 1) & 0xFF
+        return out
+
+    @staticmethod
+    def encode_frame(message: str | type[Message] | MessageSpec, seq: int, /,
+                     **fields: Any) -> bytes:
+        """Wire bytes with an explicit sequence number (the encoder's own is untouched)."""
+        return encode_frame(message, seq, **fields)
+
+
+# Decoder table, indexed by id: (frame length or -1 for a tail message, class, unpack, spec).
+_Entry = tuple[int, type[Message], Any, MessageSpec]
+_TABLE: list[_Entry | None] = [None] * 256
+for _spec in MESSAGES.values():
+    _TABLE[_spec.msg_id] = ((-1 if _spec.max_tail else _spec.frame_size), BY_ID[_spec.msg_id],
+                            _spec.frame_struct.unpack, _spec)
+del _spec
+_new = tuple.__new__
+
+
+def _judge_bad_crc(raw: bytes, data: bytes) -> DecodeError:
+    for v, init in _OTHER_VERSIONS:
+        if zlib.crc32(raw, init) == CRC_RESIDUE:
+            return DecodeError(Outcome.WRONG_VERSION, data, raw[0], raw[1], v)
+    return DecodeError(Outcome.CRC, data)
+
+
+def _tail_message(ent: _Entry, raw: bytes) -> Message | None:
+    spec = ent[3]
+    n = len(raw)
+    lo = spec.fixed_size + 6
+    if not lo <= n <= lo + spec.max_tail:
+        return None
+    fixed = spec.payload_struct.unpack_from(raw, 2)
+    return _new(ent[1], (raw[0], raw[1], *fixed, bytes(raw[lo - 4:n - 4])))
+
+
+class StreamDecoder:
+    """Turns a received byte stream into messages and error events (SPEC.md section 2).
+
+    Feed it bytes in chunks of any size; it keeps at most 247 bytes between
+    calls, whatever the input. Counters (attributes, and :meth:`counters`):
+    ``frames_ok, cobs_errors, too_short, oversize, crc_errors, wrong_version,
+    unknown_id, bad_length, seq_gaps``.
+    """
+
+    def __init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget buffered bytes, counters and the expected sequence number."""
+        self._pend = b""
+        self._over = False
+        self._expected = -1
+        self.frames_ok = 0
+        self.cobs_errors = 0
+        self.too_short = 0
+        self.oversize = 0
+        self.crc_errors = 0
+        self.wrong_version = 0
+        self.unknown_id = 0
+        self.bad_length = 0
+        self.seq_gaps = 0
+
+    def counters(self) -> dict[str, int]:
+        """All nine counters by name."""
+        return {k: getattr(self, k) for k in COUNTERS}
+
+    @property
+    def buffered(self) -> int:
+        """Bytes held for the frame in progress (never more than 247)."""
+        return len(self._pend)
+
+    def feed(self, data: bytes | bytearray | memoryview) -> list[Message | DecodeError]:
+        """Decode ``data``; return the messages and errors of every frame it completes."""
+        out: list[Message | DecodeError] = []
+        if type(data) is not bytes:
+            data = bytes(data)
+        if self._over:                       # discarding an oversized frame
+            i = data.find(0)
+            if i < 0:
+                return out
+            self._over = False
+            self.oversize += 1
+            out.append(DecodeError(Outcome.OVERSIZE, self._pend))
+            self._pend = b""
+            data = data[i + 1:]
+        parts = (self._pend + data if self._pend else data).split(b"\0")
+        tail = parts.pop()
+        if len(tail) > MAX_COLLECTED:
+            self._over = True
+            self._pend = tail[:MAX_COLLECTED]
+        else:
+            self._pend = tail
+        if not parts:
+            return out
+        append = out.append
+        decode = _cobs_decode
+        cobs_error = _CobsDecodeError
+        crc32 = zlib.crc32
+        init = CRC_INIT
+        residue = CRC_RESIDUE
+        table = _TABLE
+        new = _new
+        exp = self._expected
+        ok = gaps = 0
+        for part in parts:
+            if not part:
+                continue
+            if len(part) > MAX_COLLECTED:
+                self.oversize += 1
+                append(DecodeError(Outcome.OVERSIZE, part[:MAX_COLLECTED]))
+                continue
+            try:
+                raw = decode(part)
+            except cobs_error:
+                self.cobs_errors += 1
+                append(DecodeError(Outcome.COBS, part))
+                continue
+            n = len(raw)
+            if n < 6:
+                self.too_short += 1
+                append(DecodeError(Outcome.TOO_SHORT, part))
+                continue
+            if crc32(raw, init) != residue:
+                err = _judge_bad_crc(raw, part)
+                if err.kind is Outcome.CRC:
+                    self.crc_errors += 1
+                else:
+                    self.wrong_version += 1
+                append(err)
+                continue
+            s = raw[0]
+            if exp >= 0:
+                gaps += (s - exp) & 0xFF
+            exp = (s + 1) & 0xFF
+            ent = table[raw[1]]
+            if ent is None:
+                self.unknown_id += 1
+                append(DecodeError(Outcome.UNKNOWN_ID, part, s, raw[1]))
+                continue
+            if n == ent[0]:
+                append(new(ent[1], ent[2](raw)))
+                ok += 1
+                continue
+            msg = _tail_message(ent, raw) if ent[0] < 0 else None
+            if msg is None:
+                self.bad_length += 1
+                append(DecodeError(Outcome.BAD_LENGTH, part, s, raw[1]))
+            else:
+                append(msg)
+                ok += 1
+        self._expected = exp
+        self.frames_ok += ok
+        self.seq_gaps += gaps
+        return out
+
+    def feed_iter(self, chunks: Iterable[bytes]) -> list[Message | DecodeError]:
+        """Feed several chunks; return all their events in order."""
+        out: list[Message | DecodeError] = []
+        for c in chunks:
+            out += self.feed(c)
+        return out
+
+
+def decode_frame(frame: bytes) -> Message | DecodeError:
+    """Decode one encoded frame (with or without its delimiter), without sequence tracking."""
+    body = bytes(frame[:-1] if frame[-1:] == b"\0" else frame)
+    if not body:
+        raise ProtocolError("decode_frame: empty frame (receivers ignore these)")
+    if 0 in body:
+        raise ProtocolError(f"decode_frame: 0x00 at offset {body.index(0)} inside the frame "
+                            "(more than one frame? use StreamDecoder)")
+    return StreamDecoder().feed(body + b"\0")[0]
+
