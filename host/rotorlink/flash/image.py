@@ -305,10 +305,10 @@ def load_image(path: str | Path, base: int | None = None) -> FirmwareImage:
 def check_layout(image: FirmwareImage) -> None:
     """Size within the 1 MiB flash and every byte inside 0x08000000-0x080FFFFF."""
     total = sum(len(s.data) for s in image.segments)
-    if total > FLASH_SIZE or image.span > FLASH_SIZE:
+    if total > FLASH_SIZE:
         raise ImageError(
-            f"{image.source}: image spans {image.span} bytes ({total} loadable), larger than "
-            f"the STM32F405's {FLASH_SIZE} bytes (1 MiB) of flash"
+            f"{image.source}: image holds {total} bytes, larger than the STM32F405's "
+            f"{FLASH_SIZE} bytes (1 MiB) of flash"
         )
     for seg in image.segments:
         if seg.address < FLASH_BASE or seg.end > FLASH_END:
