@@ -1,0 +1,192 @@
+#include "link.h"
+
+#include "core_cfg.h"
+#include "hal.h"
+
+typedef struct {
+    proto_rx rx;
+    uint8_t tx_seq;
+    bool active;
+    uint64_t last_valid_us;
+} link_state;
+
+static struct {
+    link_state l[LINK_COUNT];
+    uint8_t rxbuf[CFG_LINK_RX_BUDGET];
+    uint8_t wire[PROTO_FRAME_MAX_WIRE];
+    uint8_t can_ring[CFG_LINK_CAN_TX_RING];
+    size_t can_head; /* next byte to send */
+    size_t can_used;
+    size_t uart_tx_cap; /* largest tx_free() seen: the ring's size */
+    uint32_t tx_dropped;
+    uint32_t can_tx_frames;
+} s;
+
+void link_init(void)
+{
+    for (unsigned i = 0; i < LINK_COUNT; i++) {
+        proto_rx_init(&s.l[i].rx);
+        s.l[i].tx_seq = 0;
+        s.l[i].active = false;
+        s.l[i].last_valid_us = 0;
+    }
+    s.l[LINK_UART].active = true;
+    s.can_head = 0;
+    s.can_used = 0;
+    s.tx_dropped = 0;
+    s.can_tx_frames = 0;
+    const hal_stream *h = hal_stream_host();
+    s.uart_tx_cap = h->tx_free(h);
+}
+
+static void judge(link_id id, const proto_rx_event *ev, link_frame_cb cb)
+{
+    uint64_t t = hal_time_us64();
+    switch (ev->result) {
+    case PROTO_RX_MESSAGE:
+    case PROTO_RX_UNKNOWN_ID:
+    case PROTO_RX_BAD_LENGTH:
+        s.l[id].last_valid_us = t;
+        if (id == LINK_CAN)
+            s.l[id].active = true;
+        break;
+    default:
+        break;
+    }
+    cb(id, ev, t);
+}
+
+static void feed(link_id id, const uint8_t *p, size_t n, link_frame_cb cb)
+{
+    while (n > 0) {
+        proto_rx_event ev;
+        size_t used = proto_rx_feed(&s.l[id].rx, p, n, &ev);
+        p += used;
+        n -= used;
+        if (ev.result != PROTO_RX_NONE)
+            judge(id, &ev, cb);
+    }
+}
+
+size_t link_poll(link_frame_cb cb)
+{
+    const hal_stream *h = hal_stream_host();
+    size_t n = h->read(h, s.rxbuf, sizeof s.rxbuf);
+    size_t taken = n;
+    feed(LINK_UART, s.rxbuf, n, cb);
+
+    hal_can_frame f;
+    for (unsigned i = 0; i < CFG_LINK_CAN_RX_BUDGET && hal_can_recv(&f); i++) {
+        if (f.id != PROTO_CAN_ID_HOST_TO_BOARD || f.len > 8)
+            continue;
+        taken += f.len;
+        feed(LINK_CAN, f.data, f.len, cb);
+    }
+    link_flush();
+    return taken;
+}
+
+static size_t can_free(void) { return sizeof s.can_ring - s.can_used; }
+
+static void can_put(const uint8_t *p, size_t n)
+{
+    size_t tail = (s.can_head + s.can_used) % sizeof s.can_ring;
+    for (size_t i = 0; i < n; i++) {
+        s.can_ring[tail] = p[i];
+        tail = (tail + 1) % sizeof s.can_ring;
+    }
+    s.can_used += n;
+}
+
+void link_flush(void)
+{
+    while (s.can_used > 0) {
+        hal_can_frame f;
+        f.id = PROTO_CAN_ID_BOARD_TO_HOST;
+        f.len = (uint8_t)(s.can_used < 8 ? s.can_used : 8);
+        for (uint8_t i = 0; i < f.len; i++)
+            f.data[i] = s.can_ring[(s.can_head + i) % sizeof s.can_ring];
+        for (uint8_t i = f.len; i < 8; i++)
+            f.data[i] = 0;
+        if (!hal_can_send(&f))
+            return;
+        s.can_head = (s.can_head + f.len) % sizeof s.can_ring;
+        s.can_used -= f.len;
+        s.can_tx_frames++;
+    }
+}
+
+bool link_send(link_id to, link_class cls, uint8_t id, const uint8_t *payload, size_t n)
+{
+    link_state *l = &s.l[to];
+    size_t len = proto_encode_frame(s.wire, sizeof s.wire, l->tx_seq, id, payload, n);
+    l->tx_seq++;
+    if (len == 0) {
+        s.tx_dropped++;
+        return false;
+    }
+    size_t reserve = cls == LINK_TLM ? CFG_LINK_TX_RESERVE : 0;
+    if (to == LINK_UART) {
+        const hal_stream *h = hal_stream_host();
+        size_t space = h->tx_free(h);
+        if (space > s.uart_tx_cap)
+            s.uart_tx_cap = space;
+        if (space < len + reserve) {
+            s.tx_dropped++;
+            return false;
+        }
+        size_t put = h->write(h, s.wire, len);
+        if (put != len) { /* the ring changed size under us: cannot happen on a sane port */
+            s.tx_dropped++;
+            return false;
+        }
+        return true;
+    }
+    if (can_free() < len + reserve) {
+        s.tx_dropped++;
+        return false;
+    }
+    can_put(s.wire, len);
+    link_flush();
+    return true;
+}
+
+void link_send_tlm(uint8_t id, const uint8_t *payload, size_t n)
+{
+    for (unsigned i = 0; i < LINK_COUNT; i++) {
+        if (s.l[i].active)
+            (void)link_send((link_id)i, LINK_TLM, id, payload, n);
+    }
+}
+
+bool link_tx_idle(void)
+{
+    const hal_stream *h = hal_stream_host();
+    size_t space = h->tx_free(h);
+    if (space > s.uart_tx_cap)
+        s.uart_tx_cap = space;
+    return space >= s.uart_tx_cap && s.can_used == 0;
+}
+
+bool link_active(link_id l) { return s.l[l].active; }
+uint64_t link_last_valid_us(link_id l) { return s.l[l].last_valid_us; }
+
+void link_counters_get(link_counters *c)
+{
+    c->frames_ok = 0;
+    c->crc_errors = 0;
+    c->seq_gaps = 0;
+    c->decode_errors = 0;
+    c->wrong_version = 0;
+    for (unsigned i = 0; i < LINK_COUNT; i++) {
+        const proto_rx_counters *k = &s.l[i].rx.counters;
+        c->frames_ok += k->frames_ok;
+        c->crc_errors += k->crc_errors + k->wrong_version;
+        c->wrong_version += k->wrong_version;
+        c->seq_gaps += k->seq_gaps;
+        c->decode_errors += k->cobs_errors + k->too_short + k->oversize + k->unknown_id + k->bad_length;
+    }
+    c->rx_overruns = hal_stream_rx_overruns(hal_stream_host());
+    c->tx_dropped = s.tx_dropped;
+    c->can_tx_frames = s.can_tx_frames;
+}

@@ -1,0 +1,71 @@
+/*
+ * The host links: the USART byte stream (hal_stream_host) and CAN (classic
+ * frames of 1-8 bytes of the same encoded stream, id 0x7A0 host to board,
+ * 0x7A1 board to host; SPEC.md section 5), each with its own proto-c
+ * decoder and its own board-to-host sequence number.
+ *
+ * Receiving is bounded per link_poll(): at most CFG_LINK_RX_BUDGET bytes
+ * from the USART and CFG_LINK_CAN_RX_BUDGET CAN frames, so a flood of
+ * frames cannot starve the loop (the rest waits in the rings; what does
+ * not fit there is counted by the port as rx overruns).
+ *
+ * Sending never waits: a frame that does not fit in the transmit ring (the
+ * USART's, or the core's CAN byte ring) is dropped and counted (tx_dropped).
+ * Telemetry also leaves CFG_LINK_TX_RESERVE bytes free for replies.
+ */
+#ifndef LINK_H
+#define LINK_H
+
+#include <stdbool.h>
+#include <stddef.h>
+#include <stdint.h>
+
+#include "proto_frame.h"
+
+typedef enum {
+    LINK_UART = 0,
+    LINK_CAN = 1,
+    LINK_COUNT
+} link_id;
+
+typedef enum {
+    LINK_REPLY = 0, /* ACK, NACK, HELLO, TIMESYNC, TEXT: may use the reserve */
+    LINK_TLM = 1,   /* telemetry: leaves the reserve free */
+} link_class;
+
+/* Called for every non-empty frame judged by a decoder (messages and
+ * errors alike), with the board time of its delimiter's processing. */
+typedef void (*link_frame_cb)(link_id from, const proto_rx_event *ev, uint64_t t_us);
+
+typedef struct {
+    uint32_t frames_ok;
+    uint32_t crc_errors;    /* CRC and WRONG_VERSION */
+    uint32_t seq_gaps;
+    uint32_t decode_errors; /* COBS, TOO_SHORT, OVERSIZE, UNKNOWN_ID, BAD_LENGTH */
+    uint32_t rx_overruns;   /* USART ring overruns */
+    uint32_t tx_dropped;
+    uint32_t can_tx_frames;
+    uint32_t wrong_version;
+} link_counters;
+
+void link_init(void);
+/* Drains both links within their budgets; returns the bytes taken. */
+size_t link_poll(link_frame_cb cb);
+/* Sends one message on a link. Returns false (and counts tx_dropped) if it
+ * did not fit. The sequence number advances either way, so the host counts
+ * a dropped frame as a gap. */
+bool link_send(link_id to, link_class cls, uint8_t id, const uint8_t *payload, size_t n);
+/* Telemetry to every active link (USART always; CAN once a valid frame came
+ * over CAN). */
+void link_send_tlm(uint8_t id, const uint8_t *payload, size_t n);
+/* Moves queued CAN bytes into CAN frames while mailboxes are free. */
+void link_flush(void);
+/* True when nothing is left to send (USART ring back to its full free size,
+ * CAN ring empty). */
+bool link_tx_idle(void);
+bool link_active(link_id l);
+/* Board time of the last valid frame on a link (0 if none). */
+uint64_t link_last_valid_us(link_id l);
+void link_counters_get(link_counters *c);
+
+#endif /* LINK_H */
