@@ -35,10 +35,12 @@ API (everything else is private):
   `Sample`s of the given messages ("*" for every message). Without a
   callback, samples queue (oldest dropped and counted when full): `get()`,
   `drain()`, iteration. With a callback, it is called in the reader thread.
-- `add_tap(callback) -> remove`: `callback(frame: bytes, t_host_ns: int)`
-  for every delimited frame as received (encoded, with its 0x00), valid or
-  not: what `rotorlink log` records and the forwarder relays.
-- `timesync(rounds=8) -> ClockSync`, `check()` (raises BoardLost or a
+- `add_tap(callback, frames=True) -> remove`: `callback(data: bytes,
+  t_host_ns: int)` for every delimited frame as received (encoded, with its
+  0x00, valid or not: what the forwarder relays), or with `frames=False`
+  for every chunk exactly as read (what `rotorlink log` records). Pass
+  `handshake=False`, add the tap, then call `handshake()` to see it all.
+- `handshake() -> BoardInfo`, `timesync(rounds=8) -> ClockSync`, `check()` (raises BoardLost or a
   callback's exception), `close()`; `Board` is a context manager.
 
 Times: host times are `time.time_ns()`; board timestamps (`t_us`, `t0_us`)
@@ -395,6 +397,7 @@ class Board:
         self._subs: list[Subscription] = []
         self._by_name: dict[str, list[Subscription]] = {}
         self._taps: list[Callable[[bytes, int], None]] = []
+        self._chunk_taps: list[Callable[[bytes, int], None]] = []
         self._partial = b""
         self._unwrap = _Unwrap()
         self._lost: RotorlinkError | None = None
@@ -410,7 +413,7 @@ class Board:
         self._reader.start()
         if handshake:
             try:
-                self._handshake()
+                self.handshake()
             except BaseException:
                 self.close(disarm=False)
                 raise
@@ -463,7 +466,11 @@ class Board:
 
     # ---------------------------------------------------------- handshake
 
-    def _handshake(self) -> None:
+    def handshake(self) -> BoardInfo:
+        """HELLO_REQ until a HELLO opens the session (done by the constructor
+        unless `handshake=False`); then a TIMESYNC. Raises CatalogueMismatch
+        (both sides' version and hash) or NoBoardAnswer (what was sent, what
+        came back)."""
         sent: list[bytes] = []
         per_try = self.timeout / HELLO_ATTEMPTS
         for _ in range(HELLO_ATTEMPTS):
@@ -484,7 +491,7 @@ class Board:
                     if hello.field("session_open"):
                         self.info = BoardInfo.from_hello(hello)
                         self.timesync()
-                        return
+                        return self.info
                 if self._lost is not None:
                     raise NoBoardAnswer(
                         f"{self.transport.url}: the link failed during the handshake "
@@ -753,15 +760,24 @@ class Board:
                 routes.setdefault(n, []).append(sub)
         self._by_name = routes
 
-    def add_tap(self, callback: Callable[[bytes, int], None]) -> Callable[[], None]:
-        """Call `callback(frame, t_host_ns)` for every received delimited frame;
-        returns a function that removes the tap."""
+    def add_tap(
+        self, callback: Callable[[bytes, int], None], frames: bool = True
+    ) -> Callable[[], None]:
+        """Call `callback(data, t_host_ns)` in the reader thread for every
+        received delimited frame (`frames=True`: encoded, with its 0x00,
+        valid or not), or for every chunk exactly as read from the transport
+        (`frames=False`: what a log records). Returns a function that removes
+        the tap. A tap that raises is removed; `check()` re-raises its error."""
         with self._lock:
-            self._taps = [*self._taps, callback]
+            if frames:
+                self._taps = [*self._taps, callback]
+            else:
+                self._chunk_taps = [*self._chunk_taps, callback]
 
         def remove() -> None:
             with self._lock:
                 self._taps = [t for t in self._taps if t is not callback]
+                self._chunk_taps = [t for t in self._chunk_taps if t is not callback]
 
         return remove
 
@@ -822,6 +838,13 @@ class Board:
     def _on_bytes(self, data: bytes, now_ns: int) -> None:
         if self.info is None and len(self._rx_raw) < self._rx_raw_limit:
             self._rx_raw += data[: self._rx_raw_limit - len(self._rx_raw)]
+        for tap in self._chunk_taps:
+            try:
+                tap(data, now_ns)
+            except Exception as exc:
+                self._callback_failed(exc)
+                with self._lock:
+                    self._chunk_taps = [t for t in self._chunk_taps if t is not tap]
         taps = self._taps
         if taps:
             self._tap_frames(data, now_ns, taps)

@@ -1,0 +1,134 @@
+"""`rotorlink log URL -o FILE`: record the received byte stream, with host
+receive times, into a rotorlink log (`rotorlink.protocol.log.LogWriter`).
+
+Every chunk read from the transport becomes one record, written and flushed
+as it arrives (nothing is buffered in the process), from before the
+handshake on, so the log decodes from its first byte. On Ctrl-C or a failed
+write (a full disk) recording stops, the message says why, and the file is
+valid up to its last whole record."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from rotorlink.board import Board
+from rotorlink.cliutil import add_connection_args
+from rotorlink.errors import RotorlinkError
+from rotorlink.protocol.log import LogWriter
+from rotorlink.transport import open_transport
+
+
+@dataclass(frozen=True)
+class LogSummary:
+    path: Path
+    records: int
+    bytes_logged: int
+    seconds: float
+    frames_ok: int
+    decode_errors: int
+    stopped_by: str
+    """"duration", "interrupt" or "error"."""
+
+
+class _Recorder:
+    """The tap: one LogWriter record per chunk, in the reader thread."""
+
+    def __init__(self, writer: LogWriter) -> None:
+        self.writer = writer
+        self.lock = threading.Lock()
+
+    def __call__(self, data: bytes, t_ns: int) -> None:
+        with self.lock:
+            self.writer.write(data, t_ns)
+
+
+def record(
+    board: Board,
+    writer: LogWriter,
+    duration: float | None = None,
+    progress: float | None = None,
+) -> LogSummary:
+    """Record until `duration` seconds pass (None: until Ctrl-C). Errors of
+    the writer (LogWriteError) and of the link (BoardLost) propagate after
+    the writer is closed; Ctrl-C ends the recording normally."""
+    rec = _Recorder(writer)
+    remove = board.add_tap(rec, frames=False)
+    if board.info is None:
+        board.handshake()
+    start = time.monotonic()
+    next_report = start + progress if progress else None
+    stopped_by = "duration"
+    try:
+        while duration is None or time.monotonic() - start < duration:
+            time.sleep(0.05)
+            board.check()
+            if next_report is not None and time.monotonic() >= next_report:
+                print(f"{writer.records} records, {writer.bytes_logged} bytes", file=sys.stderr)
+                next_report += progress or 1.0
+    except KeyboardInterrupt:
+        stopped_by = "interrupt"
+    finally:
+        remove()
+        with rec.lock:
+            writer.close()
+    c = board.counters
+    return LogSummary(
+        writer.path,
+        writer.records,
+        writer.bytes_logged,
+        time.monotonic() - start,
+        c.frames_ok,
+        c.errors,
+        stopped_by,
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    path = Path(args.output)
+    writer = LogWriter(path, append=args.append)
+    try:
+        if args.sim:
+            import sim
+
+            with sim.launch(rig=args.sim, speed="real") as emu:
+                summary = _record_url(emu.url, writer, args)
+        else:
+            summary = _record_url(args.url, writer, args)
+    finally:
+        writer.close()
+    how = {"duration": "done", "interrupt": "stopped by Ctrl-C"}[summary.stopped_by]
+    print(
+        f"{how}: {summary.records} records, {summary.bytes_logged} bytes "
+        f"({summary.frames_ok} frames, {summary.decode_errors} rejected) in "
+        f"{summary.seconds:.1f} s written to {summary.path}; "
+        "the file is complete up to its last record"
+    )
+    return 130 if summary.stopped_by == "interrupt" else 0
+
+
+def _record_url(url: str, writer: LogWriter, args: argparse.Namespace) -> LogSummary:
+    if not url or url == "-":
+        raise RotorlinkError("give the board's URL (or --sim RIG to start the emulator)")
+    transport = open_transport(url, baudrate=args.baud)
+    try:
+        board = Board(transport, timeout=args.timeout, handshake=False)
+    except BaseException:
+        transport.close()
+        raise
+    with board:
+        return record(board, writer, args.duration, args.progress)
+
+
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = sub.add_parser("log", help="record the raw frame stream with host receive times")
+    add_connection_args(p, url_required=False)
+    p.add_argument("-o", "--output", required=True, metavar="FILE", help="log file to write")
+    p.add_argument("--append", action="store_true", help="continue an existing log")
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    p.add_argument("--progress", type=float, metavar="S", help="report every S seconds")
+    p.set_defaults(func=run)
