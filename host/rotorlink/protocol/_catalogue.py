@@ -2,7 +2,7 @@
 
 from typing import Any
 
-CATALOGUE_HASH = 0x3881c699
+CATALOGUE_HASH = 0x8eb2f0bb
 PROTOCOL_VERSION = 1
 
 CATALOGUE: dict[str, Any] = {'enum': {'arm_state': {'ARMED': 1, 'DISARMED': 0},

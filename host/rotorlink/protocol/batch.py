@@ -67,19 +67,20 @@ def _position_tables(n: int) -> tuple[np.ndarray, int, tuple[int, ...]]:
 def message_dtype(spec: MessageSpec, host_time: bool = False) -> np.dtype[Any]:
     """The structured dtype of a message's rows in a :class:`Capture`.
 
-    ``offset`` (stream offset of the frame's first byte), ``seq``, then
-    ``t_host_ns`` when decoded from a log file, then the raw fields under their
-    catalogue names (arrays as subarrays); a bytes tail ``text`` becomes
-    ``text`` (``S<max>``) and ``text_len``.
+    ``offset`` (stream offset of the frame's first byte), ``seq`` (the frame's),
+    then ``t_host_ns`` when decoded from a log file, then the raw fields under
+    their attribute names (the catalogue name, with a trailing underscore where
+    it collides: ``ACK`` has ``seq_``), arrays as subarrays; a bytes tail
+    ``text`` becomes ``text`` (``S<max>``) and ``text_len``.
     """
     items: list[Any] = [("offset", "<i8"), ("seq", "u1")]
     if host_time:
         items.append(("t_host_ns", "<i8"))
     pay = spec.payload_dtype()
-    items += [(name, pay.fields[name][0]) for name in pay.names or ()]
+    items += [(spec.by_name[name].attr, pay.fields[name][0]) for name in pay.names or ()]
     tail = spec.tail
     if tail is not None:
-        items += [(tail.name, f"S{tail.count}"), (tail.name + "_len", "u1")]
+        items += [(tail.attr, f"S{tail.count}"), (tail.attr + "_len", "u1")]
     return np.dtype(items)
 
 
@@ -117,7 +118,7 @@ class Capture:
         f = spec.by_name.get(field)
         if f is None or f.is_tail:
             raise UnexpectedFieldError(name, field, "no such numeric field")
-        return self[name][field] * f.scale + f.offset
+        return self[name][f.attr] * f.scale + f.offset
 
     def __len__(self) -> int:
         return sum(len(a) for a in self._arrays.values())
@@ -295,13 +296,13 @@ def _assemble(col: _Collector, starts: np.ndarray, z: np.ndarray,
             if pay_dt.itemsize:
                 pv = pay.view(pay_dt).reshape(k)
                 for name in pay_dt.names or ():
-                    seg[name] = pv[name]
+                    seg[spec.by_name[name].attr] = pv[name]
             if tail is not None:
                 tb = np.zeros((k, tail.count), np.uint8)
                 if tail_bytes is not None:
                     tb[:, :tail_len] = tail_bytes
-                seg[tail.name] = tb.view(f"S{tail.count}").reshape(k)
-                seg[tail.name + "_len"] = tail_len
+                seg[tail.attr] = tb.view(f"S{tail.count}").reshape(k)
+                seg[tail.attr + "_len"] = tail_len
             i += k
         if len(groups) > 1:
             out = out[np.argsort(out["offset"], kind="stable")]
