@@ -64,6 +64,8 @@ def load(path: Path = CATALOGUE) -> dict[str, Any]:
     """Load and validate the catalogue; returns the raw dict plus derived keys."""
     with path.open("rb") as f:
         raw = tomllib.load(f)
+    # The hash covers the file as written: take it before adding derived keys.
+    digest = catalogue_hash(raw)
     proto = raw["protocol"]
     enums = raw.get("enum", {})
     seen_ids: dict[int, str] = {}
@@ -93,7 +95,7 @@ def load(path: Path = CATALOGUE) -> dict[str, Any]:
             raise CatalogueError(f"{name}: payload {fixed + tail} > max_payload")
         msg["_fixed_size"] = fixed
         msg["_max_tail"] = tail
-    return {"raw": raw, "hash": catalogue_hash(raw)}
+    return {"raw": raw, "hash": digest}
 
 
 def emit_python(cat: dict[str, Any]) -> str:

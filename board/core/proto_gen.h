@@ -14,7 +14,7 @@
 /* ---- protocol constants ([protocol] in the catalogue) ---- */
 
 #define PROTO_VERSION 1u
-#define PROTO_CATALOGUE_HASH 0x3881c699u
+#define PROTO_CATALOGUE_HASH 0x8eb2f0bbu
 #define PROTO_MAX_PAYLOAD 240u
 #define PROTO_ARM_MAGIC 0x214d5241u
 #define PROTO_REBOOT_MAGIC 0x544f4f42u
