@@ -37,6 +37,7 @@
 #define GPS_UBLOX_H
 
 #include <stdbool.h>
+#include <stddef.h>
 #include <stdint.h>
 
 #include "drv_common.h"
@@ -148,6 +149,9 @@ typedef struct {
     uint32_t t_cstate_us;
     uint32_t t_last_msg_us;  /* last valid message of any kind (for reconfiguration) */
     bool start_at_initial;   /* which baud the next configuration round starts from */
+    size_t tx_free_before;   /* tx_free before the port configuration was queued */
+    bool tx_drained;
+    uint32_t t_drained_us;
     /* parser */
     gps_parse_state pstate;
     uint8_t head[4];

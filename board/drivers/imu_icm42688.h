@@ -12,11 +12,12 @@
  * in low-noise mode, wait for gyro start-up, then run.
  *
  * Running: on each data-ready edge (hal_edges_read(cfg->drdy)) the driver
- * reads TEMP, ACCEL and GYRO in one 14-byte burst from TEMP_DATA1 and
- * stamps the sample with the edge's time. If several edges queued up since
+ * reads TEMP, ACCEL and GYRO in one burst from TEMP_DATA1 (0x1D) through
+ * INT_STATUS (0x2D, whose read clears the data-ready status), 17 bytes,
+ * and stamps the sample with the edge's time. If several edges queued up since
  * the last poll, one burst is read (the registers hold only the latest
  * sample), stamped with the latest edge, and the others are counted in
- * cnt.missed. A burst of all 0x00 or all 0xFF is a chip that stopped
+ * cnt.missed. A burst whose 14 data bytes are all 0x00 or all 0xFF is a chip that stopped
  * answering (cnt.no_answer); no valid sample for cfg->stale_us -> STALE;
  * CFG_IMU_STUCK_SAMPLES identical bursts in a row -> STUCK. A later valid,
  * changing sample returns the health to OK.

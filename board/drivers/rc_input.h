@@ -12,8 +12,9 @@
  * too). Counts map to microseconds as us = 880 + count * 5 / 8 (172 ->
  * 988 us, 992 -> 1500 us, 1811 -> 2012 us, the FrSky/Futaba convention). A
  * frame with a bad end byte is counted and the parser resynchronises on
- * the next 0x0F; a gap of more than CFG_RC_SBUS_GAP_US between polls that
- * brought bytes drops a partial frame.
+ * the next 0x0F; a poll that finds the line idle for more than
+ * CFG_RC_SBUS_GAP_US inside a partial frame drops it (a frame's bytes are
+ * 120 us apart, frames at least 3 ms).
  *
  * PPM (rising edges; one interval per channel, a sync gap longer than
  * CFG_RC_PPM_SYNC_US ends the frame): intervals outside
@@ -42,7 +43,7 @@
 #define RC_SBUS_FLAG_FRAME_LOST 0x04u
 #define RC_SBUS_FLAG_FAILSAFE 0x08u
 #ifndef CFG_RC_SBUS_GAP_US
-#define CFG_RC_SBUS_GAP_US 3000u /* a frame's 25 bytes take 3 ms; frames are >= 4 ms apart */
+#define CFG_RC_SBUS_GAP_US 1000u /* about 8 byte times at 100000 8E2 */
 #endif
 #ifndef CFG_RC_PPM_SYNC_US
 #define CFG_RC_PPM_SYNC_US 3000u

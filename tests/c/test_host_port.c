@@ -1,0 +1,319 @@
+/* The host port: every virtual peripheral against what hal.h promises. */
+#include <string.h>
+
+#include "host_port.h"
+#include "test_drv_util.h"
+
+static void test_time_and_delay(void)
+{
+    hp_power_on();
+    CHECK_EQ(hal_time_us64(), 0);
+    hp_time_advance(1500);
+    CHECK_EQ(hal_time_us(), 1500);
+    hal_delay_us(7);
+    CHECK_EQ(hal_time_us64(), 1507);
+    hp_set_delay_policy(HP_DELAY_IGNORED);
+    hal_delay_us(100);
+    CHECK_EQ(hal_time_us64(), 1507);
+    CHECK_EQ(hp_delay_total_us(), 107);
+    /* the u32 clock wraps, the u64 one does not */
+    hp_time_set(0x100000000ull + 5u);
+    CHECK_EQ(hal_time_us(), 5);
+    CHECK_EQ(hal_time_us64(), 0x100000005ull);
+}
+
+static void test_streams(void)
+{
+    hp_power_on();
+    const hal_stream *g = hal_stream_gps();
+    CHECK(g == hp_stream(HP_STREAM_GPS));
+    uint8_t big[HP_RX_RING_GPS + 10];
+    for (size_t i = 0; i < sizeof big; i++) {
+        big[i] = (uint8_t)i;
+    }
+    CHECK_EQ(hp_stream_inject(HP_STREAM_GPS, big, sizeof big), HP_RX_RING_GPS);
+    CHECK_EQ(hal_stream_rx_overruns(g), 10);
+    CHECK_EQ(hal_stream_rx_overruns(hal_stream_host()), 0);
+    uint8_t out[HP_RX_RING_GPS];
+    CHECK_EQ(g->read(g, out, 100), 100);
+    CHECK_EQ(out[0], 0);
+    CHECK_EQ(out[99], 99);
+    CHECK_EQ(g->read(g, out, sizeof out), HP_RX_RING_GPS - 100);
+    CHECK_EQ(out[0], 100);
+    CHECK_EQ(g->read(g, out, sizeof out), 0);
+    CHECK_EQ(hp_stream_rx_taken(HP_STREAM_GPS), HP_RX_RING_GPS);
+    /* ring wrap-around keeps order */
+    CHECK_EQ(hp_stream_inject(HP_STREAM_GPS, big, 300), 300);
+    CHECK_EQ(g->read(g, out, 300), 300);
+    CHECK(memcmp(out, big, 300) == 0);
+
+    /* transmit ring */
+    const hal_stream *h = hal_stream_host();
+    CHECK_EQ(h->tx_free(h), HP_TX_RING_HOST);
+    uint8_t msg[3] = {1, 2, 3};
+    CHECK_EQ(h->write(h, msg, 3), 3);
+    CHECK_EQ(h->tx_free(h), HP_TX_RING_HOST - 3);
+    uint8_t d[8];
+    CHECK_EQ(hp_stream_drain(HP_STREAM_HOST, d, sizeof d), 3);
+    CHECK_EQ(d[2], 3);
+    uint8_t fill[HP_TX_RING_HOST + 5];
+    memset(fill, 0xAA, sizeof fill);
+    CHECK_EQ(h->write(h, fill, sizeof fill), HP_TX_RING_HOST);
+    CHECK_EQ(h->tx_free(h), 0);
+
+    const hal_stream *rc = hal_stream_rc();
+    rc->configure(rc, 100000, HAL_PARITY_EVEN, 2);
+    CHECK_EQ(hp_stream_baud(HP_STREAM_RC), 100000);
+    CHECK_EQ(hp_stream_parity(HP_STREAM_RC), HAL_PARITY_EVEN);
+    CHECK_EQ(hp_stream_stop_bits(HP_STREAM_RC), 2);
+    CHECK(hp_stream(HP_STREAM_COUNT) == NULL);
+}
+
+typedef struct {
+    uint8_t last_tx[4];
+    size_t n;
+    int fail;
+} spi_fake;
+
+static int spi_cb(void *ctx, const uint8_t *tx, uint8_t *rx, size_t n)
+{
+    spi_fake *f = ctx;
+    f->n = n;
+    memcpy(f->last_tx, tx, n < 4 ? n : 4);
+    for (size_t i = 0; i < n; i++) {
+        rx[i] = (uint8_t)(0x40 + i);
+    }
+    return f->fail ? -1 : 0;
+}
+
+static void test_spi(void)
+{
+    hp_power_on();
+    const hal_spi_dev *s = hal_spi_imu();
+    uint8_t tx[3] = {0xF5, 0, 0}, rx[3] = {0, 0, 0};
+    CHECK_EQ(s->xfer(s, tx, rx, 3), HAL_OK);
+    CHECK_EQ(rx[0], 0xFF); /* nobody on the bus */
+    CHECK_EQ(rx[2], 0xFF);
+    spi_fake f = {{0}, 0, 0};
+    hp_spi_attach(spi_cb, &f);
+    CHECK_EQ(s->xfer(s, tx, rx, 3), HAL_OK);
+    CHECK_EQ(f.n, 3);
+    CHECK_EQ(f.last_tx[0], 0xF5);
+    CHECK_EQ(rx[1], 0x41);
+    CHECK_EQ(s->xfer(s, tx, NULL, 2), HAL_OK); /* rx may be NULL */
+    f.fail = 1;
+    CHECK_EQ(s->xfer(s, tx, rx, 1), HAL_ERR_BUS);
+    CHECK_EQ(hp_spi_transfers(), 4);
+}
+
+typedef struct {
+    int writes;
+    bool level;
+    uint64_t t;
+} gpio_fake;
+
+static void gw(void *ctx, hal_pin pin, bool high, uint64_t t_us)
+{
+    gpio_fake *g = ctx;
+    (void)pin;
+    g->writes++;
+    g->level = high;
+    g->t = t_us;
+}
+
+static bool gr(void *ctx, hal_pin pin, uint64_t t_us)
+{
+    gpio_fake *g = ctx;
+    (void)pin;
+    (void)t_us;
+    return !g->level;
+}
+
+static void test_gpio(void)
+{
+    hp_power_on();
+    hal_gpio_write(HAL_PIN_LED_STATUS, true);
+    CHECK(hp_gpio_output(HAL_PIN_LED_STATUS));
+    CHECK(hal_gpio_read(HAL_PIN_LED_STATUS)); /* reads back its output */
+    hp_gpio_set_input(HAL_PIN_SAFETY_BUTTON, false);
+    CHECK(!hal_gpio_read(HAL_PIN_SAFETY_BUTTON));
+    gpio_fake g = {0, false, 0};
+    hp_gpio_attach(HAL_PIN_HX711_0_SCK, gw, NULL, &g);
+    hp_gpio_attach(HAL_PIN_HX711_0_DOUT, NULL, gr, &g);
+    hp_time_advance(42);
+    hal_gpio_write(HAL_PIN_HX711_0_SCK, true);
+    CHECK_EQ(g.writes, 1);
+    CHECK_EQ(g.t, 42);
+    CHECK(!hal_gpio_read(HAL_PIN_HX711_0_DOUT));
+    hal_gpio_write(HAL_PIN_HX711_0_SCK, false);
+    CHECK(hal_gpio_read(HAL_PIN_HX711_0_DOUT));
+}
+
+static void test_edges(void)
+{
+    hp_power_on();
+    for (uint32_t i = 0; i < HP_EDGE_QUEUE + 3; i++) {
+        bool ok = hp_edge_push(HAL_EDGES_RPM0, 100 * i, true);
+        CHECK(ok == (i < HP_EDGE_QUEUE));
+    }
+    CHECK_EQ(hal_edges_overruns(HAL_EDGES_RPM0), 3);
+    CHECK_EQ(hal_edges_overruns(HAL_EDGES_RPM1), 0);
+    hal_edge e[10];
+    CHECK_EQ(hal_edges_read(HAL_EDGES_RPM0, e, 10), 10);
+    CHECK_EQ(e[0].t_us, 0);
+    CHECK_EQ(e[9].t_us, 900);
+    CHECK_EQ(e[9].rising, 1);
+    CHECK_EQ(hp_edges_pending(HAL_EDGES_RPM0), HP_EDGE_QUEUE - 10);
+    CHECK_EQ(hal_edges_read(HAL_EDGES_COUNT, e, 10), 0);
+}
+
+static void test_adc_pwm_can(void)
+{
+    hp_power_on();
+    hp_adc_set_mv(HAL_ADC_BATTERY_V, 1000);
+    /* 12 bits over 3.3 V: 0.806 mV per code; 1000 mV -> code 1241 -> 1000 mV */
+    CHECK_NEAR(hal_adc_read_mv(HAL_ADC_BATTERY_V), 1000, 1);
+    hp_adc_set_mv(HAL_ADC_BATTERY_I, 5000);
+    CHECK_EQ(hal_adc_read_mv(HAL_ADC_BATTERY_I), 3300);
+
+    CHECK_EQ(hal_pwm_set_rate(0, 50), HAL_OK);
+    CHECK_EQ(hal_pwm_set_rate(2, 50), HAL_ERR_ARG);
+    CHECK_EQ(hal_pwm_set_rate(1, 5), HAL_ERR_ARG);
+    CHECK_EQ(hp_pwm_rate(0), 50);
+    hp_time_set(777);
+    hal_pwm_write(3, 1234);
+    CHECK_EQ(hal_pwm_read(3), 1234);
+    CHECK_EQ(hp_pwm_pulse(3), 1234);
+    CHECK_EQ(hp_pwm_write_time(3), 777);
+    CHECK_EQ(hp_pwm_writes(3), 1);
+
+    hal_can_frame f = {0x7A0, 3, {1, 2, 3}}, g;
+    CHECK(hp_can_inject(&f));
+    CHECK(hal_can_recv(&g));
+    CHECK_EQ(g.id, 0x7A0);
+    CHECK_EQ(g.data[2], 3);
+    CHECK(!hal_can_recv(&g));
+    f.id = 0x7A1;
+    CHECK(hal_can_send(&f));
+    CHECK(hp_can_drain(&g));
+    CHECK_EQ(g.id, 0x7A1);
+    f.len = 9;
+    CHECK(!hal_can_send(&f));
+    for (unsigned i = 0; i < HP_CAN_QUEUE; i++) {
+        f.len = 1;
+        CHECK(hal_can_send(&f));
+    }
+    CHECK(!hal_can_send(&f));
+}
+
+static void test_watchdog(void)
+{
+    hp_power_on();
+    CHECK(!hp_watchdog_running());
+    hal_watchdog_start(100);
+    CHECK_EQ(hp_time_advance(99000), 0);
+    hal_watchdog_kick();
+    CHECK_EQ(hp_time_advance(100000), 0); /* exactly at the deadline: still alive */
+    CHECK_EQ(hp_time_advance(1), HP_EVT_WATCHDOG);
+    hal_watchdog_kick(); /* too late: a kick cannot undo an expiry */
+    CHECK(hp_events() & HP_EVT_WATCHDOG);
+    hp_model_reset(HAL_RESET_WATCHDOG);
+    CHECK_EQ(hal_reset_cause_get(), HAL_RESET_WATCHDOG);
+    CHECK(!hp_watchdog_running());
+    CHECK_EQ(hp_events(), 0);
+    /* a hung loop (no kicks) with the delay policy advancing time */
+    hal_watchdog_start(10);
+    hal_delay_us(10001);
+    CHECK(hp_events() & HP_EVT_WATCHDOG);
+}
+
+static int g_after_reboot;
+
+static void reboots(void)
+{
+    hal_reboot();
+    g_after_reboot = 1; /* must never run */
+}
+
+static void to_bootloader(void *arg)
+{
+    (void)arg;
+    hal_reboot_to_bootloader();
+    g_after_reboot = 1;
+}
+
+static void plain(void) {}
+
+static void nested(void *arg)
+{
+    int *r = arg;
+    *r = (int)hp_run0(plain);
+    hal_reboot();
+}
+
+static void test_reboot_and_reset(void)
+{
+    hp_power_on();
+    size_t nw = 0;
+    uint32_t *w = hal_noinit_words(&nw);
+    CHECK_EQ(nw, HP_NOINIT_WORDS);
+    CHECK(w[0] != 0 && w[0] != w[1]); /* power-on garbage */
+    uint32_t power_on_word = w[0];
+    w[0] = 0xDEADBEEFu;
+    hal_pwm_write(0, 1500);
+    hp_stream_inject(HP_STREAM_HOST, (const uint8_t *)"ab", 2);
+    uint8_t img[16] = {1, 2, 3, 4};
+    CHECK(hp_flash_load(img, sizeof img));
+
+    g_after_reboot = 0;
+    CHECK_EQ(hp_run0(reboots), HP_RUN_REBOOT);
+    CHECK_EQ(g_after_reboot, 0);
+    CHECK(hp_events() & HP_EVT_REBOOT);
+    CHECK_EQ(hp_run(to_bootloader, NULL), HP_RUN_BOOTLOADER);
+    CHECK(hp_events() & HP_EVT_BOOTLOADER);
+    CHECK_EQ(g_after_reboot, 0);
+    CHECK_EQ(hp_run0(plain), HP_RUN_RETURNED);
+    int inner = -1;
+    CHECK_EQ(hp_run(nested, &inner), HP_RUN_REBOOT);
+    CHECK_EQ(inner, HP_RUN_RETURNED);
+
+    hp_model_reset(HAL_RESET_SOFTWARE);
+    CHECK_EQ(hal_reset_cause_get(), HAL_RESET_SOFTWARE);
+    CHECK_EQ(hal_noinit_words(NULL)[0], 0xDEADBEEFu); /* survives */
+    CHECK_EQ(hal_image_base()[3], 4);                 /* flash survives */
+    CHECK_EQ(hal_image_base()[16], 0xFF);             /* erased beyond the image */
+    CHECK_EQ(hal_image_max_size(), HP_FLASH_SIZE);
+    CHECK_EQ(hal_pwm_read(0), 0);                     /* timers stopped */
+    CHECK_EQ(hp_stream_rx_pending(HP_STREAM_HOST), 0); /* rings are RAM */
+
+    hp_power_on();
+    CHECK_EQ(hal_noinit_words(NULL)[0], power_on_word); /* same garbage every power-on */
+    CHECK_EQ(hal_reset_cause_get(), HAL_RESET_POWER_ON);
+    CHECK_EQ(hal_image_base()[0], 0xFF);
+    CHECK(!hp_flash_load(img, HP_FLASH_SIZE + 1u));
+}
+
+static void test_irq_nesting(void)
+{
+    hp_power_on();
+    uint32_t a = hal_irq_save();
+    uint32_t b = hal_irq_save();
+    CHECK_EQ(hp_irq_depth(), 2);
+    hal_irq_restore(b);
+    hal_irq_restore(a);
+    CHECK_EQ(hp_irq_depth(), 0);
+}
+
+int main(void)
+{
+    RUN(test_time_and_delay);
+    RUN(test_streams);
+    RUN(test_spi);
+    RUN(test_gpio);
+    RUN(test_edges);
+    RUN(test_adc_pwm_can);
+    RUN(test_watchdog);
+    RUN(test_reboot_and_reset);
+    RUN(test_irq_nesting);
+    return test_summary("test_host_port");
+}
