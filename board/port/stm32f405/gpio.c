@@ -1,0 +1,153 @@
+/*
+ * GPIO set-up from the generated pad table (pins_gen.c), logical GPIO
+ * access, the IMU data-ready EXTI, and the edge queues every capture ISR
+ * feeds. GPIO registers: RM0090 8.4; EXTI: RM0090 12.2-12.3.
+ */
+#include "pins_gen.h"
+#include "port.h"
+#include "regs.h"
+
+#ifndef CFG_EDGE_QUEUE
+#define CFG_EDGE_QUEUE 32u /* per source; a power of two */
+#endif
+_Static_assert((CFG_EDGE_QUEUE & (CFG_EDGE_QUEUE - 1u)) == 0u, "CFG_EDGE_QUEUE: power of two");
+
+typedef struct {
+    hal_edge buf[CFG_EDGE_QUEUE];
+    volatile uint32_t head; /* written by the ISR only */
+    volatile uint32_t tail; /* written by the main loop only */
+    volatile uint32_t overruns;
+} edge_queue;
+
+static edge_queue edges[HAL_EDGES_COUNT];
+
+static void set2(volatile uint32_t *reg, uint32_t pin, uint32_t value)
+{
+    *reg = (*reg & ~(3u << (2u * pin))) | ((value & 3u) << (2u * pin));
+}
+
+static void configure(const port_pin *p)
+{
+    uint32_t port = p->port;
+    uint32_t pin = p->pin;
+    RCC_AHB1ENR |= 1u << port;
+    (void)RCC_AHB1ENR; /* RM0090 7.3.10: a read-back delays the first GPIO access */
+    set2(&GPIO_PUPDR(port), pin, p->pull);
+    set2(&GPIO_OSPEEDR(port), pin, p->speed);
+    GPIO_OTYPER(port) &= ~(1u << pin); /* push-pull everywhere */
+    switch (p->mode) {
+    case PORT_PIN_OUTPUT:
+        GPIO_BSRR(port) = p->init ? (1u << pin) : (1u << (pin + 16u));
+        set2(&GPIO_MODER(port), pin, GPIO_MODE_OUTPUT);
+        break;
+    case PORT_PIN_AF: {
+        volatile uint32_t *afr = pin < 8u ? &GPIO_AFRL(port) : &GPIO_AFRH(port);
+        uint32_t shift = 4u * (pin % 8u);
+        *afr = (*afr & ~(0xFu << shift)) | ((uint32_t)p->af << shift);
+        set2(&GPIO_MODER(port), pin, GPIO_MODE_AF);
+        break;
+    }
+    case PORT_PIN_ANALOG:
+        set2(&GPIO_MODER(port), pin, GPIO_MODE_ANALOG);
+        break;
+    default: /* input, exti */
+        set2(&GPIO_MODER(port), pin, GPIO_MODE_INPUT);
+        break;
+    }
+}
+
+void port_gpio_init(void)
+{
+    for (size_t i = 0; i < port_pins_count; i++) {
+        configure(&port_pins[i]);
+    }
+}
+
+void hal_gpio_write(hal_pin pin, bool high)
+{
+    if ((unsigned)pin >= HAL_PIN_COUNT) {
+        return;
+    }
+    const port_pin *p = &port_hal_pins[pin];
+    GPIO_BSRR(p->port) = high ? (1u << p->pin) : (1u << (p->pin + 16u)); /* atomic, 8.4.7 */
+}
+
+bool hal_gpio_read(hal_pin pin)
+{
+    if ((unsigned)pin >= HAL_PIN_COUNT) {
+        return false;
+    }
+    const port_pin *p = &port_hal_pins[pin];
+    if (p->mode == PORT_PIN_OUTPUT) {
+        return (GPIO_ODR(p->port) >> p->pin) & 1u;
+    }
+    return (GPIO_IDR(p->port) >> p->pin) & 1u;
+}
+
+/* ---- edge queues: single producer (one ISR), single consumer (the loop) ---- */
+
+void port_edge_push(hal_edges_id id, uint32_t t_us, uint8_t rising)
+{
+    edge_queue *q = &edges[id];
+    uint32_t head = q->head;
+    if (head - q->tail >= CFG_EDGE_QUEUE) {
+        q->overruns = q->overruns + 1u;
+        return;
+    }
+    q->buf[head % CFG_EDGE_QUEUE] = (hal_edge){.t_us = t_us, .rising = rising};
+    __asm volatile("dmb" ::: "memory");
+    q->head = head + 1u;
+}
+
+void port_edge_lost(hal_edges_id id)
+{
+    edges[id].overruns = edges[id].overruns + 1u;
+}
+
+size_t hal_edges_read(hal_edges_id id, hal_edge *dst, size_t max)
+{
+    if ((unsigned)id >= HAL_EDGES_COUNT || dst == NULL) {
+        return 0;
+    }
+    edge_queue *q = &edges[id];
+    uint32_t tail = q->tail;
+    uint32_t head = q->head;
+    size_t n = 0;
+    while (tail != head && n < max) {
+        dst[n++] = q->buf[tail % CFG_EDGE_QUEUE];
+        tail++;
+    }
+    __asm volatile("dmb" ::: "memory");
+    q->tail = tail;
+    return n;
+}
+
+uint32_t hal_edges_overruns(hal_edges_id id)
+{
+    return (unsigned)id < HAL_EDGES_COUNT ? edges[id].overruns : 0u;
+}
+
+/* ---- IMU data-ready on EXTI (line = pin number, port chosen in SYSCFG) ---- */
+
+_Static_assert(PIN_IMU_DRDY_PIN == 4u, "IMU_DRDY must stay on EXTI line 4 (its own IRQ)");
+
+void EXTI4_IRQHandler(void)
+{
+    EXTI_PR = 1u << PIN_IMU_DRDY_PIN; /* rc_w1 (12.3.6) */
+    port_edge_push(HAL_EDGES_IMU_DRDY, hal_time_us(), 1u);
+}
+
+void port_exti_init(void)
+{
+    uint32_t line = PIN_IMU_DRDY_PIN;
+    RCC_APB2ENR |= RCC_APB2ENR_SYSCFGEN;
+    (void)RCC_APB2ENR;
+    volatile uint32_t *cr = &SYSCFG_EXTICR(line / 4u); /* RM0090 9.2.3: 4 bits per line */
+    uint32_t shift = 4u * (line % 4u);
+    *cr = (*cr & ~(0xFu << shift)) | (PIN_IMU_DRDY_PORT << shift);
+    EXTI_RTSR |= 1u << line;
+    EXTI_FTSR &= ~(1u << line);
+    EXTI_PR = 1u << line;
+    EXTI_IMR |= 1u << line;
+    port_irq_enable(IRQ_EXTI4, PORT_PRIO_EDGES);
+}
