@@ -40,7 +40,7 @@ from collections import deque
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from sim.bootloader import FlashMemory, RomBootloader
+from sim.bootloader import PRODUCT_ID, FlashMemory, RomBootloader
 
 BITS_PER_BYTE_8E1 = 11
 
@@ -55,11 +55,16 @@ class PtyBootloader:
         baud: int = 0,
         flash_timing: bool = False,
         on_go: Callable[[int], None] | None = None,
+        product_id: int = PRODUCT_ID,
+        line_fault: Callable[[bytes], bytes] | None = None,
     ) -> None:
+        """``line_fault`` (tests) transforms each chunk of host bytes on the line,
+        to model corruption between adapter and chip."""
         if baud < 0:
             raise ValueError(f"baud must be >= 0, got {baud}")
         self.flash = flash if flash is not None else FlashMemory()
-        self.rom = RomBootloader(self.flash)
+        self.rom = RomBootloader(self.flash, product_id=product_id)
+        self.line_fault = line_fault
         self.baud = baud
         self.byte_time = BITS_PER_BYTE_8E1 / baud if baud else 0.0
         self.flash_timing = flash_timing
@@ -126,6 +131,8 @@ class PtyBootloader:
                 except OSError:
                     time.sleep(0.01)  # no client on the slave side right now
                     data = b""
+                if data and self.line_fault is not None:
+                    data = self.line_fault(data)
                 now = time.monotonic()
                 for b in data:
                     last_rx = max(now, last_rx) + self.byte_time

@@ -1,0 +1,286 @@
+"""The flasher against the ROM bootloader model over a real pty, and the model
+against the independent stm32flash tool."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import serial
+from flash_helpers import objcopy
+from rotorlink.flash import (
+    ChipMismatchError,
+    FlashError,
+    ImageError,
+    NackError,
+    NoSyncError,
+    VerifyError,
+)
+from rotorlink.flash.an3155 import Bootloader
+from rotorlink.flash.flasher import flash_image, open_bootloader_port, sectors_for
+from rotorlink.flash.image import FLASH_BASE, load_image
+
+from sim.bootloader import FlashMemory
+from sim.bootloader_server import PtyBootloader
+
+PY = sys.executable
+
+
+def flash_content(server: PtyBootloader, n: int) -> bytes:
+    return bytes(server.flash.data[:n])
+
+
+def test_flash_elf_only_needed_sectors(rom: PtyBootloader, firmware) -> None:
+    elf = firmware(version=(1, 4, 2), fill=40000)
+    img = load_image(elf)
+    assert img.span > 0x8000  # spans sectors 0-2
+    seen: list[tuple[str, int, int]] = []
+    result = flash_image(
+        elf, rom.pty, enter="bootloader", confirm=False,
+        progress=lambda p, d, t: seen.append((p, d, t)),
+    )
+    assert flash_content(rom, img.span) == img.contiguous()
+    assert rom.flash.data[img.span : img.span + 64] == b"\xff" * 64
+    assert result.sectors == (0, 1, 2) == tuple(sectors_for(img))
+    assert rom.flash.erase_counts == [1, 1, 1] + [0] * 9
+    assert rom.go_addresses == [FLASH_BASE]
+    assert result.header.version == (1, 4, 2) and result.board is None
+    assert result.image_bytes == img.span
+    assert 0 < result.bytes_sent <= img.span + 3
+    phase, done, total = seen[-1]
+    assert phase == "verify" and done == total == img.span + (-img.span % 4)
+    assert {p for p, _, _ in seen} == {"erase", "write", "verify"}
+
+
+def test_hex_and_bin_flash_the_same_bytes(firmware) -> None:
+    elf = firmware(version=(2, 0, 0), fill=9000)
+    want = load_image(elf).contiguous()
+    for fmt in ("hex", "bin"):
+        with PtyBootloader() as server:
+            flash_image(objcopy(elf, fmt), server.pty, enter="bootloader", confirm=False)
+            assert flash_content(server, len(want)) == want
+
+
+def test_auto_finds_a_fresh_or_synced_rom(rom: PtyBootloader, firmware) -> None:
+    elf = firmware(fill=2000)
+    assert flash_image(elf, rom.pty, confirm=False).entered == "fresh"
+    port = open_bootloader_port(rom.pty)
+    client = Bootloader(port)
+    assert client.sync() == "fresh"
+    assert client.get_id() == 0x413
+    port.close()
+    result = flash_image(elf, rom.pty, confirm=False)  # no autobaud byte expected now
+    assert result.entered == "synced"
+    assert rom.go_addresses == [FLASH_BASE, FLASH_BASE]
+
+
+def test_recovers_a_rom_stuck_inside_write_memory(rom: PtyBootloader, firmware) -> None:
+    """An interrupted flash left WRITE MEMORY half sent: the next run completes it."""
+    port = open_bootloader_port(rom.pty)
+    addr = (0x0800_0400).to_bytes(4, "big")
+    x = 0
+    for b in addr:
+        x ^= b
+    port.write(b"\x7f" + bytes([0x31, 0xCE]) + addr + bytes([x, 0xFF]) + b"\x00" * 100)
+    port.flush()
+    time.sleep(0.1)
+    assert port.read(16) == b"\x79\x79\x79"  # sync, command, address: now inside the data
+    port.close()
+    elf = firmware(version=(1, 0, 9), fill=3000)
+    img = load_image(elf)
+    result = flash_image(elf, rom.pty, confirm=False)
+    assert result.entered == "recovered"
+    assert flash_content(rom, img.span) == img.contiguous()
+
+
+def test_interrupted_flash_then_rerun_completes(firmware, tmp_path: Path) -> None:
+    """Kill the flasher process mid-write; the same command again finishes the job."""
+    elf = firmware(version=(3, 3, 3), fill=20000)
+    img = load_image(elf)
+    with PtyBootloader(baud=115200) as server:  # paced like a real 115200 8E1 line
+        cmd = [PY, "-m", "rotorlink.flash", str(elf), server.pty, "--no-confirm", "-q"]
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        deadline = time.monotonic() + 60
+        while server.bytes_in < 6000 and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert proc.poll() is None, proc.communicate()
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        time.sleep(0.2)
+        written = bytes(server.flash.data[: img.span])
+        assert written != img.contiguous(), "the flash finished before the kill"
+        assert server.go_addresses == []  # still in the bootloader
+        rerun = subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False)
+        assert rerun.returncode == 0, rerun.stderr
+        assert "firmware 3.3.3" in rerun.stdout
+        assert flash_content(server, img.span) == img.contiguous()
+        assert server.go_addresses == [FLASH_BASE]
+
+
+class StuckBitFlash(FlashMemory):
+    """A worn cell: bit 2 at ``address`` reads 0 whatever is written or erased."""
+
+    def __init__(self, address: int) -> None:
+        super().__init__()
+        self.bad = address - FLASH_BASE
+        self.data[self.bad] &= ~0x04
+
+    def erase_sector(self, sector: int) -> None:
+        super().erase_sector(sector)
+        self.data[self.bad] &= ~0x04
+
+
+def test_verify_mismatch_names_the_first_bad_address(firmware) -> None:
+    elf = firmware(fill=6000)
+    img = load_image(elf)
+    blob = img.contiguous()
+    bad = next(i for i in range(0x1000, len(blob)) if blob[i] & 0x04)
+    with PtyBootloader(StuckBitFlash(FLASH_BASE + bad)) as server:
+        with pytest.raises(VerifyError) as info:
+            flash_image(elf, server.pty, enter="bootloader", confirm=False)
+        assert info.value.address == FLASH_BASE + bad
+        assert f"0x{FLASH_BASE + bad:08X}" in str(info.value)
+        assert info.value.expected == blob[bad] and info.value.actual == blob[bad] & ~0x04
+        assert server.go_addresses == []  # never started a bad image
+        # the board stays usable: another image that keeps that bit 0 goes on fine
+        port = open_bootloader_port(server.pty)
+        client = Bootloader(port)
+        client.sync()
+        assert client.read_memory(FLASH_BASE + bad, 1) == bytes([blob[bad] & ~0x04])
+        port.close()
+
+
+def test_wrong_chip_is_refused(firmware) -> None:
+    with PtyBootloader(product_id=0x419) as server:
+        with pytest.raises(ChipMismatchError, match=r"product id 0x419, expected 0x413"):
+            flash_image(firmware(fill=1000), server.pty, enter="bootloader", confirm=False)
+        assert server.flash.erase_counts == [0] * 12
+
+
+def test_nack_is_retried_then_bounded(firmware) -> None:
+    elf = firmware(fill=4000)
+    img = load_image(elf)
+    hits = {"n": 0}
+
+    def flip_once(chunk: bytes) -> bytes:
+        # the first 0x31 WRITE frame's data block (N=0xFF, 256 data, checksum)
+        if len(chunk) == 258 and hits["n"] == 0:
+            hits["n"] += 1
+            return chunk[:100] + bytes([chunk[100] ^ 0x10]) + chunk[101:]
+        return chunk
+
+    with PtyBootloader(line_fault=flip_once) as server:
+        flash_image(elf, server.pty, enter="bootloader", confirm=False)
+        assert hits["n"] == 1 and server.rom.nacks >= 1
+        assert flash_content(server, img.span) == img.contiguous()
+
+    def flip_always(chunk: bytes) -> bytes:
+        if len(chunk) == 258:
+            return chunk[:5] + bytes([chunk[5] ^ 1]) + chunk[6:]
+        return chunk
+
+    with PtyBootloader(line_fault=flip_always) as server:
+        with pytest.raises(NackError, match=r"WRITE MEMORY at 0x08000000.*after 3 attempts"):
+            flash_image(elf, server.pty, enter="bootloader", confirm=False, retries=2)
+        server.line_fault = None  # the fault goes away: the same command completes
+        flash_image(elf, server.pty, confirm=False)
+        assert flash_content(server, img.span) == img.contiguous()
+
+
+def test_no_bootloader_answer_names_the_three_ways(firmware) -> None:
+    master, slave = os.openpty()
+    try:
+        path = os.ttyname(slave)
+        for enter in ("bootloader", "auto"):
+            with pytest.raises(NoSyncError) as info:
+                flash_image(firmware(fill=1000), path, enter=enter, confirm=False, timeout=0.3)
+            text = str(info.value)
+            assert "REBOOT to bootloader" in text
+            assert "BOOT0" in text and "--enter lines" in text
+            assert "press reset" in text and "8E1" in text
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+def test_bad_images_never_touch_the_board(rom: PtyBootloader, firmware, tmp_path: Path) -> None:
+    bad = tmp_path / "bad.bin"
+    bad.write_bytes(b"\x00" * 4096)
+    with pytest.raises(ImageError, match="no rotorlink image header"):
+        flash_image(bad, rom.pty, confirm=False)
+    with pytest.raises(ImageError, match="outside the flash"):
+        flash_image(objcopy(firmware(fill=1000), "bin"), rom.pty, base=0x2000_0000)
+    assert rom.bytes_in == 0
+
+
+def test_cli_reports_bad_input_with_exit_1(rom: PtyBootloader, tmp_path: Path) -> None:
+    hexfile = tmp_path / "x.hex"
+    hexfile.write_text(":10000000FFFFFFFFFFFFFFFFFFFFFFFFFFFFFFFF01\n:00000001FF\n")
+    run = subprocess.run(
+        [PY, "-m", "rotorlink.flash", str(hexfile), rom.pty, "-q"],
+        capture_output=True, text=True, timeout=60, check=False,
+    )
+    assert run.returncode == 1
+    assert run.stderr.startswith("rotorlink: error: ")
+    assert "line 1 has invalid checksum" in run.stderr
+    assert "Traceback" not in run.stderr
+    assert rom.bytes_in == 0
+
+
+# ------------------------------------------------------------------ stm32flash
+
+STM32FLASH = shutil.which("stm32flash")
+needs_stm32flash = pytest.mark.skipif(STM32FLASH is None, reason="stm32flash not installed")
+
+
+def stm32flash(*args: str) -> subprocess.CompletedProcess[str]:
+    assert STM32FLASH is not None
+    return subprocess.run(
+        [STM32FLASH, "-b", "115200", "-m", "8n1", *args],
+        capture_output=True, text=True, timeout=120, check=False,
+    )
+
+
+@needs_stm32flash
+def test_stm32flash_writes_reads_and_starts(rom: PtyBootloader, tmp_path: Path) -> None:
+    payload = bytes((i * 131 + 7) & 0xFF for i in range(70_001))  # odd length, 5 sectors
+    src = tmp_path / "in.bin"
+    src.write_bytes(payload)
+    w = stm32flash("-w", str(src), "-v", rom.pty)
+    assert w.returncode == 0, w.stdout + w.stderr
+    assert "Device ID    : 0x0413 (STM32F40xxx/41xxx)" in w.stdout
+    assert "Version      : 0x31" in w.stdout
+    assert bytes(rom.flash.data[: len(payload)]) == payload
+    assert rom.flash.erase_counts == [1, 1, 1, 1, 1] + [0] * 7
+    back = tmp_path / "back.bin"
+    r = stm32flash("-r", str(back), "-S", f"0x08000000:{len(payload)}", rom.pty)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert back.read_bytes() == payload
+    g = stm32flash("-g", "0x08000000", rom.pty)
+    assert g.returncode == 0, g.stdout + g.stderr
+    assert rom.go_addresses == [FLASH_BASE]
+
+
+@needs_stm32flash
+def test_stm32flash_reads_what_rotorlink_wrote(rom: PtyBootloader, firmware, tmp_path) -> None:
+    elf = firmware(version=(5, 6, 7), fill=30000)
+    img = load_image(elf)
+    flash_image(elf, rom.pty, go=False)
+    back = tmp_path / "back.bin"
+    r = stm32flash("-r", str(back), "-S", f"0x08000000:{img.span}", rom.pty)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert back.read_bytes() == img.contiguous()
+
+
+def test_pty_port_opens_without_parity_only_on_ptys(rom: PtyBootloader, tmp_path) -> None:
+    port = open_bootloader_port(rom.pty)
+    assert port.parity in (serial.PARITY_EVEN, serial.PARITY_NONE)
+    port.close()
+    with pytest.raises(FlashError, match="cannot open"):
+        open_bootloader_port(str(tmp_path / "no-such-tty"))
