@@ -120,6 +120,16 @@ class Capture:
             raise UnexpectedFieldError(name, field, "no such numeric field")
         return self[name][f.attr] * f.scale + f.offset
 
+    def tails(self, name: str) -> list[bytes]:
+        """The bytes tail of each row of a message with one (``TEXT.text``), exactly."""
+        spec = message_spec(name)
+        tail = spec.tail
+        if tail is None:
+            raise UnexpectedFieldError(name, "(tail)", "the message has no bytes tail")
+        arr = self[name]
+        raw = np.ascontiguousarray(arr[tail.attr]).view(np.uint8).reshape(len(arr), tail.count)
+        return [bytes(raw[i, :n]) for i, n in enumerate(arr[tail.attr + "_len"].tolist())]
+
     def __len__(self) -> int:
         return sum(len(a) for a in self._arrays.values())
 

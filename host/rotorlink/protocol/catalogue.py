@@ -65,8 +65,8 @@ class FieldSpec:
     doc: str
     attr: str            # attribute name on the message class
     index: int           # position of its first value in the message tuple
-    lo: float            # value range of one element (ints); -/+ f32 max for floats
-    hi: float
+    lo: int | float      # value range of one element: exact ints, or -/+ f32 max
+    hi: int | float
 
     @property
     def is_float(self) -> bool:
@@ -149,11 +149,12 @@ def _build(raw: dict[str, Any]) -> MessageSpec:
             scalar, count, is_array, is_tail = "u8", int(m_tail.group(1)), False, True
         else:  # gen.py validated the catalogue; this guards a hand-edited _catalogue.py
             raise UnknownMessageError(f"{raw['name']}.{fd['name']}: unknown type {t!r}")
+        lo: int | float
+        hi: int | float
         if scalar == "f32":
             lo, hi = -_F32_MAX, _F32_MAX
         else:
-            ilo, ihi = _int_range(scalar)
-            lo, hi = float(ilo), float(ihi)
+            lo, hi = _int_range(scalar)
         name = fd["name"]
         attr = name + "_" if name in RESERVED_ATTRS else name
         fields.append(FieldSpec(
