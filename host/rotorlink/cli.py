@@ -71,9 +71,8 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, str]]:
                 if command in sub.choices:
                     continue
                 p = sub.add_parser(command, help=f"(unavailable: {module} did not import)")
-                p.add_argument("rest", nargs=argparse.REMAINDER)
                 p.set_defaults(
-                    func=lambda _args, m=module, r=reason: _unavailable(m, r)
+                    func=lambda _args, m=module, r=reason: _unavailable(m, r), unavailable=True
                 )
     return parser, failed
 
@@ -89,7 +88,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser, failed = build_parser()
     for module, reason in failed.items():
         logging.getLogger("rotorlink.cli").debug("%s not registered: %s", module, reason)
-    args = parser.parse_args(args_list)
+    args, unknown = parser.parse_known_args(args_list)
+    if unknown and not getattr(args, "unavailable", False):
+        parser.error(f"unrecognized arguments: {' '.join(unknown)}")
     if getattr(args, "func", None) is None:
         parser.print_help()
         return 2

@@ -58,7 +58,8 @@ def parse_channel_config(text: str) -> ChannelConfig:
     if kind not in ENUMS["output_kind"]:
         raise OutputsError(
             f"channel config {text!r}: kind {parts[1]!r} is not one of "
-            + ", ".join(k.lower() for k in ENUMS["output_kind"])
+            + ", ".join(k.lower() for k, _ in sorted(ENUMS["output_kind"].items(),
+                                                      key=lambda kv: kv[1]))
         )
     try:
         nums = [int(p) for p in parts[:1] + parts[2:]]
@@ -161,8 +162,8 @@ def output_test(
         restored: int | None = None
         deadline = time.monotonic() + 1.0
         while time.monotonic() < deadline:
-            s = sub.get(0.1)
-            if s is not None and s.msg.field("pulse_us")[channel] == previous:
+            after = sub.get(0.1)
+            if after is not None and after.msg.field("pulse_us")[channel] == previous:
                 restored = previous
                 break
     return OutputTestResult(channel, pulse_us, seconds, sent, driven, sources, restored, armed)
