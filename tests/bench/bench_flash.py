@@ -1,0 +1,107 @@
+"""Flashing throughput as a share of the link's line rate (issue 8).
+
+Setup: the ROM bootloader model runs in its own process on a pty
+(``python -m sim.bootloader_server --baud B --flash-timing``), paced like a
+real UART: every byte takes 11 bit times (start, 8 data, even parity, stop)
+in each direction, and the model's sector-erase and word-program times (the
+STM32F405 datasheet's typical values) delay its answers. The flasher runs
+unchanged in this process (``flash_image``, read-back verify) on a stamped
+image of random bytes (no 0xFF blocks, so every block is sent).
+
+Figures, each against the line rate baud/11 bytes/s:
+
+* write: image bytes / time of the WRITE MEMORY phase;
+* write+verify: image bytes / time of the write and read-back phases
+  (the issue's figure; goal 0.80);
+* the protocol's own ceiling for each, from the bytes AN3155 puts on the
+  line per 256-byte block, so the measured share can be read against what
+  any AN3155 client could reach.
+
+Erase time is reported apart (it is the flash's, not the link's).
+"""
+
+from __future__ import annotations
+
+import argparse
+import random
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from rotorlink.flash.flasher import flash_image
+from rotorlink.flash.image import FLASH_BASE, HEADER_MAGIC, HEADER_OFFSET, stamp_file
+
+GOAL = 0.80
+BITS_PER_BYTE = 11  # 8E1 plus the start bit
+
+
+def make_image(path: Path, size: int, seed: int = 8) -> None:
+    rng = random.Random(seed)
+    blob = bytearray(rng.randbytes(size))
+    header = bytearray(32)
+    header[0:4] = HEADER_MAGIC.to_bytes(4, "little")
+    header[4:6] = (1).to_bytes(2, "little")
+    header[6:8] = (0x0405).to_bytes(2, "little")
+    header[24:28] = FLASH_BASE.to_bytes(4, "little")
+    blob[HEADER_OFFSET : HEADER_OFFSET + 32] = header
+    path.write_bytes(bytes(blob))
+    stamp_file(path, version=(9, 9, 9))
+
+
+def ceilings() -> tuple[float, float]:
+    """Payload share of the line for WRITE and for WRITE + READ of 256 bytes."""
+    write_host = 2 + 5 + 1 + 256 + 1  # command, address, N, data, checksum
+    write_rom = 3  # three ACKs
+    read_host = 2 + 5 + 2  # command, address, N and its complement
+    read_rom = 3 + 256  # ACKs and the data
+    write = 256 / (write_host + write_rom)
+    both = 256 / (write_host + write_rom + read_host + read_rom)
+    return write, both
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--baud", type=int, default=115200)
+    parser.add_argument("--size", type=int, default=48 * 1024, help="image bytes")
+    args = parser.parse_args(argv)
+    line_rate = args.baud / BITS_PER_BYTE
+    with tempfile.TemporaryDirectory() as tmp:
+        image = Path(tmp) / "bench.bin"
+        make_image(image, args.size)
+        server = subprocess.Popen(
+            [sys.executable, "-m", "sim.bootloader_server", "--baud", str(args.baud),
+             "--flash-timing"],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            text=True,
+        )
+        try:
+            assert server.stdout is not None
+            line = server.stdout.readline()
+            pty = dict(kv.split("=", 1) for kv in line.split()[1:])["pty"]
+            t0 = time.monotonic()
+            result = flash_image(image, pty, enter="bootloader", confirm=False)
+            total = time.monotonic() - t0
+        finally:
+            server.terminate()
+            server.wait(10)
+    write_ratio = result.write_rate / line_rate
+    both_ratio = result.write_verify_rate / line_rate
+    cw, cb = ceilings()
+    print(f"bench-flash: {args.size} B image at {args.baud} baud 8E1, line rate "
+          f"{line_rate:.0f} B/s, model paced per byte")
+    print(f"  erase   {result.erase_s:6.2f} s  sectors {list(result.sectors)} (flash time)")
+    print(f"  write   {result.write_rate:7.0f} B/s = {write_ratio:.3f} of line rate "
+          f"(AN3155 ceiling {cw:.3f}; {write_ratio / cw:.3f} of it); goal {GOAL:.2f}: "
+          f"ratio to goal {write_ratio / GOAL:.2f}")
+    print(f"  write+verify {result.write_verify_rate:7.0f} B/s = {both_ratio:.3f} of line rate "
+          f"(AN3155 ceiling {cb:.3f} with read-back; {both_ratio / cb:.3f} of it); "
+          f"goal {GOAL:.2f}: ratio to goal {both_ratio / GOAL:.2f}")
+    print(f"  whole flash_image call {total:.2f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
