@@ -145,7 +145,11 @@ class LogWriter:
                 self.header = LogHeader(LOG_FORMAT_VERSION, PROTOCOL_VERSION, clock,
                                         CATALOGUE_HASH, time.time_ns())
                 self._f: BinaryIO = open(self.path, "ab" if append else "xb")  # noqa: SIM115
-                self._raw_write(_pack_header(self.header))
+                try:
+                    self._raw_write(_pack_header(self.header))
+                except OSError:
+                    self._f.close()
+                    raise
         except FileExistsError:
             raise LogWriteError(f"{self.path}: already exists (use append=True to continue "
                                 "it, or choose another name)") from None
@@ -183,7 +187,12 @@ class LogWriter:
             return
         if n > MAX_RECORD:
             raise LogWriteError(f"{self.path}: record of {n} bytes, at most {MAX_RECORD}")
-        head = _REC.pack(self._now() if t_ns is None else t_ns, n)
+        if t_ns is None:
+            t_ns = self._now()
+        elif isinstance(t_ns, bool) or not isinstance(t_ns, int) or not 0 <= t_ns < 1 << 63:
+            raise LogWriteError(f"{self.path}: receive time {t_ns!r} is not an integer "
+                                "number of ns in 0..2**63-1")
+        head = _REC.pack(t_ns, n)
         crc = zlib.crc32(data, zlib.crc32(head))
         try:
             self._raw_write(head + bytes(data) + crc.to_bytes(4, "little"))
