@@ -413,7 +413,8 @@ static bool nmea_rmc(gps_dev *d, char **f, unsigned n)
         }
         a->day = (uint8_t)(date / 10000);
         a->month = (uint8_t)((date / 100) % 100);
-        a->year = (uint16_t)(2000 + date % 100);
+        int64_t yy = date % 100;
+        a->year = (uint16_t)(yy < 80 ? 2000 + yy : 1900 + yy); /* NMEA carries two digits */
         if (a->day < 1 || a->day > 31 || a->month < 1 || a->month > 12) {
             return false;
         }
