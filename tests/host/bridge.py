@@ -1,0 +1,122 @@
+"""Relays a board's byte stream between the emulator's TCP link and a UDP or
+CAN endpoint, for the transports the emulator does not expose itself.
+
+UDP: the bridge listens on a UDP port; the host's first datagram tells it
+where to answer; board bytes go out as datagrams of whole frames (split at
+the 0x00 delimiters), host datagrams go to the emulator unchanged. CAN: the
+bridge is the board's side of the bus (`role=board`, id 0x7A1 out, 0x7A0 in).
+
+Runs as threads (`Bridge(...)`) or as a process:
+`python bridge.py socket://127.0.0.1:PORT can://udp_multicast/GROUP?port=P`
+(prints `ready` once relaying)."""
+
+from __future__ import annotations
+
+import socket
+import sys
+import threading
+from urllib.parse import urlsplit
+
+from rotorlink.errors import TransportError
+from rotorlink.transport import open_transport
+
+MAX_DATAGRAM_PAYLOAD = 1400
+
+
+class Bridge:
+    def __init__(self, emu_url: str, far: str) -> None:
+        parts = urlsplit(emu_url)
+        self.tcp = socket.create_connection((parts.hostname, parts.port))
+        self.tcp.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self.tcp.settimeout(0.05)
+        self._stop = threading.Event()
+        self.udp: socket.socket | None = None
+        self._peer: tuple[str, int] | None = None
+        if far == "udp":
+            self.udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            self.udp.bind(("127.0.0.1", 0))
+            self.udp.settimeout(0.05)
+            self.url = f"udp://127.0.0.1:{self.udp.getsockname()[1]}"
+            self.can = None
+        else:
+            sep = "&" if "?" in far else "?"
+            self.can = open_transport(far + sep + "role=board")
+            self.url = far
+        self._threads = [
+            threading.Thread(target=self._board_to_host, daemon=True),
+            threading.Thread(target=self._host_to_board, daemon=True),
+        ]
+        for t in self._threads:
+            t.start()
+
+    def _board_to_host(self) -> None:
+        pending = b""
+        while not self._stop.is_set():
+            try:
+                data = self.tcp.recv(65536)
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+            if not data:
+                return
+            if self.can is not None:
+                try:
+                    self.can.write(data)
+                except TransportError:
+                    return
+                continue
+            pending += data
+            cut = pending.rfind(b"\x00") + 1
+            if cut == 0 or self._peer is None or self.udp is None:
+                pending = pending[cut:] if self._peer is None else pending
+                continue
+            frames, pending = pending[:cut], pending[cut:]
+            while frames:
+                end = frames.rfind(b"\x00", 0, MAX_DATAGRAM_PAYLOAD) + 1
+                if end == 0:
+                    end = frames.find(b"\x00") + 1
+                self.udp.sendto(frames[:end], self._peer)
+                frames = frames[end:]
+
+    def _host_to_board(self) -> None:
+        while not self._stop.is_set():
+            try:
+                if self.can is not None:
+                    data = self.can.read()
+                else:
+                    assert self.udp is not None
+                    try:
+                        data, addr = self.udp.recvfrom(65536)
+                    except TimeoutError:
+                        continue
+                    self._peer = addr
+                if data:
+                    self.tcp.sendall(data)
+            except (OSError, TransportError):
+                return
+
+    def close(self) -> None:
+        self._stop.set()
+        for t in self._threads:
+            t.join(timeout=1.0)
+        self.tcp.close()
+        if self.udp is not None:
+            self.udp.close()
+        if self.can is not None:
+            self.can.close()
+
+    def __enter__(self) -> Bridge:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+if __name__ == "__main__":
+    bridge = Bridge(sys.argv[1], sys.argv[2])
+    print("ready", bridge.url, flush=True)
+    try:
+        sys.stdin.read()  # run until the parent closes our stdin
+    finally:
+        bridge.close()

@@ -1,0 +1,200 @@
+"""The Board client's suite, run over every transport against the emulator
+(python-can's back2back way: one test class, one subclass per transport).
+
+pty and socket:// are the emulator's own endpoints; UDP and CAN (virtual,
+udp_multicast) go through tests/host/bridge.py, which relays between the
+emulator's TCP link and the endpoint (in a thread, or for udp_multicast in
+another process, as a board on the far side of a bus would be)."""
+
+from __future__ import annotations
+
+import itertools
+import statistics
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any, ClassVar
+
+import pytest
+import rotorlink
+from bridge import Bridge
+from rotorlink.board import Board
+from rotorlink.errors import BadMagic, CommandRefused, OutOfRange
+
+MOTOR = (0, "MOTOR", 1000, 2000, 1000, 1000, 1000)
+
+
+def wait_status(board: Board, pred: Any, timeout: float = 2.0) -> Any:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        st = board.status
+        if st is not None and pred(st):
+            return st
+        board.check()
+        time.sleep(0.02)
+    raise AssertionError(f"STATUS never matched; last {board.status}")
+
+
+class BoardSuite:
+    """Every transport runs these."""
+
+    transport: ClassVar[str]
+
+    @pytest.fixture
+    def url(self, still: Any) -> Iterator[str]:
+        raise NotImplementedError
+
+    @pytest.fixture
+    def board(self, url: str) -> Iterator[Board]:
+        with rotorlink.connect(url, timeout=2.0) as b:
+            yield b
+
+    def test_handshake_and_clock(self, board: Board) -> None:
+        assert board.info is not None
+        assert board.info.platform == "HOST_EMULATOR"
+        assert board.info.session_open
+        assert board.clock is not None
+        assert 0 < board.clock.uncertainty_ns < 50_000_000
+
+    def test_imu_stream_is_typed_and_timestamped(self, board: Board) -> None:
+        with board.subscribe("IMU") as imu:
+            samples = []
+            while len(samples) < 300:
+                s = imu.get(timeout=2.0)
+                assert s is not None, "IMU stream stopped"
+                samples.append(s)
+        stamps = [s.t_board_us for s in samples]
+        steps = [b - a for a, b in itertools.pairwise(stamps)]
+        assert all(d > 0 for d in steps)
+        assert statistics.median(steps) == pytest.approx(1000, rel=0.05)  # 1 kHz default
+        az = statistics.median(s.msg.scaled("accel")[2] for s in samples)
+        assert az == pytest.approx(-9.80665, abs=0.3)
+        clock = board.clock
+        assert clock is not None
+        # board time mapped to host time precedes the host's receive time,
+        # by the link latency (loose bound: queueing on a loaded machine)
+        lag = statistics.median(s.t_host_ns - clock.to_host_ns(s.t_board_us) for s in samples)
+        assert -clock.uncertainty_ns - 2_000_000 < lag < 200_000_000
+
+    def test_stream_rate_is_configurable(self, board: Board) -> None:
+        board.configure_stream("IMU", 100)
+        try:
+            with board.subscribe("IMU") as imu:
+                time.sleep(0.3)
+                imu.drain()
+                first = imu.get(timeout=1.0)
+                time.sleep(1.0)
+                rest = imu.drain()
+            assert first is not None and rest
+            span = rest[-1].t_board_us - first.t_board_us  # type: ignore[operator]
+            assert span / len(rest) == pytest.approx(10_000, rel=0.1)  # 100 Hz
+        finally:
+            board.configure_stream("IMU", 1000)
+
+    def test_acks_and_named_nacks(self, board: Board) -> None:
+        board.configure_output(*MOTOR)
+        board.configure_failsafe(100, 300)
+        with pytest.raises(OutOfRange) as err:
+            board.configure_output(1, "SERVO", 2000, 1000, 1500, 1500, 1500)
+        assert err.value.error_name == "OUT_OF_RANGE"
+        with pytest.raises(BadMagic):
+            board.command("ARM", magic=0x12345678)
+
+    def test_arm_then_link_loss_failsafe(self, board: Board) -> None:
+        board.configure_output(*MOTOR)
+        board.configure_failsafe(100, 300)
+        board.set_outputs({0: 1000})
+        board.arm()
+        for _ in range(10):
+            board.set_outputs({0: 1200})
+            time.sleep(0.02)
+        wait_status(board, lambda st: st.arm_state == 1)
+        # stop streaming: the board's dead-man disarms it by itself
+        st = wait_status(board, lambda st: st.arm_state == 0, timeout=3.0)
+        assert st.failsafe_events >= 1
+
+    def test_disarmed_on_exit(self, url: str) -> None:
+        with rotorlink.connect(url, timeout=2.0) as b:
+            b.configure_output(*MOTOR)
+            b.set_outputs({0: 1000})
+            b.arm()
+            b.set_outputs({0: 1100})
+            wait_status(b, lambda st: st.arm_state == 1)
+        with rotorlink.connect(url, timeout=2.0) as b:
+            st = wait_status(b, lambda st: True)
+            assert st.arm_state == 0
+
+    def test_no_host_side_losses(self, board: Board) -> None:
+        with board.subscribe("*") as sub:
+            time.sleep(1.0)
+            got = sub.drain()
+        c = board.counters
+        assert len(got) > 900
+        assert c.decode_errors == {} and c.seq_gaps == 0 and c.queue_drops == 0
+        assert board.status is not None and board.status.crc_errors == 0
+
+    def test_refused_arm_without_outputs_names_reason(self, board: Board) -> None:
+        board.configure_output(*MOTOR)
+        board.set_outputs({0: 1500})  # motor not at its disarmed value
+        with pytest.raises(CommandRefused) as err:
+            board.arm()
+        assert err.value.error_name == "REFUSED_SAFETY"
+        assert err.value.detail_name == "MOTORS_NOT_DISARMED_VALUE"
+
+
+class TestPty(BoardSuite):
+    transport = "pty"
+
+    @pytest.fixture
+    def url(self, still: Any) -> Iterator[str]:
+        yield still.pty
+
+
+class TestSocket(BoardSuite):
+    transport = "socket"
+
+    @pytest.fixture
+    def url(self, still: Any) -> Iterator[str]:
+        yield still.url
+
+
+class TestUdp(BoardSuite):
+    transport = "udp"
+
+    @pytest.fixture
+    def url(self, still: Any) -> Iterator[str]:
+        with Bridge(still.url, "udp") as bridge:
+            yield bridge.url
+
+
+class TestCanVirtual(BoardSuite):
+    transport = "can-virtual"
+
+    @pytest.fixture
+    def url(self, still: Any, request: pytest.FixtureRequest) -> Iterator[str]:
+        with Bridge(still.url, f"can://virtual/rl-{request.node.name[:20]}") as bridge:
+            yield bridge.url
+
+
+class TestCanUdpMulticast(BoardSuite):
+    transport = "can-udp_multicast"
+
+    @pytest.fixture
+    def url(self, still: Any) -> Iterator[str]:
+        far = "can://udp_multicast/239.74.163.2?port=43197"
+        proc = subprocess.Popen(
+            [sys.executable, str(Path(__file__).parent / "bridge.py"), still.url, far],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        try:
+            assert proc.stdout is not None
+            assert proc.stdout.readline().startswith("ready")
+            yield far
+        finally:
+            assert proc.stdin is not None
+            proc.stdin.close()
+            proc.wait(timeout=10)
