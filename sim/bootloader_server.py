@@ -113,17 +113,16 @@ class PtyBootloader:
         tx: deque[tuple[float, int]] = deque()  # (due time, byte)
         last_rx = 0.0
         last_tx = 0.0
-        poller = select.poll()
-        poller.register(self._master, select.POLLIN)
-        poller.register(self._stop_r, select.POLLIN)
         while True:
             now = time.monotonic()
             due = [q[0][0] for q in (rx, tx) if q]
-            timeout_ms = max(0.0, (min(due) - now) * 1000.0) if due else 200.0
-            events = poller.poll(timeout_ms)
-            if any(fd == self._stop_r for fd, _ in events):
+            # select, not poll: poll rounds its timeout up to whole milliseconds,
+            # about one byte time at 115200, which would skew the pacing.
+            timeout = max(0.0, min(due) - now) if due else 0.2
+            readable, _, _ = select.select([self._master, self._stop_r], [], [], timeout)
+            if self._stop_r in readable:
                 return
-            if any(fd == self._master for fd, _ in events):
+            if self._master in readable:
                 try:
                     data = os.read(self._master, 4096)
                 except (BlockingIOError, InterruptedError):
