@@ -8,6 +8,7 @@ collects for a second and prints one snapshot (for scripts and tests)."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import threading
 import time
 from dataclasses import dataclass, field
@@ -137,7 +138,7 @@ def render(board: Board, stats: StreamStats) -> Group:
             f"{enum_name('arm_state', d['arm_state'])}, failsafe "
             f"{enum_name('failsafe_state', d['failsafe'])}, outputs from "
             f"{enum_name('output_source', d['output_source'])}, up {d['uptime_ms'] / 1000:.1f} s, "
-            f"load {float(status.scaled('load_permille')):.1f} %, loop max {d['loop_max_us']} us",
+            f"load {d['load_permille'] / 10:.1f} %, loop max {d['loop_max_us']} us",
         )
         health.add_row(
             "board link",
@@ -195,7 +196,9 @@ def monitor(
 def run(args: argparse.Namespace) -> int:
     duration = ONCE_SECONDS if args.once else args.duration
     console = Console(width=args.width) if args.width else Console()
-    with open_session(args) as board:
+    # Ctrl-C is the normal way to leave a live dashboard (the board still
+    # gets disarmed and the port closed: suppress sits inside the session)
+    with open_session(args) as board, contextlib.suppress(KeyboardInterrupt):
         monitor(board, duration, console, live=not args.once)
     return 0
 
