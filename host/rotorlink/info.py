@@ -76,7 +76,7 @@ def board_report(board: Board, wait_status: float = 1.0) -> dict[str, Any]:
                 for n in _sensor_names(present)
             },
             "loop_max_us": d["loop_max_us"],
-            "load_percent": round(float(st.scaled("load_permille")), 1),
+            "load_percent": round(d["load_permille"] / 10, 1),
             "battery_v": d["battery_mv"] / 1000,
             "counters": {k: d[k] for k in STATUS_COUNTERS},
         }
