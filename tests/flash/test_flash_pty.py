@@ -16,6 +16,7 @@ import serial
 from flash_helpers import objcopy
 from rotorlink.flash import (
     ChipMismatchError,
+    EnterBootloaderError,
     FlashError,
     ImageError,
     NackError,
@@ -284,3 +285,43 @@ def test_pty_port_opens_without_parity_only_on_ptys(rom: PtyBootloader, tmp_path
     port.close()
     with pytest.raises(FlashError, match="cannot open"):
         open_bootloader_port(str(tmp_path / "no-such-tty"))
+
+
+def test_rotorlink_flash_cli_end_to_end(rom: PtyBootloader, firmware) -> None:
+    elf = firmware(version=(6, 1, 0), fill=12000)
+    img = load_image(elf)
+    exe = Path(sys.executable).with_name("rotorlink")
+    run = subprocess.run(
+        [str(exe), "flash", str(elf), rom.pty, "--no-confirm"],
+        capture_output=True, text=True, timeout=120, check=False,
+    )
+    assert run.returncode == 0, run.stderr
+    assert "firmware 6.1.0" in run.stdout and "sectors 0" in run.stdout
+    assert "write" in run.stderr and "verify" in run.stderr  # the rich progress bars
+    assert flash_content(rom, img.span) == img.contiguous()
+
+
+def test_ctrl_c_leaves_the_rom_ready_for_a_rerun(firmware) -> None:
+    elf = firmware(version=(6, 2, 0), fill=20000)
+    img = load_image(elf)
+    with PtyBootloader(baud=115200) as server:
+        cmd = [PY, "-m", "rotorlink.flash", str(elf), server.pty, "--no-confirm", "-q"]
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 60
+        while server.bytes_in < 4000 and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+        assert proc.returncode == 130
+        assert "run the same command again" in err
+        assert server.go_addresses == []
+        again = subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False)
+        assert again.returncode == 0, again.stderr
+        assert flash_content(server, img.span) == img.contiguous()
+
+
+def test_enter_by_lines_needs_a_port_with_modem_lines(rom: PtyBootloader, firmware) -> None:
+    with pytest.raises(EnterBootloaderError, match="cannot drive DTR/RTS"):
+        flash_image(firmware(fill=1000), rom.pty, enter="lines", confirm=False)
+    with pytest.raises(FlashError, match="unknown way to enter the bootloader 'jtag'"):
+        flash_image(firmware(fill=1000), rom.pty, enter="jtag", confirm=False)

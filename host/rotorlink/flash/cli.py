@@ -7,7 +7,13 @@ import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
-from rotorlink.flash.flasher import BOOTLOADER_BAUD, ENTER_MODES, PROTOCOL_BAUD, flash_image
+from rotorlink.flash.flasher import (
+    BOOTLOADER_BAUD,
+    ENTER_MODES,
+    PROTOCOL_BAUD,
+    FlashResult,
+    flash_image,
+)
 from rotorlink.flash.image import parse_int
 
 
@@ -81,23 +87,37 @@ def _progress(enabled: bool) -> Iterator[Callable[[str, int, int], None] | None]
         yield update
 
 
+def _flash(
+    args: argparse.Namespace, base: int | None, progress: Callable[[str, int, int], None] | None
+) -> FlashResult:
+    return flash_image(
+        args.image,
+        args.url,
+        base=base,
+        enter=args.enter,
+        baudrate=args.baud,
+        protocol_baudrate=args.protocol_baud,
+        invert_lines=args.invert_lines,
+        verify=not args.no_verify,
+        go=not args.no_go,
+        confirm=not (args.no_confirm or args.no_go),
+        retries=args.retries,
+        progress=progress,
+    )
+
+
 def run(args: argparse.Namespace) -> int:
     base = parse_int(args.base) if args.base is not None else None
-    with _progress(not args.quiet) as progress:
-        result = flash_image(
-            args.image,
-            args.url,
-            base=base,
-            enter=args.enter,
-            baudrate=args.baud,
-            protocol_baudrate=args.protocol_baud,
-            invert_lines=args.invert_lines,
-            verify=not args.no_verify,
-            go=not args.no_go,
-            confirm=not (args.no_confirm or args.no_go),
-            retries=args.retries,
-            progress=progress,
+    try:
+        with _progress(not args.quiet) as progress:
+            result = _flash(args, base, progress)
+    except KeyboardInterrupt:
+        print(
+            "rotorlink: interrupted: the board stays in its bootloader; run the same "
+            "command again to complete the flash",
+            file=sys.stderr,
         )
+        return 130
     h = result.header
     line = (
         f"flashed {args.image}: firmware {h.version_str} build 0x{h.build_id:08X}, "
@@ -125,10 +145,3 @@ def main(argv: list[str] | None = None) -> int:
     except RotorlinkError as exc:
         print(f"rotorlink: error: {exc}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print(
-            "rotorlink: interrupted: the board stays in its bootloader; run the same "
-            "command again to complete the flash",
-            file=sys.stderr,
-        )
-        return 130
