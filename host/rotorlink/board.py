@@ -20,8 +20,9 @@ API (everything else is private):
 - `connect(url, *, timeout=1.0, baudrate=921600, handshake=True) -> Board`;
   `Board(transport, ...)` for a transport opened by hand.
 - `board.info: BoardInfo` (from HELLO), `board.status` (latest STATUS
-  message or None), `board.clock: ClockSync` (board µs -> host ns, with the
-  uncertainty from the best round trip), `board.counters: LinkCounters`.
+  message or None), `board.board_counters` (its counters as a dict),
+  `board.clock: ClockSync` (board µs -> host ns, with the uncertainty from
+  the best round trip), `board.counters: LinkCounters` (host side).
 - Commands wait for ACK and return None, or raise `CommandRefused` (one
   subclass per NACK error: `RefusedSafety`, `NoSession`, `OutOfRange`, ...,
   with `error_name` and `detail_name`), `CommandTimeout`, or `BoardLost`:
@@ -357,6 +358,13 @@ class _Pending:
         self.rx_ns = 0
 
 
+_STATUS_COUNTERS = frozenset(
+    f.name
+    for f in MESSAGES["STATUS"].fields
+    if f.name.endswith(("_errors", "_gaps", "_overruns", "_dropped", "_clamped", "_rejected",
+                        "_events", "_ok"))
+)
+
 _TIME_FIELD = {
     spec.name: spec.by_name[f].index
     for spec in MESSAGES.values()
@@ -454,6 +462,16 @@ class Board:
             raise self._lost
         if self._closing:
             raise BoardLost(f"{self.transport.url}: session closed")
+
+    @property
+    def board_counters(self) -> dict[str, int]:
+        """The board's own link and sensor counters from the latest STATUS
+        ({} before the first STATUS)."""
+        st = self.status
+        if st is None:
+            return {}
+        d = st.to_dict()
+        return {k: int(v) for k, v in d.items() if k in _STATUS_COUNTERS}
 
     @property
     def counters(self) -> LinkCounters:
