@@ -5,8 +5,10 @@
  * Implementation notes:
  *  - The decoder undoes COBS as bytes arrive (one pass, no second copy), so
  *    at the delimiter the decoded frame is already in rx->buf and only the
- *    CRC pass remains. Per byte: one compare for the delimiter, one for the
- *    size limit, one for a code byte, one store.
+ *    CRC pass remains. The data bytes of a COBS block are copied in a tight
+ *    loop (load, test for the delimiter, store); the size limit and the code
+ *    bytes are handled once per block; past the 247-byte limit memchr()
+ *    skips to the delimiter.
  *  - A CRC mismatch is told apart from another protocol version without 15
  *    more CRC passes: CRC-32 is linear over GF(2), so for a frame of n bytes
  *    after the version byte, crc(v, frame) ^ crc(PROTO_VERSION, frame) =
@@ -74,9 +76,12 @@ static const uint32_t crc_table[256] = {
     0xb40bbe37u, 0xc30c8ea1u, 0x5a05df1bu, 0x2d02ef8du,
 };
 
+/* One table step. A macro, so -Os cannot turn the hot loops into calls. */
+#define CRC_STEP(r, b) (crc_table[((r) ^ (b)) & 0xFFu] ^ ((r) >> 8))
+
 static inline uint32_t crc_step(uint32_t r, uint8_t b)
 {
-    return crc_table[(r ^ b) & 0xFFu] ^ (r >> 8);
+    return CRC_STEP(r, b);
 }
 
 /* The CRC register (before the final XOR) after the implicit version byte. */
@@ -86,7 +91,7 @@ uint32_t proto_crc32(uint32_t crc, const uint8_t *p, size_t n)
 {
     uint32_t r = crc ^ 0xFFFFFFFFu;
     for (size_t i = 0; i < n; i++) {
-        r = crc_step(r, p[i]);
+        r = CRC_STEP(r, p[i]);
     }
     return r ^ 0xFFFFFFFFu;
 }
@@ -301,7 +306,7 @@ static proto_rx_result rx_judge(proto_rx *rx, proto_rx_event *ev)
     size_t body = len - 4u;
     uint32_t r = CRC_REG_AFTER_VERSION;
     for (size_t i = 0; i < body; i++) {
-        r = crc_step(r, buf[i]);
+        r = CRC_STEP(r, buf[i]);
     }
     r ^= 0xFFFFFFFFu;
     uint32_t got = (uint32_t)buf[body] | ((uint32_t)buf[body + 1] << 8) |
@@ -351,54 +356,97 @@ size_t proto_rx_feed(proto_rx *rx, const uint8_t *data, size_t n, proto_rx_event
     uint8_t *buf = rx->buf;
     size_t collected = rx->collected;
     size_t len = rx->len;
-    uint8_t remaining = rx->remaining;
+    size_t remaining = rx->remaining;
     uint8_t zero_due = rx->zero_due;
-    for (size_t i = 0; i < n; i++) {
+    size_t i = 0;
+    while (i < n) {
         uint8_t b = data[i];
         if (b == 0) {
+            i++;
             if (collected == 0) {
                 continue; /* empty frame: ignored, not counted */
             }
             rx->collected = (uint16_t)collected;
             rx->len = (uint16_t)len;
-            rx->remaining = remaining;
+            rx->remaining = (uint8_t)remaining;
             ev->result = rx_judge(rx, ev);
             rx_frame_reset(rx);
-            return i + 1;
+            return i;
         }
         if (collected >= PROTO_FRAME_MAX_COLLECT) {
-            /* SPEC.md 2.1: stop storing at 247, discard to the next 0x00 */
+            /* SPEC.md 2.1: stop storing at 247, discard up to the next 0x00 */
             collected = PROTO_FRAME_MAX_COLLECT + 1u;
+            const uint8_t *z = memchr(data + i, 0, n - i);
+            i = z != NULL ? (size_t)(z - data) : n;
             continue;
         }
-        collected++;
         if (remaining == 0) {
             /* a code byte: ends the previous block (with its implied zero) */
             if (zero_due) {
                 buf[len++] = 0;
             }
-            remaining = (uint8_t)(b - 1u);
+            remaining = (size_t)b - 1u;
             zero_due = b != 0xFFu;
-        } else {
-            buf[len++] = b;
-            remaining--;
+            collected++;
+            i++;
+            continue;
         }
+        /* a block's data bytes: copy the run in one tight loop, bounded by the
+         * block, the input and the 247-byte limit, stopping at a delimiter */
+        size_t k = remaining;
+        if (k > n - i) {
+            k = n - i;
+        }
+        if (k > PROTO_FRAME_MAX_COLLECT - collected) {
+            k = PROTO_FRAME_MAX_COLLECT - collected;
+        }
+        const uint8_t *src = data + i;
+        uint8_t *dst = buf + len;
+        size_t j = 0;
+        while (j < k && src[j] != 0) {
+            dst[j] = src[j];
+            j++;
+        }
+        len += j;
+        collected += j;
+        remaining -= j;
+        i += j;
     }
     rx->collected = (uint16_t)collected;
     rx->len = (uint16_t)len;
-    rx->remaining = remaining;
+    rx->remaining = (uint8_t)remaining;
     rx->zero_due = zero_due;
     ev->result = PROTO_RX_NONE;
-    ev->seq = 0;
-    ev->id = 0;
-    ev->version = 0;
-    ev->payload = NULL;
-    ev->len = 0;
     return n;
 }
 
 proto_rx_result proto_rx_feed_byte(proto_rx *rx, uint8_t byte, proto_rx_event *ev)
 {
-    (void)proto_rx_feed(rx, &byte, 1, ev);
-    return ev->result;
+    /* The same state machine as proto_rx_feed, one byte, on rx directly. */
+    if (byte == 0) {
+        if (rx->collected == 0) {
+            ev->result = PROTO_RX_NONE; /* empty frame: ignored, not counted */
+            return PROTO_RX_NONE;
+        }
+        ev->result = rx_judge(rx, ev);
+        rx_frame_reset(rx);
+        return ev->result;
+    }
+    ev->result = PROTO_RX_NONE;
+    if (rx->collected >= PROTO_FRAME_MAX_COLLECT) {
+        rx->collected = PROTO_FRAME_MAX_COLLECT + 1u;
+    } else {
+        rx->collected++;
+        if (rx->remaining != 0) {
+            rx->buf[rx->len++] = byte;
+            rx->remaining--;
+        } else {
+            if (rx->zero_due) {
+                rx->buf[rx->len++] = 0;
+            }
+            rx->remaining = (uint8_t)(byte - 1u);
+            rx->zero_due = byte != 0xFFu;
+        }
+    }
+    return PROTO_RX_NONE;
 }

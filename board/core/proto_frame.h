@@ -102,7 +102,8 @@ typedef enum {
  * message, "NONE" for PROTO_RX_NONE, "?" for anything else. */
 const char *proto_rx_result_name(proto_rx_result r);
 
-/* What the last completed frame produced. */
+/* What the last completed frame produced. When result is PROTO_RX_NONE the
+ * other members are not written. */
 typedef struct {
     proto_rx_result result;
     /* seq and id: for MESSAGE, UNKNOWN_ID, BAD_LENGTH and WRONG_VERSION

@@ -43,9 +43,17 @@ static size_t feed_all(proto_rx *rx, const uint8_t *data, size_t n, size_t chunk
     size_t pos = 0;
     while (pos < n) {
         size_t take = n - pos < chunk ? n - pos : chunk;
+        if (chunk == 0) {
+            take = 1; /* chunk 0: proto_rx_feed_byte() */
+        }
         while (take > 0) {
             proto_rx_event ev;
-            size_t used = proto_rx_feed(rx, data + pos, take, &ev);
+            size_t used = 1;
+            if (chunk == 0) {
+                CHECK_EQ_U(proto_rx_feed_byte(rx, data[pos], &ev), ev.result);
+            } else {
+                used = proto_rx_feed(rx, data + pos, take, &ev);
+            }
             CHECK(used >= 1 && used <= take);
             pos += used;
             take -= used;
@@ -313,7 +321,7 @@ static void test_outcomes(void)
         PROTO_RX_MESSAGE,     PROTO_RX_BAD_LENGTH,
     };
     const size_t nwant = sizeof want / sizeof want[0];
-    static const size_t chunks[] = {1, 2, 3, 7, 26, 64, 255, 4096};
+    static const size_t chunks[] = {0, 1, 2, 3, 7, 26, 64, 255, 4096};
     for (size_t c = 0; c < sizeof chunks / sizeof chunks[0]; c++) {
         proto_rx rx;
         proto_rx_init(&rx);
@@ -451,7 +459,7 @@ static void test_seq_gaps(void)
                                 pl, 18);
     }
     proto_rx_init(&rx);
-    CHECK_EQ_U(feed_all(&rx, stream, n, 100, got, 300), 300u);
+    CHECK_EQ_U(feed_all(&rx, stream, n, 0, got, 300), 300u);
     CHECK_EQ_U(rx.counters.frames_ok, 300u);
     CHECK_EQ_U(rx.counters.seq_gaps, 0u);
     /* 254, 255, (0 lost), 1, 2, (3..9 lost), 10; a CRC-failed frame (seq 11)

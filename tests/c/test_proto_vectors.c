@@ -1,6 +1,7 @@
 /* Runs every golden vector (the JSON files in protocol/vectors/, converted to
  * build/proto/proto_vectors.h by tests/c/vectors_to_c.py) through the C
- * decoder, with a fresh decoder per vector, fed whole and fed byte by byte,
+ * decoder, with a fresh decoder per vector, fed whole, in 7-byte chunks and
+ * byte by byte (through both entry points),
  * and compares each outcome's canonical text and the nine counters exactly.
  * Each delivered message is also packed again and re-framed: the bytes must
  * be the frame's bytes on the wire. */
@@ -76,7 +77,13 @@ static unsigned run_vector(const proto_vector_t *v, size_t chunk)
     while (pos < v->stream_len) {
         size_t take = v->stream_len - pos < chunk ? v->stream_len - pos : chunk;
         proto_rx_event ev;
-        size_t used = proto_rx_feed(&rx, v->stream + pos, take, &ev);
+        size_t used;
+        if (chunk == 0) {
+            used = 1;
+            (void)proto_rx_feed_byte(&rx, v->stream[pos], &ev);
+        } else {
+            used = proto_rx_feed(&rx, v->stream + pos, take, &ev);
+        }
         pos += used;
         if (ev.result == PROTO_RX_NONE) {
             continue;
@@ -131,8 +138,9 @@ int main(void)
             }
             test_failures++;
         }
+        /* whole, one byte per proto_rx_feed(), proto_rx_feed_byte(), 7-byte chunks */
         unsigned bad = run_vector(v, v->stream_len ? v->stream_len : 1) + run_vector(v, 1) +
-                       run_vector(v, 7);
+                       run_vector(v, 0) + run_vector(v, 7);
         test_checks++;
         if (bad) {
             test_failures++;

@@ -10,12 +10,14 @@
  *       valid frames (proto_encode_frame) and then optionally damaged
  *       (flags & 3: 1 flip a bit, 2 other version byte, 3 drop a byte), so
  *       the deep paths (CRC ok, UNKNOWN_ID, BAD_LENGTH, MESSAGE) are reached.
- *   mode >> 1 selects the chunk size the stream is fed in (1..128).
+ *   mode >> 1 selects the chunk size the stream is fed in (1..128); the
+ *   stream is also fed one byte at a time, through proto_rx_feed() with
+ *   n = 1 or (mode bit 7) through proto_rx_feed_byte().
  *
  * Invariants checked (abort on violation, so libFuzzer reports it):
  *  - ASan/UBSan: no out-of-bounds access, no undefined behaviour;
- *  - chunked feeding and byte-by-byte feeding give the same outcomes and
- *    counters;
+ *  - chunked feeding and byte-by-byte feeding (both entry points) give the
+ *    same outcomes and counters;
  *  - every outcome matches a reference model of SPEC.md 2 written here
  *    independently (split on 0x00, proto_cobs_decode, brute-force CRC over
  *    the version bytes 0..15, the message table), and so do all nine counters;
@@ -106,7 +108,13 @@ static size_t run(const uint8_t *s, size_t n, size_t chunk, outcome *out, proto_
     while (pos < n) {
         size_t take = n - pos < chunk ? n - pos : chunk;
         proto_rx_event ev;
-        size_t used = proto_rx_feed(rx, s + pos, take, &ev);
+        size_t used;
+        if (chunk == 0) { /* proto_rx_feed_byte, its own implementation */
+            take = used = 1;
+            REQUIRE(proto_rx_feed_byte(rx, s[pos], &ev) == ev.result);
+        } else {
+            used = proto_rx_feed(rx, s + pos, take, &ev);
+        }
         REQUIRE(used >= 1 && used <= take);
         pos += used;
         if (ev.result == PROTO_RX_NONE) {
@@ -240,7 +248,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     size_t chunk = (size_t)(mode >> 1) + 1u;
     proto_rx a, b;
     size_t na = run(s, n, chunk, out_a, &a);
-    size_t nb = run(s, n, 1, out_b, &b);
+    size_t nb = run(s, n, (mode & 0x80u) ? 0 : 1, out_b, &b);
     REQUIRE(na == nb);
     REQUIRE(memcmp(&a.counters, &b.counters, sizeof a.counters) == 0);
     proto_rx_counters rc;

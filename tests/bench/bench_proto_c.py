@@ -1,0 +1,128 @@
+#!/usr/bin/env python3
+"""C decoder benchmark: instructions per IMU frame under callgrind.
+
+Builds tests/bench/bench_proto_c.c (the rotorlink decoder, -Os as on the
+board) and its peer tests/bench/bench_proto_c_mavlink.c (MAVLink 2's C parser
+from pymavlink's mavgen, common dialect, on HIGHRES_IMU and SCALED_IMU), runs
+each under `valgrind --tool=callgrind --toggle-collect=bench_run` for two
+frame counts, and reports the marginal instructions per frame (the
+difference, so set-up costs cancel) with the ratio to MAVLink and the share
+of a 168 MHz Cortex-M4 at a 1 kHz IMU stream.
+
+The counts are x86-64 instructions of host builds; the M4 estimate assumes
+about 1.25 cycles per instruction (Thumb-2 at -Os with zero-wait-state flash
+through the ART accelerator), an estimate, not a measurement on the chip.
+
+    tests/bench/bench_proto_c.py [--frames N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import pymavlink
+
+ROOT = Path(__file__).resolve().parents[2]
+BUILD = ROOT / "build" / "proto" / "bench"
+CPU_HZ = 168e6
+IMU_HZ = 1000
+CPI = 1.25
+PY = ROOT / ".venv" / "bin" / "python"
+
+
+class BenchError(Exception):
+    """A benchmark step failed; the message says which and why."""
+
+
+def sh(cmd: list[str], what: str) -> str:
+    try:
+        res = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    except FileNotFoundError as e:
+        raise BenchError(f"{what}: {e.filename} not found") from None
+    if res.returncode != 0:
+        raise BenchError(f"{what} failed ({res.returncode}):\n{res.stderr.strip()}")
+    return res.stdout
+
+
+def build() -> tuple[Path, Path]:
+    BUILD.mkdir(parents=True, exist_ok=True)
+    ours = BUILD / "bench_proto_c"
+    sh(["gcc", "-std=c11", "-Os", "-Wall", "-Wextra", "-Werror", f"-I{ROOT / 'board/core'}",
+        "-o", str(ours), str(ROOT / "tests/bench/bench_proto_c.c"),
+        str(ROOT / "board/core/proto_frame.c"), str(ROOT / "board/core/proto_gen.c")],
+       "building bench_proto_c")
+    mav_dir = BUILD / "mavlink_c"
+    if not (mav_dir / "common" / "mavlink.h").exists():
+        xml = Path(pymavlink.__file__).parent / "dialects" / "v20" / "common.xml"
+        sh([str(PY), "-m", "pymavlink.tools.mavgen", "--lang=C", "--wire-protocol=2.0",
+            f"--output={mav_dir}", str(xml)], "generating MAVLink C headers (mavgen)")
+    peer = BUILD / "bench_proto_c_mavlink"
+    # mavgen's headers are not warning-clean under -Wextra; they are the peer, not ours.
+    sh(["gcc", "-std=gnu11", "-Os", "-w", f"-I{mav_dir}", "-o", str(peer),
+        str(ROOT / "tests/bench/bench_proto_c_mavlink.c")], "building the MAVLink peer")
+    return ours, peer
+
+
+def instructions(binary: Path, mode: str, frames: int) -> int:
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "callgrind.out"
+        sh(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}",
+            "--toggle-collect=bench_run", str(binary), mode, str(frames)],
+           f"callgrind {binary.name} {mode} {frames}")
+        text = out.read_text()
+    m = re.search(r"^(?:totals|summary):\s+(\d+)", text, re.M)
+    if not m:
+        raise BenchError(f"no totals in the callgrind output of {binary.name} {mode}")
+    return int(m.group(1))
+
+
+def per_frame(binary: Path, mode: str, frames: int) -> float:
+    small = instructions(binary, mode, frames // 10)
+    large = instructions(binary, mode, frames)
+    return (large - small) / (frames - frames // 10)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--frames", type=int, default=20000, help="frames in the large run")
+    args = ap.parse_args(argv)
+    if args.frames < 100:
+        print("bench_proto_c: --frames must be at least 100", file=sys.stderr)
+        return 2
+    try:
+        ours, peer = build()
+        chunk = per_frame(ours, "chunk", args.frames)
+        byte = per_frame(ours, "byte", args.frames)
+        highres = per_frame(peer, "highres", args.frames)
+        scaled = per_frame(peer, "scaled", args.frames)
+    except BenchError as e:
+        print(f"bench_proto_c: {e}", file=sys.stderr)
+        return 1
+
+    def share(instr: float) -> float:
+        return instr * CPI * IMU_HZ / CPU_HZ * 100
+
+    print("C decoder, IMU frame (26 bytes on the wire), decode + unpack, callgrind "
+          "(x86-64 instructions, gcc -Os):")
+    print(f"  rotorlink, 64-byte chunks : {chunk:7.0f} instr/frame  "
+          f"({chunk / 26:.1f}/byte) -> {share(chunk):.3f}% of a 168 MHz M4 at 1 kHz")
+    print(f"  rotorlink, byte by byte   : {byte:7.0f} instr/frame  "
+          f"({byte / 26:.1f}/byte) -> {share(byte):.3f}% of a 168 MHz M4 at 1 kHz")
+    print(f"  MAVLink 2 HIGHRES_IMU     : {highres:7.0f} instr/frame  "
+          f"(74 bytes) -> {share(highres):.3f}%")
+    print(f"  MAVLink 2 SCALED_IMU      : {scaled:7.0f} instr/frame  "
+          f"(36 bytes) -> {share(scaled):.3f}%")
+    print(f"  ratio MAVLink/rotorlink (chunks): HIGHRES_IMU {highres / chunk:.2f}x, "
+          f"SCALED_IMU {scaled / chunk:.2f}x")
+    print(f"  (M4 share assumes {CPI} cycles per instruction; host instruction counts, "
+          "not Thumb-2)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
