@@ -20,11 +20,12 @@ ARM_INC     := -Iboard/hal -Iboard/core -Iboard/drivers -I$(FW_PORT)
 ARM_LDFLAGS := $(ARM_ARCH) --specs=nano.specs -nostartfiles -Wl,--gc-sections \
                -Wl,-T,$(FW_PORT)/link.ld -Wl,--no-warn-rwx-segments
 
-FW_PORT_SRCS := $(filter-out $(FW_PORT)/selftest.c,$(wildcard $(FW_PORT)/*.c))
+FW_PORT_SRCS := $(filter-out $(FW_PORT)/selftest.c $(FW_PORT)/main.c,$(wildcard $(FW_PORT)/*.c))
 FW_APP_SRCS  := $(sort $(wildcard board/core/*.c board/drivers/*.c))
-FW_PORT_OBJS := $(patsubst %.c,$(FW_DIR)/obj/%.o,$(FW_PORT_SRCS))
+FW_PORT_OBJS := $(patsubst %.c,$(FW_DIR)/obj/%.o,$(FW_PORT_SRCS) $(FW_PORT)/main.c)
+FW_COMMON_OBJS := $(patsubst %.c,$(FW_DIR)/obj/%.o,$(FW_PORT_SRCS))
 FW_APP_OBJS  := $(patsubst %.c,$(FW_DIR)/obj/%.o,$(FW_APP_SRCS))
-FW_ST_OBJS   := $(FW_PORT_OBJS) $(FW_DIR)/obj/$(FW_PORT)/selftest.o
+FW_ST_OBJS   := $(FW_COMMON_OBJS) $(FW_DIR)/obj/$(FW_PORT)/selftest.o
 
 FW_ELF      := $(FW_DIR)/rotorlink.elf
 FW_ST_ELF   := $(FW_DIR)/selftest.elf
@@ -40,7 +41,7 @@ $(FW_DIR)/obj/%.o: %.c
 
 $(FW_ELF): $(FW_PORT_OBJS) $(FW_APP_OBJS) $(FW_PORT)/link.ld
 	@test -n "$(FW_APP_SRCS)" || { echo "firmware: no board/core or board/drivers sources yet"; exit 1; }
-	$(ARM_CC) $(ARM_LDFLAGS) -Wl,-Map,$(FW_DIR)/rotorlink.map $(FW_PORT_OBJS) $(FW_APP_OBJS) -o $@
+	$(ARM_CC) $(ARM_LDFLAGS) -Wl,-Map,$(FW_DIR)/rotorlink.map $(FW_PORT_OBJS) $(FW_APP_OBJS) -lm -o $@
 	@if [ -f host/rotorlink/flash/image.py ]; then \
 	    $(PY) -m rotorlink.flash.image stamp $@ || { rm -f $@; exit 1; }; \
 	else echo "firmware: rotorlink.flash.image not there yet: image left unstamped"; fi

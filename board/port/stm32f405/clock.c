@@ -126,9 +126,9 @@ const char *port_clock_name(port_clock_source s)
     case PORT_CLOCK_HSE_PLL:
         return "HSE 8 MHz + PLL, 168 MHz";
     case PORT_CLOCK_HSI:
-        return "HSI 16 MHz (HSE/PLL failed)";
+        return "HSE/PLL failed, on HSI 16 MHz";
     case PORT_CLOCK_UNMODELLED:
-        return "HSE failed and RCC not answering (emulator): rates from SYST_CALIB";
+        return "HSE failed, RCC silent (emulator), rates from SYST_CALIB";
     }
     return "?";
 }

@@ -21,6 +21,13 @@ typedef struct {
 
 static edge_queue edges[HAL_EDGES_COUNT];
 
+/* QEMU's netduinoplus2 has no GPIO model (every register reads 0). There a
+ * pad reads what an unconnected pin reads on silicon: its pull resistor's
+ * level (an output: what was last written). Without this an absent HX711
+ * (DOUT pulled up = never ready) would read as always ready with value 0. */
+static bool gpio_unmodelled;
+static uint16_t out_shadow; /* bit per hal_pin: last level written */
+
 static void set2(volatile uint32_t *reg, uint32_t pin, uint32_t value)
 {
     *reg = (*reg & ~(3u << (2u * pin))) | ((value & 3u) << (2u * pin));
@@ -61,6 +68,13 @@ void port_gpio_init(void)
     for (size_t i = 0; i < port_pins_count; i++) {
         configure(&port_pins[i]);
     }
+    /* PA9 (HOST_TX) was just set to alternate function: silicon reads it back. */
+    gpio_unmodelled = ((GPIO_MODER(PIN_HOST_TX_PORT) >> (2u * PIN_HOST_TX_PIN)) & 3u) != GPIO_MODE_AF;
+    for (unsigned p = 0; p < HAL_PIN_COUNT; p++) {
+        if (port_hal_pins[p].init) {
+            out_shadow |= (uint16_t)(1u << p);
+        }
+    }
 }
 
 void hal_gpio_write(hal_pin pin, bool high)
@@ -70,6 +84,9 @@ void hal_gpio_write(hal_pin pin, bool high)
     }
     const port_pin *p = &port_hal_pins[pin];
     GPIO_BSRR(p->port) = high ? (1u << p->pin) : (1u << (p->pin + 16u)); /* atomic, 8.4.7 */
+    uint32_t s = hal_irq_save();
+    out_shadow = high ? (uint16_t)(out_shadow | (1u << pin)) : (uint16_t)(out_shadow & ~(1u << pin));
+    hal_irq_restore(s);
 }
 
 bool hal_gpio_read(hal_pin pin)
@@ -79,9 +96,12 @@ bool hal_gpio_read(hal_pin pin)
     }
     const port_pin *p = &port_hal_pins[pin];
     if (p->mode == PORT_PIN_OUTPUT) {
-        return (GPIO_ODR(p->port) >> p->pin) & 1u;
+        return gpio_unmodelled ? ((out_shadow >> pin) & 1u) != 0u : ((GPIO_ODR(p->port) >> p->pin) & 1u) != 0u;
     }
-    return (GPIO_IDR(p->port) >> p->pin) & 1u;
+    if (gpio_unmodelled) {
+        return p->pull == 1u; /* GPIOx_PUPDR 01 = pull-up */
+    }
+    return ((GPIO_IDR(p->port) >> p->pin) & 1u) != 0u;
 }
 
 /* ---- edge queues: single producer (one ISR), single consumer (the loop) ---- */
@@ -150,4 +170,9 @@ void port_exti_init(void)
     EXTI_PR = 1u << line;
     EXTI_IMR |= 1u << line;
     port_irq_enable(IRQ_EXTI4, PORT_PRIO_EDGES);
+}
+
+bool port_gpio_unmodelled(void)
+{
+    return gpio_unmodelled;
 }

@@ -1,21 +1,19 @@
-/* The STM32F405 port's entry: bring up the chip, then hand over to the core. */
+/* The STM32F405 product image's entry: bring up the chip, run the core. */
 #include "app.h"
+#include "core.h" /* core_text: see docs/requests/stm32.md (an app.h entry asked for) */
 #include "port.h"
+#include "proto_gen.h"
 
 int main(void)
 {
-    port_clock_init();
-    port_time_init();
-    port_gpio_init(); /* outputs at their pin-map level, PWM pins low */
-    port_exti_init();
-    port_uart_init();
-    port_spi_init();
-    port_pwm_init();
-    port_capture_init();
-    port_adc_init();
-    (void)port_can_init();
-    port_system_init();
+    port_board_init();
     app_init();
+    const char *note = port_boot_note();
+    if (note[0] != '\0') {
+        /* The user must learn that the board runs degraded (HSI clock: UART
+         * baud error, slower loop) or without CAN. */
+        core_text(PROTO_SEVERITY_WARNING, note);
+    }
     for (;;) {
         app_poll();
     }

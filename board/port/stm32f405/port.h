@@ -34,6 +34,8 @@ enum {
     PORT_PRIO_CAN = 5,
 };
 
+void port_board_init(void); /* everything below, in order */
+
 void port_clock_init(void);
 const port_clocks *port_clock(void);
 const char *port_clock_name(port_clock_source s);
@@ -48,6 +50,7 @@ void port_capture_init(void);
 void port_adc_init(void);
 bool port_can_init(void); /* false if bxCAN never left initialisation (no transceiver, QEMU) */
 bool port_can_present(void);
+bool port_gpio_unmodelled(void); /* true on QEMU: see gpio.c */
 void port_system_init(void);
 
 void port_irq_enable(uint32_t irq, uint32_t prio);

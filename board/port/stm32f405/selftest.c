@@ -1,6 +1,6 @@
 /*
- * A port self-test application, linked instead of the core into
- * build/fw/selftest.elf (never into the product image). tests/qemu uses it to
+ * The port self-test image's main (build/fw/selftest.elf, never part of the
+ * product image): the port alone, without the core. tests/qemu uses it to
  * check the port alone, without the core:
  *  - host stream (USART1): one report line at boot, then every byte received
  *    is sent back unchanged (all 256 values; interrupt-driven rings);
@@ -10,7 +10,6 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#include "app.h"
 #include "hal.h"
 #include "port.h"
 
@@ -47,9 +46,9 @@ static void write_all(const hal_stream *s, const char *buf, size_t len)
     }
 }
 
-void app_init(void)
+static void report(void)
 {
-    char line[200];
+    char line[320];
     size_t cap = sizeof line - 1u;
     const port_clocks *c = port_clock();
     size_t n = put(line, 0, cap, "selftest clock_source=");
@@ -73,7 +72,7 @@ void app_init(void)
     next_tick_us = hal_time_us64();
 }
 
-void app_poll(void)
+static void poll(void)
 {
     const hal_stream *host = hal_stream_host();
     uint8_t buf[64];
@@ -93,5 +92,14 @@ void app_poll(void)
         if (gps->tx_free(gps) >= k) {
             write_all(gps, line, k);
         }
+    }
+}
+
+int main(void)
+{
+    port_board_init();
+    report();
+    for (;;) {
+        poll();
     }
 }

@@ -48,10 +48,11 @@ def sections(elf: Path, size_tool: str = "arm-none-eabi-size") -> dict[str, tupl
 def measure(elf: Path) -> tuple[int, int, int]:
     """(flash bytes, static RAM bytes, stack bytes)."""
     s = sections(elf)
-    flash = sum(s.get(n, (0, 0))[0] for n in FLASH_SECTIONS)
-    # The vector table starts at 0x08000000 and the header at 0x200: the gap is flash too.
-    if ".image_header" in s:
-        flash += s[".image_header"][1] - FLASH_START - s.get(".isr_vector", (0, 0))[0]
+    # Everything from the image start to the end of the last flash section
+    # (alignment gaps included), then the .data initialisers stored after it.
+    ends = [addr + size for name, (size, addr) in s.items()
+            if FLASH_START <= addr < FLASH_END and name in FLASH_SECTIONS]
+    flash = max(ends) - FLASH_START + s.get(".data", (0, 0))[0]
     ram = sum(s.get(n, (0, 0))[0] for n in RAM_SECTIONS)
     return flash, ram, s.get(".stack", (0, 0))[0]
 
@@ -72,9 +73,11 @@ def main(argv: list[str] | None = None) -> int:
     fr = flash / args.flash_budget
     rr = ram / args.ram_budget
     if args.bench:
-        print(f"bench fw-size: flash {flash} B = {fr:.2f}x the {args.flash_budget // 1024} KiB goal,"
+        print(f"bench fw-size: flash {flash} B = {fr:.2f}x the"
+              f" {args.flash_budget // 1024} KiB goal,"
               f" {flash / PX4IO_FLASH_BYTES:.2f}x PX4IO's 58 KiB image")
-        print(f"bench fw-size: static RAM {ram} B = {rr:.2f}x the {args.ram_budget // 1024} KiB goal"
+        print(f"bench fw-size: static RAM {ram} B = {rr:.2f}x the"
+              f" {args.ram_budget // 1024} KiB goal"
               f" (+ {stack} B stack)")
     else:
         print(f"{args.elf.name}: flash {flash} B ({flash / 1024:.1f} KiB) of"

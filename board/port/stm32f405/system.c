@@ -15,7 +15,7 @@
 
 static hal_reset_cause cause = HAL_RESET_UNKNOWN;
 static bool watchdog_on;
-static char note[96];
+static char note[160]; /* a TEXT carries up to 200 bytes */
 
 void hal_watchdog_start(uint32_t timeout_ms)
 {
@@ -152,8 +152,11 @@ void port_system_init(void)
         n = append(n, "clock: ");
         n = append(n, port_clock_name(c->source));
     }
+    if (port_gpio_unmodelled()) {
+        n = append(n, n > 0u ? "; GPIO silent: pads read their pulls" : "GPIO silent: pads read their pulls");
+    }
     if (!port_can_present()) {
-        n = append(n, n > 0u ? "; CAN: absent" : "CAN: absent");
+        n = append(n, n > 0u ? "; CAN absent" : "CAN absent");
     }
     if (port_noinit.fault_magic == PORT_FAULT_MAGIC) {
         n = append(n, n > 0u ? "; reset after a fault" : "reset after a fault");

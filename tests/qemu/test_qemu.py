@@ -1,0 +1,378 @@
+"""The real ARM image on QEMU (netduinoplus2, an STM32F405RG).
+
+Boots build/fw/rotorlink.elf (building it with make if missing), talks to its
+USART1 over a TCP socket with rotorlink.protocol, and checks what QEMU can
+show (../shared/FACTS.md): boot with the clock set-up giving up gracefully,
+SysTick time, the interrupt-driven USART, the handshake, ACK/NACK for
+commands, STATUS reporting the absent sensors honestly, and ARM refused for
+lack of a healthy IMU. A second image, build/fw/selftest.elf, checks the port
+alone: every byte value through the USART rings and the SysTick time base.
+
+QEMU is terminated in every case (fixture finaliser), and every serial port
+QEMU offers is either read by the test or sent to `null`, so QEMU never
+blocks on output nobody reads.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import itertools
+import shutil
+import socket
+import subprocess
+import time
+import zlib
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import pytest
+from cobs import cobs
+from rotorlink.protocol import (
+    CATALOGUE_HASH,
+    ENUMS,
+    PROTOCOL_VERSION,
+    DecodeError,
+    Encoder,
+    StreamDecoder,
+)
+from rotorlink.protocol.message import Message
+
+pytestmark = pytest.mark.qemu
+
+ROOT = Path(__file__).resolve().parents[2]
+FW_ELF = ROOT / "build" / "fw" / "rotorlink.elf"
+SELFTEST_ELF = ROOT / "build" / "fw" / "selftest.elf"
+QEMU = "qemu-system-arm"
+SERIAL_SLOTS = 6  # USART1, USART2, USART3, UART4, UART5, USART6 (FACTS.md)
+
+ARM_MAGIC = 0x214D5241
+NACK = ENUMS["nack_error"]
+REFUSE = ENUMS["refuse_reason"]
+SENSOR = ENUMS["sensor_bit"]
+IMAGE_STATE = ENUMS["image_state"]
+
+
+def _ensure_built(target: str, elf: Path) -> None:
+    if elf.is_file():
+        return
+    proc = subprocess.run(["make", "-C", str(ROOT), "--no-print-directory", target],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, \
+        f"make {target} failed:\n{proc.stdout[-2000:]}{proc.stderr[-2000:]}"
+    assert elf.is_file(), f"make {target} succeeded but {elf} is missing"
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class Qemu:
+    """One QEMU run; `tcp_slots` serial slots become TCP servers the test reads."""
+
+    def __init__(self, elf: Path, tcp_slots: int) -> None:
+        self.ports = [_free_port() for _ in range(tcp_slots)]
+        cmd = [QEMU, "-M", "netduinoplus2", "-nographic", "-monitor", "none",
+               "-kernel", str(elf)]
+        for i in range(SERIAL_SLOTS):
+            if i < tcp_slots:
+                # wait=on: the guest starts only once the test is connected, so
+                # nothing it sends at boot is lost.
+                cmd += ["-serial", f"tcp:127.0.0.1:{self.ports[i]},server=on,wait=on,nodelay=on"]
+            else:
+                cmd += ["-serial", "null"]
+        self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                                     stderr=subprocess.PIPE)
+        self.socks: list[socket.socket] = []
+        try:
+            for port in self.ports:
+                self.socks.append(self._connect(port))
+        except BaseException:
+            self.close()
+            raise
+
+    def _connect(self, port: int) -> socket.socket:
+        deadline = time.monotonic() + 20.0
+        while True:
+            if self.proc.poll() is not None:
+                err = self.proc.stderr.read().decode(errors="replace") if self.proc.stderr else ""
+                raise AssertionError(f"qemu exited with {self.proc.returncode}: {err}")
+            try:
+                s = socket.create_connection(("127.0.0.1", port), timeout=1.0)
+            except OSError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.05)
+                continue
+            s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            return s
+
+    def close(self) -> None:
+        for s in self.socks:
+            with contextlib.suppress(OSError):
+                s.close()
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout=5)
+        for f in (self.proc.stdout, self.proc.stderr):
+            if f is not None:
+                f.close()
+
+
+class Link:
+    """The board's host link over USART1: frames out, decoded messages in."""
+
+    def __init__(self, sock: socket.socket) -> None:
+        self.sock = sock
+        self.enc = Encoder()
+        self.dec = StreamDecoder()
+        self.seen: list[Message] = []
+        self.errors: list[DecodeError] = []
+
+    def send(self, name: str, **fields: object) -> int:
+        seq = self.enc.next_seq
+        self.sock.sendall(self.enc.encode(name, **fields))
+        return seq
+
+    def send_raw(self, data: bytes) -> None:
+        self.sock.sendall(data)
+
+    def _pump(self, timeout: float) -> None:
+        self.sock.settimeout(timeout)
+        try:
+            data = self.sock.recv(65536)
+        except TimeoutError:
+            return
+        assert data, "the board closed the link (QEMU died?)"
+        for ev in self.dec.feed(data):
+            if isinstance(ev, DecodeError):
+                self.errors.append(ev)
+            else:
+                self.seen.append(ev)
+
+    def wait_for(self, pred: Callable[[Message], bool], timeout: float = 5.0,
+                 what: str = "message") -> Message:
+        """The first message (already seen or arriving) matching pred; consumed."""
+        deadline = time.monotonic() + timeout
+        while True:
+            for i, m in enumerate(self.seen):
+                if pred(m):
+                    del self.seen[i]
+                    return m
+            left = deadline - time.monotonic()
+            if left <= 0:
+                names = sorted({m.name for m in self.seen})
+                raise AssertionError(f"no {what} within {timeout} s (seen: {names})")
+            self._pump(min(left, 0.2))
+
+    def reply_to(self, msg_id: int, seq: int, timeout: float = 5.0) -> Message:
+        """The ACK or NACK answering command (msg_id, seq)."""
+        return self.wait_for(
+            lambda m: m.name in ("ACK", "NACK") and m.msg_id_ == msg_id and m.seq_ == seq,
+            timeout, f"ACK/NACK for id 0x{msg_id:02X} seq {seq}")
+
+    def open_session(self) -> Message:
+        seq = self.send("HELLO_REQ", proto_version=PROTOCOL_VERSION,
+                        catalogue_hash=CATALOGUE_HASH)
+        assert seq >= 0
+        return self.wait_for(lambda m: m.name == "HELLO" and m.session_open == 1,
+                             what="HELLO with session_open=1")
+
+
+@pytest.fixture(scope="module")
+def qemu_fw() -> Iterator[tuple[Qemu, Link, list[Message]]]:
+    if shutil.which(QEMU) is None:
+        pytest.fail(f"{QEMU} is not installed (tools/bootstrap.sh installs qemu-system-arm)")
+    _ensure_built("firmware", FW_ELF)
+    q = Qemu(FW_ELF, tcp_slots=1)
+    try:
+        link = Link(q.socks[0])
+        hello = link.wait_for(lambda m: m.name == "HELLO", 10.0, "boot HELLO")
+        # The TEXTs the board sends at boot, in order, until the first STATUS.
+        link.wait_for(lambda m: m.name == "STATUS", 5.0, "first STATUS")
+        boot_texts = [m for m in link.seen if m.name == "TEXT"]
+        yield q, link, [hello, *boot_texts]
+    finally:
+        q.close()
+
+
+def test_boot_hello_identifies_the_stm32_image(qemu_fw: tuple[Qemu, Link, list[Message]]) -> None:
+    _, _, boot = qemu_fw
+    hello = boot[0]
+    assert hello.proto_version == PROTOCOL_VERSION
+    assert hello.catalogue_hash == CATALOGUE_HASH
+    assert hello.session_open == 0
+    assert hello.board_id == 0x0405
+    assert hello.platform == ENUMS["platform"]["STM32F405"]
+    assert (hello.fw_major, hello.fw_minor, hello.fw_patch) == (0, 1, 0)
+    # The stamped header at 0x08000200 carries the same build id the board reports.
+    data = FW_ELF.read_bytes()
+    from elftools.elf.elffile import ELFFile  # pyelftools
+
+    with FW_ELF.open("rb") as f:
+        sec = ELFFile(f).get_section_by_name(".image_header")
+        header = sec.data()
+    assert header[:4] == b"RLIM" and len(data) > 0
+    assert hello.build_id == int.from_bytes(header[20:24], "little")
+    assert hello.image_state == IMAGE_STATE["VALID"]
+    # QEMU has no unique-id area and no RCC reset flags: reported as such.
+    assert hello.board_serial == 0
+    assert hello.reset_cause == ENUMS["reset_cause"]["UNKNOWN"]
+
+
+def test_clock_fallback_is_reported(qemu_fw: tuple[Qemu, Link, list[Message]]) -> None:
+    _, _, boot = qemu_fw
+    texts = [bytes(m.text).decode() for m in boot[1:]]
+    notes = [t for t in texts if t.startswith("clock:")]
+    assert notes, f"no clock TEXT at boot; boot TEXTs: {texts}"
+    assert "HSE failed" in notes[0] and "CAN absent" in notes[0]
+    assert "GPIO silent" in notes[0]
+
+
+def test_commands_before_a_session_are_refused(qemu_fw: tuple[Qemu, Link, list[Message]]) -> None:
+    _, link, _ = qemu_fw
+    seq = link.send("CONFIG_STREAMS", msg_id=0x10, rate_hz=20)
+    r = link.reply_to(0x25, seq)
+    assert r.name == "NACK" and r.error == NACK["NO_SESSION"]
+    seq = link.send("DISARM")
+    assert link.reply_to(0x22, seq).name == "ACK"  # always accepted (SPEC 3.3)
+    seq = link.send("ARM", magic=ARM_MAGIC)
+    r = link.reply_to(0x21, seq)
+    assert r.name == "NACK" and r.error == NACK["NO_SESSION"]
+
+
+def test_wrong_catalogue_hash_keeps_the_session_closed(
+        qemu_fw: tuple[Qemu, Link, list[Message]]) -> None:
+    _, link, _ = qemu_fw
+    link.send("HELLO_REQ", proto_version=PROTOCOL_VERSION,
+              catalogue_hash=(CATALOGUE_HASH ^ 0x1) & 0xFFFFFFFF)
+    hello = link.wait_for(lambda m: m.name == "HELLO", what="HELLO to a wrong hash")
+    assert hello.session_open == 0 and hello.catalogue_hash == CATALOGUE_HASH
+
+
+def test_session_commands_ack_and_nack(qemu_fw: tuple[Qemu, Link, list[Message]]) -> None:
+    _, link, _ = qemu_fw
+    assert link.open_session().session_open == 1
+    seq = link.send("CONFIG_STREAMS", msg_id=0x10, rate_hz=20)
+    assert link.reply_to(0x25, seq).name == "ACK"
+    # min > max is refused, naming the command.
+    seq = link.send("CONFIG_OUTPUTS", channel=0, kind=0, min_us=2000, max_us=1000,
+                    neutral_us=1500, failsafe_us=1500, disarmed_us=1500, rate_group=0)
+    r = link.reply_to(0x23, seq)
+    assert r.name == "NACK" and r.error == NACK["OUT_OF_RANGE"]
+    seq = link.send("ARM", magic=0x12345678)
+    r = link.reply_to(0x21, seq)
+    assert r.name == "NACK" and r.error == NACK["BAD_MAGIC"]
+    # An id the catalogue does not have, with a valid CRC: NACK UNKNOWN_MESSAGE.
+    raw = bytes([200, 0x7E])
+    crc = zlib.crc32(raw, zlib.crc32(bytes([PROTOCOL_VERSION])))
+    link.send_raw(cobs.encode(raw + crc.to_bytes(4, "little")) + b"\x00")
+    r = link.reply_to(0x7E, 200)
+    assert r.name == "NACK" and r.error == NACK["UNKNOWN_MESSAGE"]
+    # A known id with a wrong length: NACK BAD_LENGTH.
+    raw = bytes([201, 0x25, 0x10])  # CONFIG_STREAMS needs 3 payload bytes
+    crc = zlib.crc32(raw, zlib.crc32(bytes([PROTOCOL_VERSION])))
+    link.send_raw(cobs.encode(raw + crc.to_bytes(4, "little")) + b"\x00")
+    r = link.reply_to(0x25, 201)
+    assert r.name == "NACK" and r.error == NACK["BAD_LENGTH"]
+
+
+def test_timesync_runs_on_the_systick_clock(qemu_fw: tuple[Qemu, Link, list[Message]]) -> None:
+    _, link, _ = qemu_fw
+    replies = []
+    for k in range(2):
+        tag = 0x1122334455667700 + k
+        link.send("TIMESYNC_REQ", host_time_ns=tag)
+        replies.append((time.monotonic(), link.wait_for(
+            lambda m, tag=tag: m.name == "TIMESYNC" and m.host_time_ns == tag,
+            what="TIMESYNC")))
+        time.sleep(1.0)
+    (w0, a), (w1, b) = replies
+    board_s = (b.board_time_us - a.board_time_us) / 1e6
+    wall_s = w1 - w0
+    # The SysTick rate comes from SYST_CALIB on QEMU: it would run 10.5x fast
+    # if taken from the HSI fallback. The wide band separates right from wrong
+    # on a loaded machine; it measures nothing finer.
+    assert 0.3 < board_s / wall_s < 2.0, (board_s, wall_s)
+
+
+def test_status_reports_absent_sensors_and_arm_is_refused(
+        qemu_fw: tuple[Qemu, Link, list[Message]]) -> None:
+    _, link, _ = qemu_fw
+    link.open_session()
+    link.seen.clear()
+    status = link.wait_for(lambda m: m.name == "STATUS", what="STATUS")
+    imu = 1 << SENSOR["IMU"]
+    assert status.sensors_present & imu == 0, "QEMU has no IMU on SPI1, yet STATUS says present"
+    assert status.sensors_healthy & imu == 0
+    assert status.sensors_healthy & (1 << SENSOR["CAN"]) == 0  # no bxCAN in QEMU
+    # No HX711 answers (DOUT reads its pull-up: never ready), no GPS bytes.
+    for name in ("LOADCELL", "GPS", "RANGE", "RPM"):
+        assert status.sensors_present & (1 << SENSOR[name]) == 0, f"{name} reported present"
+    assert status.arm_state == ENUMS["arm_state"]["DISARMED"]
+    assert status.flags & 0x1, "STATUS.flags bit0: the stamped image checks out"
+    assert status.flags & 0x2, "STATUS.flags bit1: session open"
+    # A live link (the SET_OUTPUTS just before), motors at their disarmed
+    # value (the defaults), session open: only the IMU is missing.
+    link.send("SET_OUTPUTS", mask=0, pulse_us=(0,) * 8)
+    seq = link.send("ARM", magic=ARM_MAGIC)
+    r = link.reply_to(0x21, seq)
+    assert r.name == "NACK"
+    assert r.error == NACK["REFUSED_SAFETY"]
+    assert r.detail == REFUSE["SENSOR_UNHEALTHY"]
+    status = link.wait_for(lambda m: m.name == "STATUS", what="STATUS after ARM")
+    assert status.arm_state == ENUMS["arm_state"]["DISARMED"]
+    assert link.errors == [], f"the board sent undecodable frames: {link.errors[:3]}"
+
+
+def test_port_selftest_echo_and_time_base() -> None:
+    """The port alone: USART1 rings pass all 256 byte values, SysTick keeps time."""
+    if shutil.which(QEMU) is None:
+        pytest.fail(f"{QEMU} is not installed")
+    _ensure_built("fw-selftest", SELFTEST_ELF)
+    q = Qemu(SELFTEST_ELF, tcp_slots=2)
+    try:
+        host, gps = q.socks
+        host.settimeout(10.0)
+        buf = b""
+        while b"\n" not in buf:
+            chunk = host.recv(4096)
+            assert chunk, "self-test image closed USART1"
+            buf += chunk
+        line, _, rest = buf.partition(b"\n")
+        report = dict(kv.split("=", 1) for kv in line.decode().split(" ")[1:5])
+        assert report["clock_source"] == "2" and report["hse_failed"] == "1"
+        assert report["hclk"] == "168000000"  # QEMU's SysTick reference, from SYST_CALIB
+        assert b"note=clock: HSE failed" in line and line.endswith(b"; CAN absent")
+        assert rest == b""
+        payload = bytes(range(256)) * 4
+        host.sendall(payload)
+        got = b""
+        while len(got) < len(payload):
+            chunk = host.recv(4096)
+            assert chunk, "self-test image closed USART1 mid-echo"
+            got += chunk
+        assert got == payload
+        # USART2 prints board time every 100 ms of board time.
+        gps.settimeout(5.0)
+        lines: list[tuple[float, int]] = []
+        pending = b""
+        t_end = time.monotonic() + 2.5
+        while time.monotonic() < t_end:
+            pending += gps.recv(4096)
+            *done, pending = pending.split(b"\n")
+            now = time.monotonic()
+            lines += [(now, int(x[2:])) for x in done if x.startswith(b"t=")]
+        assert len(lines) >= 10, lines
+        (w0, b0), (w1, b1) = lines[1], lines[-1]
+        ratio = (b1 - b0) / 1e6 / (w1 - w0)
+        assert 0.3 < ratio < 2.0, ratio
+        steps = {b - a for (_, a), (_, b) in itertools.pairwise(lines)}
+        assert all(99_000 <= s <= 200_000 for s in steps), steps
+    finally:
+        q.close()
