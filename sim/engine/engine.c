@@ -457,7 +457,8 @@ SIM_API int sim_start(int rig, uint64_t seed)
     sim_rng_seed(&E.link_rng, seed, 0x11Bu);
     sim_rng_seed(&E.vib_rng, seed, 0x71Bu);
     attach_models();
-    E.rpm_next_angle[0] = E.rpm_next_angle[1] = 0.0;
+    E.rpm_next_angle[0] = SIM_PI / g_par.up_ppr;
+    E.rpm_next_angle[1] = SIM_PI / g_par.lo_ppr;
     E.started = true;
     E.mode = -1; /* booted by the first sim_run, after the caller loaded the flash */
     E.last_reset_cause = HAL_RESET_POWER_ON;

@@ -1,0 +1,93 @@
+"""Command line of the emulator: ``python -m sim`` and ``rotorlink sim``
+share this parser and handler."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from sim.errors import ParamsError, SimError
+from sim.faults import KINDS, load_scenario, parse_spec
+from sim.lib import RIGS
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--rig", default="still", help=f"physics rig: {', '.join(RIGS)} (default still)")
+    p.add_argument("--params", metavar="FILE", help="rig parameters (TOML, see sim/README.md)")
+    p.add_argument("--seed", type=int, default=1, help="seed of every noise source (default 1)")
+    p.add_argument("--speed", default="real", help="real (default), a factor N, or max")
+    p.add_argument("--pace-lead-ms", type=float, default=20.0,
+                   help="fast modes: board time runs at most this far ahead of the host's last "
+                        "frame while the host is sending (default 20; 0 = off)")
+    p.add_argument("--tcp-port", type=int, default=0, help="link TCP port (default: any free)")
+    p.add_argument("--control-port", type=int, default=0, help="control TCP port (default: any)")
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
+    p.add_argument("--no-pty", action="store_true", help="no pty endpoint")
+    p.add_argument("--can", metavar="IFACE[:CHANNEL]",
+                   help="also carry the link on CAN: virtual[:CH] or udp_multicast[:GROUP]")
+    p.add_argument("--fault", action="append", default=[], metavar="SPEC",
+                   help=f"NAME[:k=v,...][@START_MS[+DURATION_MS]]; kinds: {', '.join(KINDS)}")
+    p.add_argument("--scenario", metavar="FILE", help="TOML fault schedule ([[fault]] entries)")
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds of board time")
+    p.add_argument("--image", metavar="FILE", help="firmware image (.bin) to hold in flash")
+    p.add_argument("--record", metavar="FILE", help="also write every board-to-host byte here")
+    p.add_argument("--wait-client", action="store_true",
+                   help="hold board time at 0 until the first TCP link client connects")
+
+
+def options_from_args(args: argparse.Namespace) -> object:
+    """Checks the arguments and builds runner.Options (raises SimError)."""
+    from sim import image as image_mod
+    from sim import params as params_mod
+    from sim.lib import Engine
+    from sim.runner import Options
+
+    if args.rig not in RIGS:
+        raise SimError(f"unknown rig {args.rig!r}: choose one of {', '.join(RIGS)}")
+    speed: float | None
+    if args.speed == "max":
+        speed = None
+    elif args.speed == "real":
+        speed = 1.0
+    else:
+        try:
+            speed = float(args.speed)
+        except ValueError:
+            raise SimError(f"--speed {args.speed!r}: expected real, max or a number > 0") from None
+        if not speed > 0:
+            raise SimError(f"--speed {args.speed!r}: must be > 0")
+    faults = [parse_spec(s) for s in args.fault]
+    if args.scenario:
+        faults += load_scenario(args.scenario)
+    values: dict[str, float] = {}
+    if args.params:
+        eng = Engine()
+        known = {n: (i.lo, i.hi) for n, i in eng.params.items()}
+        values = params_mod.load(args.params, known)
+    if args.pace_lead_ms < 0:
+        raise ParamsError(f"--pace-lead-ms must be >= 0, got {args.pace_lead_ms}")
+    img = image_mod.read_image(args.image) if args.image else None
+    return Options(rig=args.rig, seed=args.seed, speed=speed, params=values, faults=faults,
+                   tcp_host=args.host, tcp_port=args.tcp_port, control_port=args.control_port,
+                   pty=not args.no_pty, can=args.can, pace_lead_ms=args.pace_lead_ms,
+                   duration_s=args.duration, image=img, record=args.record,
+                   wait_client=args.wait_client)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Handler of `rotorlink sim` (errors propagate as SimError)."""
+    from sim.runner import serve
+
+    opts = options_from_args(args)
+    return serve(opts)  # type: ignore[arg-type]
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m sim", description="rotorlink board emulator")
+    add_arguments(p)
+    args = p.parse_args(argv)
+    try:
+        return run(args)
+    except SimError as e:
+        print(f"rotorlink-sim: error: {e}", file=sys.stderr)
+        return 2 if isinstance(e, ParamsError) else 1

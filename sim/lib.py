@@ -1,0 +1,198 @@
+"""The emulator's C library (firmware + host port + device models +
+physics), built from mk/sim.mk on demand and loaded with ctypes."""
+
+from __future__ import annotations
+
+import ctypes
+import subprocess
+from pathlib import Path
+
+from sim.errors import BuildError
+
+ROOT = Path(__file__).resolve().parent.parent
+LIB_PATH = ROOT / "build" / "sim" / "librotorlink_sim.so"
+
+RIGS = {"still": 0, "stand": 1, "coaxial": 2}
+MODE_FIRMWARE, MODE_BOOTLOADER, MODE_HUNG = 0, 1, 2
+
+
+def build(quiet: bool = True) -> Path:
+    """Runs `make sim-lib` (a no-op when the library is up to date)."""
+    cmd = ["make", "--no-print-directory", "-C", str(ROOT), "sim-lib"]
+    if quiet:
+        cmd.insert(1, "-s")
+    try:
+        res = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    except OSError as e:
+        raise BuildError(f"cannot run make to build the emulator library: {e}") from e
+    if res.returncode != 0 or not LIB_PATH.exists():
+        raise BuildError(f"building {LIB_PATH} failed:\n{res.stdout}{res.stderr}")
+    return LIB_PATH
+
+
+def _declare(lib: ctypes.CDLL) -> None:
+    c = ctypes
+    u8p = c.POINTER(c.c_uint8)
+    sig: dict[str, tuple[object, list[object]]] = {
+        "sim_param_count": (c.c_int, []),
+        "sim_param_name": (c.c_char_p, [c.c_int]),
+        "sim_param_default": (c.c_double, [c.c_int]),
+        "sim_param_min": (c.c_double, [c.c_int]),
+        "sim_param_max": (c.c_double, [c.c_int]),
+        "sim_param_doc": (c.c_char_p, [c.c_int]),
+        "sim_param_set": (c.c_int, [c.c_char_p, c.c_double]),
+        "sim_param_get": (c.c_double, [c.c_char_p]),
+        "sim_defaults": (None, []),
+        "sim_start": (c.c_int, [c.c_int, c.c_uint64]),
+        "sim_run": (c.c_int, [c.c_uint64]),
+        "sim_time_us": (c.c_uint64, []),
+        "sim_mode": (c.c_int, []),
+        "sim_link_rx": (c.c_size_t, [c.c_char_p, c.c_size_t]),
+        "sim_link_tx": (c.c_size_t, [u8p, c.c_size_t]),
+        "sim_link_rx_done_us": (c.c_uint64, []),
+        "sim_can_rx": (c.c_int, [c.c_uint32, c.c_char_p, c.c_uint8]),
+        "sim_can_tx": (c.c_int, [c.POINTER(c.c_uint32), u8p, u8p]),
+        "sim_fault": (None, [c.c_int, c.c_int, c.c_double, c.c_double, c.c_double, c.c_double]),
+        "sim_clear_faults": (None, []),
+        "sim_pilot": (None, [c.POINTER(c.c_uint16), c.c_int, c.c_int]),
+        "sim_reset": (None, [c.c_int]),
+        "sim_flash_load": (c.c_int, [c.c_char_p, c.c_size_t]),
+        "sim_flash": (u8p, []),
+        "sim_flash_size": (c.c_size_t, []),
+        "sim_truth_names": (c.c_char_p, []),
+        "sim_truth": (c.c_int, [c.POINTER(c.c_double), c.c_int]),
+        "sim_stats_names": (c.c_char_p, []),
+        "sim_stats": (c.c_int, [c.POINTER(c.c_double), c.c_int]),
+    }
+    for name, (res, args) in sig.items():
+        fn = getattr(lib, name)
+        fn.restype = res
+        fn.argtypes = args
+
+
+class ParamInfo:
+    """One tunable of the C parameter table."""
+
+    __slots__ = ("default", "doc", "hi", "lo", "name")
+
+    def __init__(self, name: str, default: float, lo: float, hi: float, doc: str) -> None:
+        self.name, self.default, self.lo, self.hi, self.doc = name, default, lo, hi, doc
+
+
+class Engine:
+    """The loaded library: one emulated board per process (the host port is
+    a singleton), so create one Engine per process."""
+
+    def __init__(self, path: Path | None = None, build_first: bool = True) -> None:
+        if build_first and path is None:
+            build()
+        p = path or LIB_PATH
+        try:
+            self._lib = ctypes.CDLL(str(p))
+        except OSError as e:
+            raise BuildError(f"cannot load {p}: {e}") from e
+        _declare(self._lib)
+        lib = self._lib
+        self.params: dict[str, ParamInfo] = {}
+        for i in range(lib.sim_param_count()):
+            name = lib.sim_param_name(i).decode()
+            self.params[name] = ParamInfo(name, lib.sim_param_default(i), lib.sim_param_min(i),
+                                          lib.sim_param_max(i), lib.sim_param_doc(i).decode())
+        self.truth_names = [n for n in lib.sim_truth_names().decode().split(",") if n]
+        self.stats_names = [n for n in lib.sim_stats_names().decode().split(",") if n]
+        self._truth_buf = (ctypes.c_double * len(self.truth_names))()
+        self._stats_buf = (ctypes.c_double * len(self.stats_names))()
+        self._tx_buf = (ctypes.c_uint8 * 65536)()
+        self._can_id = ctypes.c_uint32()
+        self._can_data = (ctypes.c_uint8 * 8)()
+        self._can_len = ctypes.c_uint8()
+        lib.sim_defaults()
+
+    # parameters
+    def set_param(self, name: str, value: float) -> None:
+        rc = self._lib.sim_param_set(name.encode(), float(value))
+        if rc == -1:
+            raise KeyError(name)
+        if rc == -2:
+            info = self.params[name]
+            raise ValueError(f"{name}: {value} outside {info.lo}..{info.hi}")
+
+    def get_param(self, name: str) -> float:
+        return float(self._lib.sim_param_get(name.encode()))
+
+    # board
+    def start(self, rig: str, seed: int) -> None:
+        if self._lib.sim_start(RIGS[rig], seed & 0xFFFFFFFFFFFFFFFF) != 0:
+            raise ValueError(f"unknown rig {rig!r}")
+
+    def run(self, n_us: int) -> int:
+        return int(self._lib.sim_run(n_us))
+
+    def time_us(self) -> int:
+        return int(self._lib.sim_time_us())
+
+    def mode(self) -> int:
+        return int(self._lib.sim_mode())
+
+    def reset(self, cause: int) -> None:
+        self._lib.sim_reset(cause)
+
+    # link
+    def link_rx(self, data: bytes) -> None:
+        if data:
+            self._lib.sim_link_rx(data, len(data))
+
+    def link_rx_done_us(self) -> int:
+        return int(self._lib.sim_link_rx_done_us())
+
+    def link_tx(self) -> bytes:
+        out = bytearray()
+        while True:
+            n = self._lib.sim_link_tx(self._tx_buf, len(self._tx_buf))
+            if n == 0:
+                return bytes(out)
+            out += bytes(self._tx_buf[:n])
+            if n < len(self._tx_buf):
+                return bytes(out)
+
+    def can_rx(self, can_id: int, data: bytes) -> bool:
+        return self._lib.sim_can_rx(can_id, data, len(data)) == 0
+
+    def can_tx(self) -> list[tuple[int, bytes]]:
+        frames = []
+        lib, cid, clen = self._lib, ctypes.byref(self._can_id), ctypes.byref(self._can_len)
+        while lib.sim_can_tx(cid, self._can_data, clen):
+            frames.append((self._can_id.value, bytes(self._can_data[: self._can_len.value])))
+        return frames
+
+    # faults, pilot
+    def fault(self, kind: int, on: bool, a: float = 0.0, b: float = 0.0, c: float = 0.0,
+              d: float = 0.0) -> None:
+        self._lib.sim_fault(kind, 1 if on else 0, a, b, c, d)
+
+    def clear_faults(self) -> None:
+        self._lib.sim_clear_faults()
+
+    def pilot(self, channels: list[int], failsafe: bool = False) -> None:
+        arr = (ctypes.c_uint16 * len(channels))(*channels)
+        self._lib.sim_pilot(arr, len(channels), 1 if failsafe else 0)
+
+    # flash
+    def flash_load(self, image: bytes) -> None:
+        if self._lib.sim_flash_load(image, len(image)) != 0:
+            raise ValueError(f"image of {len(image)} bytes does not fit the flash")
+
+    def flash_size(self) -> int:
+        return int(self._lib.sim_flash_size())
+
+    def flash_bytes(self) -> bytes:
+        return ctypes.string_at(self._lib.sim_flash(), self.flash_size())
+
+    # observation
+    def truth_flat(self) -> dict[str, float]:
+        n = self._lib.sim_truth(self._truth_buf, len(self._truth_buf))
+        return dict(zip(self.truth_names, self._truth_buf[:n], strict=True))
+
+    def stats(self) -> dict[str, float]:
+        n = self._lib.sim_stats(self._stats_buf, len(self._stats_buf))
+        return dict(zip(self.stats_names, self._stats_buf[:n], strict=True))

@@ -1,0 +1,475 @@
+"""The emulator process: the C engine stepped in chunks, the link endpoints
+(pty, TCP, CAN), the fault schedule, pacing, and the control channel."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import select
+import signal
+import socket
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Any, TextIO
+
+from sim import image as image_mod
+from sim.errors import ControlError, LinkError, ParamsError, SimError
+from sim.faults import KINDS, ONE_SHOT, Fault, make_fault
+from sim.lib import MODE_BOOTLOADER, RIGS, Engine
+from sim.link import CanLink, PtyLink, TcpLink
+
+RESET_BOOTLOADER_RETURN = 5
+START_PREFIX = "rotorlink-sim:"
+
+
+@dataclass
+class Options:
+    """Everything `python -m sim` takes; see sim/README.md."""
+
+    rig: str = "still"
+    seed: int = 1
+    speed: float | None = 1.0  # None: as fast as possible
+    params: dict[str, float] = field(default_factory=dict)
+    faults: list[Fault] = field(default_factory=list)
+    tcp_host: str = "127.0.0.1"
+    tcp_port: int = 0
+    control_port: int = 0
+    pty: bool = True
+    can: str | None = None
+    pace_lead_ms: float = 20.0
+    duration_s: float | None = None
+    image: bytes | None = None
+    record: str | None = None
+    wait_client: bool = False
+
+
+def structure_truth(flat: dict[str, float], rig: str, active: list[str]) -> dict[str, Any]:
+    """The flat C truth as the documented dict (sim/README.md)."""
+    rotors = []
+    for i in (0, 1):
+        p = f"rotor{i}."
+        if not flat[p + "present"]:
+            continue
+        omega = flat[p + "omega"]
+        rotors.append({"index": i, "omega": omega, "rpm": omega * 60.0 / (2 * math.pi),
+                       "thrust": flat[p + "thrust"], "torque": flat[p + "torque"],
+                       "throttle": flat[p + "throttle"], "pitch": flat[p + "pitch"],
+                       "failed": bool(flat[p + "failed"])})
+    q = [flat["q0"], flat["q1"], flat["q2"], flat["q3"]]
+    w, x, y, z = q
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    s = max(-1.0, min(1.0, 2 * (w * y - z * x)))
+    pitch = math.asin(s)
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return {
+        "t_us": int(flat["t_us"]), "rig": rig,
+        "mode": ["firmware", "bootloader", "hung"][int(flat["mode"])],
+        "boots": int(flat["boots"]), "reset_cause": int(flat["reset_cause"]),
+        "rotors": rotors,
+        "loadcell": [flat["load0"], flat["load1"]],
+        "loadcell_counts": [flat["load_counts0"], flat["load_counts1"]],
+        "position": [flat["pos0"], flat["pos1"], flat["pos2"]],
+        "velocity": [flat["vel0"], flat["vel1"], flat["vel2"]],
+        "attitude": [roll, pitch, yaw], "quaternion": q,
+        "rates": [flat["rate0"], flat["rate1"], flat["rate2"]],
+        "specific_force": [flat["f0"], flat["f1"], flat["f2"]],
+        "on_ground": bool(flat["on_ground"]),
+        "battery_v": flat["battery_v"], "current_a": flat["current_a"],
+        "consumed_mah": flat["consumed_mah"],
+        "cyclic": [flat["delta_lat"], flat["delta_lon"]],
+        "outputs": [int(flat[f"pwm{i}"]) for i in range(8)],
+        "sonar_range": flat["sonar_range"],
+        "faults": active,
+    }
+
+
+class _ControlClient:
+    def __init__(self, sock: socket.socket) -> None:
+        self.sock = sock
+        self.buf = b""
+        self.out = bytearray()
+
+
+class Emulator:
+    """One emulated board with its endpoints. run() until stop()."""
+
+    def __init__(self, opts: Options, log: TextIO = sys.stderr) -> None:
+        if opts.rig not in RIGS:
+            raise SimError(f"unknown rig {opts.rig!r} (choose {', '.join(RIGS)})")
+        self.opts = opts
+        self.log = log
+        self.eng = Engine()
+        for name, value in opts.params.items():
+            try:
+                self.eng.set_param(name, value)
+            except (KeyError, ValueError) as e:
+                raise ParamsError(f"parameter {name}: {e}") from e
+        self.eng.start(opts.rig, opts.seed)
+        self.eng.flash_load(opts.image if opts.image is not None else image_mod.default_image())
+        self.pty = PtyLink() if opts.pty else None
+        self.tcp = TcpLink(opts.tcp_host, opts.tcp_port)
+        self.control = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self.control.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            self.control.bind((opts.tcp_host, opts.control_port))
+        except OSError as e:
+            self.close()
+            raise LinkError(f"control port {opts.tcp_host}:{opts.control_port}: {e.strerror}"
+                            " (already in use? choose another --control-port or 0)") from e
+        self.control.listen(8)
+        self.control.setblocking(False)
+        self.control_port = self.control.getsockname()[1]
+        self.can = CanLink(opts.can) if opts.can else None
+        self.clients: list[_ControlClient] = []
+        self.running = True
+        self.rom: Any = None
+        self.rom_flash: Any = None
+        self.last_frame_us = 0
+        self.last_frame_wall = -1e9
+        self.schedule: list[tuple[int, bool, Fault]] = []
+        self.active: dict[str, Fault] = {}
+        for f in opts.faults:
+            self.add_fault(f)
+        self.record = open(opts.record, "wb") if opts.record else None  # noqa: SIM115
+        self.wall0 = time.monotonic()
+        self.board0 = 0
+        self.stalls = 0
+
+    # ---- start line ---------------------------------------------------------
+    def start_line(self) -> str:
+        speed = "max" if self.opts.speed is None else f"{self.opts.speed:g}"
+        can = self.can.spec if self.can else "none"
+        pty = self.pty.path if self.pty else "none"
+        return (f"{START_PREFIX} pty={pty} tcp={self.tcp.url} "
+                f"control={self.opts.tcp_host}:{self.control_port} can={can} rig={self.opts.rig} "
+                f"seed={self.opts.seed} speed={speed} pid={os.getpid()}")
+
+    # ---- faults -------------------------------------------------------------------
+    def add_fault(self, f: Fault, now_us: int | None = None) -> None:
+        start = int(f.at_ms * 1000) if now_us is None else now_us
+        self.schedule.append((start, True, f))
+        if f.duration_ms is not None and f.kind not in ONE_SHOT:
+            self.schedule.append((start + int(f.duration_ms * 1000), False, f))
+        self.schedule.sort(key=lambda e: (e[0], not e[1]))
+
+    def _apply_due(self, now: int) -> None:
+        while self.schedule and self.schedule[0][0] <= now:
+            _, on, f = self.schedule.pop(0)
+            slot, a, b, c, d = f.args()
+            if on:
+                self.eng.fault(slot, True, a, b, c, d)
+                if f.kind not in ONE_SHOT:
+                    self.active[f.kind] = f
+                print(f"rotorlink-sim: t={now / 1e6:.3f}s fault {f.kind} on {f.params or ''}",
+                      file=self.log, flush=True)
+            elif self.active.get(f.kind) is f:
+                self.eng.fault(slot, False)
+                del self.active[f.kind]
+                print(f"rotorlink-sim: t={now / 1e6:.3f}s fault {f.kind} off", file=self.log,
+                      flush=True)
+
+    def clear_faults(self) -> None:
+        self.eng.clear_faults()
+        self.active.clear()
+        self.schedule = [e for e in self.schedule if e[1] and e[0] > self.eng.time_us()]
+
+    # ---- link --------------------------------------------------------------------------
+    def _host_bytes(self, data: bytes) -> None:
+        if not data:
+            return
+        if self.eng.mode() == MODE_BOOTLOADER:
+            self._rom_feed(data)
+            return
+        self.eng.link_rx(data)
+        if 0 in data:
+            self.last_frame_us = self.eng.link_rx_done_us()
+            self.last_frame_wall = time.monotonic()
+
+    def _board_bytes(self, data: bytes) -> None:
+        if not data:
+            return
+        if self.record:
+            self.record.write(data)
+        if self.pty:
+            self.pty.write(data)
+        self.tcp.write(data)
+
+    def _rom_feed(self, data: bytes) -> None:
+        if self.rom is None:
+            try:
+                from sim.bootloader import FlashMemory, RomBootloader
+            except ImportError as e:
+                print(f"rotorlink-sim: ROM bootloader model unavailable: {e}", file=self.log,
+                      flush=True)
+                return
+            self.rom_flash = FlashMemory()
+            img = self.eng.flash_bytes()
+            self.rom_flash.data[: len(img)] = img
+            self.rom = RomBootloader(self.rom_flash)
+        out = self.rom.feed(data)
+        self._board_bytes(bytes(out))
+        if getattr(self.rom, "go_requested", None) is not None:
+            self.eng.flash_load(bytes(self.rom_flash.data))
+            self.rom = None
+            self.rom_flash = None
+            self.eng.reset(RESET_BOOTLOADER_RETURN)
+            print("rotorlink-sim: GO: booting the flashed image", file=self.log, flush=True)
+
+    def _poll_io(self, timeout: float) -> None:
+        rl: list[Any] = [self.tcp.server, self.control]
+        if self.pty:
+            rl.append(self.pty)
+        if self.tcp.client is not None:
+            rl.append(self.tcp.client)
+        rl += [c.sock for c in self.clients]
+        wl = [c.sock for c in self.clients if c.out]
+        if self.tcp.client is not None and self.tcp.pending:
+            wl.append(self.tcp.client)
+        try:
+            r, _w, _ = select.select(rl, wl, [], max(0.0, timeout))
+        except InterruptedError:
+            return
+        if self.tcp.server in r and self.tcp.accept():
+            print(f"rotorlink-sim: link client connected (tcp, #{self.tcp.connects})",
+                  file=self.log, flush=True)
+        if self.control in r:
+            try:
+                conn, _ = self.control.accept()
+                conn.setblocking(False)
+                self.clients.append(_ControlClient(conn))
+            except BlockingIOError:
+                pass
+        if self.pty and self.pty in r:
+            self._host_bytes(self.pty.read())
+        if self.tcp.client is not None and self.tcp.client in r:
+            had = self.tcp.client is not None
+            self._host_bytes(self.tcp.read())
+            if had and self.tcp.client is None:
+                print("rotorlink-sim: link client disconnected (tcp); still running",
+                      file=self.log, flush=True)
+        for c in list(self.clients):
+            if c.sock in r:
+                self._control_read(c)
+        for c in list(self.clients):
+            if c.out:
+                try:
+                    n = c.sock.send(c.out)
+                    del c.out[:n]
+                except BlockingIOError:
+                    pass
+                except OSError:
+                    self._control_close(c)
+        self.tcp.flush()
+        if self.pty:
+            self.pty.flush()
+        if self.can:
+            for data in self.can.recv_all():
+                self._host_bytes_can(data)
+
+    def _host_bytes_can(self, data: bytes) -> None:
+        self.eng.can_rx(CanLink.HOST_TO_BOARD, data)
+        if 0 in data:
+            self.last_frame_us = self.eng.time_us()
+            self.last_frame_wall = time.monotonic()
+
+    # ---- control channel ------------------------------------------------------------------
+    def _control_close(self, c: _ControlClient) -> None:
+        with contextlib.suppress(OSError):
+            c.sock.close()
+        if c in self.clients:
+            self.clients.remove(c)
+
+    def _control_read(self, c: _ControlClient) -> None:
+        try:
+            data = c.sock.recv(65536)
+        except BlockingIOError:
+            return
+        except OSError:
+            self._control_close(c)
+            return
+        if not data:
+            self._control_close(c)
+            return
+        c.buf += data
+        while b"\n" in c.buf:
+            line, c.buf = c.buf.split(b"\n", 1)
+            if not line.strip():
+                continue
+            try:
+                req = json.loads(line)
+                if not isinstance(req, dict):
+                    raise ControlError("a request must be a JSON object")
+                reply: dict[str, Any] = {"ok": True, "result": self.handle(req)}
+            except (ValueError, SimError, KeyError, TypeError) as e:
+                reply = {"ok": False, "error": str(e)}
+            if isinstance(req, dict) and "id" in req:
+                reply["id"] = req["id"]
+            c.out += (json.dumps(reply) + "\n").encode()
+
+    def truth(self) -> dict[str, Any]:
+        return structure_truth(self.eng.truth_flat(), self.opts.rig, sorted(self.active))
+
+    def stats(self) -> dict[str, Any]:
+        s: dict[str, Any] = {k: int(v) for k, v in self.eng.stats().items()}
+        s["tcp_connects"] = self.tcp.connects
+        s["tcp_refused"] = self.tcp.refused
+        s["pty_flushed"] = self.pty.flushed if self.pty else 0
+        s["pacing_stalls"] = self.stalls
+        s["board_time_us"] = self.eng.time_us()
+        s["wall_s"] = time.monotonic() - self.wall0
+        return s
+
+    def handle(self, req: dict[str, Any]) -> Any:
+        cmd = req.get("cmd")
+        if cmd == "truth":
+            return self.truth()
+        if cmd == "board_time":
+            return self.eng.time_us()
+        if cmd == "stats":
+            return self.stats()
+        if cmd == "fault":
+            reserved = ("cmd", "id", "kind", "duration_ms", "at_ms")
+            args = {k: v for k, v in req.items() if k not in reserved}
+            kind = req.get("kind")
+            if not isinstance(kind, str):
+                raise ControlError("fault: 'kind' (a string) is required")
+            f = make_fault(kind, args, 0.0, req.get("duration_ms"), where="control fault")
+            now = self.eng.time_us()
+            at = req.get("at_ms")
+            self.add_fault(f, now if at is None else int(float(at) * 1000))
+            self._apply_due(now)
+            return {"kind": kind, "board_time_us": now}
+        if cmd == "clear_faults":
+            self.clear_faults()
+            return None
+        if cmd == "pilot":
+            ch = req.get("channels")
+            channels = [1500] * 16 if ch is None else [int(v) for v in ch]
+            if not 1 <= len(channels) <= 16 or any(not 800 <= v <= 2200 for v in channels):
+                raise ControlError("pilot: channels must be 1..16 pulse widths in 800..2200 us")
+            tko = req.get("takeover")
+            if tko is not None:
+                tch = int(self.eng.get_param("rc.takeover_channel"))
+                channels += [1500] * (16 - len(channels))
+                channels[tch] = 2000 if tko else 1000
+            self.eng.pilot(channels, bool(req.get("failsafe", False)))
+            return None
+        if cmd == "speed":
+            v = req.get("speed")
+            self.set_speed(None if v == "max" else float(v))
+            return None
+        if cmd == "stop":
+            self.running = False
+            return None
+        raise ControlError(f"unknown command {cmd!r} (truth, board_time, stats, fault, "
+                           "clear_faults, pilot, speed, stop)")
+
+    def set_speed(self, speed: float | None) -> None:
+        if speed is not None and not speed > 0:
+            raise ControlError(f"speed must be > 0 or 'max', got {speed}")
+        self.opts.speed = speed
+        self.wall0 = time.monotonic()
+        self.board0 = self.eng.time_us()
+
+    # ---- main loop ------------------------------------------------------------------------------
+    def stop(self) -> None:
+        self.running = False
+
+    def _linked(self) -> bool:
+        return self.tcp.client is not None or (self.pty is not None
+                                               and time.monotonic() - self.pty.reader_seen < 0.5)
+
+    def run(self) -> None:
+        opts = self.opts
+        end_us = None if opts.duration_s is None else int(opts.duration_s * 1e6)
+        chunk_max = 5000 if opts.speed is None else 1000
+        lead_us = int(opts.pace_lead_ms * 1000)
+        self.wall0 = time.monotonic()
+        self.board0 = self.eng.time_us()
+        while self.running:
+            now = self.eng.time_us()
+            if end_us is not None and now >= end_us:
+                break
+            self._poll_io(0.0)
+            if opts.wait_client and self.tcp.connects == 0:
+                self._poll_io(0.05)
+                self.wall0 = time.monotonic()
+                continue
+            self._apply_due(now)
+            chunk = chunk_max
+            if self.schedule:
+                chunk = max(1, min(chunk, self.schedule[0][0] - now))
+            if end_us is not None:
+                chunk = min(chunk, end_us - now)
+            # back-pressure: a reader that is behind holds the board (fast modes)
+            fast = opts.speed is None or opts.speed > 1
+            if fast and (self.tcp.backlogged() or (self.pty is not None and self.pty.backlogged())):
+                self.stalls += 1
+                self._poll_io(0.002)
+                continue
+            # pacing on the host's frames: stay within lead_us of the last one
+            if lead_us > 0 and (opts.speed is None or opts.speed > 1) \
+                    and time.monotonic() - self.last_frame_wall < 0.25:
+                limit = self.last_frame_us + lead_us
+                if now >= limit:
+                    self.stalls += 1
+                    self._poll_io(0.001)
+                    continue
+                chunk = min(chunk, limit - now)
+            self.eng.run(chunk)
+            self._board_bytes(self.eng.link_tx())
+            if self.can:
+                for _, data in self.eng.can_tx():
+                    self.can.send(CanLink.BOARD_TO_HOST, data)
+            if opts.speed is not None:
+                if self.tcp.client is not None:
+                    self.tcp.trim()
+                target = self.wall0 + (self.eng.time_us() - self.board0) / 1e6 / opts.speed
+                wait = target - time.monotonic()
+                if wait > 0:
+                    self._poll_io(wait)
+                elif wait < -0.5:
+                    # fell behind (a slow host): do not try to catch up in a burst
+                    self.wall0 = time.monotonic()
+                    self.board0 = self.eng.time_us()
+        self._poll_io(0.0)
+
+    def close(self) -> None:
+        for c in list(getattr(self, "clients", [])):
+            self._control_close(c)
+        for attr in ("pty", "tcp", "can"):
+            ep = getattr(self, attr, None)
+            if ep is not None:
+                ep.close()
+        ctl = getattr(self, "control", None)
+        if ctl is not None:
+            ctl.close()
+        rec = getattr(self, "record", None)
+        if rec:
+            rec.close()
+
+
+def serve(opts: Options, out: TextIO = sys.stdout, log: TextIO = sys.stderr) -> int:
+    """Starts the emulator, prints the start line, runs until stopped."""
+    emu = Emulator(opts, log)
+    try:
+        def _stop(signum: int, frame: Any) -> None:
+            emu.stop()
+
+        signal.signal(signal.SIGTERM, _stop)
+        signal.signal(signal.SIGINT, _stop)
+        print(emu.start_line(), file=out, flush=True)
+        emu.run()
+        st = emu.stats()
+        print(f"rotorlink-sim: stopped at board time {st['board_time_us'] / 1e6:.3f} s after "
+              f"{st['wall_s']:.3f} s wall ({st['boots']} boot(s), {st['watchdog_resets']} watchdog "
+              "reset(s))", file=log, flush=True)
+    finally:
+        emu.close()
+    return 0
+
+
+__all__ = ["KINDS", "Emulator", "Options", "serve", "structure_truth"]
