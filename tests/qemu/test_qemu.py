@@ -330,6 +330,30 @@ def test_status_reports_absent_sensors_and_arm_is_refused(
     assert link.errors == [], f"the board sent undecodable frames: {link.errors[:3]}"
 
 
+def test_outputs_read_back_from_the_timers_and_fail_safe(
+        qemu_fw: tuple[Qemu, Link, list[Message]]) -> None:
+    """SET_OUTPUTS reaches TIM3/TIM4's compare registers (QEMU keeps them), motors
+    stay at their disarmed value, and link loss drives the failsafe values."""
+    _, link, _ = qemu_fw
+    link.open_session()
+    wanted = (1100, 1200, 1300, 1400, 1500, 1600, 1700, 1800)
+    for _ in range(3):
+        link.send("SET_OUTPUTS", mask=0xFF, pulse_us=wanted)
+        time.sleep(0.02)
+    link.seen.clear()
+    host = ENUMS["output_source"]["HOST"]
+    out = link.wait_for(lambda m: m.name == "OUTPUTS" and m.source == host,
+                        what="OUTPUTS driven by the host")
+    # Outputs 1-2 are ESCs by default: disarmed, they ignore the command.
+    assert out.pulse_us[:2] == (1000, 1000), out
+    assert out.pulse_us[2:] == wanted[2:], out
+    # No more SET_OUTPUTS: hold, then failsafe (SPEC 4), decided on SysTick time.
+    fs = link.wait_for(lambda m: m.name == "OUTPUTS"
+                       and m.source == ENUMS["output_source"]["FAILSAFE"], 5.0,
+                       "OUTPUTS in FAILSAFE after link loss")
+    assert fs.pulse_us[:2] == (1000, 1000) and fs.armed == 0
+
+
 def test_port_selftest_echo_and_time_base() -> None:
     """The port alone: USART1 rings pass all 256 byte values, SysTick keeps time."""
     if shutil.which(QEMU) is None:
