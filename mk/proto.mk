@@ -17,7 +17,7 @@ PROTO_VECTORS_H := $(PROTO_BUILD)/proto_vectors.h
 
 GENERATED += board/core/proto_gen.h board/core/proto_gen.c
 C_TESTS += $(BUILD)/test_proto_frame $(BUILD)/test_proto_gen $(BUILD)/test_proto_vectors
-TEST_TARGETS += proto-arm-check fuzz-proto-smoke
+TEST_TARGETS += proto-arm-check proto-gen-selftest fuzz-proto-smoke
 BENCHES += bench-proto-c
 
 PROTO_TEST_CC = $(HOST_CC) $(HOST_CFLAGS) $(SAN_FLAGS) $(C_INCLUDES) -I$(ROOT)/tests/c
@@ -51,6 +51,11 @@ proto-arm-check:
 	done
 	@echo "proto-arm-check: $(PROTO_C_SRC) build warning-free for cortex-m4 -Os:"
 	@arm-none-eabi-size $(PROTO_BUILD)/arm/*.o
+
+# gen.py --check catches stale C output; the C emitter's catalogue errors.
+.PHONY: proto-gen-selftest
+proto-gen-selftest: | bootstrap
+	@$(PY) tests/c/test_proto_gen_check.py
 
 # ---- libFuzzer ---------------------------------------------------------------
 FUZZ_CC ?= clang

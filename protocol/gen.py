@@ -3,6 +3,7 @@
 
     protocol/gen.py           write every generated file
     protocol/gen.py --check   exit 1 naming each generated file that is stale
+    --catalogue PATH, --root DIR   another catalogue, outputs under DIR (for tests)
 
 Outputs:
     host/rotorlink/protocol/_catalogue.py   the catalogue as Python data, and its hash
@@ -665,38 +666,45 @@ def _src_type(msg: dict[str, Any], fld: dict[str, Any]) -> str:
     return str(next(f for f in msg["fields"] if f["name"] == fld["name"])["type"])
 
 
-def emit_c(cat: dict[str, Any]) -> dict[Path, str]:
+def emit_c(cat: dict[str, Any], root: Path = ROOT) -> dict[Path, str]:
     """The C codec's tables: board/core/proto_gen.h and proto_gen.c."""
-    core = ROOT / "board" / "core"
+    core = root / "board" / "core"
     return {core / "proto_gen.h": _emit_c_header(cat), core / "proto_gen.c": _emit_c_source(cat)}
 
 
-def outputs(cat: dict[str, Any]) -> dict[Path, str]:
-    out = {ROOT / "host" / "rotorlink" / "protocol" / "_catalogue.py": emit_python(cat)}
-    out.update(emit_c(cat))
+def outputs(cat: dict[str, Any], root: Path = ROOT) -> dict[Path, str]:
+    out = {root / "host" / "rotorlink" / "protocol" / "_catalogue.py": emit_python(cat)}
+    out.update(emit_c(cat, root))
     return out
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--check", action="store_true", help="fail if a generated file is stale")
+    ap.add_argument("--catalogue", type=Path, default=CATALOGUE, help="catalogue to read")
+    ap.add_argument("--root", type=Path, default=ROOT, help="tree to write the outputs into")
     args = ap.parse_args(argv)
     try:
-        cat = load()
+        cat = load(args.catalogue)
+        outs = outputs(cat, args.root.resolve())
     except (CatalogueError, KeyError, tomllib.TOMLDecodeError) as e:
-        print(f"protocol/catalogue.toml: {e}", file=sys.stderr)
+        print(f"{args.catalogue}: {e}", file=sys.stderr)
         return 2
+    except OSError as e:
+        print(f"{args.catalogue}: {e.strerror}", file=sys.stderr)
+        return 2
+    root = args.root.resolve()
     stale = []
-    for path, text in outputs(cat).items():
+    for path, text in outs.items():
         current = path.read_text() if path.exists() else None
         if current == text:
             continue
         if args.check:
-            stale.append(path.relative_to(ROOT))
+            stale.append(path.relative_to(root))
         else:
             path.parent.mkdir(parents=True, exist_ok=True)
             path.write_text(text)
-            print(f"wrote {path.relative_to(ROOT)}")
+            print(f"wrote {path.relative_to(root)}")
     if stale:
         for p in stale:
             print(f"stale generated file: {p} (run: python protocol/gen.py)", file=sys.stderr)
