@@ -32,6 +32,13 @@
  *
  * sample.t_us is the poll time at which the message's last byte was taken
  * from the ring (at most one main-loop pass after it arrived).
+ *
+ * NMEA samples fill what GGA and RMC carry and mark the rest: itow_ms is
+ * UTC milliseconds of the day (NMEA has no GPS week time), pdop holds HDOP
+ * (x100; GGA has no PDOP), h_acc/v_acc/s_acc are UINT32_MAX (unknown),
+ * vel_n/vel_e come from RMC speed and course (vel_d 0), fix_type is FIX_3D
+ * when GGA has a fix and an altitude (GGA cannot tell 2D from 3D better),
+ * DEAD_RECKONING for quality 6; two-digit years 80-99 are 19xx.
  */
 #ifndef GPS_UBLOX_H
 #define GPS_UBLOX_H
