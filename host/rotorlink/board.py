@@ -222,6 +222,9 @@ class LinkCounters:
     by_message: dict[str, int] = field(default_factory=dict)
     bytes_in: int = 0
     bytes_out: int = 0
+    bytes_skipped: int = 0
+    """Bytes of rejected frames before the first valid one (a frame cut by
+    opening the link mid-stream), not counted as decode errors."""
 
     @property
     def errors(self) -> int:
@@ -237,6 +240,7 @@ class LinkCounters:
             dict(self.by_message),
             self.bytes_in,
             self.bytes_out,
+            self.bytes_skipped,
         )
 
 
@@ -407,6 +411,8 @@ class Board:
         self._taps: list[Callable[[bytes, int], None]] = []
         self._chunk_taps: list[Callable[[bytes, int], None]] = []
         self._partial = b""
+        self._synced = transport.aligned
+        self._presync_errors: dict[str, int] = {}
         self._unwrap = _Unwrap()
         self._lost: RotorlinkError | None = None
         self._callback_error: BaseException | None = None
@@ -525,7 +531,10 @@ class Board:
         if got_total == 0:
             got = "nothing came back"
         else:
-            errs = ", ".join(f"{k} {v}" for k, v in sorted(c.decode_errors.items())) or "none"
+            rejected = dict(self._presync_errors)
+            for k, v in c.decode_errors.items():
+                rejected[k] = rejected.get(k, 0) + v
+            errs = ", ".join(f"{k} {v}" for k, v in sorted(rejected.items())) or "none"
             msgs = ", ".join(f"{k} {v}" for k, v in sorted(c.by_message.items())) or "none"
             got = (
                 f"{got_total} bytes came back (first: {raw[:32].hex(' ')}), "
@@ -854,8 +863,17 @@ class Board:
                 self.send("TIMESYNC_REQ", host_time_ns=time.time_ns())
 
     def _on_bytes(self, data: bytes, now_ns: int) -> None:
+        self._note_raw(data)
+        self._tap_chunks(data, now_ns)
+        if self._taps:
+            self._tap_frames(data, now_ns, self._taps)
+        self._decode(data, now_ns)
+
+    def _note_raw(self, data: bytes) -> None:
         if self.info is None and len(self._rx_raw) < self._rx_raw_limit:
             self._rx_raw += data[: self._rx_raw_limit - len(self._rx_raw)]
+
+    def _tap_chunks(self, data: bytes, now_ns: int) -> None:
         for tap in self._chunk_taps:
             try:
                 tap(data, now_ns)
@@ -863,12 +881,18 @@ class Board:
                 self._callback_failed(exc)
                 with self._lock:
                     self._chunk_taps = [t for t in self._chunk_taps if t is not tap]
-        taps = self._taps
-        if taps:
-            self._tap_frames(data, now_ns, taps)
+
+    def _decode(self, data: bytes, now_ns: int) -> None:
         events = self._decoder.feed(data)
         for ev in events:
             if isinstance(ev, DecodeError):
+                if not self._synced:
+                    # a stream opened mid-frame: what comes before the first
+                    # valid frame is the tail of one sent before we listened
+                    self._counters.bytes_skipped += len(ev.data) + 1
+                    pre = self._presync_errors
+                    pre[ev.kind] = pre.get(ev.kind, 0) + 1
+                    continue
                 with self._lock:
                     c = self._counters.decode_errors
                     c[ev.kind] = c.get(ev.kind, 0) + 1
@@ -901,6 +925,7 @@ class Board:
             self._callback_error = exc
 
     def _on_message(self, msg: Message, now_ns: int) -> None:
+        self._synced = True
         name = msg.name
         self._last_rx = time.monotonic()
         c = self._counters

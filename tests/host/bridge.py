@@ -15,6 +15,7 @@ from __future__ import annotations
 import socket
 import sys
 import threading
+import time
 from urllib.parse import urlsplit
 
 from rotorlink.errors import TransportError
@@ -25,10 +26,7 @@ MAX_DATAGRAM_PAYLOAD = 1400
 
 class Bridge:
     def __init__(self, emu_url: str, far: str) -> None:
-        parts = urlsplit(emu_url)
-        self.tcp = socket.create_connection((parts.hostname, parts.port))
-        self.tcp.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        self.tcp.settimeout(0.05)
+        self.tcp, self._first = self._connect(emu_url)
         self._stop = threading.Event()
         self.udp: socket.socket | None = None
         self._peer: tuple[str, int] | None = None
@@ -49,8 +47,34 @@ class Bridge:
         for t in self._threads:
             t.start()
 
+    @staticmethod
+    def _connect(emu_url: str, timeout: float = 10.0) -> tuple[socket.socket, bytes]:
+        """Connect to the emulator's link; it refuses (closes) a second client
+        while the previous one is still being released, so retry until the
+        telemetry it streams arrives."""
+        parts = urlsplit(emu_url)
+        deadline = time.monotonic() + timeout
+        while True:
+            tcp = socket.create_connection((parts.hostname, parts.port))
+            tcp.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            tcp.settimeout(1.0)
+            try:
+                first = tcp.recv(65536)
+            except TimeoutError:
+                first = b""
+            if first:
+                tcp.settimeout(0.05)
+                return tcp, first
+            tcp.close()
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"the emulator at {emu_url} kept refusing the bridge")
+            time.sleep(0.1)
+
     def _board_to_host(self) -> None:
         pending = b""
+        first, self._first = self._first, b""
+        if self.can is not None and first:
+            self.can.write(first)
         while not self._stop.is_set():
             try:
                 data = self.tcp.recv(65536)

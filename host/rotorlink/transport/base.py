@@ -37,6 +37,10 @@ class Transport(ABC):
     schemes: ClassVar[tuple[str, ...]] = ()
     """URL schemes this class handles ("" for bare device paths)."""
 
+    aligned: ClassVar[bool] = False
+    """True when the first bytes read always start a frame (datagrams); a
+    byte stream may start mid-frame, so a receiver skips to the first 0x00."""
+
     def __init__(self, url: str, read_timeout: float = DEFAULT_READ_TIMEOUT) -> None:
         self.url = url
         self.read_timeout = read_timeout

@@ -91,6 +91,9 @@ class SerialTransport(Transport):
             raise BadUrl(f"cannot open {url!r}: {exc}") from exc
         except (serial.SerialException, OSError) as exc:
             raise _open_error(port, is_device, exc) from exc
+        if is_device:
+            # bytes a device buffered before we opened it belong to nobody
+            self._ser.reset_input_buffer()
 
     def _read_chunk(self) -> bytes:
         data: bytes = self._ser.read(1)

@@ -35,6 +35,7 @@ class UdpTransport(Transport):
     """Datagrams to and from one board endpoint."""
 
     schemes: ClassVar[tuple[str, ...]] = ("udp",)
+    aligned: ClassVar[bool] = True
 
     def __init__(self, url: str, read_timeout: float = DEFAULT_READ_TIMEOUT) -> None:
         super().__init__(url, read_timeout)
