@@ -211,14 +211,9 @@ def test_boot_hello_identifies_the_stm32_image(qemu_fw: tuple[Qemu, Link, list[M
     assert hello.platform == ENUMS["platform"]["STM32F405"]
     assert (hello.fw_major, hello.fw_minor, hello.fw_patch) == (0, 1, 0)
     # The stamped header at 0x08000200 carries the same build id the board reports.
-    data = FW_ELF.read_bytes()
-    from elftools.elf.elffile import ELFFile  # pyelftools
-
-    with FW_ELF.open("rb") as f:
-        sec = ELFFile(f).get_section_by_name(".image_header")
-        header = sec.data()
-    assert header[:4] == b"RLIM" and len(data) > 0
-    assert hello.build_id == int.from_bytes(header[20:24], "little")
+    header = FW_ELF.with_suffix(".bin").read_bytes()[0x200:0x220]
+    assert header[:4] == b"RLIM"
+    assert hello.build_id == int.from_bytes(header[20:24], "little") != 0
     assert hello.image_state == IMAGE_STATE["VALID"]
     # QEMU has no unique-id area and no RCC reset flags: reported as such.
     assert hello.board_serial == 0

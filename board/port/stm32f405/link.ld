@@ -18,23 +18,20 @@ _stack_size = 4K;
 
 SECTIONS
 {
-    .isr_vector ORIGIN(FLASH) :
+    /* One output section from the image start, so every padding byte in it
+     * is 0xFF like erased flash (FILL): the ELF, the .bin and the flash then
+     * hold the same bytes, and the header CRC covers exactly those. */
+    .text ORIGIN(FLASH) :
     {
         KEEP(*(.isr_vector))
-        ASSERT(. == ORIGIN(FLASH) + 0x188, "vector table must be 0x188 bytes (RM0090 Table 61)");
-    } > FLASH
-
-    .image_header ORIGIN(FLASH) + 0x200 :
-    {
+        ASSERT(. == 0x188, "vector table must be 0x188 bytes (RM0090 Table 61)");
+        FILL(0xFF);
+        . = 0x200;
         KEEP(*(.image_header))
-        ASSERT(. == ORIGIN(FLASH) + 0x220, "image header must be 32 bytes at 0x200");
-    } > FLASH
-
-    .text :
-    {
+        ASSERT(. == 0x220, "image header must be 32 bytes at 0x200 (protocol/IMAGE.md)");
         *(.text .text.*)
         *(.rodata .rodata.*)
-        . = ALIGN(4);
+        . = ALIGN(8);
     } > FLASH
 
     .ARM.exidx : { *(.ARM.exidx* .gnu.linkonce.armexidx.*) } > FLASH

@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
 """Flash and static RAM of a firmware ELF against the image budget.
 
-Flash = every section stored in flash (vector table, header, code, constants,
-the .data initialisers); static RAM = .data + .bss + .noinit (the stack is
+Flash = every byte stored in flash (vector table, header, code, constants,
+padding, the .data initialisers); static RAM = .data + .bss + .noinit (the stack is
 reported apart). Standard library only: reads `arm-none-eabi-size -A`.
 """
 
@@ -13,7 +13,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-FLASH_SECTIONS = (".isr_vector", ".image_header", ".text", ".ARM.exidx", ".data")
+FLASH_SECTIONS = (".text", ".ARM.exidx", ".data")  # .text opens with vectors and header
 RAM_SECTIONS = (".data", ".bss", ".noinit")
 FLASH_START, FLASH_END = 0x08000000, 0x08100000
 # PX4IO's image on its STM32F100 (issue 3): the peer the flash figure is compared with.
