@@ -1,17 +1,21 @@
 #!/usr/bin/env python3
-"""C decoder benchmark: instructions per IMU frame under callgrind.
+"""C decoder benchmark: instructions per IMU frame (decode + unpack).
 
-Builds tests/bench/bench_proto_c.c (the rotorlink decoder, -Os as on the
-board) and its peer tests/bench/bench_proto_c_mavlink.c (MAVLink 2's C parser
-from pymavlink's mavgen, common dialect, on HIGHRES_IMU and SCALED_IMU), runs
-each under `valgrind --tool=callgrind --toggle-collect=bench_run` for two
-frame counts, and reports the marginal instructions per frame (the
-difference, so set-up costs cancel) with the ratio to MAVLink and the share
-of a 168 MHz Cortex-M4 at a 1 kHz IMU stream.
+1. callgrind: builds tests/bench/bench_proto_c.c (the rotorlink decoder, -Os
+   as on the board) and its peer tests/bench/bench_proto_c_mavlink.c (MAVLink
+   2's C parser from pymavlink's mavgen, common dialect, on HIGHRES_IMU and
+   SCALED_IMU), runs each under `valgrind --tool=callgrind
+   --toggle-collect=bench_run` for two frame counts, and reports the marginal
+   x86-64 instructions per frame (the difference, so set-up costs cancel) and
+   the ratio to MAVLink.
+2. Cortex-M4: builds tests/bench/bench_proto_c_m4.c with arm-none-eabi-gcc
+   (-mcpu=cortex-m4 -Os, the firmware's flags), runs it bare-metal on QEMU's
+   netduinoplus2 in single-step mode with every executed instruction logged,
+   and counts the Thumb-2 instructions per frame between its markers.
 
-The counts are x86-64 instructions of host builds; the M4 estimate assumes
-about 1.25 cycles per instruction (Thumb-2 at -Os with zero-wait-state flash
-through the ART accelerator), an estimate, not a measurement on the chip.
+The share of a 168 MHz M4 at a 1 kHz IMU stream assumes about 1.25 cycles per
+instruction (Thumb-2 at -Os, flash through the ART accelerator): an estimate;
+QEMU counts instructions, not cycles.
 
     tests/bench/bench_proto_c.py [--frames N]
 """
@@ -81,6 +85,50 @@ def instructions(binary: Path, mode: str, frames: int) -> int:
     return int(m.group(1))
 
 
+def m4_per_frame() -> float:
+    """Thumb-2 instructions per frame, counted by QEMU in single-step mode."""
+    elf = BUILD / "bench_proto_c_m4.elf"
+    sh(["arm-none-eabi-gcc", "-std=c11", "-Wall", "-Wextra", "-Werror", "-mcpu=cortex-m4",
+        "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16", "-Os", "-ffunction-sections",
+        "-fdata-sections", "-nostartfiles", "--specs=nano.specs", "--specs=nosys.specs",
+        "-Wl,--gc-sections", "-T", str(ROOT / "tests/bench/bench_proto_c_m4.ld"),
+        f"-I{ROOT / 'board/core'}", "-o", str(elf), str(ROOT / "tests/bench/bench_proto_c_m4.c"),
+        str(ROOT / "board/core/proto_frame.c"), str(ROOT / "board/core/proto_gen.c")],
+       "building the Cortex-M4 benchmark")
+    src = (ROOT / "tests/bench/bench_proto_c_m4.c").read_text()
+    fa = re.search(r"#define FRAMES_A (\d+)u", src)
+    fb = re.search(r"#define FRAMES_B (\d+)u", src)
+    if not fa or not fb:
+        raise BenchError("FRAMES_A/FRAMES_B not found in bench_proto_c_m4.c")
+    syms = sh(["arm-none-eabi-nm", str(elf)], "reading the ELF's symbols")
+    m = re.search(r"^([0-9a-f]{8}) T bench_mark$", syms, re.M)
+    if not m:
+        raise BenchError("bench_mark not found in the M4 ELF")
+    marker = f"/{m.group(1)}/"
+    with tempfile.TemporaryDirectory() as tmp:
+        log = Path(tmp) / "exec.log"
+        try:
+            res = subprocess.run(
+                ["qemu-system-arm", "-M", "netduinoplus2", "-nographic", "-monitor", "none",
+                 "-serial", "none", "-semihosting-config", "enable=on,target=native",
+                 "-kernel", str(elf), "-singlestep", "-d", "exec,nochain", "-D", str(log)],
+                capture_output=True, text=True, timeout=120, check=False)
+        except (FileNotFoundError, subprocess.TimeoutExpired) as e:
+            raise BenchError(f"qemu-system-arm: {e}") from None
+        if res.returncode != 0:
+            raise BenchError(f"the M4 benchmark exited {res.returncode} (frames lost?) "
+                             f"{res.stderr.strip()}")
+        marks = []
+        with log.open() as f:
+            for i, line in enumerate(f):
+                if marker in line:
+                    marks.append(i)
+    if len(marks) != 3:
+        raise BenchError(f"expected 3 marker hits in the QEMU trace, got {len(marks)}")
+    small, large = marks[1] - marks[0], marks[2] - marks[1]
+    return (large - small) / (int(fb.group(1)) - int(fa.group(1)))
+
+
 def per_frame(binary: Path, mode: str, frames: int) -> float:
     small = instructions(binary, mode, frames // 10)
     large = instructions(binary, mode, frames)
@@ -100,6 +148,7 @@ def main(argv: list[str] | None = None) -> int:
         byte = per_frame(ours, "byte", args.frames)
         highres = per_frame(peer, "highres", args.frames)
         scaled = per_frame(peer, "scaled", args.frames)
+        m4 = m4_per_frame()
     except BenchError as e:
         print(f"bench_proto_c: {e}", file=sys.stderr)
         return 1
@@ -119,8 +168,12 @@ def main(argv: list[str] | None = None) -> int:
           f"(36 bytes) -> {share(scaled):.3f}%")
     print(f"  ratio MAVLink/rotorlink (chunks): HIGHRES_IMU {highres / chunk:.2f}x, "
           f"SCALED_IMU {scaled / chunk:.2f}x")
-    print(f"  (M4 share assumes {CPI} cycles per instruction; host instruction counts, "
-          "not Thumb-2)")
+    print("Cortex-M4 build (arm-none-eabi-gcc -mcpu=cortex-m4 -Os, Thumb-2, counted by QEMU "
+          "single-step):")
+    print(f"  rotorlink, 64-byte chunks : {m4:7.0f} instr/frame -> ~{m4 * CPI:.0f} cycles, "
+          f"{m4 * CPI / CPU_HZ * 1e6:.2f} us -> {share(m4):.3f}% of a 168 MHz M4 at 1 kHz")
+    print(f"  (cycles assume {CPI} cycles per instruction; QEMU counts instructions, "
+          "not cycles)")
     return 0
 
 
