@@ -3,8 +3,12 @@ compiler (tests/flash/fw_fixture.c) and objcopy conversions."""
 
 from __future__ import annotations
 
+import contextlib
 import shutil
+import socket
 import subprocess
+import threading
+import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -57,3 +61,56 @@ def objcopy(elf: Path, fmt: str) -> Path:
     return out
 
 
+
+
+class SlowProxy:
+    """A TCP proxy that carries host-to-board bytes at ``rate`` bytes/s: a slow
+    serial line in front of the emulator's socket, so a test can interrupt a
+    flash in the middle. ``url`` is what the client opens; ``forwarded``
+    counts host bytes passed on."""
+
+    def __init__(self, upstream: str, rate: float) -> None:
+        host, port = upstream.removeprefix("socket://").rsplit(":", 1)
+        self._upstream = (host, int(port))
+        self.rate = rate
+        self.forwarded = 0
+        self._server = socket.create_server(("127.0.0.1", 0))
+        self._server.settimeout(0.1)
+        self.url = f"socket://127.0.0.1:{self._server.getsockname()[1]}"
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._accept, daemon=True)
+        self._thread.start()
+
+    def _accept(self) -> None:
+        while not self._stop.is_set():
+            try:
+                client, _ = self._server.accept()
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+            board = socket.create_connection(self._upstream)
+            for a, b, slow in ((client, board, True), (board, client, False)):
+                threading.Thread(target=self._pump, args=(a, b, slow), daemon=True).start()
+
+    def _pump(self, src: socket.socket, dst: socket.socket, slow: bool) -> None:
+        try:
+            while True:
+                data = src.recv(64 if slow else 65536)
+                if not data:
+                    break
+                if slow:
+                    time.sleep(len(data) / self.rate)
+                    self.forwarded += len(data)
+                dst.sendall(data)
+        except OSError:
+            pass
+        finally:
+            for s in (src, dst):
+                with contextlib.suppress(OSError):
+                    s.shutdown(socket.SHUT_RDWR)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._server.close()
+        self._thread.join(2)

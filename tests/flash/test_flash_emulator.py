@@ -1,0 +1,133 @@
+"""End to end with the emulator: REBOOT to bootloader over the protocol, flash
+a stamped image through the emulator's ROM bootloader model, GO, and the
+board then boots it and reports its version; interrupted flashes recover."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+import rotorlink.board as rb
+from flash_helpers import SlowProxy
+from rotorlink.errors import RotorlinkError
+from rotorlink.flash import BoardArmedError
+from rotorlink.flash.flasher import flash_image
+from rotorlink.flash.image import check_image, load_image
+
+from sim.client import EmulatorProcess, launch
+
+PY = sys.executable
+ROTORLINK = str(Path(sys.executable).with_name("rotorlink"))
+
+
+@pytest.fixture
+def emu() -> Iterator[EmulatorProcess]:
+    with launch(rig="still", speed="real") as e:
+        yield e
+
+
+def hello(url: str) -> rb.BoardInfo:
+    with rb.connect(url) as board:
+        assert board.info is not None
+        return board.info
+
+
+@pytest.mark.parametrize("link", ["tcp", "pty"])
+def test_reboot_flash_go_reports_new_version(emu: EmulatorProcess, firmware, link: str) -> None:
+    url = emu.url if link == "tcp" else emu.pty
+    assert url is not None
+    before = hello(emu.url)
+    assert before.fw_version != (2, 3, 4)
+    elf = firmware(version=(2, 3, 4), fill=30000, build_id=0x2345ABCD)
+    header = check_image(load_image(elf))
+    result = flash_image(elf, url)
+    assert result.entered == "reboot"
+    assert result.sectors == (0, 1)
+    info = result.board
+    assert info is not None
+    assert info.fw_version == (2, 3, 4) and info.build_id == 0x2345ABCD == header.build_id
+    assert info.image_state == "VALID"
+    assert info.reset_cause == "BOOTLOADER_RETURN"
+    after = hello(emu.url)  # an independent session sees the same
+    assert after.fw_version == (2, 3, 4) and after.build_id == 0x2345ABCD
+    stats = emu.stats()
+    assert stats["bootloader_entries"] == 1 and stats["boots"] == 2
+    info_cli = subprocess.run(
+        [ROTORLINK, "info", emu.url], capture_output=True, text=True, timeout=60, check=False
+    )
+    assert info_cli.returncode == 0, info_cli.stderr
+    assert "2.3.4" in info_cli.stdout and "2345abcd" in info_cli.stdout.lower()
+
+
+def test_reflash_twice_and_downgrade(emu: EmulatorProcess, firmware) -> None:
+    for version in ((3, 0, 0), (1, 9, 9)):
+        result = flash_image(firmware(version=version, fill=5000), emu.url)
+        assert result.board is not None and result.board.fw_version == version
+    assert emu.stats()["bootloader_entries"] == 2
+
+
+def test_armed_board_refuses_reboot(emu: EmulatorProcess, firmware) -> None:
+    assert emu.pty is not None
+    board = rb.connect(emu.url)
+    stop = threading.Event()
+
+    def keep_link() -> None:  # a host keeps the armed board fed, as a bench run does
+        while not stop.is_set():
+            board.set_outputs({0: 1000})
+            time.sleep(0.02)
+
+    feeder = threading.Thread(target=keep_link, daemon=True)
+    try:
+        board.configure_arming([])  # the rule under test is "armed", not sensor health
+        board.set_outputs({0: 1000})
+        board.arm()
+        feeder.start()
+        with pytest.raises(BoardArmedError, match="armed and refuses REBOOT to bootloader"):
+            flash_image(firmware(version=(4, 0, 0), fill=2000), emu.pty)
+        assert emu.stats()["bootloader_entries"] == 0
+        assert emu.truth()["mode"] == "firmware"
+    finally:
+        stop.set()
+        if feeder.is_alive():
+            feeder.join(2)
+        board.close()
+    # disarmed (close disarms), the same command goes through
+    result = flash_image(firmware(version=(4, 0, 0), fill=2000), emu.url)
+    assert result.board is not None and result.board.fw_version == (4, 0, 0)
+
+
+def test_killed_flash_leaves_bootloader_and_rerun_completes(
+    emu: EmulatorProcess, firmware
+) -> None:
+    elf = firmware(version=(5, 0, 1), fill=60_000)
+    line = SlowProxy(emu.url, rate=20_000)  # about a 230400-baud line, host to board
+    try:
+        cmd = [PY, "-m", "rotorlink.flash", str(elf), line.url, "-q"]
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        deadline = time.monotonic() + 120
+        while line.forwarded < 20_000 and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert proc.poll() is None, proc.communicate()
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    finally:
+        line.close()
+    time.sleep(0.3)
+    assert emu.truth()["mode"] == "bootloader"  # no GO: the board waits in its ROM
+    with pytest.raises(RotorlinkError):
+        rb.connect(emu.url, timeout=0.3)  # and the firmware is not running
+    # the same command, the cable plugged straight in this time
+    rerun = subprocess.run(
+        [*cmd[:-2], emu.url, "-q"], capture_output=True, text=True, timeout=300, check=False
+    )
+    assert rerun.returncode == 0, rerun.stderr
+    assert "bootloader synced" in rerun.stdout or "bootloader recovered" in rerun.stdout
+    assert "board runs 5.0.1 (image VALID)" in rerun.stdout
+    info = hello(emu.url)
+    assert info.fw_version == (5, 0, 1) and info.reset_cause == "BOOTLOADER_RETURN"
