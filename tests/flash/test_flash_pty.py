@@ -325,3 +325,20 @@ def test_enter_by_lines_needs_a_port_with_modem_lines(rom: PtyBootloader, firmwa
         flash_image(firmware(fill=1000), rom.pty, enter="lines", confirm=False)
     with pytest.raises(FlashError, match="unknown way to enter the bootloader 'jtag'"):
         flash_image(firmware(fill=1000), rom.pty, enter="jtag", confirm=False)
+
+
+def test_the_real_firmware_image_flashes(rom: PtyBootloader, tmp_path: Path) -> None:
+    """`make firmware` (the stm32 port, stamped by our tool) goes on unchanged."""
+    root = Path(__file__).resolve().parents[2]
+    build = subprocess.run(
+        ["make", "--no-print-directory", "-s", "firmware"],
+        cwd=root, capture_output=True, text=True, timeout=600, check=False,
+    )
+    assert build.returncode == 0, build.stdout + build.stderr
+    elf = tmp_path / "rotorlink.elf"
+    elf.write_bytes((root / "build" / "fw" / "rotorlink.elf").read_bytes())
+    img = load_image(elf)
+    assert len(img.segments) >= 1 and img.base == FLASH_BASE
+    result = flash_image(elf, rom.pty, confirm=False)
+    assert flash_content(rom, img.span) == img.contiguous()
+    assert result.header.board_id == 0x0405

@@ -17,7 +17,7 @@ from rotorlink.flash.flasher import (
 from rotorlink.flash.image import parse_int
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "flash",
         help="flash a firmware image through the STM32 ROM bootloader",
@@ -58,6 +58,7 @@ def _progress(enabled: bool) -> Iterator[Callable[[str, int, int], None] | None]
         BarColumn,
         DownloadColumn,
         Progress,
+        TaskID,
         TextColumn,
         TimeRemainingColumn,
         TransferSpeedColumn,
@@ -71,7 +72,7 @@ def _progress(enabled: bool) -> Iterator[Callable[[str, int, int], None] | None]
         TimeRemainingColumn(),
     )
     with Progress(*columns, console=Console(stderr=True), transient=False) as bar:
-        tasks: dict[str, int] = {}
+        tasks: dict[str, TaskID] = {}
 
         def update(phase: str, done: int, total: int) -> None:
             if phase == "erase":
