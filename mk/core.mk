@@ -34,3 +34,29 @@ $(BUILD)/test_core_app: $(ROOT)/tests/c/test_core_app.c $(CORE_ALL_SRCS) $(CORE_
 		$(filter %.c,$^) -lz -lm
 
 C_TESTS += $(BUILD)/test_core_arm $(BUILD)/test_core_out $(BUILD)/test_core_app
+
+# ---- benchmarks (make bench) ------------------------------------------------
+# Built like the host firmware of the emulator: optimised, no sanitizers.
+CORE_BENCH_CFLAGS := $(filter-out -O1,$(HOST_CFLAGS)) -O2
+CORE_BENCH_SRCS   := $(ROOT)/tests/bench/bench_board_models.c $(CORE_ALL_SRCS)
+
+$(BUILD)/bench_board_latency: $(ROOT)/tests/bench/bench_board_latency.c $(CORE_BENCH_SRCS) \
+		$(ROOT)/tests/bench/bench_board_models.h $(CORE_HDRS)
+	@mkdir -p $(BUILD)
+	$(HOST_CC) $(CORE_BENCH_CFLAGS) $(C_INCLUDES) $(CORE_TEST_DEFS) -o $@ $(filter %.c,$^) -lm
+
+$(BUILD)/bench_board_loop: $(ROOT)/tests/bench/bench_board_loop.c $(CORE_BENCH_SRCS) \
+		$(ROOT)/tests/bench/bench_board_models.h $(CORE_HDRS)
+	@mkdir -p $(BUILD)
+	$(HOST_CC) $(CORE_BENCH_CFLAGS) $(C_INCLUDES) $(CORE_TEST_DEFS) -o $@ $(filter %.c,$^) -lm
+
+.PHONY: bench-board-latency bench-board-loop
+bench-board-latency: $(BUILD)/bench_board_latency
+	@$(BUILD)/bench_board_latency 2000
+
+# Instructions inside app_poll per second of board time under callgrind, and
+# their share of a 168 MHz Cortex-M4 (tests/bench/bench_board_loop.py).
+bench-board-loop: $(BUILD)/bench_board_loop
+	@$(PY) $(ROOT)/tests/bench/bench_board_loop.py $(BUILD) 2
+
+BENCHES += bench-board-latency bench-board-loop

@@ -5,11 +5,13 @@
  *   1. link: drain the USART and CAN within their budgets; each frame is
  *      dispatched at once (cmd.c), and a SET_OUTPUTS writes the timers in
  *      the same pass;
- *   2. arming stages (hold, failsafe) advanced to now; outputs decided and
- *      written (only changed channels reach the PWM driver);
+ *   2. arming stages (hold, failsafe) advanced to now; outputs decided
+ *      again if the stage changed (only changed channels reach the PWM
+ *      driver);
  *   3. drivers polled (bounded work each), health bits updated, a required
  *      sensor lost while armed triggers the failsafe stage;
- *   4. outputs decided again (takeover or a sensor fault of step 3);
+ *   4. outputs decided again if step 3 changed what they depend on
+ *      (takeover, fresh pilot channels, a sensor fault);
  *   5. telemetry: each stream due or each fresh sample sent, or dropped and
  *      counted when the transmit ring is short; nothing waits;
  *   6. a pending REBOOT waits for the rings to drain, then resets;
@@ -28,15 +30,11 @@
 core_state core;
 
 static struct {
-    uint64_t pass_start_us;
-    uint64_t last_pass_end_us;
     uint32_t loop_max_us;    /* since the last STATUS */
     uint64_t busy_us;        /* pass time since the last STATUS */
     uint64_t window_start_us;
     uint16_t load_permille;
-    uint16_t last_loop_max_us;
     bool wdg_started;
-    uint32_t unhealthy_passes;
     /* IMU_BATCH assembly */
     proto_imu_batch_t batch;
     uint8_t batch_n;
@@ -45,6 +43,8 @@ static struct {
     uint8_t lc_fresh;
     uint8_t out_source;
     uint16_t pulses[OUT_CHANNELS];
+    /* what the outputs were last decided on (app_poll re-decides on change) */
+    uint8_t last_inputs;
 } a;
 
 /* ---- text helpers ---------------------------------------------------- */
@@ -141,10 +141,17 @@ void core_send_hello(link_id to, uint8_t session_open)
 
 /* ---- outputs ------------------------------------------------------------------ */
 
+static uint8_t output_inputs_sig(void)
+{
+    return (uint8_t)((arm_is_armed() ? 1u : 0u) | (arm_flight_active() ? 2u : 0u) |
+                     ((unsigned)arm_get_stage() << 2) | (health_takeover() ? 16u : 0u));
+}
+
 void core_outputs_update(uint64_t now_us)
 {
     (void)now_us;
     const health_sensors *d = &health_dev;
+    a.last_inputs = output_inputs_sig();
     out_inputs in = {
         .armed = arm_is_armed(),
         .flight_active = arm_flight_active(),
@@ -185,7 +192,7 @@ static void health_events(void)
             core_str_add(&t, ")");
         }
         /* A required sensor lost while armed: failsafe (README, "sensor faults"). */
-        if (!ok && arm_is_armed() && ((arm_required() >> b) & 1u) && CFG_IMU_FAULT_FAILSAFE) {
+        if (!ok && arm_is_armed() && ((arm_required() >> b) & 1u) && CFG_SENSOR_FAULT_FAILSAFE) {
             arm_fault();
             core_str_add(&t, " while armed: failsafe, motors disarmed");
             core_text(PROTO_SEVERITY_ERROR, t.buf);
@@ -333,7 +340,6 @@ static void send_status(uint64_t now_us)
         .rc_errors = drv_sat16(rc_errors(&d->rc)),
         .flags = status_flags(),
     };
-    a.last_loop_max_us = m.loop_max_us;
     a.loop_max_us = 0;
     a.busy_us = 0;
     a.window_start_us = now_us;
@@ -447,17 +453,14 @@ void app_init(void)
     core.boot_us = now;
     img_check(hal_image_base(), hal_image_max_size(), &core.img);
 
-    a.pass_start_us = now;
-    a.last_pass_end_us = now;
     a.loop_max_us = 0;
     a.busy_us = 0;
     a.window_start_us = now;
     a.load_permille = 0;
-    a.last_loop_max_us = 0;
-    a.unhealthy_passes = 0;
     a.batch_n = 0;
     a.lc_fresh = 0;
     a.out_source = 0;
+    a.last_inputs = 0xFF;
 
     arm_init();
     out_init();
@@ -488,13 +491,16 @@ void app_init(void)
 void app_poll(void)
 {
     uint64_t t0 = hal_time_us64();
-    a.pass_start_us = t0;
 
     (void)link_poll(link_frame);
 
+    /* The outputs are decided again whenever what they depend on changed:
+     * a command (cmd.c decides at once), the arming stage, the takeover, or
+     * fresh pilot channels under takeover. */
     uint64_t now = hal_time_us64();
     stage_events(arm_update(now));
-    core_outputs_update(now);
+    if (output_inputs_sig() != a.last_inputs)
+        core_outputs_update(now);
 
     uint64_t last_can = link_last_valid_us(LINK_CAN);
     bool can_ok = link_active(LINK_CAN) && now - last_can <= 1000000u;
@@ -503,7 +509,8 @@ void app_poll(void)
 
     now = hal_time_us64();
     stage_events(arm_update(now));
-    core_outputs_update(now);
+    if (output_inputs_sig() != a.last_inputs || ((fresh & HEALTH_RC) && health_takeover()))
+        core_outputs_update(now);
 
     if (!core.reboot_pending) {
         send_samples(fresh, now);
@@ -517,14 +524,9 @@ void app_poll(void)
     if (pass > a.loop_max_us)
         a.loop_max_us = pass > 0xFFFFFFFFu ? 0xFFFFFFFFu : (uint32_t)pass;
     a.busy_us += pass;
-    a.last_pass_end_us = t1;
     /* Healthy pass: it ended within CFG_WDG_PASS_MAX_US of its start. A
      * hung loop never gets here; a pass stretched by a stuck driver or bus
      * does not kick, so a run of them resets the board. */
-    if (pass <= CFG_WDG_PASS_MAX_US) {
-        a.unhealthy_passes = 0;
+    if (pass <= CFG_WDG_PASS_MAX_US)
         hal_watchdog_kick();
-    } else {
-        a.unhealthy_passes++;
-    }
 }

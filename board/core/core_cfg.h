@@ -61,10 +61,11 @@
 #ifndef CFG_ARM_REQUIRED_SENSORS
 #define CFG_ARM_REQUIRED_SENSORS 0x0001u
 #endif
-/* 1: the IMU becoming unhealthy while armed triggers the failsafe stage
- * (outputs to failsafe values, motors disarmed); 0: reported only. */
-#ifndef CFG_IMU_FAULT_FAILSAFE
-#define CFG_IMU_FAULT_FAILSAFE 1
+/* 1: a sensor required by CONFIG_ARMING (default: the IMU) becoming
+ * unhealthy while armed triggers the failsafe stage (failsafe values,
+ * motors disarmed); 0: it is only reported (TEXT, STATUS). */
+#ifndef CFG_SENSOR_FAULT_FAILSAFE
+#define CFG_SENSOR_FAULT_FAILSAFE 1
 #endif
 
 /* ---- outputs ------------------------------------------------------------------ */
