@@ -7,6 +7,7 @@ make when missing.
 
 from __future__ import annotations
 
+import re
 import struct
 import subprocess
 import sys
@@ -148,3 +149,31 @@ def test_generator_reports_stale_output_and_bad_toml(tmp_path: Path) -> None:
     bad.write_text("[board\n")
     r = _gen("--check", "--pinmap", str(bad))
     assert r.returncode == 2 and "bad.toml" in r.stderr
+
+
+# ---- port template ------------------------------------------------------------------
+
+def _hal_functions() -> set[str]:
+    text = (ROOT / "board" / "hal" / "hal.h").read_text()
+    names = set(re.findall(r"^[a-z_][\w \*]*?\b(hal_\w+)\(", text, flags=re.M))
+    assert "hal_time_us" in names and "hal_noinit_words" in names, names
+    return names
+
+
+def test_port_template_defines_every_hal_function(tmp_path: Path) -> None:
+    src = ROOT / "board" / "port" / "template" / "hal_port.c"
+    obj = tmp_path / "t.o"
+    proc = subprocess.run(["gcc", "-std=c11", "-Wall", "-Wextra", "-Werror",
+                           "-DPORT_TEMPLATE_CHECK", f"-I{ROOT / 'board' / 'hal'}", "-c", str(src),
+                           "-o", str(obj)],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    nm = subprocess.run(["nm", "--defined-only", str(obj)], capture_output=True, text=True,
+                        check=True).stdout
+    defined = {line.split()[-1] for line in nm.splitlines() if " T " in line}
+    missing = _hal_functions() - defined
+    assert not missing, f"board/port/template/hal_port.c lacks {sorted(missing)}"
+    # Without the check macro the template refuses to build: nobody ships it by mistake.
+    proc = subprocess.run(["gcc", "-std=c11", f"-I{ROOT / 'board' / 'hal'}", "-c", str(src),
+                           "-o", str(obj)], capture_output=True, text=True)
+    assert proc.returncode != 0 and "is a template" in proc.stderr
