@@ -103,6 +103,16 @@ ARM_MAGIC: int = CATALOGUE["protocol"]["arm_magic"]
 REBOOT_MAGIC: int = CATALOGUE["protocol"]["reboot_magic"]
 OUTPUT_CHANNELS: int = CATALOGUE["protocol"]["output_channels"]
 
+PWM_GROUPS = 2
+"""Channels 0-3 are rate group 0, 4-7 group 1 (board/hal/hal.h CFG_PWM_GROUPS:
+one timer per group, hardware/pinmap.toml)."""
+
+
+def rate_group_of(channel: int) -> int:
+    """The PWM rate group a channel's timer belongs to."""
+    return channel // (OUTPUT_CHANNELS // PWM_GROUPS)
+
+
 DEFAULT_TIMEOUT = 1.0
 """Seconds a command waits for its ACK, and the handshake for HELLO."""
 LINK_TIMEOUT = 2.0
@@ -644,9 +654,12 @@ class Board:
         neutral_us: int,
         failsafe_us: int,
         disarmed_us: int,
-        rate_group: int = 0,
+        rate_group: int | None = None,
     ) -> None:
-        """CONFIG_OUTPUTS for one channel; `kind` is SERVO, MOTOR or DISABLED."""
+        """CONFIG_OUTPUTS for one channel; `kind` is SERVO, MOTOR or DISABLED.
+        The rate group is fixed by the timers (default: the channel's own)."""
+        if rate_group is None:
+            rate_group = rate_group_of(channel)
         self.command(
             "CONFIG_OUTPUTS",
             channel=channel,
@@ -919,7 +932,7 @@ class Board:
                         self._taps = [t for t in self._taps if t is not tap]
 
     def _callback_failed(self, exc: BaseException) -> None:
-        log.warning("callback raised %r; removed", exc)
+        log.debug("callback raised %r; removed", exc)
         self._counters.callback_errors += 1
         if self._callback_error is None:
             self._callback_error = exc

@@ -62,6 +62,12 @@ def unwrap_us(t32: np.ndarray) -> np.ndarray:
     return out
 
 
+def _field(rows: np.ndarray, name: str, attr: str) -> np.ndarray:
+    """A field's column; the batch decoder names reserved ones by attribute."""
+    names = rows.dtype.names or ()
+    return rows[name if name in names else attr]
+
+
 def columns(capture: Capture, name: str) -> list[Column]:
     """The SI columns of one message type."""
     spec = message_spec(name)
@@ -75,15 +81,15 @@ def columns(capture: Capture, name: str) -> list[Column]:
     cols.append(Column("seq", "", rows["seq"]))
     for f in spec.fields:
         if f.is_tail:
-            raw = rows[f.name]
-            lens = rows[f.name + "_len"]
+            raw = _field(rows, f.name, f.attr)
+            lens = _field(rows, f.name + "_len", f.attr + "_len")
             text = np.array(
                 [bytes(b[:n]).decode("utf-8", "replace") for b, n in zip(raw, lens, strict=True)],
                 dtype=object,
             )
             cols.append(Column(f.name, "", text))
             continue
-        raw = rows[f.name]
+        raw = _field(rows, f.name, f.attr)
         scaled = f.scale != 1.0 or f.offset != 0.0
         values = raw * f.scale + f.offset if scaled else raw
         if f.is_array:
@@ -159,10 +165,10 @@ def write_npz(capture: Capture, out_dir: Path, stem: str) -> list[Path]:
         arrays["seq"] = rows["seq"]
         for f in spec.fields:
             if f.is_tail:
-                arrays[f.name] = rows[f.name]
-                arrays[f.name + "_len"] = rows[f.name + "_len"]
+                arrays[f.name] = _field(rows, f.name, f.attr)
+                arrays[f.name + "_len"] = _field(rows, f.name + "_len", f.attr + "_len")
                 continue
-            raw = rows[f.name]
+            raw = _field(rows, f.name, f.attr)
             scaled = f.scale != 1.0 or f.offset != 0.0
             arrays[f.name] = raw * f.scale + f.offset if scaled else raw
             units[f.name] = f.unit

@@ -10,6 +10,7 @@ valid up to its last whole record."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 import threading
 import time
@@ -19,6 +20,7 @@ from pathlib import Path
 from rotorlink.board import Board
 from rotorlink.cliutil import add_connection_args
 from rotorlink.errors import RotorlinkError
+from rotorlink.protocol.errors import LogWriteError
 from rotorlink.protocol.log import LogWriter
 from rotorlink.transport import open_transport
 
@@ -72,10 +74,14 @@ def record(
                 next_report += progress or 1.0
     except KeyboardInterrupt:
         stopped_by = "interrupt"
-    finally:
+    except BaseException:
         remove()
-        with rec.lock:
-            writer.close()
+        with rec.lock, contextlib.suppress(LogWriteError):
+            writer.close()  # the error in flight says what failed first
+        raise
+    remove()
+    with rec.lock:
+        writer.close()
     c = board.counters
     return LogSummary(
         writer.path,
@@ -99,8 +105,11 @@ def run(args: argparse.Namespace) -> int:
                 summary = _record_url(emu.url, writer, args)
         else:
             summary = _record_url(args.url, writer, args)
-    finally:
-        writer.close()
+    except BaseException:
+        with contextlib.suppress(LogWriteError):
+            writer.close()
+        raise
+    writer.close()
     how = {"duration": "done", "interrupt": "stopped by Ctrl-C"}[summary.stopped_by]
     print(
         f"{how}: {summary.records} records, {summary.bytes_logged} bytes "

@@ -17,7 +17,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-from rotorlink.board import OUTPUT_CHANNELS, Board, Sample, enum_name
+from rotorlink.board import OUTPUT_CHANNELS, Board, Sample, enum_name, rate_group_of
 from rotorlink.cliutil import add_connection_args, open_session
 from rotorlink.errors import RotorlinkError
 from rotorlink.protocol.catalogue import ENUMS
@@ -43,7 +43,8 @@ class ChannelConfig:
     neutral_us: int
     failsafe_us: int
     disarmed_us: int
-    rate_group: int = 0
+    rate_group: int | None = None
+    """None: the channel's own group (channels 0-3: 0, 4-7: 1)."""
 
 
 def parse_channel_config(text: str) -> ChannelConfig:
@@ -201,7 +202,8 @@ def run(args: argparse.Namespace) -> int:
         for c in configs:
             print(f"channel {c.channel}: {c.kind.lower()} {c.min_us}-{c.max_us} us, neutral "
                   f"{c.neutral_us}, failsafe {c.failsafe_us}, disarmed {c.disarmed_us}, "
-                  f"group {c.rate_group}: ACK")
+                  f"group {rate_group_of(c.channel) if c.rate_group is None else c.rate_group}"
+                  ": ACK")
         for group, hz in rates:
             print(f"rate group {group}: {hz} Hz: ACK")
         if args.test is None:

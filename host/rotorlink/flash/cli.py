@@ -11,6 +11,7 @@ from rotorlink.flash.flasher import (
     BOOTLOADER_BAUD,
     ENTER_MODES,
     PROTOCOL_BAUD,
+    VERIFY_MODES,
     FlashResult,
     flash_image,
 )
@@ -41,7 +42,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--protocol-baud", type=int, default=PROTOCOL_BAUD, help="firmware link baud (8N1)"
     )
     p.add_argument("--retries", type=int, default=3, help="repeats of a NACKed command")
-    p.add_argument("--no-verify", action="store_true", help="skip the read-back verify")
+    p.add_argument(
+        "--verify",
+        choices=VERIFY_MODES,
+        default="readback",
+        help="readback (read every block back, name the first bad address), boot-crc (the "
+        "firmware's own CRC check after GO: faster) or none",
+    )
     p.add_argument("--no-go", action="store_true", help="stay in the bootloader afterwards")
     p.add_argument("--no-confirm", action="store_true", help="do not reconnect after GO")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
@@ -99,7 +106,7 @@ def _flash(
         baudrate=args.baud,
         protocol_baudrate=args.protocol_baud,
         invert_lines=args.invert_lines,
-        verify=not args.no_verify,
+        verify=args.verify,
         go=not args.no_go,
         confirm=not (args.no_confirm or args.no_go),
         retries=args.retries,
@@ -125,8 +132,8 @@ def run(args: argparse.Namespace) -> int:
         f"{result.image_bytes} bytes, sectors {','.join(map(str, result.sectors))}, "
         f"bootloader {result.entered}; write {result.write_rate:.0f} B/s"
     )
-    if not args.no_verify:
-        line += f", write+verify {result.write_verify_rate:.0f} B/s"
+    if args.verify != "none":
+        line += f", write+verify ({args.verify}) {result.write_verify_rate:.0f} B/s"
     if result.board is not None:
         line += f"; board runs {result.board.firmware} (image {result.board.image_state})"
     print(line)

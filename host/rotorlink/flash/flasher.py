@@ -75,6 +75,15 @@ SECTORS: tuple[tuple[int, int], ...] = tuple(
 
 ENTER_MODES = ("auto", "reboot", "lines", "bootloader")
 
+#: How the written bytes are checked: "readback" reads every block back
+#: through READ MEMORY and names the first bad address (the default: it needs
+#: nothing from the image); "boot-crc" trusts the firmware's own CRC-32 check
+#: of its whole image at boot, reported in HELLO.image_state after GO, with
+#: the build id and version (half the line traffic, but a corrupted image
+#: that does not start needs BOOT0 to recover, and no address is named);
+#: "none" checks nothing beyond the bootloader's ACKs.
+VERIFY_MODES = ("readback", "boot-crc", "none")
+
 Progress = Callable[[str, int, int], None]
 """progress(phase, done, total): phase is "erase", "write" or "verify"; bytes
 (sectors for erase)."""
@@ -119,8 +128,9 @@ class FlashResult:
     entered: str  # "fresh", "synced", "recovered" (ROM state found) or "reboot"/"lines"
     erase_s: float
     write_s: float
-    verify_s: float
+    verify_s: float  # read-back time, or GO to confirmed HELLO for "boot-crc"
     board: Any | None  # rotorlink.board.BoardInfo after the post-GO check
+    verify: str = "readback"
 
     @property
     def write_rate(self) -> float:
@@ -341,8 +351,13 @@ def confirm_running(
     baudrate: int = PROTOCOL_BAUD,
     within: float = 10.0,
     timeout: float = 1.0,
+    require_valid: bool = False,
 ) -> Any:
-    """Reconnect after GO; PostFlashError unless HELLO reports this image."""
+    """Reconnect after GO; PostFlashError unless HELLO reports this image.
+
+    ``require_valid``: the firmware's own image check must say VALID (for
+    the "boot-crc" verification), not only "not INVALID".
+    """
     from rotorlink.board import connect
 
     deadline = time.monotonic() + within
@@ -366,13 +381,25 @@ def confirm_running(
             )
         if info.image_state == "INVALID":
             raise PostFlashError(
-                f"the board runs {info.firmware} but reports its image invalid (CRC): "
-                f"flash again"
+                f"the board runs {info.firmware} but its own CRC check of the image failed: "
+                f"flash again with --verify readback to find the first bad address"
+            )
+        if require_valid and info.image_state != "VALID":
+            raise PostFlashError(
+                f"the board runs {info.firmware} but reports its image {info.image_state}, "
+                f"so boot-crc cannot verify it: flash again with --verify readback"
             )
         return info
+    hint = (
+        " (an image corrupted in transit may not start: hold BOOT0 high, reset, and flash "
+        "again with --verify readback)"
+        if require_valid
+        else ""
+    )
     raise PostFlashError(
         f"no rotorlink firmware answered on {url} within {within:g} s after GO ({last}); "
-        f"the board may still be in its bootloader (BOOT0 high?): run the same command again"
+        f"the board may still be in its bootloader (BOOT0 high?): run the same command "
+        f"again{hint}"
     )
 
 
@@ -385,7 +412,7 @@ def flash_image(
     baudrate: int = BOOTLOADER_BAUD,
     protocol_baudrate: int = PROTOCOL_BAUD,
     invert_lines: bool = False,
-    verify: bool = True,
+    verify: str = "readback",
     go: bool = True,
     confirm: bool = True,
     retries: int = 3,
@@ -399,6 +426,10 @@ def flash_image(
     the same call again after an interruption completes the job (the board
     stays in its bootloader until a GO).
     """
+    if verify not in VERIFY_MODES:
+        raise FlashError(f"unknown verify mode {verify!r}: one of {VERIFY_MODES}")
+    if verify == "boot-crc" and not (go and confirm):
+        raise FlashError("--verify boot-crc needs GO and the reconnect after it")
     img = image if isinstance(image, FirmwareImage) else load_image(image, base=base)
     header = check_image(img)
     port, rom, entered = enter_bootloader(
@@ -413,7 +444,7 @@ def flash_image(
     try:
         rom.check_chip()
         sent, erase_s, write_s, verify_s, sectors = write_and_verify(
-            rom, img, verify=verify, progress=progress
+            rom, img, verify=verify == "readback", progress=progress
         )
         if go:
             if enter == "lines":
@@ -423,9 +454,17 @@ def flash_image(
         port.close()
     info = None
     if go and confirm:
+        t_go = time.monotonic()
         info = confirm_running(
-            url, header, baudrate=protocol_baudrate, within=confirm_within, timeout=timeout
+            url,
+            header,
+            baudrate=protocol_baudrate,
+            within=confirm_within,
+            timeout=timeout,
+            require_valid=verify == "boot-crc",
         )
+        if verify == "boot-crc":
+            verify_s = time.monotonic() - t_go
     return FlashResult(
         header=header,
         image_bytes=img.span,
@@ -436,6 +475,7 @@ def flash_image(
         write_s=write_s,
         verify_s=verify_s,
         board=info,
+        verify=verify,
     )
 
 
@@ -444,6 +484,7 @@ __all__ = [
     "ENTER_MODES",
     "PROTOCOL_BAUD",
     "SECTORS",
+    "VERIFY_MODES",
     "FlashResult",
     "NoSyncError",
     "Progress",

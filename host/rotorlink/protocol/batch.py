@@ -12,11 +12,12 @@ from __future__ import annotations
 
 import os
 import zlib
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from functools import cache
 from typing import Any, Final
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 
 from rotorlink.protocol.catalogue import (
     CATALOGUE_HASH,
@@ -77,7 +78,8 @@ def message_dtype(spec: MessageSpec, host_time: bool = False) -> np.dtype[Any]:
     if host_time:
         items.append(("t_host_ns", "<i8"))
     pay = spec.payload_dtype()
-    items += [(spec.by_name[name].attr, pay.fields[name][0]) for name in pay.names or ()]
+    pay_fields: Mapping[str, Any] = pay.fields or {}
+    items += [(spec.by_name[name].attr, pay_fields[name][0]) for name in pay.names or ()]
     tail = spec.tail
     if tail is not None:
         items += [(tail.attr, f"S{tail.count}"), (tail.attr + "_len", "u1")]
@@ -140,28 +142,32 @@ class Capture:
 
 def _cobs_crc_block(a: np.ndarray, starts: np.ndarray, L: int, n: int,
                     tt: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """COBS-decode k frames of L encoded bytes starting at ``starts``.
+    """COBS-decode k frames of L encoded bytes starting at ``starts``, column by column.
 
+    ``rem`` counts the bytes to the next code byte of each frame; a code byte
+    decodes to 0x00 and reloads ``rem`` with its value. Frames hold no 0x00
+    (they were cut at them), so every byte is >= 1 and uint8 never wraps. A
+    frame is valid COBS when its last block ends exactly at its end.
     Returns (decoded bytes as an (L-1, k) array, COBS-valid mask, CRC accumulator).
     """
     k = len(starts)
-    sp = starts.copy()
-    rem = np.take(a, sp)
-    rem -= 1
+    enc = np.ascontiguousarray(sliding_window_view(a, L)[starts].T)    # (L, k)
+    rem = enc[0] - np.uint8(1)
     dec = np.empty((n, k), np.uint8)
     acc = np.zeros(k, np.uint32)
+    tmp = np.empty(k, np.uint32)
     isc = np.empty(k, bool)
+    hit = np.empty(k, np.uint8)
     for c in range(1, L):
-        sp += 1
-        row = np.take(a, sp)
+        row = enc[c]
         np.equal(rem, 0, out=isc)
-        d = dec[c - 1]
-        np.copyto(d, row)
-        np.copyto(d, 0, where=isc)
-        np.copyto(rem, row, where=isc)
+        np.multiply(row, isc, out=hit)          # the code byte's value where one is due
+        np.subtract(row, hit, out=dec[c - 1])   # data bytes pass, code bytes become 0x00
+        rem += hit
         rem -= 1
         if tt is not None:
-            acc ^= np.take(tt[c - 1], d)
+            np.take(tt[c - 1], dec[c - 1], out=tmp)
+            acc ^= tmp
     return dec, rem == 0, acc
 
 
@@ -174,8 +180,8 @@ class _Collector:
         self.err_ver: list[np.ndarray] = []
         self.valid_off: list[np.ndarray] = []
         self.valid_seq: list[np.ndarray] = []
-        self.msgs: dict[int, list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None,
-                                        int]]] = {}
+        # per id: (stream offsets, decoded seq/id/payload rows as (bytes, k), tail length)
+        self.msgs: dict[int, list[tuple[np.ndarray, np.ndarray, int]]] = {}
 
     def error(self, off: np.ndarray, kind: Outcome, seq: np.ndarray | None = None,
               msg_id: np.ndarray | None = None, version: np.ndarray | None = None) -> None:
@@ -238,9 +244,7 @@ def _judge_group(a: np.ndarray, starts: np.ndarray, L: int, col: _Collector) -> 
                           np.full(len(off), mid))
                 continue
             body = dec[:n - 4] if sel is None else dec[:n - 4, sel]
-            col.msgs.setdefault(mid, []).append(
-                (off, body[0].copy(), np.ascontiguousarray(body[2:lo - 4].T),
-                 np.ascontiguousarray(body[lo - 4:].T) if n > lo else None, n - lo))
+            col.msgs.setdefault(mid, []).append((off, body, n - lo))
 
 
 def _decode(data: bytes | bytearray | memoryview, rec_ends: np.ndarray | None,
@@ -277,6 +281,10 @@ def _times(off: np.ndarray, starts: np.ndarray, z: np.ndarray, rec_ends: np.ndar
     return rec_times[np.searchsorted(rec_ends, delim, side="right")]
 
 
+def _ascending(x: np.ndarray) -> bool:
+    return bool((x[1:] > x[:-1]).all())
+
+
 def _cat(parts: list[np.ndarray], dtype: Any) -> np.ndarray:
     return np.concatenate(parts) if parts else np.empty(0, dtype)
 
@@ -294,27 +302,26 @@ def _assemble(col: _Collector, starts: np.ndarray, z: np.ndarray,
             continue
         dt = message_dtype(spec, host_time)
         total = sum(len(g[0]) for g in groups)
-        out = np.empty(total, dt)
-        pay_dt = spec.payload_dtype()
+        out = np.zeros(total, dt)
+        rows = out.view(np.uint8).reshape(total, dt.itemsize)
+        first = spec.fields[0].attr if spec.fields else None
+        pay_pos = dt.fields[first][1] if first is not None and dt.fields else dt.itemsize
+        fixed = spec.fixed_size
         tail = spec.tail
         i = 0
-        for off, seq, pay, tail_bytes, tail_len in groups:
+        for off, body, tail_len in groups:
             k = len(off)
-            seg = out[i:i + k]
-            seg["offset"] = off
-            seg["seq"] = seq
-            if pay_dt.itemsize:
-                pv = pay.view(pay_dt).reshape(k)
-                for name in pay_dt.names or ():
-                    seg[spec.by_name[name].attr] = pv[name]
+            out["offset"][i:i + k] = off
+            out["seq"][i:i + k] = body[0]
+            # payload bytes straight into the packed rows, one byte column at a time
+            for j in range(fixed):
+                rows[i:i + k, pay_pos + j] = body[2 + j]
             if tail is not None:
-                tb = np.zeros((k, tail.count), np.uint8)
-                if tail_bytes is not None:
-                    tb[:, :tail_len] = tail_bytes
-                seg[tail.attr] = tb.view(f"S{tail.count}").reshape(k)
-                seg[tail.attr + "_len"] = tail_len
+                for j in range(tail_len):
+                    rows[i:i + k, pay_pos + fixed + j] = body[2 + fixed + j]
+                out[tail.attr + "_len"][i:i + k] = tail_len
             i += k
-        if len(groups) > 1:
+        if len(groups) > 1 and not _ascending(out["offset"]):
             out = out[np.argsort(out["offset"], kind="stable")]
         if host_time and rec_ends is not None and rec_times is not None:
             out["t_host_ns"] = _times(out["offset"], starts, z, rec_ends, rec_times)
@@ -322,7 +329,7 @@ def _assemble(col: _Collector, starts: np.ndarray, z: np.ndarray,
     # Sequence gaps over every frame with a valid CRC, in stream order.
     voff = _cat(col.valid_off, np.int64)
     vseq = _cat(col.valid_seq, np.uint8)
-    if len(col.valid_off) > 1:
+    if len(col.valid_off) > 1 and not _ascending(voff):
         vseq = vseq[np.argsort(voff, kind="stable")]
     s = vseq.astype(np.int16)
     seq_gaps = int(((s[1:] - s[:-1] - 1) & 0xFF).sum()) if len(s) > 1 else 0

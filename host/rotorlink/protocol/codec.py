@@ -187,7 +187,6 @@ for _spec in MESSAGES.values():
     _TABLE[_spec.msg_id] = ((-1 if _spec.max_tail else _spec.frame_size), BY_ID[_spec.msg_id],
                             _spec.frame_struct.unpack, _spec)
 del _spec
-_new = tuple.__new__
 
 
 def _judge_bad_crc(raw: bytes, data: bytes) -> DecodeError:
@@ -204,7 +203,7 @@ def _tail_message(ent: _Entry, raw: bytes) -> Message | None:
     if not lo <= n <= lo + spec.max_tail:
         return None
     fixed = spec.payload_struct.unpack_from(raw, 2)
-    return _new(ent[1], (raw[0], raw[1], *fixed, bytes(raw[lo - 4:n - 4])))
+    return ent[1]((raw[0], raw[1], *fixed, bytes(raw[lo - 4:n - 4])))
 
 
 class StreamDecoder:
@@ -266,6 +265,7 @@ class StreamDecoder:
             self._pend = tail
         if not parts:
             return out
+        errors_before = self._errors()
         append = out.append
         decode = _cobs_decode
         cobs_error = _CobsDecodeError
@@ -273,59 +273,78 @@ class StreamDecoder:
         init = CRC_INIT
         residue = CRC_RESIDUE
         table = _TABLE
-        new = _new
-        exp = self._expected
-        ok = gaps = 0
+        priming = self._expected < 0
+        exp = 0 if priming else self._expected
+        gaps = 0
+        # Hot loop: one COBS decode, one CRC, one unpack per good frame. A collected
+        # run longer than 247 bytes never decodes to a frame of 6..246 bytes, so its
+        # OVERSIZE verdict can wait for the rejection paths.
         for part in parts:
             if not part:
-                continue
-            if len(part) > MAX_COLLECTED:
-                self.oversize += 1
-                append(DecodeError(Outcome.OVERSIZE, part[:MAX_COLLECTED]))
                 continue
             try:
                 raw = decode(part)
             except cobs_error:
-                self.cobs_errors += 1
-                append(DecodeError(Outcome.COBS, part))
+                append(self._reject_cobs(part))
                 continue
-            n = len(raw)
-            if n < 6:
-                self.too_short += 1
-                append(DecodeError(Outcome.TOO_SHORT, part))
-                continue
-            if crc32(raw, init) != residue:
-                err = _judge_bad_crc(raw, part)
-                if err.kind is Outcome.CRC:
-                    self.crc_errors += 1
-                else:
-                    self.wrong_version += 1
-                append(err)
-                continue
-            s = raw[0]
-            if exp >= 0:
+            if crc32(raw, init) == residue and 6 <= (n := len(raw)) <= 246:
+                s = raw[0]
                 gaps += (s - exp) & 0xFF
-            exp = (s + 1) & 0xFF
-            ent = table[raw[1]]
-            if ent is None:
-                self.unknown_id += 1
-                append(DecodeError(Outcome.UNKNOWN_ID, part, s, raw[1]))
+                exp = (s + 1) & 0xFF
+                ent = table[raw[1]]
+                if ent is not None and n == ent[0]:
+                    append(ent[1](ent[2](raw)))   # a tuple subclass: cls(values)
+                    continue
+                append(self._judge_valid(ent, raw, part))
                 continue
-            if n == ent[0]:
-                append(new(ent[1], ent[2](raw)))
-                ok += 1
-                continue
-            msg = _tail_message(ent, raw) if ent[0] < 0 else None
-            if msg is None:
-                self.bad_length += 1
-                append(DecodeError(Outcome.BAD_LENGTH, part, s, raw[1]))
-            else:
-                append(msg)
-                ok += 1
+            append(self._reject(raw, part))
+        if priming:
+            first = next((e for e in out if isinstance(e, Message) or (
+                e.kind in (Outcome.UNKNOWN_ID, Outcome.BAD_LENGTH))), None)
+            if first is None:
+                exp = -1
+            else:   # the first valid frame after start adds nothing
+                gaps -= (first[0] if isinstance(first, Message) else first.seq or 0) & 0xFF
         self._expected = exp
-        self.frames_ok += ok
+        self.frames_ok += len(out) - (self._errors() - errors_before)
         self.seq_gaps += gaps
         return out
+
+    def _errors(self) -> int:
+        return (self.cobs_errors + self.too_short + self.oversize + self.crc_errors
+                + self.wrong_version + self.unknown_id + self.bad_length)
+
+    def _reject_cobs(self, part: bytes) -> DecodeError:
+        if len(part) > MAX_COLLECTED:
+            self.oversize += 1
+            return DecodeError(Outcome.OVERSIZE, part[:MAX_COLLECTED])
+        self.cobs_errors += 1
+        return DecodeError(Outcome.COBS, part)
+
+    def _reject(self, raw: bytes, part: bytes) -> DecodeError:
+        if len(part) > MAX_COLLECTED:
+            self.oversize += 1
+            return DecodeError(Outcome.OVERSIZE, part[:MAX_COLLECTED])
+        if len(raw) < MIN_FRAME:
+            self.too_short += 1
+            return DecodeError(Outcome.TOO_SHORT, part)
+        err = _judge_bad_crc(raw, part)
+        if err.kind is Outcome.CRC:
+            self.crc_errors += 1
+        else:
+            self.wrong_version += 1
+        return err
+
+    def _judge_valid(self, ent: _Entry | None, raw: bytes, part: bytes) -> Message | DecodeError:
+        """A frame with a good CRC that is not a fixed-size message of the right length."""
+        if ent is None:
+            self.unknown_id += 1
+            return DecodeError(Outcome.UNKNOWN_ID, part, raw[0], raw[1])
+        msg = _tail_message(ent, raw) if ent[0] < 0 else None
+        if msg is None:
+            self.bad_length += 1
+            return DecodeError(Outcome.BAD_LENGTH, part, raw[0], raw[1])
+        return msg
 
     def feed_iter(self, chunks: Iterable[bytes]) -> list[Message | DecodeError]:
         """Feed several chunks; return all their events in order."""

@@ -113,7 +113,7 @@ def _class(spec: MessageSpec) -> str:
         if f.is_array:
             lines.append(f"        return self[{f.index}:{f.index + f.count}]")
         else:
-            lines.append(f"        return self[{f.index}]  # type: ignore[no-any-return]")
+            lines.append(f"        return self[{f.index}]")
     params = ["cls", "frame_seq: int = 0", "/"]
     if spec.fields:
         params.append("*")

@@ -18,7 +18,6 @@ from rotorlink.protocol.errors import (
 
 __all__ = ["Message", "check_fields"]
 
-_tuple_new = tuple.__new__
 _F32 = struct.Struct("<f")
 
 
@@ -32,6 +31,7 @@ class Message(tuple[Any, ...]):
     ``.msg_id`` the message's catalogue name and id.
     """
 
+    # No __new__ or __init__ on purpose: ``cls(values)`` is the fastest way to build one.
     __slots__ = ()
     name: ClassVar[str] = ""
     msg_id: ClassVar[int] = -1
@@ -48,7 +48,7 @@ class Message(tuple[Any, ...]):
         if not isinstance(seq, int) or not 0 <= seq <= 255:
             raise SequenceError(f"{cls.name}: seq {seq!r} is not an integer in 0..255")
         values = check_fields(cls.spec, fields)
-        return _tuple_new(cls, (seq, cls.msg_id, *values))
+        return cls((seq, cls.msg_id, *values))
 
     def field(self, name: str) -> Any:
         """The raw value of a field by its catalogue name (a tuple for an array)."""
@@ -79,7 +79,7 @@ class Message(tuple[Any, ...]):
         return f"{self.name}(seq={self[0]}{', ' if body else ''}{body})"
 
     def __reduce__(self) -> tuple[Any, ...]:
-        return (_tuple_new, (type(self), tuple(self)))
+        return (type(self), (tuple(self),))
 
 
 def _check_scalar(msg: str, f: FieldSpec, label: str, v: Any) -> Any:

@@ -64,12 +64,12 @@ class HELLO_REQ(Message):
     @property
     def proto_version(self) -> int:
         """u8"""
-        return self[2]  # type: ignore[no-any-return]
+        return self[2]
 
     @property
     def catalogue_hash(self) -> int:
         """u32"""
-        return self[3]  # type: ignore[no-any-return]
+        return self[3]
 
     @classmethod
     def build(cls, frame_seq: int = 0, /, *, proto_version: int, catalogue_hash: int) -> HELLO_REQ:
@@ -91,67 +91,67 @@ class HELLO(Message):
     @property
     def proto_version(self) -> int:
         """u8"""
-        return self[2]  # type: ignore[no-any-return]
+        return self[2]
 
     @property
     def catalogue_hash(self) -> int:
         """u32"""
-        return self[3]  # type: ignore[no-any-return]
+        return self[3]
 
     @property
     def session_open(self) -> int:
         """u8. 1 if the HELLO_REQ it answers matched"""
-        return self[4]  # type: ignore[no-any-return]
+        return self[4]
 
     @property
     def fw_major(self) -> int:
         """u8"""
-        return self[5]  # type: ignore[no-any-return]
+        return self[5]
 
     @property
     def fw_minor(self) -> int:
         """u8"""
-        return self[6]  # type: ignore[no-any-return]
+        return self[6]
 
     @property
     def fw_patch(self) -> int:
         """u8"""
-        return self[7]  # type: ignore[no-any-return]
+        return self[7]
 
     @property
     def build_id(self) -> int:
         """u32. first 4 bytes of the image's CRC or git hash, set by the build"""
-        return self[8]  # type: ignore[no-any-return]
+        return self[8]
 
     @property
     def board_id(self) -> int:
         """u16"""
-        return self[9]  # type: ignore[no-any-return]
+        return self[9]
 
     @property
     def board_serial(self) -> int:
         """u32"""
-        return self[10]  # type: ignore[no-any-return]
+        return self[10]
 
     @property
     def platform(self) -> int:
         """u8; enum platform"""
-        return self[11]  # type: ignore[no-any-return]
+        return self[11]
 
     @property
     def capabilities(self) -> int:
         """u32. bits: sensor_bit and capability_bit"""
-        return self[12]  # type: ignore[no-any-return]
+        return self[12]
 
     @property
     def image_state(self) -> int:
         """u8; enum image_state"""
-        return self[13]  # type: ignore[no-any-return]
+        return self[13]
 
     @property
     def reset_cause(self) -> int:
         """u8; enum reset_cause"""
-        return self[14]  # type: ignore[no-any-return]
+        return self[14]
 
     @classmethod
     def build(
@@ -206,12 +206,12 @@ class ACK(Message):
     @property
     def msg_id_(self) -> int:
         """u8"""
-        return self[2]  # type: ignore[no-any-return]
+        return self[2]
 
     @property
     def seq_(self) -> int:
         """u8. sequence number of the command frame"""
-        return self[3]  # type: ignore[no-any-return]
+        return self[3]
 
     @classmethod
     def build(cls, frame_seq: int = 0, /, *, msg_id: int, seq: int) -> ACK:
@@ -233,22 +233,22 @@ class NACK(Message):
     @property
     def msg_id_(self) -> int:
         """u8"""
-        return self[2]  # type: ignore[no-any-return]
+        return self[2]
 
     @property
     def seq_(self) -> int:
         """u8"""
-        return self[3]  # type: ignore[no-any-return]
+        return self[3]
 
     @property
     def error(self) -> int:
         """u8; enum nack_error"""
-        return self[4]  # type: ignore[no-any-return]
+        return self[4]
 
     @property
     def detail(self) -> int:
         """u8. refuse_reason for REFUSED_SAFETY, else the offending field index or 0"""
-        return self[5]  # type: ignore[no-any-return]
+        return self[5]
 
     @classmethod
     def build(
@@ -279,12 +279,12 @@ class TEXT(Message):
     @property
     def severity(self) -> int:
         """u8; enum severity"""
-        return self[2]  # type: ignore[no-any-return]
+        return self[2]
 
     @property
     def text(self) -> bytes:
         """bytes[<=200]. UTF-8, not terminated"""
-        return self[3]  # type: ignore[no-any-return]
+        return self[3]
 
     @classmethod
     def build(cls, frame_seq: int = 0, /, *, severity: int, text: bytes) -> TEXT:
@@ -306,7 +306,7 @@ class TIMESYNC_REQ(Message):
     @property
     def host_time_ns(self) -> int:
         """u64. host clock when sent; echoed back"""
-        return self[2]  # type: ignore[no-any-return]
+        return self[2]
 
     @classmethod
     def build(cls, frame_seq: int = 0, /, *, host_time_ns: int) -> TIMESYNC_REQ:
@@ -328,12 +328,12 @@ class TIMESYNC(Message):
     @property
     def host_time_ns(self) -> int:
         """u64"""
-        return self[2]  # type: ignore[no-any-return]
+        return self[2]
 
     @property
     def board_time_us(self) -> int:
         """u64"""
-        return self[3]  # type: ignore[no-any-return]
+        return self[3]
 
     @classmethod
     def build(cls, frame_seq: int = 0, /, *, host_time_ns: int, board_time_us: int) -> TIMESYNC:
@@ -355,127 +355,127 @@ class STATUS(Message):
     @property
     def uptime_ms(self) -> int:
         """u32; ms"""
-        return self[2]  # type: ignore[no-any-return]
+        return self[2]
 
     @property
     def arm_state(self) -> int:
         """u8; enum arm_state"""
-        return self[3]  # type: ignore[no-any-return]
+        return self[3]
 
     @property
     def failsafe(self) -> int:
         """u8; enum failsafe_state"""
-        return self[4]  # type: ignore[no-any-return]
+        return self[4]
 
     @property
     def output_source(self) -> int:
         """u8; enum output_source"""
-        return self[5]  # type: ignore[no-any-return]
+        return self[5]
 
     @property
     def reset_cause(self) -> int:
         """u8; enum reset_cause"""
-        return self[6]  # type: ignore[no-any-return]
+        return self[6]
 
     @property
     def sensors_present(self) -> int:
         """u16. sensor_bit mask: detected at start"""
-        return self[7]  # type: ignore[no-any-return]
+        return self[7]
 
     @property
     def sensors_healthy(self) -> int:
         """u16. sensor_bit mask: fresh and valid data now"""
-        return self[8]  # type: ignore[no-any-return]
+        return self[8]
 
     @property
     def frames_ok(self) -> int:
         """u32. frames received and decoded"""
-        return self[9]  # type: ignore[no-any-return]
+        return self[9]
 
     @property
     def crc_errors(self) -> int:
         """u16"""
-        return self[10]  # type: ignore[no-any-return]
+        return self[10]
 
     @property
     def seq_gaps(self) -> int:
         """u16. host frames lost, from sequence numbers"""
-        return self[11]  # type: ignore[no-any-return]
+        return self[11]
 
     @property
     def decode_errors(self) -> int:
         """u16. COBS, short, oversize, unknown id, bad length"""
-        return self[12]  # type: ignore[no-any-return]
+        return self[12]
 
     @property
     def rx_overruns(self) -> int:
         """u16. bytes lost because the receive ring was full"""
-        return self[13]  # type: ignore[no-any-return]
+        return self[13]
 
     @property
     def tx_dropped(self) -> int:
         """u16. telemetry frames not sent because the transmit ring was full"""
-        return self[14]  # type: ignore[no-any-return]
+        return self[14]
 
     @property
     def outputs_clamped(self) -> int:
         """u16. SET_OUTPUTS values clamped to a channel's range"""
-        return self[15]  # type: ignore[no-any-return]
+        return self[15]
 
     @property
     def outputs_rejected(self) -> int:
         """u16. SET_OUTPUTS ignored (disarmed motors, pilot takeover, no session)"""
-        return self[16]  # type: ignore[no-any-return]
+        return self[16]
 
     @property
     def failsafe_events(self) -> int:
         """u16"""
-        return self[17]  # type: ignore[no-any-return]
+        return self[17]
 
     @property
     def loop_max_us(self) -> int:
         """u16; us. longest main-loop pass since the last STATUS"""
-        return self[18]  # type: ignore[no-any-return]
+        return self[18]
 
     @property
     def load_permille(self) -> int:
         """u16; %; value = raw * 0.1. share of time the main loop was busy"""
-        return self[19]  # type: ignore[no-any-return]
+        return self[19]
 
     @property
     def battery_mv(self) -> int:
         """u16; mV"""
-        return self[20]  # type: ignore[no-any-return]
+        return self[20]
 
     @property
     def imu_errors(self) -> int:
         """u16"""
-        return self[21]  # type: ignore[no-any-return]
+        return self[21]
 
     @property
     def gps_errors(self) -> int:
         """u16. UBX/NMEA checksum and format errors"""
-        return self[22]  # type: ignore[no-any-return]
+        return self[22]
 
     @property
     def range_errors(self) -> int:
         """u16"""
-        return self[23]  # type: ignore[no-any-return]
+        return self[23]
 
     @property
     def loadcell_errors(self) -> int:
         """u16"""
-        return self[24]  # type: ignore[no-any-return]
+        return self[24]
 
     @property
     def rc_errors(self) -> int:
         """u16"""
-        return self[25]  # type: ignore[no-any-return]
+        return self[25]
 
     @property
     def flags(self) -> int:
         """u8. bit0 image valid, bit1 session open, bit2 pilot takeover, bit3 watchdog armed"""
-        return self[26]  # type: ignore[no-any-return]
+        return self[26]
 
     @classmethod
     def build(
@@ -554,7 +554,7 @@ class IMU(Message):
     @property
     def t_us(self) -> int:
         """u32; us. board time at data-ready, wraps every 71.6 min"""
-        return self[2]  # type: ignore[no-any-return]
+        return self[2]
 
     @property
     def accel(self) -> tuple[int, ...]:
@@ -571,7 +571,7 @@ class IMU(Message):
         """i16; degC; value = raw * 0.007548309178743961 + 25.0. raw/132.48 + 25 (ICM-42688-P
         datasheet 14.1)
         """
-        return self[9]  # type: ignore[no-any-return]
+        return self[9]
 
     @classmethod
     def build(
@@ -603,17 +603,17 @@ class IMU_BATCH(Message):
     @property
     def t0_us(self) -> int:
         """u32; us"""
-        return self[2]  # type: ignore[no-any-return]
+        return self[2]
 
     @property
     def dt_us(self) -> int:
         """u16; us"""
-        return self[3]  # type: ignore[no-any-return]
+        return self[3]
 
     @property
     def temp(self) -> int:
         """i16; degC; value = raw * 0.007548309178743961 + 25.0"""
-        return self[4]  # type: ignore[no-any-return]
+        return self[4]
 
     @property
     def accel(self) -> tuple[int, ...]:
@@ -655,122 +655,122 @@ class GPS(Message):
     @property
     def t_us(self) -> int:
         """u32; us. board time the message's last byte arrived"""
-        return self[2]  # type: ignore[no-any-return]
+        return self[2]
 
     @property
     def itow_ms(self) -> int:
         """u32; ms"""
-        return self[3]  # type: ignore[no-any-return]
+        return self[3]
 
     @property
     def year(self) -> int:
         """u16"""
-        return self[4]  # type: ignore[no-any-return]
+        return self[4]
 
     @property
     def month(self) -> int:
         """u8"""
-        return self[5]  # type: ignore[no-any-return]
+        return self[5]
 
     @property
     def day(self) -> int:
         """u8"""
-        return self[6]  # type: ignore[no-any-return]
+        return self[6]
 
     @property
     def hour(self) -> int:
         """u8"""
-        return self[7]  # type: ignore[no-any-return]
+        return self[7]
 
     @property
     def minute(self) -> int:
         """u8"""
-        return self[8]  # type: ignore[no-any-return]
+        return self[8]
 
     @property
     def second(self) -> int:
         """u8"""
-        return self[9]  # type: ignore[no-any-return]
+        return self[9]
 
     @property
     def valid(self) -> int:
         """u8. NAV-PVT valid flags"""
-        return self[10]  # type: ignore[no-any-return]
+        return self[10]
 
     @property
     def fix_type(self) -> int:
         """u8; enum fix_type"""
-        return self[11]  # type: ignore[no-any-return]
+        return self[11]
 
     @property
     def flags(self) -> int:
         """u8. NAV-PVT flags (bit0 gnssFixOK)"""
-        return self[12]  # type: ignore[no-any-return]
+        return self[12]
 
     @property
     def num_sv(self) -> int:
         """u8"""
-        return self[13]  # type: ignore[no-any-return]
+        return self[13]
 
     @property
     def source(self) -> int:
         """u8; enum gps_source"""
-        return self[14]  # type: ignore[no-any-return]
+        return self[14]
 
     @property
     def lon(self) -> int:
         """i32; deg; value = raw * 1e-07"""
-        return self[15]  # type: ignore[no-any-return]
+        return self[15]
 
     @property
     def lat(self) -> int:
         """i32; deg; value = raw * 1e-07"""
-        return self[16]  # type: ignore[no-any-return]
+        return self[16]
 
     @property
     def height(self) -> int:
         """i32; m; value = raw * 0.001. above ellipsoid"""
-        return self[17]  # type: ignore[no-any-return]
+        return self[17]
 
     @property
     def hmsl(self) -> int:
         """i32; m; value = raw * 0.001. above mean sea level"""
-        return self[18]  # type: ignore[no-any-return]
+        return self[18]
 
     @property
     def h_acc(self) -> int:
         """u32; m; value = raw * 0.001"""
-        return self[19]  # type: ignore[no-any-return]
+        return self[19]
 
     @property
     def v_acc(self) -> int:
         """u32; m; value = raw * 0.001"""
-        return self[20]  # type: ignore[no-any-return]
+        return self[20]
 
     @property
     def vel_n(self) -> int:
         """i32; m/s; value = raw * 0.001"""
-        return self[21]  # type: ignore[no-any-return]
+        return self[21]
 
     @property
     def vel_e(self) -> int:
         """i32; m/s; value = raw * 0.001"""
-        return self[22]  # type: ignore[no-any-return]
+        return self[22]
 
     @property
     def vel_d(self) -> int:
         """i32; m/s; value = raw * 0.001"""
-        return self[23]  # type: ignore[no-any-return]
+        return self[23]
 
     @property
     def s_acc(self) -> int:
         """u32; m/s; value = raw * 0.001"""
-        return self[24]  # type: ignore[no-any-return]
+        return self[24]
 
     @property
     def pdop(self) -> int:
         """u16; value = raw * 0.01"""
-        return self[25]  # type: ignore[no-any-return]
+        return self[25]
 
     @classmethod
     def build(
@@ -847,22 +847,22 @@ class RANGE(Message):
     @property
     def t_us(self) -> int:
         """u32; us"""
-        return self[2]  # type: ignore[no-any-return]
+        return self[2]
 
     @property
     def distance(self) -> int:
         """u16; m; value = raw * 0.001"""
-        return self[3]  # type: ignore[no-any-return]
+        return self[3]
 
     @property
     def quality(self) -> int:
         """u8; %"""
-        return self[4]  # type: ignore[no-any-return]
+        return self[4]
 
     @property
     def status(self) -> int:
         """u8; enum range_status"""
-        return self[5]  # type: ignore[no-any-return]
+        return self[5]
 
     @classmethod
     def build(
@@ -893,7 +893,7 @@ class RPM(Message):
     @property
     def t_us(self) -> int:
         """u32; us"""
-        return self[2]  # type: ignore[no-any-return]
+        return self[2]
 
     @property
     def rpm(self) -> tuple[float, ...]:
@@ -903,7 +903,7 @@ class RPM(Message):
     @property
     def stale(self) -> int:
         """u8. bit per channel: no pulse within the timeout (rpm reads 0)"""
-        return self[5]  # type: ignore[no-any-return]
+        return self[5]
 
     @classmethod
     def build(cls, frame_seq: int = 0, /, *, t_us: int, rpm: Sequence[float], stale: int) -> RPM:
@@ -925,7 +925,7 @@ class LOADCELL(Message):
     @property
     def t_us(self) -> int:
         """u32; us"""
-        return self[2]  # type: ignore[no-any-return]
+        return self[2]
 
     @property
     def raw(self) -> tuple[int, ...]:
@@ -940,7 +940,7 @@ class LOADCELL(Message):
     @property
     def status(self) -> int:
         """u8. bit per channel: 1 = fresh sample; bit 4+ch: tared"""
-        return self[7]  # type: ignore[no-any-return]
+        return self[7]
 
     @classmethod
     def build(
@@ -971,22 +971,22 @@ class POWER(Message):
     @property
     def t_us(self) -> int:
         """u32; us"""
-        return self[2]  # type: ignore[no-any-return]
+        return self[2]
 
     @property
     def voltage(self) -> int:
         """u16; V; value = raw * 0.001"""
-        return self[3]  # type: ignore[no-any-return]
+        return self[3]
 
     @property
     def current(self) -> int:
         """i16; A; value = raw * 0.01"""
-        return self[4]  # type: ignore[no-any-return]
+        return self[4]
 
     @property
     def consumed(self) -> int:
         """u32; mAh"""
-        return self[5]  # type: ignore[no-any-return]
+        return self[5]
 
     @classmethod
     def build(
@@ -1017,7 +1017,7 @@ class OUTPUTS(Message):
     @property
     def t_us(self) -> int:
         """u32; us"""
-        return self[2]  # type: ignore[no-any-return]
+        return self[2]
 
     @property
     def pulse_us(self) -> tuple[int, ...]:
@@ -1027,17 +1027,17 @@ class OUTPUTS(Message):
     @property
     def source(self) -> int:
         """u8; enum output_source"""
-        return self[11]  # type: ignore[no-any-return]
+        return self[11]
 
     @property
     def armed(self) -> int:
         """u8"""
-        return self[12]  # type: ignore[no-any-return]
+        return self[12]
 
     @property
     def clamped_mask(self) -> int:
         """u8. channels whose last host command was clamped"""
-        return self[13]  # type: ignore[no-any-return]
+        return self[13]
 
     @classmethod
     def build(
@@ -1076,7 +1076,7 @@ class RC_INPUT(Message):
     @property
     def t_us(self) -> int:
         """u32; us"""
-        return self[2]  # type: ignore[no-any-return]
+        return self[2]
 
     @property
     def channels(self) -> tuple[int, ...]:
@@ -1086,22 +1086,22 @@ class RC_INPUT(Message):
     @property
     def count_(self) -> int:
         """u8"""
-        return self[19]  # type: ignore[no-any-return]
+        return self[19]
 
     @property
     def signal(self) -> int:
         """u8; enum rc_signal"""
-        return self[20]  # type: ignore[no-any-return]
+        return self[20]
 
     @property
     def protocol(self) -> int:
         """u8; enum rc_protocol"""
-        return self[21]  # type: ignore[no-any-return]
+        return self[21]
 
     @property
     def takeover(self) -> int:
         """u8. 1 while the pilot's switch hands the outputs to the pilot"""
-        return self[22]  # type: ignore[no-any-return]
+        return self[22]
 
     @classmethod
     def build(
@@ -1143,7 +1143,7 @@ class SET_OUTPUTS(Message):
     @property
     def mask(self) -> int:
         """u8. channels to set; others keep their value"""
-        return self[2]  # type: ignore[no-any-return]
+        return self[2]
 
     @property
     def pulse_us(self) -> tuple[int, ...]:
@@ -1171,7 +1171,7 @@ class ARM(Message):
     @property
     def magic(self) -> int:
         """u32. protocol.arm_magic"""
-        return self[2]  # type: ignore[no-any-return]
+        return self[2]
 
     @classmethod
     def build(cls, frame_seq: int = 0, /, *, magic: int) -> ARM:
@@ -1211,42 +1211,42 @@ class CONFIG_OUTPUTS(Message):
     @property
     def channel(self) -> int:
         """u8"""
-        return self[2]  # type: ignore[no-any-return]
+        return self[2]
 
     @property
     def kind(self) -> int:
         """u8; enum output_kind"""
-        return self[3]  # type: ignore[no-any-return]
+        return self[3]
 
     @property
     def min_us(self) -> int:
         """u16; us"""
-        return self[4]  # type: ignore[no-any-return]
+        return self[4]
 
     @property
     def max_us(self) -> int:
         """u16; us"""
-        return self[5]  # type: ignore[no-any-return]
+        return self[5]
 
     @property
     def neutral_us(self) -> int:
         """u16; us"""
-        return self[6]  # type: ignore[no-any-return]
+        return self[6]
 
     @property
     def failsafe_us(self) -> int:
         """u16; us"""
-        return self[7]  # type: ignore[no-any-return]
+        return self[7]
 
     @property
     def disarmed_us(self) -> int:
         """u16; us"""
-        return self[8]  # type: ignore[no-any-return]
+        return self[8]
 
     @property
     def rate_group(self) -> int:
         """u8"""
-        return self[9]  # type: ignore[no-any-return]
+        return self[9]
 
     @classmethod
     def build(
@@ -1291,12 +1291,12 @@ class CONFIG_OUTPUT_RATE(Message):
     @property
     def group(self) -> int:
         """u8"""
-        return self[2]  # type: ignore[no-any-return]
+        return self[2]
 
     @property
     def rate_hz(self) -> int:
         """u16; Hz"""
-        return self[3]  # type: ignore[no-any-return]
+        return self[3]
 
     @classmethod
     def build(cls, frame_seq: int = 0, /, *, group: int, rate_hz: int) -> CONFIG_OUTPUT_RATE:
@@ -1318,12 +1318,12 @@ class CONFIG_STREAMS(Message):
     @property
     def msg_id_(self) -> int:
         """u8"""
-        return self[2]  # type: ignore[no-any-return]
+        return self[2]
 
     @property
     def rate_hz(self) -> int:
         """u16; Hz"""
-        return self[3]  # type: ignore[no-any-return]
+        return self[3]
 
     @classmethod
     def build(cls, frame_seq: int = 0, /, *, msg_id: int, rate_hz: int) -> CONFIG_STREAMS:
@@ -1346,12 +1346,12 @@ class CONFIG_FAILSAFE(Message):
     @property
     def hold_ms(self) -> int:
         """u16; ms"""
-        return self[2]  # type: ignore[no-any-return]
+        return self[2]
 
     @property
     def failsafe_ms(self) -> int:
         """u16; ms"""
-        return self[3]  # type: ignore[no-any-return]
+        return self[3]
 
     @classmethod
     def build(cls, frame_seq: int = 0, /, *, hold_ms: int, failsafe_ms: int) -> CONFIG_FAILSAFE:
@@ -1373,17 +1373,17 @@ class CONFIG_RC(Message):
     @property
     def protocol(self) -> int:
         """u8; enum rc_protocol"""
-        return self[2]  # type: ignore[no-any-return]
+        return self[2]
 
     @property
     def takeover_channel(self) -> int:
         """u8. 0xFF: no takeover switch"""
-        return self[3]  # type: ignore[no-any-return]
+        return self[3]
 
     @property
     def takeover_threshold_us(self) -> int:
         """u16; us"""
-        return self[4]  # type: ignore[no-any-return]
+        return self[4]
 
     @property
     def passthrough(self) -> tuple[int, ...]:
@@ -1425,12 +1425,12 @@ class CONFIG_LOADCELL(Message):
     @property
     def channel(self) -> int:
         """u8"""
-        return self[2]  # type: ignore[no-any-return]
+        return self[2]
 
     @property
     def scale(self) -> float:
         """f32. units per count"""
-        return self[3]  # type: ignore[no-any-return]
+        return self[3]
 
     @classmethod
     def build(cls, frame_seq: int = 0, /, *, channel: int, scale: float) -> CONFIG_LOADCELL:
@@ -1452,12 +1452,12 @@ class CONFIG_RPM(Message):
     @property
     def channel(self) -> int:
         """u8"""
-        return self[2]  # type: ignore[no-any-return]
+        return self[2]
 
     @property
     def pulses_per_rev(self) -> int:
         """u8"""
-        return self[3]  # type: ignore[no-any-return]
+        return self[3]
 
     @classmethod
     def build(cls, frame_seq: int = 0, /, *, channel: int, pulses_per_rev: int) -> CONFIG_RPM:
@@ -1479,7 +1479,7 @@ class CONFIG_ARMING(Message):
     @property
     def required_sensors(self) -> int:
         """u16"""
-        return self[2]  # type: ignore[no-any-return]
+        return self[2]
 
     @classmethod
     def build(cls, frame_seq: int = 0, /, *, required_sensors: int) -> CONFIG_ARMING:
@@ -1501,7 +1501,7 @@ class CONFIG_IMU(Message):
     @property
     def odr_hz(self) -> int:
         """u16; Hz"""
-        return self[2]  # type: ignore[no-any-return]
+        return self[2]
 
     @classmethod
     def build(cls, frame_seq: int = 0, /, *, odr_hz: int) -> CONFIG_IMU:
@@ -1524,12 +1524,12 @@ class TARE(Message):
     @property
     def mask(self) -> int:
         """u8"""
-        return self[2]  # type: ignore[no-any-return]
+        return self[2]
 
     @property
     def samples(self) -> int:
         """u8"""
-        return self[3]  # type: ignore[no-any-return]
+        return self[3]
 
     @classmethod
     def build(cls, frame_seq: int = 0, /, *, mask: int, samples: int) -> TARE:
@@ -1551,12 +1551,12 @@ class REBOOT(Message):
     @property
     def mode(self) -> int:
         """u8; enum reboot_mode"""
-        return self[2]  # type: ignore[no-any-return]
+        return self[2]
 
     @property
     def magic(self) -> int:
         """u32. protocol.reboot_magic"""
-        return self[3]  # type: ignore[no-any-return]
+        return self[3]
 
     @classmethod
     def build(cls, frame_seq: int = 0, /, *, mode: int, magic: int) -> REBOOT:
