@@ -194,16 +194,39 @@ static void test_adc_pwm_can(void)
     CHECK_EQ(g.data[2], 3);
     CHECK(!hal_can_recv(&g));
     f.id = 0x7A1;
+    f.len = 8;
     CHECK(hal_can_send(&f));
+    CHECK(!hp_can_drain(&g)); /* still on the wire */
+    CHECK_EQ(hp_can_frame_time_us(8), 114);
+    hp_time_advance(113);
+    CHECK(!hp_can_drain(&g));
+    hp_time_advance(1);
     CHECK(hp_can_drain(&g));
     CHECK_EQ(g.id, 0x7A1);
     f.len = 9;
     CHECK(!hal_can_send(&f));
-    for (unsigned i = 0; i < HP_CAN_QUEUE; i++) {
-        f.len = 1;
+    /* three mailboxes, sent in order, one frame time each */
+    for (uint8_t i = 0; i < HP_CAN_MAILBOXES; i++) {
+        f.len = 8;
+        f.data[0] = i;
         CHECK(hal_can_send(&f));
     }
     CHECK(!hal_can_send(&f));
+    hp_time_advance(114);
+    CHECK(hal_can_send(&f)); /* the first one left its mailbox */
+    hp_time_advance(3 * 114);
+    for (uint8_t i = 0; i < 4; i++) {
+        CHECK(hp_can_drain(&g));
+        CHECK_EQ(g.data[0], i < 3 ? i : 2);
+    }
+    CHECK(!hp_can_drain(&g));
+    /* nobody draining the bus: after HP_CAN_QUEUE frames the mailboxes jam */
+    unsigned sent = 0;
+    for (unsigned i = 0; i < HP_CAN_QUEUE + 10; i++) {
+        sent += hal_can_send(&f) ? 1u : 0u;
+        hp_time_advance(200);
+    }
+    CHECK_EQ(sent, HP_CAN_QUEUE + HP_CAN_MAILBOXES);
 }
 
 static void test_watchdog(void)

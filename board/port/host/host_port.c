@@ -86,7 +86,10 @@ static struct {
     hp_pwm_write_cb pwm_cb;
     void *pwm_ctx;
     /* can */
-    hp_canq can_rx, can_tx;
+    hp_canq can_rx, can_bus;
+    hal_can_frame can_mb[HP_CAN_MAILBOXES];
+    size_t can_mb_n;
+    uint64_t can_busy_until; /* when the first mailbox's frame is on the bus */
     /* watchdog */
     bool wdg_running;
     uint32_t wdg_timeout_ms;
@@ -231,7 +234,8 @@ void hp_model_reset(hal_reset_cause cause)
     memset(s.pwm_pulse, 0, sizeof s.pwm_pulse);
     memset(s.pwm_rate, 0, sizeof s.pwm_rate);
     memset(&s.can_rx, 0, sizeof s.can_rx);
-    memset(&s.can_tx, 0, sizeof s.can_tx);
+    memset(&s.can_bus, 0, sizeof s.can_bus);
+    s.can_mb_n = 0;
     s.wdg_running = false;
     s.wdg_timeout_ms = 0;
     s.wdg_deadline = 0;
@@ -242,8 +246,11 @@ void hp_model_reset(hal_reset_cause cause)
 
 /* ---- time ----------------------------------------------------------------- */
 
+static void can_progress(void);
+
 static void watchdog_check(void)
 {
+    can_progress();
     if (s.wdg_running && s.now > s.wdg_deadline) {
         s.events |= HP_EVT_WATCHDOG;
     }
@@ -609,12 +616,39 @@ static bool canq_get(hp_canq *q, hal_can_frame *f)
     return true;
 }
 
+uint32_t hp_can_frame_time_us(uint8_t len)
+{
+    /* 11-bit data frame: 44 bits + 8 per data byte, about 3 stuff bits,
+     * 3 bits intermission; 1 us per bit at 1 Mbit/s. */
+    return 47u + 8u * len + 3u;
+}
+
+static void can_progress(void)
+{
+    while (s.can_mb_n > 0 && s.now >= s.can_busy_until && s.can_bus.count < HP_CAN_QUEUE) {
+        (void)canq_put(&s.can_bus, &s.can_mb[0]);
+        memmove(&s.can_mb[0], &s.can_mb[1], (s.can_mb_n - 1u) * sizeof s.can_mb[0]);
+        s.can_mb_n--;
+        if (s.can_mb_n > 0) {
+            s.can_busy_until += hp_can_frame_time_us(s.can_mb[0].len);
+        }
+    }
+}
+
 bool hal_can_send(const hal_can_frame *f)
 {
     if (f == NULL || f->len > 8u || f->id > 0x7FFu) {
         return false;
     }
-    return canq_put(&s.can_tx, f);
+    can_progress();
+    if (s.can_mb_n == HP_CAN_MAILBOXES) {
+        return false;
+    }
+    if (s.can_mb_n == 0) {
+        s.can_busy_until = s.now + hp_can_frame_time_us(f->len);
+    }
+    s.can_mb[s.can_mb_n++] = *f; /* sent in request order (TXFP) */
+    return true;
 }
 
 bool hal_can_recv(hal_can_frame *f) { return f != NULL && canq_get(&s.can_rx, f); }
@@ -628,7 +662,14 @@ bool hp_can_inject(const hal_can_frame *f)
     return canq_put(&s.can_rx, f);
 }
 
-bool hp_can_drain(hal_can_frame *f) { return f != NULL && canq_get(&s.can_tx, f); }
+bool hp_can_drain(hal_can_frame *f)
+{
+    if (f == NULL) {
+        return false;
+    }
+    can_progress();
+    return canq_get(&s.can_bus, f);
+}
 
 /* ---- watchdog, identity, image ----------------------------------------------------------- */
 

@@ -22,7 +22,12 @@
  *    with a 3.3 V reference does.
  *  - PWM: the compare value written and each group's rate, with a write
  *    listener.
- *  - CAN: HP_CAN_QUEUE frames each way.
+ *  - CAN: a receive ring of HP_CAN_QUEUE frames; for transmit, the three
+ *    bxCAN mailboxes: a frame leaves its mailbox onto the modelled bus
+ *    (where hp_can_drain finds it) after its time on the wire at 1 Mbit/s
+ *    (47 + 8 * len bits + 3 bits interframe, in board time); with
+ *    HP_CAN_QUEUE frames undrained on the bus nothing is acknowledged and
+ *    the mailboxes stay full, as on a bus with no other node.
  *  - Watchdog: once started it expires when board time passes its deadline
  *    (last kick + timeout) without a kick; hp_events() reports it and the
  *    caller models the reset (hp_model_reset + app_init).
@@ -81,11 +86,12 @@
 #define HP_TX_RING_RC 16u
 #endif
 #ifndef HP_EDGE_QUEUE
-#define HP_EDGE_QUEUE 64u
+#define HP_EDGE_QUEUE 32u /* per source, as board/port/stm32f405 CFG_EDGE_QUEUE */
 #endif
 #ifndef HP_CAN_QUEUE
-#define HP_CAN_QUEUE 32u
+#define HP_CAN_QUEUE 32u /* receive ring (CFG_CAN_RX_RING) and frames on the modelled bus */
 #endif
+#define HP_CAN_MAILBOXES 3u /* bxCAN transmit mailboxes (RM0090 32.7.1) */
 #ifndef HP_NOINIT_WORDS
 #define HP_NOINIT_WORDS 8u
 #endif
@@ -203,7 +209,8 @@ uint32_t hp_pwm_writes(uint8_t channel);
 /* ---- CAN ------------------------------------------------------------------ */
 
 bool hp_can_inject(const hal_can_frame *f); /* false if the receive queue is full */
-bool hp_can_drain(hal_can_frame *f);        /* false if nothing was sent */
+bool hp_can_drain(hal_can_frame *f);        /* false if no frame has finished sending */
+uint32_t hp_can_frame_time_us(uint8_t len); /* time on the wire of one frame */
 
 /* ---- watchdog, identity, flash, noinit --------------------------------------- */
 
