@@ -16,7 +16,8 @@ endif
 PROTO_VECTORS_H := $(PROTO_BUILD)/proto_vectors.h
 
 GENERATED += board/core/proto_gen.h board/core/proto_gen.c
-C_TESTS += $(BUILD)/test_proto_frame $(BUILD)/test_proto_gen $(BUILD)/test_proto_vectors
+C_TESTS += $(BUILD)/test_proto_frame $(BUILD)/test_proto_gen $(BUILD)/test_proto_gen_dir \
+           $(BUILD)/test_proto_vectors
 TEST_TARGETS += proto-arm-check proto-gen-selftest fuzz-proto-smoke
 BENCHES += bench-proto-c
 
@@ -29,6 +30,12 @@ $(BUILD)/test_proto_frame: tests/c/test_proto_frame.c tests/c/test_proto_util.h 
 $(BUILD)/test_proto_gen: tests/c/test_proto_gen.c tests/c/test_proto_util.h board/core/proto_gen.c board/core/proto_gen.h
 	@mkdir -p $(@D)
 	$(PROTO_TEST_CC) -o $@ $(filter %.c,$^)
+
+# The board's build of the dispatchers (only its own directions).
+PROTO_BOARD_DIRS := -DCFG_PROTO_PACK_HOST_TO_BOARD=0 -DCFG_PROTO_UNPACK_BOARD_TO_HOST=0
+$(BUILD)/test_proto_gen_dir: tests/c/test_proto_gen_dir.c tests/c/test_proto_util.h board/core/proto_gen.c board/core/proto_gen.h
+	@mkdir -p $(@D)
+	$(PROTO_TEST_CC) $(PROTO_BOARD_DIRS) -o $@ $(filter %.c,$^)
 
 $(PROTO_VECTORS_H): tests/c/vectors_to_c.py protocol/gen.py protocol/catalogue.toml $(PROTO_VECTOR_JSON) | bootstrap
 	@mkdir -p $(@D)
@@ -49,6 +56,8 @@ proto-arm-check:
 	@for f in $(PROTO_C_SRC); do \
 	  $(ARM_CC) $(PROTO_ARM_CFLAGS) -I$(ROOT)/board/core -c $$f -o $(PROTO_BUILD)/arm/$$(basename $$f .c).o || exit 1; \
 	done
+	@$(ARM_CC) $(PROTO_ARM_CFLAGS) $(PROTO_BOARD_DIRS) -I$(ROOT)/board/core -c board/core/proto_gen.c \
+	  -o $(PROTO_BUILD)/arm/proto_gen_board_dirs.o
 	@echo "proto-arm-check: $(PROTO_C_SRC) build warning-free for cortex-m4 -Os:"
 	@arm-none-eabi-size $(PROTO_BUILD)/arm/*.o
 

@@ -241,6 +241,8 @@ def _emit_c_header(cat: dict[str, Any]) -> str:
     a(f"#define {names.add('PROTO_ERR_LENGTH', 'status')} (-1)      "
       "/* payload length wrong for the message */")
     a(f"#define {names.add('PROTO_ERR_UNKNOWN_ID', 'status')} (-2)  /* id not in the catalogue */")
+    a(f"#define {names.add('PROTO_ERR_DIRECTION', 'status')} (-3)   "
+      "/* proto_unpack(): direction not compiled in */")
     a(f"#define {names.add('PROTO_PACK_ERROR', 'status')} ((size_t)-1) "
       "/* a tail length beyond its maximum, or an unknown id */")
     a("")
@@ -350,7 +352,19 @@ def _emit_c_header(cat: dict[str, Any]) -> str:
         a(f"int proto_unpack_{low}(const uint8_t *payload, size_t len, proto_{low}_t *m);")
     a("")
     a("/* Dispatch on the id: as above, plus PROTO_ERR_UNKNOWN_ID / PROTO_PACK_ERROR")
-    a(" * for an id not in the catalogue. */")
+    a(" * for an id not in the catalogue.")
+    a(" *")
+    a(" * The board packs only board_to_host messages and unpacks only host_to_board")
+    a(" * ones: building proto_gen.c with -DCFG_PROTO_PACK_HOST_TO_BOARD=0")
+    a(" * -DCFG_PROTO_UNPACK_BOARD_TO_HOST=0 (and --gc-sections) leaves the other")
+    a(" * direction out of the dispatchers, which then answer PROTO_PACK_ERROR and")
+    a(" * PROTO_ERR_DIRECTION for it. The per-message functions always exist. */")
+    a(f"#ifndef {names.add('CFG_PROTO_PACK_HOST_TO_BOARD', 'config')}")
+    a("#define CFG_PROTO_PACK_HOST_TO_BOARD 1")
+    a("#endif")
+    a(f"#ifndef {names.add('CFG_PROTO_UNPACK_BOARD_TO_HOST', 'config')}")
+    a("#define CFG_PROTO_UNPACK_BOARD_TO_HOST 1")
+    a("#endif")
     a("size_t proto_pack(uint8_t id, const proto_msg_t *m, uint8_t *payload);")
     a("int proto_unpack(uint8_t id, const uint8_t *payload, size_t len, proto_msg_t *m);")
     a("")
@@ -612,14 +626,32 @@ def _emit_c_source(cat: dict[str, Any]) -> str:
         a("}")
     # dispatchers
     a("")
+    def dispatch(kind: str, optional_dir: str, cfg: str, call: str, off: str) -> None:
+        """One switch; the cases of optional_dir only when cfg is set."""
+        for direction in ("board_to_host", "host_to_board"):
+            group = [m for m in msgs if m["direction"] == direction]
+            if direction == optional_dir:
+                a(f"#if {cfg}")
+            for msg in group:
+                low = msg["name"].lower()
+                a(f"    case PROTO_ID_{msg['name'].upper()}:")
+                a("        " + call.format(low=low) + ";")
+            if direction == optional_dir:
+                a("#else")
+                for msg in group:
+                    a(f"    case PROTO_ID_{msg['name'].upper()}:")
+                a(f"        return {off};")
+                a(f"#endif /* {cfg} */")
+        del kind
+
     a("size_t proto_pack(uint8_t id, const proto_msg_t *m, uint8_t *payload)")
     a("{")
     a("    switch (id) {")
-    for msg in msgs:
-        low = msg["name"].lower()
-        a(f"    case PROTO_ID_{msg['name'].upper()}:")
-        a(f"        return proto_pack_{low}(&m->{low}, payload);")
+    dispatch("pack", "host_to_board", "CFG_PROTO_PACK_HOST_TO_BOARD",
+             "return proto_pack_{low}(&m->{low}, payload)", "PROTO_PACK_ERROR")
     a("    default:")
+    a("        (void)m;")
+    a("        (void)payload;")
     a("        return PROTO_PACK_ERROR;")
     a("    }")
     a("}")
@@ -627,11 +659,12 @@ def _emit_c_source(cat: dict[str, Any]) -> str:
     a("int proto_unpack(uint8_t id, const uint8_t *payload, size_t len, proto_msg_t *m)")
     a("{")
     a("    switch (id) {")
-    for msg in msgs:
-        low = msg["name"].lower()
-        a(f"    case PROTO_ID_{msg['name'].upper()}:")
-        a(f"        return proto_unpack_{low}(payload, len, &m->{low});")
+    dispatch("unpack", "board_to_host", "CFG_PROTO_UNPACK_BOARD_TO_HOST",
+             "return proto_unpack_{low}(payload, len, &m->{low})", "PROTO_ERR_DIRECTION")
     a("    default:")
+    a("        (void)payload;")
+    a("        (void)len;")
+    a("        (void)m;")
     a("        return PROTO_ERR_UNKNOWN_ID;")
     a("    }")
     a("}")

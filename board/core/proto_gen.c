@@ -1445,8 +1445,6 @@ static void format_reboot(wr_t *w, const proto_reboot_t *m)
 size_t proto_pack(uint8_t id, const proto_msg_t *m, uint8_t *payload)
 {
     switch (id) {
-    case PROTO_ID_HELLO_REQ:
-        return proto_pack_hello_req(&m->hello_req, payload);
     case PROTO_ID_HELLO:
         return proto_pack_hello(&m->hello, payload);
     case PROTO_ID_ACK:
@@ -1455,8 +1453,6 @@ size_t proto_pack(uint8_t id, const proto_msg_t *m, uint8_t *payload)
         return proto_pack_nack(&m->nack, payload);
     case PROTO_ID_TEXT:
         return proto_pack_text(&m->text, payload);
-    case PROTO_ID_TIMESYNC_REQ:
-        return proto_pack_timesync_req(&m->timesync_req, payload);
     case PROTO_ID_TIMESYNC:
         return proto_pack_timesync(&m->timesync, payload);
     case PROTO_ID_STATUS:
@@ -1479,6 +1475,11 @@ size_t proto_pack(uint8_t id, const proto_msg_t *m, uint8_t *payload)
         return proto_pack_outputs(&m->outputs, payload);
     case PROTO_ID_RC_INPUT:
         return proto_pack_rc_input(&m->rc_input, payload);
+#if CFG_PROTO_PACK_HOST_TO_BOARD
+    case PROTO_ID_HELLO_REQ:
+        return proto_pack_hello_req(&m->hello_req, payload);
+    case PROTO_ID_TIMESYNC_REQ:
+        return proto_pack_timesync_req(&m->timesync_req, payload);
     case PROTO_ID_SET_OUTPUTS:
         return proto_pack_set_outputs(&m->set_outputs, payload);
     case PROTO_ID_ARM:
@@ -1507,7 +1508,28 @@ size_t proto_pack(uint8_t id, const proto_msg_t *m, uint8_t *payload)
         return proto_pack_tare(&m->tare, payload);
     case PROTO_ID_REBOOT:
         return proto_pack_reboot(&m->reboot, payload);
+#else
+    case PROTO_ID_HELLO_REQ:
+    case PROTO_ID_TIMESYNC_REQ:
+    case PROTO_ID_SET_OUTPUTS:
+    case PROTO_ID_ARM:
+    case PROTO_ID_DISARM:
+    case PROTO_ID_CONFIG_OUTPUTS:
+    case PROTO_ID_CONFIG_OUTPUT_RATE:
+    case PROTO_ID_CONFIG_STREAMS:
+    case PROTO_ID_CONFIG_FAILSAFE:
+    case PROTO_ID_CONFIG_RC:
+    case PROTO_ID_CONFIG_LOADCELL:
+    case PROTO_ID_CONFIG_RPM:
+    case PROTO_ID_CONFIG_ARMING:
+    case PROTO_ID_CONFIG_IMU:
+    case PROTO_ID_TARE:
+    case PROTO_ID_REBOOT:
+        return PROTO_PACK_ERROR;
+#endif /* CFG_PROTO_PACK_HOST_TO_BOARD */
     default:
+        (void)m;
+        (void)payload;
         return PROTO_PACK_ERROR;
     }
 }
@@ -1515,8 +1537,7 @@ size_t proto_pack(uint8_t id, const proto_msg_t *m, uint8_t *payload)
 int proto_unpack(uint8_t id, const uint8_t *payload, size_t len, proto_msg_t *m)
 {
     switch (id) {
-    case PROTO_ID_HELLO_REQ:
-        return proto_unpack_hello_req(payload, len, &m->hello_req);
+#if CFG_PROTO_UNPACK_BOARD_TO_HOST
     case PROTO_ID_HELLO:
         return proto_unpack_hello(payload, len, &m->hello);
     case PROTO_ID_ACK:
@@ -1525,8 +1546,6 @@ int proto_unpack(uint8_t id, const uint8_t *payload, size_t len, proto_msg_t *m)
         return proto_unpack_nack(payload, len, &m->nack);
     case PROTO_ID_TEXT:
         return proto_unpack_text(payload, len, &m->text);
-    case PROTO_ID_TIMESYNC_REQ:
-        return proto_unpack_timesync_req(payload, len, &m->timesync_req);
     case PROTO_ID_TIMESYNC:
         return proto_unpack_timesync(payload, len, &m->timesync);
     case PROTO_ID_STATUS:
@@ -1549,6 +1568,28 @@ int proto_unpack(uint8_t id, const uint8_t *payload, size_t len, proto_msg_t *m)
         return proto_unpack_outputs(payload, len, &m->outputs);
     case PROTO_ID_RC_INPUT:
         return proto_unpack_rc_input(payload, len, &m->rc_input);
+#else
+    case PROTO_ID_HELLO:
+    case PROTO_ID_ACK:
+    case PROTO_ID_NACK:
+    case PROTO_ID_TEXT:
+    case PROTO_ID_TIMESYNC:
+    case PROTO_ID_STATUS:
+    case PROTO_ID_IMU:
+    case PROTO_ID_IMU_BATCH:
+    case PROTO_ID_GPS:
+    case PROTO_ID_RANGE:
+    case PROTO_ID_RPM:
+    case PROTO_ID_LOADCELL:
+    case PROTO_ID_POWER:
+    case PROTO_ID_OUTPUTS:
+    case PROTO_ID_RC_INPUT:
+        return PROTO_ERR_DIRECTION;
+#endif /* CFG_PROTO_UNPACK_BOARD_TO_HOST */
+    case PROTO_ID_HELLO_REQ:
+        return proto_unpack_hello_req(payload, len, &m->hello_req);
+    case PROTO_ID_TIMESYNC_REQ:
+        return proto_unpack_timesync_req(payload, len, &m->timesync_req);
     case PROTO_ID_SET_OUTPUTS:
         return proto_unpack_set_outputs(payload, len, &m->set_outputs);
     case PROTO_ID_ARM:
@@ -1578,6 +1619,9 @@ int proto_unpack(uint8_t id, const uint8_t *payload, size_t len, proto_msg_t *m)
     case PROTO_ID_REBOOT:
         return proto_unpack_reboot(payload, len, &m->reboot);
     default:
+        (void)payload;
+        (void)len;
+        (void)m;
         return PROTO_ERR_UNKNOWN_ID;
     }
 }

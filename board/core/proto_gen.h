@@ -27,6 +27,7 @@
 #define PROTO_OK 0
 #define PROTO_ERR_LENGTH (-1)      /* payload length wrong for the message */
 #define PROTO_ERR_UNKNOWN_ID (-2)  /* id not in the catalogue */
+#define PROTO_ERR_DIRECTION (-3)   /* proto_unpack(): direction not compiled in */
 #define PROTO_PACK_ERROR ((size_t)-1) /* a tail length beyond its maximum, or an unknown id */
 
 /* ---- enums ---- */
@@ -672,7 +673,19 @@ size_t proto_pack_reboot(const proto_reboot_t *m, uint8_t *payload);
 int proto_unpack_reboot(const uint8_t *payload, size_t len, proto_reboot_t *m);
 
 /* Dispatch on the id: as above, plus PROTO_ERR_UNKNOWN_ID / PROTO_PACK_ERROR
- * for an id not in the catalogue. */
+ * for an id not in the catalogue.
+ *
+ * The board packs only board_to_host messages and unpacks only host_to_board
+ * ones: building proto_gen.c with -DCFG_PROTO_PACK_HOST_TO_BOARD=0
+ * -DCFG_PROTO_UNPACK_BOARD_TO_HOST=0 (and --gc-sections) leaves the other
+ * direction out of the dispatchers, which then answer PROTO_PACK_ERROR and
+ * PROTO_ERR_DIRECTION for it. The per-message functions always exist. */
+#ifndef CFG_PROTO_PACK_HOST_TO_BOARD
+#define CFG_PROTO_PACK_HOST_TO_BOARD 1
+#endif
+#ifndef CFG_PROTO_UNPACK_BOARD_TO_HOST
+#define CFG_PROTO_UNPACK_BOARD_TO_HOST 1
+#endif
 size_t proto_pack(uint8_t id, const proto_msg_t *m, uint8_t *payload);
 int proto_unpack(uint8_t id, const uint8_t *payload, size_t len, proto_msg_t *m);
 
