@@ -195,6 +195,17 @@ static void test_adc_pwm_can(void)
     CHECK(!hal_can_recv(&g));
     f.id = 0x7A1;
     f.len = 8;
+    /* default: a queue drained at once */
+    for (unsigned i = 0; i < HP_CAN_QUEUE; i++) {
+        CHECK(hal_can_send(&f));
+    }
+    CHECK(!hal_can_send(&f));
+    for (unsigned i = 0; i < HP_CAN_QUEUE; i++) {
+        CHECK(hp_can_drain(&g));
+    }
+    CHECK(!hp_can_drain(&g));
+    /* the bxCAN model */
+    hp_can_model_mailboxes(true);
     CHECK(hal_can_send(&f));
     CHECK(!hp_can_drain(&g)); /* still on the wire */
     CHECK_EQ(hp_can_frame_time_us(8), 114);

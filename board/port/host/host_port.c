@@ -90,6 +90,7 @@ static struct {
     hal_can_frame can_mb[HP_CAN_MAILBOXES];
     size_t can_mb_n;
     uint64_t can_busy_until; /* when the first mailbox's frame is on the bus */
+    bool can_mailboxes;      /* model the three mailboxes and wire time */
     /* watchdog */
     bool wdg_running;
     uint32_t wdg_timeout_ms;
@@ -640,6 +641,9 @@ bool hal_can_send(const hal_can_frame *f)
     if (f == NULL || f->len > 8u || f->id > 0x7FFu) {
         return false;
     }
+    if (!s.can_mailboxes) {
+        return canq_put(&s.can_bus, f);
+    }
     can_progress();
     if (s.can_mb_n == HP_CAN_MAILBOXES) {
         return false;
@@ -652,6 +656,12 @@ bool hal_can_send(const hal_can_frame *f)
 }
 
 bool hal_can_recv(hal_can_frame *f) { return f != NULL && canq_get(&s.can_rx, f); }
+
+void hp_can_model_mailboxes(bool on)
+{
+    check_powered();
+    s.can_mailboxes = on;
+}
 
 bool hp_can_inject(const hal_can_frame *f)
 {

@@ -22,12 +22,16 @@
  *    with a 3.3 V reference does.
  *  - PWM: the compare value written and each group's rate, with a write
  *    listener.
- *  - CAN: a receive ring of HP_CAN_QUEUE frames; for transmit, the three
- *    bxCAN mailboxes: a frame leaves its mailbox onto the modelled bus
- *    (where hp_can_drain finds it) after its time on the wire at 1 Mbit/s
- *    (47 + 8 * len bits + 3 bits interframe, in board time); with
- *    HP_CAN_QUEUE frames undrained on the bus nothing is acknowledged and
- *    the mailboxes stay full, as on a bus with no other node.
+ *  - CAN: a receive ring of HP_CAN_QUEUE frames. Transmit, by default: a
+ *    queue of HP_CAN_QUEUE frames the caller drains at once (what a main
+ *    loop that polls far faster than frames take on the wire sees). With
+ *    hp_can_model_mailboxes(true): the three bxCAN mailboxes, each frame
+ *    leaving its mailbox onto the modelled bus (where hp_can_drain finds
+ *    it) after its time on the wire at 1 Mbit/s (hp_can_frame_time_us, in
+ *    board time); with HP_CAN_QUEUE frames undrained on the bus nothing is
+ *    acknowledged and the mailboxes stay full, as on a bus with no other
+ *    node. A caller that runs app_poll once per millisecond gets at most
+ *    three frames out per pass in that mode.
  *  - Watchdog: once started it expires when board time passes its deadline
  *    (last kick + timeout) without a kick; hp_events() reports it and the
  *    caller models the reset (hp_model_reset + app_init).
@@ -211,6 +215,7 @@ uint32_t hp_pwm_writes(uint8_t channel);
 bool hp_can_inject(const hal_can_frame *f); /* false if the receive queue is full */
 bool hp_can_drain(hal_can_frame *f);        /* false if no frame has finished sending */
 uint32_t hp_can_frame_time_us(uint8_t len); /* time on the wire of one frame */
+void hp_can_model_mailboxes(bool on);       /* see the header comment; off at power-on */
 
 /* ---- watchdog, identity, flash, noinit --------------------------------------- */
 
