@@ -37,6 +37,11 @@
 #ifndef CFG_LINK_CAN_TX_RING
 #define CFG_LINK_CAN_TX_RING 1024
 #endif
+/* Most telemetry bytes queued for CAN: a reply waits behind at most this
+ * much (16 frames, about 1.8 ms of a 1 Mbit/s bus). */
+#ifndef CFG_LINK_CAN_TLM_QUEUE
+#define CFG_LINK_CAN_TLM_QUEUE 128
+#endif
 /* Transmit space kept free by telemetry, so replies (ACK, NACK, HELLO)
  * still fit when telemetry fills the ring. */
 #ifndef CFG_LINK_TX_RESERVE

@@ -142,7 +142,9 @@ bool link_send(link_id to, link_class cls, uint8_t id, const uint8_t *payload, s
         }
         return true;
     }
-    if (can_free() < len + reserve) {
+    /* Telemetry never queues more than CFG_LINK_CAN_TLM_QUEUE bytes, so a
+     * reply waits behind at most that much on the slow bus. */
+    if (can_free() < len + reserve || (cls == LINK_TLM && s.can_used + len > CFG_LINK_CAN_TLM_QUEUE)) {
         s.tx_dropped++;
         return false;
     }

@@ -79,6 +79,7 @@ typedef struct {
     uint8_t id;
     uint8_t seq;
     uint64_t t_us; /* board time when drained */
+    bool can;      /* came over CAN */
     proto_msg_t m;
 } rx_msg;
 
@@ -102,6 +103,7 @@ static void take(proto_rx *rx, const uint8_t *b, size_t n)
             r->id = ev.id;
             r->seq = ev.seq;
             r->t_us = hp_time_now();
+            r->can = rx == &can_rx;
             CHECK_EQ(proto_unpack(ev.id, ev.payload, ev.len, &r->m), PROTO_OK);
         } else if (ev.result != PROTO_RX_NONE) {
             fprintf(stderr, "board sent a bad frame: %s\n", proto_rx_result_name(ev.result));
@@ -930,16 +932,25 @@ static void test_can(void)
     CHECK(hp_can_inject(&other));
     can_send_bytes(w, wn, 5);
     size_t can0 = can_frames_out;
-    run_ms(1);
+    run_ms(5); /* 34 bytes of HELLO: 5 CAN frames through 3 mailboxes */
     CHECK(can_frames_out > can0);
     const rx_msg *h = last_id(PROTO_ID_HELLO);
-    CHECK(h && (size_t)(h - rxm) >= from && h->m.hello.session_open == 1);
-    /* telemetry now flows on CAN too: IMU at 1 kHz plus the rest */
+    CHECK(h && (size_t)(h - rxm) >= from && h->m.hello.session_open == 1 && h->can);
+    /* telemetry now flows on CAN too (as much as the bus takes; the rest is
+     * dropped and counted, never waited for) */
     size_t can_before = can_frames_out;
-    size_t imu_before = count_id(PROTO_ID_IMU, 0);
-    run_ms(20);
-    CHECK(can_frames_out - can_before > 20u * 3u);
-    CHECK(count_id(PROTO_ID_IMU, 0) - imu_before >= 38); /* 20 on the UART + 20 on CAN, minus edges */
+    from = rxn;
+    run_ms(50);
+    CHECK(can_frames_out - can_before >= 100u);
+    size_t can_imu = 0, uart_imu = 0;
+    for (size_t k = from; k < rxn; k++) {
+        if (rxm[k].id == PROTO_ID_IMU) {
+            can_imu += rxm[k].can;
+            uart_imu += !rxm[k].can;
+        }
+    }
+    CHECK(can_imu >= 10);
+    CHECK(uart_imu >= 49);
     /* a lost CAN frame: the delimiter resynchronises, the next command is answered */
     wn = proto_encode_frame(w, sizeof w, can_seq++, PROTO_ID_DISARM, NULL, 0);
     can_send_bytes(w, 4, 8); /* only the first part of the frame */
@@ -947,7 +958,7 @@ static void test_can(void)
     can_send_bytes((const uint8_t *)"\x00", 1, 8);
     can_send_bytes(w, wn, 8);
     size_t acks = count_id(PROTO_ID_ACK, 0);
-    run_ms(1);
+    run_ms(8); /* behind at most 128 bytes of telemetry, 3 CAN frames a pass */
     CHECK_EQ(count_id(PROTO_ID_ACK, 0) - acks, 1);
     proto_status_t s = status_now();
     CHECK(s.sensors_present & 0x80u);
@@ -1124,6 +1135,66 @@ static void test_tx_full(void)
     CHECK_EQ(host_rx.counters.seq_gaps % 256u, s.tx_dropped % 256u);
 }
 
+static void test_imu_batch_and_forwarding(void)
+{
+    boot_with_imu();
+    open_session();
+    proto_msg_t m;
+    m.config_imu.odr_hz = 2000;
+    CHECK_ACK(command(PROTO_ID_CONFIG_IMU, &m));
+    /* 2 kHz data-ready for 200 ms, one pass per sample */
+    for (int i = 0; i < 100; i++) { /* the driver reconfigures the chip first */
+        (void)hp_time_advance(500);
+        imu_tick();
+        poll_once();
+    }
+    size_t from = rxn;
+    for (int i = 0; i < 400; i++) {
+        (void)hp_time_advance(500);
+        imu_tick();
+        poll_once();
+    }
+    CHECK_EQ(count_id(PROTO_ID_IMU, from), 0);
+    size_t nb = count_id(PROTO_ID_IMU_BATCH, from);
+    CHECK(nb >= 49 && nb <= 50); /* 400 samples / 8 */
+    uint32_t prev_t0 = 0;
+    unsigned seen = 0, consecutive = 0;
+    for (size_t k = from; k < rxn; k++) {
+        if (rxm[k].id != PROTO_ID_IMU_BATCH)
+            continue;
+        const proto_imu_batch_t *b = &rxm[k].m.imu_batch;
+        CHECK_EQ(b->dt_us, 500);
+        if (seen++ && b->t0_us - prev_t0 == 4000u)
+            consecutive++;
+        prev_t0 = b->t0_us;
+    }
+    CHECK_EQ(consecutive + 1, seen);
+    /* back to 1 kHz: single IMU messages again */
+    m.config_imu.odr_hz = 1000;
+    CHECK_ACK(command(PROTO_ID_CONFIG_IMU, &m));
+    run_ms(100);
+    from = rxn;
+    run_ms(100);
+    CHECK(count_id(PROTO_ID_IMU, from) >= 99);
+    CHECK_EQ(count_id(PROTO_ID_IMU_BATCH, from), 0);
+
+    /* CONFIG_RPM and CONFIG_LOADCELL reach the drivers */
+    m.config_rpm.channel = 1;
+    m.config_rpm.pulses_per_rev = 4;
+    CHECK_ACK(command(PROTO_ID_CONFIG_RPM, &m));
+    m.config_loadcell.channel = 0;
+    m.config_loadcell.scale = 0.25f;
+    CHECK_ACK(command(PROTO_ID_CONFIG_LOADCELL, &m));
+    /* 4 pulses per revolution, a pulse every 5 ms: 3000 rpm */
+    for (int i = 0; i < 100; i++) {
+        (void)hp_edge_push(HAL_EDGES_RPM1, (uint32_t)hp_time_now(), true);
+        run_ms(5);
+    }
+    const rx_msg *r = last_id(PROTO_ID_RPM);
+    CHECK(r && r->m.rpm.rpm[1] > 2990.0f && r->m.rpm.rpm[1] < 3010.0f);
+    CHECK(r && (r->m.rpm.stale & 2u) == 0);
+}
+
 int main(void)
 {
     RUN(test_boot);
@@ -1141,5 +1212,6 @@ int main(void)
     RUN(test_image);
     RUN(test_streams);
     RUN(test_tx_full);
+    RUN(test_imu_batch_and_forwarding);
     return core_report("test_core_app");
 }
