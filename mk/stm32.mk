@@ -9,7 +9,13 @@ ARM_CC      ?= arm-none-eabi-gcc
 ARM_OBJCOPY ?= arm-none-eabi-objcopy
 FW_DIR      := $(BUILD)/fw
 FW_PORT     := board/port/stm32f405
-FW_VERSION  := -DCFG_FW_MAJOR=0 -DCFG_FW_MINOR=1 -DCFG_FW_PATCH=0
+# One version for the image header (header.c) and HELLO (board/core/core_cfg.h).
+FW_MAJOR    := 0
+FW_MINOR    := 1
+FW_PATCH    := 0
+FW_VERSION  := -DCFG_FW_MAJOR=$(FW_MAJOR) -DCFG_FW_MINOR=$(FW_MINOR) -DCFG_FW_PATCH=$(FW_PATCH) \
+               -DCFG_FW_VERSION_MAJOR=$(FW_MAJOR) -DCFG_FW_VERSION_MINOR=$(FW_MINOR) \
+               -DCFG_FW_VERSION_PATCH=$(FW_PATCH)
 FW_BUDGET   := --flash-budget 49152 --ram-budget 24576
 
 ARM_ARCH    := -mcpu=cortex-m4 -mthumb -mfloat-abi=hard -mfpu=fpv4-sp-d16
@@ -31,29 +37,38 @@ FW_ELF      := $(FW_DIR)/rotorlink.elf
 FW_ST_ELF   := $(FW_DIR)/selftest.elf
 FW_SIZE     := python3 $(FW_PORT)/size_report.py
 
-.PHONY: firmware fw-selftest firmware-check check-pins bench-fw-size
+.PHONY: firmware fw-selftest firmware-check check-pins bench-fw-size fw-force
 
-$(FW_DIR)/obj/%.o: %.c
+# Objects rebuild when the flags change (a version bump, a CFG_ define).
+FW_FLAGS_STAMP := $(FW_DIR)/cflags.stamp
+$(FW_FLAGS_STAMP): fw-force
+	@mkdir -p $(FW_DIR)
+	@echo '$(ARM_CFLAGS) $(ARM_INC)' | cmp -s - $@ || echo '$(ARM_CFLAGS) $(ARM_INC)' > $@
+
+$(FW_DIR)/obj/%.o: %.c $(FW_FLAGS_STAMP)
 	@mkdir -p $(dir $@)
-	$(ARM_CC) $(ARM_CFLAGS) $(ARM_INC) -c $< -o $@
+	@echo "  ARM-CC  $<"
+	@$(ARM_CC) $(ARM_CFLAGS) $(ARM_INC) -c $< -o $@
 
 -include $(FW_PORT_OBJS:.o=.d) $(FW_APP_OBJS:.o=.d) $(FW_DIR)/obj/$(FW_PORT)/selftest.d
 
 $(FW_ELF): $(FW_PORT_OBJS) $(FW_APP_OBJS) $(FW_PORT)/link.ld
 	@test -n "$(FW_APP_SRCS)" || { echo "firmware: no board/core or board/drivers sources yet"; exit 1; }
-	$(ARM_CC) $(ARM_LDFLAGS) -Wl,-Map,$(FW_DIR)/rotorlink.map $(FW_PORT_OBJS) $(FW_APP_OBJS) -lm -o $@
+	@echo "  ARM-LD  $@"
+	@$(ARM_CC) $(ARM_LDFLAGS) -Wl,-Map,$(FW_DIR)/rotorlink.map $(FW_PORT_OBJS) $(FW_APP_OBJS) -lm -o $@
 	@if [ -f host/rotorlink/flash/image.py ]; then \
 	    $(PY) -m rotorlink.flash.image stamp $@ || { rm -f $@; exit 1; }; \
 	else echo "firmware: rotorlink.flash.image not there yet: image left unstamped"; fi
 
 $(FW_DIR)/rotorlink.bin: $(FW_ELF)
-	$(ARM_OBJCOPY) -O binary --gap-fill 0xff $< $@
+	@$(ARM_OBJCOPY) -O binary --gap-fill 0xff $< $@
 
 $(FW_DIR)/rotorlink.hex: $(FW_ELF)
-	$(ARM_OBJCOPY) -O ihex $< $@
+	@$(ARM_OBJCOPY) -O ihex $< $@
 
 $(FW_ST_ELF): $(FW_ST_OBJS) $(FW_PORT)/link.ld
-	$(ARM_CC) $(ARM_LDFLAGS) -Wl,-Map,$(FW_DIR)/selftest.map $(FW_ST_OBJS) -o $@
+	@echo "  ARM-LD  $@"
+	@$(ARM_CC) $(ARM_LDFLAGS) -Wl,-Map,$(FW_DIR)/selftest.map $(FW_ST_OBJS) -o $@
 
 firmware: $(FW_ELF) $(FW_DIR)/rotorlink.bin $(FW_DIR)/rotorlink.hex
 	@$(FW_SIZE) $(FW_BUDGET) $(FW_ELF)

@@ -60,7 +60,8 @@ uint64_t hal_time_us64(void)
         v = v2;
     }
     uint32_t elapsed = (reload - 1u) - (v < reload ? v : reload - 1u);
-    return ms * 1000u + (uint64_t)elapsed * 1000u / reload;
+    /* elapsed < reload <= 168000: the product fits 32 bits, no 64-bit division. */
+    return ms * 1000u + (elapsed * 1000u) / reload;
 }
 
 uint32_t hal_time_us(void)
