@@ -198,10 +198,10 @@ def test_unknown_messages_and_bad_seq() -> None:
     with pytest.raises(UnknownMessageError, match=r"id 0x7f"):
         message_spec(0x7F)
     with pytest.raises(UnknownMessageError, match="not a message name or message class"):
-        encode_frame(int, 0)  # type: ignore[arg-type]
+        encode_frame(int, 0)
     for bad in (-1, 256, 1.0, True):
         with pytest.raises(SequenceError, match=r"not an integer in 0\.\.255"):
-            encode_frame("DISARM", bad)  # type: ignore[arg-type]
+            encode_frame("DISARM", bad)
     with pytest.raises(SequenceError):
         Encoder(first_seq=300)
     with pytest.raises(SequenceError):
@@ -227,7 +227,7 @@ def test_errors_that_know_the_frame_carry_seq_and_id() -> None:
     d = StreamDecoder()
     ev = d.feed(MV.wire(MV.frame(9, 0x7F, b"")) + MV.wire(MV.frame(10, 0x11, b"\x01"))
                 + MV.wire(MV.frame(11, 0x22, b"", version=3)))
-    assert [(e.kind, e.seq, e.msg_id, e.version) for e in ev] == [  # type: ignore[union-attr]
+    assert [(e.kind, e.seq, e.msg_id, e.version) for e in ev] == [
         (Outcome.UNKNOWN_ID, 9, 0x7F, None), (Outcome.BAD_LENGTH, 10, 0x11, None),
         (Outcome.WRONG_VERSION, 11, 0x22, 3)]
 
@@ -261,6 +261,6 @@ def test_messages_are_immutable_and_picklable() -> None:
 
     m = messages.GPS.create(1, **{f.name: 1 for f in MESSAGES["GPS"].fields})
     with pytest.raises(AttributeError):
-        m.lat = 5  # type: ignore[misc]
+        m.lat = 5
     assert pickle.loads(pickle.dumps(m)) == m
     assert type(pickle.loads(pickle.dumps(m))) is messages.GPS

@@ -139,4 +139,4 @@ def test_memory_bounded_without_delimiters(byte: int, n: int) -> None:
     ev = d.feed(b"\0" + _valid_stream(3, 1))
     assert [e.kind for e in ev if isinstance(e, DecodeError)] == ["OVERSIZE"]
     assert isinstance(ev[-1], Message)
-    assert d.oversize == 1
+    assert d.oversize == 1 and d.frames_ok == 1

@@ -231,7 +231,7 @@ def test_bad_times_and_sizes_are_refused(tmp_path: Path) -> None:
     with LogWriter(tmp_path / "b.rlog") as w:
         for bad in (-1, 1 << 63, 1.5):
             with pytest.raises(LogWriteError, match="receive time"):
-                w.write(b"x", t_ns=bad)  # type: ignore[arg-type]
+                w.write(b"x", t_ns=bad)
         with pytest.raises(LogWriteError, match="at most"):
             w.write(bytes(16 << 20 | 1), t_ns=1)
     with pytest.raises(LogWriteError, match="closed file"):

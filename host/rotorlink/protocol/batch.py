@@ -173,22 +173,23 @@ def _cobs_crc_block(a: np.ndarray, starts: np.ndarray, L: int, n: int,
 
 class _Collector:
     def __init__(self) -> None:
-        self.err_off: list[np.ndarray] = []
+        self.err_idx: list[np.ndarray] = []
         self.err_kind: list[np.ndarray] = []
         self.err_seq: list[np.ndarray] = []
         self.err_id: list[np.ndarray] = []
         self.err_ver: list[np.ndarray] = []
-        self.valid_off: list[np.ndarray] = []
+        self.valid_idx: list[np.ndarray] = []
         self.valid_seq: list[np.ndarray] = []
-        # per id: (stream offsets, decoded seq/id/payload rows as (bytes, k), tail length)
+        # Frames are named by their index into the decoder's ``starts``.
+        # per id: (frame indices, decoded seq/id/payload rows as (bytes, k), tail length)
         self.msgs: dict[int, list[tuple[np.ndarray, np.ndarray, int]]] = {}
 
-    def error(self, off: np.ndarray, kind: Outcome, seq: np.ndarray | None = None,
+    def error(self, idx: np.ndarray, kind: Outcome, seq: np.ndarray | None = None,
               msg_id: np.ndarray | None = None, version: np.ndarray | None = None) -> None:
-        if len(off) == 0:
+        if len(idx) == 0:
             return
-        k = len(off)
-        self.err_off.append(off)
+        k = len(idx)
+        self.err_idx.append(idx)
         self.err_kind.append(np.full(k, _KIND_CODE[kind], np.uint8))
         neg = np.full(k, -1, np.int16)
         self.err_seq.append(neg if seq is None else seq.astype(np.int16))
@@ -196,61 +197,62 @@ class _Collector:
         self.err_ver.append(neg if version is None else version.astype(np.int16))
 
 
-def _judge_group(a: np.ndarray, starts: np.ndarray, L: int, col: _Collector) -> None:
+def _judge_group(a: np.ndarray, starts: np.ndarray, frames: np.ndarray, L: int,
+                 col: _Collector) -> None:
+    """Judge the frames (indices into ``starts``) whose encoded length is L."""
     n = L - 1
     tt: np.ndarray | None = None
     consts: tuple[int, ...] = ()
     ours = 0
     if n >= MIN_FRAME:
         tt, ours, consts = _position_tables(n)
-    for b0 in range(0, len(starts), _BLOCK):
-        st = starts[b0:b0 + _BLOCK]
-        dec, ok, acc = _cobs_crc_block(a, st, L, n, tt)
+    for b0 in range(0, len(frames), _BLOCK):
+        ix = frames[b0:b0 + _BLOCK]
+        dec, ok, acc = _cobs_crc_block(a, starts[ix], L, n, tt)
         if not ok.all():
-            col.error(st[~ok], Outcome.COBS)
-            st, dec, acc = st[ok], dec[:, ok], acc[ok]
+            col.error(ix[~ok], Outcome.COBS)
+            ix, dec, acc = ix[ok], dec[:, ok], acc[ok]
         if n < MIN_FRAME:
-            col.error(st, Outcome.TOO_SHORT)
+            col.error(ix, Outcome.TOO_SHORT)
             continue
         good = acc == np.uint32(ours ^ CRC_RESIDUE)
         if not good.all():
             bad = ~good
-            bacc, boff, bdec = acc[bad], st[bad], dec[:2, bad]
+            bacc, bix, bdec = acc[bad], ix[bad], dec[:2, bad]
             ver = np.full(len(bacc), -1, np.int16)
             for v, cv in enumerate(consts):
                 if v != PROTOCOL_VERSION:
                     ver[bacc == np.uint32(cv ^ CRC_RESIDUE)] = v
             wv = ver >= 0
-            col.error(boff[~wv], Outcome.CRC)
-            col.error(boff[wv], Outcome.WRONG_VERSION, bdec[0, wv], bdec[1, wv], ver[wv])
-            st, dec = st[good], dec[:, good]
-        if len(st) == 0:
+            col.error(bix[~wv], Outcome.CRC)
+            col.error(bix[wv], Outcome.WRONG_VERSION, bdec[0, wv], bdec[1, wv], ver[wv])
+            ix, dec = ix[good], dec[:, good]
+        if len(ix) == 0:
             continue
         seqs, ids = dec[0], dec[1]
-        col.valid_off.append(st)
+        col.valid_idx.append(ix)
         col.valid_seq.append(seqs)
         present = np.flatnonzero(np.bincount(ids, minlength=256))
         for mid in present.tolist():
             sel = ids == mid if len(present) > 1 else None
-            off = st if sel is None else st[sel]
+            fix = ix if sel is None else ix[sel]
             spec = MESSAGES_BY_ID.get(mid)
             if spec is None:
-                col.error(off, Outcome.UNKNOWN_ID, seqs if sel is None else seqs[sel],
-                          np.full(len(off), mid))
+                col.error(fix, Outcome.UNKNOWN_ID, seqs if sel is None else seqs[sel],
+                          np.full(len(fix), mid))
                 continue
             lo = spec.fixed_size + MIN_FRAME
             if not (n == lo or (spec.max_tail and lo < n <= lo + spec.max_tail)):
-                col.error(off, Outcome.BAD_LENGTH, seqs if sel is None else seqs[sel],
-                          np.full(len(off), mid))
+                col.error(fix, Outcome.BAD_LENGTH, seqs if sel is None else seqs[sel],
+                          np.full(len(fix), mid))
                 continue
             body = dec[:n - 4] if sel is None else dec[:n - 4, sel]
-            col.msgs.setdefault(mid, []).append((off, body, n - lo))
+            col.msgs.setdefault(mid, []).append((fix, body, n - lo))
 
 
 def _decode(data: bytes | bytearray | memoryview, rec_ends: np.ndarray | None,
             rec_times: np.ndarray | None, only: frozenset[int] | None) -> Capture:
     a = np.frombuffer(data, np.uint8)
-    host_time = rec_times is not None
     z = np.flatnonzero(a == 0)
     col = _Collector()
     pending = len(a) - (int(z[-1]) + 1 if len(z) else 0)
@@ -261,24 +263,20 @@ def _decode(data: bytes | bytearray | memoryview, rec_ends: np.ndarray | None,
     lens = z - starts
     over = lens > MAX_COLLECTED
     if over.any():
-        col.error(starts[over], Outcome.OVERSIZE)
-    cand = (lens > 0) & ~over
-    cstarts = starts[cand]
+        col.error(np.flatnonzero(over), Outcome.OVERSIZE)
+    cand = np.flatnonzero((lens > 0) & ~over)
     clens = lens[cand].astype(np.uint8)
     order = np.argsort(clens, kind="stable")
     slens = clens[order]
     bounds = np.flatnonzero(np.diff(slens)) + 1
     for g0, g1 in zip([0, *bounds.tolist()], [*bounds.tolist(), len(slens)], strict=True):
         if g1 > g0:
-            _judge_group(a, cstarts[order[g0:g1]], int(slens[g0]), col)
-    return _assemble(col, starts, z, rec_ends, rec_times, host_time, pending, only)
-
-
-def _times(off: np.ndarray, starts: np.ndarray, z: np.ndarray, rec_ends: np.ndarray,
-           rec_times: np.ndarray) -> np.ndarray:
-    """Receive time of each frame: that of the record holding its delimiter."""
-    delim = z[np.searchsorted(starts, off)]
-    return rec_times[np.searchsorted(rec_ends, delim, side="right")]
+            _judge_group(a, starts, cand[order[g0:g1]], int(slens[g0]), col)
+    # each frame's receive time is that of the record holding its delimiter
+    t_frame = None
+    if rec_ends is not None and rec_times is not None:
+        t_frame = rec_times[np.searchsorted(rec_ends, z, side="right")]
+    return _assemble(col, starts, t_frame, pending, only)
 
 
 def _ascending(x: np.ndarray) -> bool:
@@ -289,9 +287,9 @@ def _cat(parts: list[np.ndarray], dtype: Any) -> np.ndarray:
     return np.concatenate(parts) if parts else np.empty(0, dtype)
 
 
-def _assemble(col: _Collector, starts: np.ndarray, z: np.ndarray,
-              rec_ends: np.ndarray | None, rec_times: np.ndarray | None, host_time: bool,
+def _assemble(col: _Collector, starts: np.ndarray, t_frame: np.ndarray | None,
               pending: int, only: frozenset[int] | None) -> Capture:
+    host_time = t_frame is not None
     arrays: dict[str, np.ndarray] = {}
     frames_ok = 0
     for mid in sorted(col.msgs):
@@ -309,9 +307,11 @@ def _assemble(col: _Collector, starts: np.ndarray, z: np.ndarray,
         fixed = spec.fixed_size
         tail = spec.tail
         i = 0
-        for off, body, tail_len in groups:
-            k = len(off)
-            out["offset"][i:i + k] = off
+        for fix, body, tail_len in groups:
+            k = len(fix)
+            out["offset"][i:i + k] = starts[fix]
+            if t_frame is not None:
+                out["t_host_ns"][i:i + k] = t_frame[fix]
             out["seq"][i:i + k] = body[0]
             # payload bytes straight into the packed rows, one byte column at a time
             for j in range(fixed):
@@ -323,30 +323,29 @@ def _assemble(col: _Collector, starts: np.ndarray, z: np.ndarray,
             i += k
         if len(groups) > 1 and not _ascending(out["offset"]):
             out = out[np.argsort(out["offset"], kind="stable")]
-        if host_time and rec_ends is not None and rec_times is not None:
-            out["t_host_ns"] = _times(out["offset"], starts, z, rec_ends, rec_times)
         arrays[spec.name] = out
     # Sequence gaps over every frame with a valid CRC, in stream order.
-    voff = _cat(col.valid_off, np.int64)
+    voff = _cat(col.valid_idx, np.int64)
     vseq = _cat(col.valid_seq, np.uint8)
-    if len(col.valid_off) > 1 and not _ascending(voff):
+    if len(col.valid_idx) > 1 and not _ascending(voff):
         vseq = vseq[np.argsort(voff, kind="stable")]
     s = vseq.astype(np.int16)
     seq_gaps = int(((s[1:] - s[:-1] - 1) & 0xFF).sum()) if len(s) > 1 else 0
     edt = ERROR_DTYPE if not host_time else np.dtype([*ERROR_DTYPE.descr, ("t_host_ns", "<i8")])
-    eoff = _cat(col.err_off, np.int64)
-    errors = np.empty(len(eoff), edt)
+    eidx = _cat(col.err_idx, np.int64)
+    errors = np.empty(len(eidx), edt)
     codes = _cat(col.err_kind, np.uint8)
-    if len(eoff):
-        order = np.argsort(eoff, kind="stable")
-        errors["offset"] = eoff[order]
+    if len(eidx):
+        order = np.argsort(eidx, kind="stable")
+        eidx = eidx[order]
+        errors["offset"] = starts[eidx]
         errors["kind"] = np.array([k.value for k in _KINDS])[codes[order]]
         errors["seq"] = _cat(col.err_seq, np.int16)[order]
         errors["msg_id"] = _cat(col.err_id, np.int16)[order]
         errors["version"] = _cat(col.err_ver, np.int16)[order]
         codes = codes[order]
-        if host_time and rec_ends is not None and rec_times is not None:
-            errors["t_host_ns"] = _times(errors["offset"], starts, z, rec_ends, rec_times)
+        if t_frame is not None:
+            errors["t_host_ns"] = t_frame[eidx]
     per_kind = np.bincount(codes, minlength=len(_KINDS)) if len(codes) else \
         np.zeros(len(_KINDS), np.int64)
     by_kind = {k: int(per_kind[i]) for i, k in enumerate(_KINDS)}

@@ -247,6 +247,7 @@ class StreamDecoder:
         out: list[Message | DecodeError] = []
         if type(data) is not bytes:
             data = bytes(data)
+        errors_before = self._errors()
         if self._over:                       # discarding an oversized frame
             i = data.find(0)
             if i < 0:
@@ -265,7 +266,6 @@ class StreamDecoder:
             self._pend = tail
         if not parts:
             return out
-        errors_before = self._errors()
         append = out.append
         decode = _cobs_decode
         cobs_error = _CobsDecodeError
