@@ -96,8 +96,9 @@ bool port_can_present(void)
     return present;
 }
 
-/* BTR for CAN_BITRATE: the largest prescaler giving 8-25 time quanta per bit,
- * sample point near 87.5% (CiA 301). 42 MHz APB1: /3, 14 tq = 1 + 11 + 2. */
+/* BTR for CAN_BITRATE (RM0090 32.7.7): the smallest prescaler giving at most
+ * 25 time quanta per bit (at least 8), sample point near 87.5% (CiA 301).
+ * 42 MHz APB1: /3, 14 tq = 1 + 11 + 2 (85.7%); 16 MHz HSI: /1, 16 tq = 1 + 13 + 2. */
 static bool timing(uint32_t pclk, uint32_t *btr)
 {
     for (uint32_t brp = 1u; brp <= 1024u; brp++) {

@@ -84,8 +84,9 @@ void port_clock_init(void)
     }
     RCC_APB1ENR |= RCC_APB1ENR_PWREN;
     PWR_CR |= PWR_CR_VOS;
-    RCC_PLLCFGR = PLL_M | (PLL_N << 6) | (((PLL_P / 2u) - 1u) << 16) | RCC_PLLCFGR_SRC_HSE |
-                  (PLL_Q << 24);
+    /* Reserved bits keep their reset value (RM0090 7.3.2: 0x2400 3010). */
+    RCC_PLLCFGR = (RCC_PLLCFGR & 0xF0BC8000u) | PLL_M | (PLL_N << 6) |
+                  (((PLL_P / 2u) - 1u) << 16) | RCC_PLLCFGR_SRC_HSE | (PLL_Q << 24);
     RCC_CR |= RCC_CR_PLLON;
     if (!port_wait(&RCC_CR, RCC_CR_PLLRDY, RCC_CR_PLLRDY, PLL_TIMEOUT_US)) {
         clocks.pll_failed = 1;
@@ -99,8 +100,10 @@ void port_clock_init(void)
         fall_back();
         return;
     }
-    RCC_CFGR = (RCC_CFGR & ~0xFCF3u) | (0u << RCC_CFGR_HPRE_SHIFT) | (5u << RCC_CFGR_PPRE1_SHIFT) |
-               (4u << RCC_CFGR_PPRE2_SHIFT) | RCC_CFGR_SW_PLL;
+    /* Bus prescalers first (APB1 <= 42 MHz, APB2 <= 84 MHz, DS8626 Table 14), then the switch. */
+    RCC_CFGR = (RCC_CFGR & ~0xFCF0u) | (0u << RCC_CFGR_HPRE_SHIFT) | (5u << RCC_CFGR_PPRE1_SHIFT) |
+               (4u << RCC_CFGR_PPRE2_SHIFT);
+    RCC_CFGR = (RCC_CFGR & ~RCC_CFGR_SW_MASK) | RCC_CFGR_SW_PLL;
     if (!port_wait(&RCC_CFGR, 3u << RCC_CFGR_SWS_SHIFT, RCC_CFGR_SW_PLL << RCC_CFGR_SWS_SHIFT,
                    SWITCH_TIMEOUT_US)) {
         clocks.pll_failed = 1;
