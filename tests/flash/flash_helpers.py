@@ -63,16 +63,50 @@ def objcopy(elf: Path, fmt: str) -> Path:
 
 
 
-class SlowProxy:
-    """A TCP proxy that carries host-to-board bytes at ``rate`` bytes/s: a slow
-    serial line in front of the emulator's socket, so a test can interrupt a
-    flash in the middle. ``url`` is what the client opens; ``forwarded``
-    counts host bytes passed on."""
+def double_flip(chunk: bytes) -> bytes:
+    """Flip bit 0 of two data bytes of a full WRITE MEMORY block (N = 0xFF,
+    256 data bytes, checksum): the XOR checksum cannot see it."""
+    if len(chunk) == 258 and chunk[0] == 0xFF:
+        out = bytearray(chunk)
+        out[10] ^= 0x01
+        out[20] ^= 0x01
+        return bytes(out)
+    return chunk
 
-    def __init__(self, upstream: str, rate: float) -> None:
+
+class OnlyFirst:
+    """Apply a chunk transform to the first chunk it changes, then pass all."""
+
+    def __init__(self, fault: Callable[[bytes], bytes]) -> None:
+        self.fault = fault
+        self.hits = 0
+
+    def __call__(self, chunk: bytes) -> bytes:
+        if self.hits:
+            return chunk
+        out = self.fault(chunk)
+        if out != chunk:
+            self.hits += 1
+        return out
+
+
+class SlowProxy:
+    """A TCP proxy in front of the emulator's socket: host-to-board bytes at
+    ``rate`` bytes/s (None: as fast as they come), optionally transformed by
+    ``fault`` (a line that corrupts), so a test can interrupt or corrupt a
+    flash. ``url`` is what the client opens; ``forwarded`` counts host bytes
+    passed on."""
+
+    def __init__(
+        self,
+        upstream: str,
+        rate: float | None = None,
+        fault: Callable[[bytes], bytes] | None = None,
+    ) -> None:
         host, port = upstream.removeprefix("socket://").rsplit(":", 1)
         self._upstream = (host, int(port))
         self.rate = rate
+        self.fault = fault
         self.forwarded = 0
         self._server = socket.create_server(("127.0.0.1", 0))
         self._server.settimeout(0.1)
@@ -96,11 +130,14 @@ class SlowProxy:
     def _pump(self, src: socket.socket, dst: socket.socket, slow: bool) -> None:
         try:
             while True:
-                data = src.recv(64 if slow else 65536)
+                data = src.recv(64 if slow and self.rate else 65536)
                 if not data:
                     break
                 if slow:
-                    time.sleep(len(data) / self.rate)
+                    if self.rate:
+                        time.sleep(len(data) / self.rate)
+                    if self.fault is not None:
+                        data = self.fault(data)
                     self.forwarded += len(data)
                 dst.sendall(data)
         except OSError:

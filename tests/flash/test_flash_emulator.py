@@ -14,9 +14,9 @@ from pathlib import Path
 
 import pytest
 import rotorlink.board as rb
-from flash_helpers import SlowProxy
+from flash_helpers import OnlyFirst, SlowProxy, double_flip
 from rotorlink.errors import RotorlinkError
-from rotorlink.flash import BoardArmedError
+from rotorlink.flash import BoardArmedError, PostFlashError, VerifyError
 from rotorlink.flash.flasher import flash_image
 from rotorlink.flash.image import check_image, load_image
 
@@ -131,3 +131,34 @@ def test_killed_flash_leaves_bootloader_and_rerun_completes(
     assert "board runs 5.0.1 (image VALID)" in rerun.stdout
     info = hello(emu.url)
     assert info.fw_version == (5, 0, 1) and info.reset_cause == "BOOTLOADER_RETURN"
+
+
+def test_boot_crc_verification(emu: EmulatorProcess, firmware) -> None:
+    elf = firmware(version=(7, 0, 0), fill=20000)
+    result = flash_image(elf, emu.url, verify="boot-crc")
+    assert result.verify == "boot-crc"
+    assert result.board is not None and result.board.image_state == "VALID"
+    assert result.board.fw_version == (7, 0, 0)
+    assert result.verify_s > 0
+
+
+def test_corruption_the_checksum_misses_is_caught(emu: EmulatorProcess, firmware) -> None:
+    """Two flipped bits in one block pass AN3155's XOR checksum; both verify
+    modes catch them, and the board stays recoverable."""
+    elf = firmware(version=(7, 1, 0), fill=20000)
+    line = SlowProxy(emu.url, fault=OnlyFirst(double_flip))
+    try:
+        with pytest.raises(PostFlashError, match="own CRC check of the image failed"):
+            flash_image(elf, line.url, verify="boot-crc")
+    finally:
+        line.close()
+    assert hello(emu.url).image_state == "INVALID"  # it booted the bad image, and says so
+    line = SlowProxy(emu.url, fault=OnlyFirst(double_flip))
+    try:
+        with pytest.raises(VerifyError, match=r"verify failed at 0x08000009"):
+            flash_image(elf, line.url)  # readback: block 0 byte 9 (frame byte 10 = N + 9)
+    finally:
+        line.close()
+    result = flash_image(elf, emu.url)  # a clean line: the same command completes
+    assert result.board is not None and result.board.image_state == "VALID"
+    assert result.board.fw_version == (7, 1, 0)

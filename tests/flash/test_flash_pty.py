@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 import serial
-from flash_helpers import objcopy
+from flash_helpers import OnlyFirst, double_flip, objcopy
 from rotorlink.flash import (
     ChipMismatchError,
     EnterBootloaderError,
@@ -342,3 +342,16 @@ def test_the_real_firmware_image_flashes(rom: PtyBootloader, tmp_path: Path) -> 
     result = flash_image(elf, rom.pty, confirm=False)
     assert flash_content(rom, img.span) == img.contiguous()
     assert result.header.board_id == 0x0405
+
+
+def test_readback_catches_what_the_xor_checksum_misses(firmware) -> None:
+    elf = firmware(fill=5000)
+    with PtyBootloader(line_fault=OnlyFirst(double_flip)) as server:
+        with pytest.raises(VerifyError, match="verify failed at 0x08000009"):
+            flash_image(elf, server.pty, enter="bootloader", confirm=False)
+        assert server.rom.nacks == 0  # the bootloader itself saw nothing wrong
+        assert server.go_addresses == []
+    with pytest.raises(FlashError, match="boot-crc needs GO"):
+        flash_image(elf, "/dev/null", verify="boot-crc", confirm=False)
+    with pytest.raises(FlashError, match="unknown verify mode 'md5'"):
+        flash_image(elf, "/dev/null", verify="md5")

@@ -373,16 +373,16 @@ def confirm_running(
         board.close(disarm=False)
         if info is None:
             raise PostFlashError(f"{url}: the board answered without HELLO after GO")
+        if info.image_state == "INVALID":  # checked first: its header is not to be trusted
+            raise PostFlashError(
+                f"the board runs {info.firmware} but its own CRC check of the image failed: "
+                f"flash again with --verify readback to find the first bad address"
+            )
         if tuple(info.fw_version) != header.version or info.build_id != header.build_id:
             raise PostFlashError(
                 f"after GO the board runs firmware {info.firmware} build "
                 f"0x{info.build_id:08X}, not the {header.version_str} build "
                 f"0x{header.build_id:08X} just written"
-            )
-        if info.image_state == "INVALID":
-            raise PostFlashError(
-                f"the board runs {info.firmware} but its own CRC check of the image failed: "
-                f"flash again with --verify readback to find the first bad address"
             )
         if require_valid and info.image_state != "VALID":
             raise PostFlashError(
