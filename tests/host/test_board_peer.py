@@ -272,3 +272,19 @@ def test_failing_tap_is_removed_and_reraised() -> None:
             wait_for(lambda: board.check() or False)
         assert board.counters.callback_errors == 1
         board.check()  # reported once
+
+
+def test_stream_opened_mid_frame_is_skipped_not_an_error() -> None:
+    with PtyPeer() as peer:
+        t = open_transport(peer.path)
+        frame = peer.encoder.encode("RANGE", t_us=1, distance=1, quality=1, status=0)
+        os.write(peer.master, frame[5:])  # the tail of a frame sent before we listened
+        time.sleep(0.05)
+        board = Board(t)
+        try:
+            c = board.counters
+            assert c.decode_errors == {}
+            assert c.bytes_skipped == len(frame) - 5
+            assert c.by_message["HELLO"] == 1
+        finally:
+            board.close()

@@ -276,3 +276,57 @@ def test_socket_nobody_listening() -> None:
     line = one_error_line(run_cli(["monitor", f"socket://127.0.0.1:{port}", "--once"]))
     assert f"nothing listens at socket://127.0.0.1:{port}" in line
 
+
+
+def test_killed_motor_test_is_stopped_by_the_boards_dead_man(stand: Any) -> None:
+    proc = subprocess.Popen(
+        [*CLI, "outputs", stand.url, "--config", "1:motor:1000:2000:1000:1000:1000",
+         "--test", "1", "--pulse", "1400", "--time", "30", "--failsafe-ms", "300",
+         "--props-off"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    try:
+        deadline = time.monotonic() + 15
+        while stand.truth()["outputs"][1] != 1400:
+            assert time.monotonic() < deadline, "the motor test never drove the output"
+            time.sleep(0.05)
+        proc.kill()  # no chance to clean up: only the board can stop the motor
+        proc.wait(timeout=5)
+        t_kill = stand.board_time()
+        while stand.truth()["outputs"][1] != 1000:
+            assert stand.board_time() - t_kill < 2_000_000, "failsafe did not act"
+            time.sleep(0.02)
+        assert stand.board_time() - t_kill < 1_000_000  # within hold + failsafe, with slack
+    finally:
+        proc.kill()
+        proc.wait()
+
+
+def test_live_monitor_on_a_terminal(still: Any) -> None:
+    import pty
+
+    master, slave = pty.openpty()
+    env = {**os.environ, "COLUMNS": "160", "LINES": "50", "TERM": "xterm"}
+    proc = subprocess.Popen(
+        [*CLI, "monitor", still.url, "--duration", "1.5"],
+        stdout=slave, stderr=subprocess.PIPE, stdin=slave, env=env,
+    )
+    os.close(slave)
+    out = b""
+    try:
+        while True:
+            try:
+                chunk = os.read(master, 65536)
+            except OSError:
+                break
+            if not chunk:
+                break
+            out += chunk
+    finally:
+        proc.wait(timeout=20)
+        os.close(master)
+    assert proc.returncode == 0
+    text = out.decode("utf-8", "replace")
+    assert "\x1b[" in text  # drawn live with terminal escapes
+    assert "rotorlink monitor" in text and "IMU" in text and "STATUS" in text
