@@ -27,3 +27,18 @@ C_TESTS += $(DRV_TESTS)
 .PHONY: test-drivers
 test-drivers: $(DRV_TESTS)
 	@set -e; for t in $(DRV_TESTS); do echo "== $$t"; $$t; done
+
+# ---- benchmark (make bench) --------------------------------------------------
+# Driver work per second of full sensor traffic under callgrind, per driver,
+# and its share of a 168 MHz Cortex-M4 (tests/bench/bench_drv.py).
+DRV_BENCH_CFLAGS := $(filter-out -O1,$(HOST_CFLAGS)) -O2
+
+$(BUILD)/bench_drv: $(ROOT)/tests/bench/bench_drv.c $(DRV_SRCS) $(DRV_HP) $(DRV_HDRS)
+	@mkdir -p $(BUILD)
+	$(HOST_CC) $(DRV_BENCH_CFLAGS) $(C_INCLUDES) -o $@ $< $(DRV_SRCS) $(DRV_HP) -lm
+
+.PHONY: bench-drivers
+bench-drivers: $(BUILD)/bench_drv
+	@$(PY) $(ROOT)/tests/bench/bench_drv.py $(BUILD) 1
+
+BENCHES += bench-drivers
