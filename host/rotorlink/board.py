@@ -454,16 +454,18 @@ class Board:
         """Disarm (if the board is still there), stop the reader, close the port."""
         if self._closing:
             return
-        if disarm and self._lost is None and self.transport.is_open:
-            with contextlib.suppress(RotorlinkError):
-                self.disarm(timeout=min(self.timeout, 0.5))
-        self._closing = True
-        if self._reader is not threading.current_thread():
-            self._reader.join(timeout=self.transport.read_timeout + 1.0)
-        self.transport.close()
-        for sub in list(self._subs):
-            sub._wake()
-        self._fail_pending(BoardLost(f"{self.transport.url}: session closed"))
+        try:
+            if disarm and self._lost is None and self.transport.is_open:
+                with contextlib.suppress(RotorlinkError):
+                    self.disarm(timeout=min(self.timeout, 0.5))
+        finally:  # a second Ctrl-C during the DISARM still closes the port
+            self._closing = True
+            if self._reader is not threading.current_thread():
+                self._reader.join(timeout=self.transport.read_timeout + 1.0)
+            self.transport.close()
+            for sub in list(self._subs):
+                sub._wake()
+            self._fail_pending(BoardLost(f"{self.transport.url}: session closed"))
 
     @property
     def closed(self) -> bool:
