@@ -288,3 +288,31 @@ def test_stream_opened_mid_frame_is_skipped_not_an_error() -> None:
             assert c.by_message["HELLO"] == 1
         finally:
             board.close()
+
+
+def test_real_ctrl_c_in_a_script_disarms_and_closes() -> None:
+    import signal
+    import subprocess
+    import sys
+
+    script = (
+        "import sys, time, rotorlink\n"
+        "with rotorlink.connect(sys.argv[1]) as b:\n"
+        "    print('connected', flush=True)\n"
+        "    while True:\n"
+        "        b.set_outputs({0: 1000})\n"
+        "        time.sleep(0.01)\n"
+    )
+    with PtyPeer() as peer:
+        proc = subprocess.Popen(
+            [sys.executable, "-c", script, peer.path], stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE, text=True,
+        )
+        assert proc.stdout is not None and proc.stdout.readline().strip() == "connected"
+        wait_for(lambda: any(m.name == "SET_OUTPUTS" for m in peer.received))
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=10)
+        assert proc.returncode != 0 and "KeyboardInterrupt" in err
+        names = [m.name for m in peer.received]
+        assert "DISARM" in names
+        assert names.index("DISARM") > names.index("SET_OUTPUTS")
