@@ -18,7 +18,7 @@ $(BUILD)/test_core_arm: $(ROOT)/tests/c/test_core_arm.c $(ROOT)/board/core/arm.c
 		$(ROOT)/board/core/tlm.c $(ROOT)/board/core/img.c $(CORE_PROTO) $(CORE_HDRS)
 	@mkdir -p $(BUILD)
 	$(HOST_CC) $(HOST_CFLAGS) $(SAN_FLAGS) $(C_INCLUDES) $(CORE_TEST_DEFS) -o $@ \
-		$(filter %.c,$^) -lz -lm
+		$(filter %.c,$^) -lm
 
 # Outputs: channel config, clamping, resolution onto the PWM driver and host port.
 $(BUILD)/test_core_out: $(ROOT)/tests/c/test_core_out.c $(ROOT)/board/core/out.c \
@@ -31,7 +31,7 @@ $(BUILD)/test_core_out: $(ROOT)/tests/c/test_core_out.c $(ROOT)/board/core/out.c
 $(BUILD)/test_core_app: $(ROOT)/tests/c/test_core_app.c $(CORE_ALL_SRCS) $(CORE_HDRS)
 	@mkdir -p $(BUILD)
 	$(HOST_CC) $(HOST_CFLAGS) $(SAN_FLAGS) $(C_INCLUDES) $(CORE_TEST_DEFS) -o $@ \
-		$(filter %.c,$^) -lz -lm
+		$(filter %.c,$^) -lm
 
 C_TESTS += $(BUILD)/test_core_arm $(BUILD)/test_core_out $(BUILD)/test_core_app
 

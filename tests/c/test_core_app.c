@@ -9,7 +9,6 @@
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
-#include <zlib.h>
 
 #include "app.h"
 #include "core_cfg.h"
@@ -1000,6 +999,19 @@ static void test_sensor_fault_while_armed(void)
     CHECK_EQ(s.sensors_present & 1u, 1u);
 }
 
+/* Bitwise CRC-32/ISO-HDLC (what zlib.crc32 computes), independent of the
+ * table-driven proto_crc32 the firmware uses. */
+static uint32_t ref_crc32(const uint8_t *p, size_t n)
+{
+    uint32_t c = 0xFFFFFFFFu;
+    for (size_t i = 0; i < n; i++) {
+        c ^= p[i];
+        for (int k = 0; k < 8; k++)
+            c = (c >> 1) ^ (0xEDB88320u & (0u - (c & 1u)));
+    }
+    return c ^ 0xFFFFFFFFu;
+}
+
 static void put32(uint8_t *p, uint32_t v)
 {
     for (int i = 0; i < 4; i++)
@@ -1024,7 +1036,7 @@ static void stamp(uint32_t len, uint32_t build)
     put32(h + 12, len);
     put32(h + 20, build);
     put32(h + 24, 0x08000000u);
-    put32(h + 16, (uint32_t)crc32(0L, img, len));
+    put32(h + 16, ref_crc32(img, len));
 }
 
 static void test_image(void)

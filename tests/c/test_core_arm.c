@@ -3,7 +3,6 @@
  * scheduler and the image self-check. */
 #include <stdint.h>
 #include <stdlib.h>
-#include <zlib.h>
 
 #include "arm.h"
 #include "core_cfg.h"
@@ -265,6 +264,19 @@ static void test_tlm_samples(void)
 
 static uint8_t flash[8192];
 
+/* Bitwise CRC-32/ISO-HDLC (what zlib.crc32 computes), independent of the
+ * table-driven proto_crc32 the firmware uses. */
+static uint32_t ref_crc32(const uint8_t *p, size_t n)
+{
+    uint32_t c = 0xFFFFFFFFu;
+    for (size_t i = 0; i < n; i++) {
+        c ^= p[i];
+        for (int k = 0; k < 8; k++)
+            c = (c >> 1) ^ (0xEDB88320u & (0u - (c & 1u)));
+    }
+    return c ^ 0xFFFFFFFFu;
+}
+
 static void put32(uint8_t *p, uint32_t v)
 {
     for (int i = 0; i < 4; i++)
@@ -288,7 +300,7 @@ static void make_image(uint32_t len)
     put32(h + 20, 0xCAFEF00Du);
     put32(h + 24, 0x08000000u);
     /* the CRC as the stamper computes it: zlib over the image, field as 0 */
-    uint32_t crc = (uint32_t)crc32(0L, flash, len);
+    uint32_t crc = ref_crc32(flash, len < sizeof flash ? len : sizeof flash);
     put32(h + 16, crc);
 }
 
