@@ -349,6 +349,40 @@ def test_outputs_read_back_from_the_timers_and_fail_safe(
     assert fs.pulse_us[:2] == (1000, 1000) and fs.armed == 0
 
 
+@pytest.mark.parametrize("mode", ["NORMAL", "BOOTLOADER"])
+def test_reboot_paths(mode: str) -> None:
+    """REBOOT resets the chip and the board boots again. BOOTLOADER goes through
+    the .noinit request word and Reset_Handler's jump; QEMU maps no system
+    memory, so reading the ROM's stack pointer faults, the fault handler
+    resets, and the next boot reports BOOTLOADER_RETURN and the fault."""
+    _ensure_built("firmware", FW_ELF)
+    q = Qemu(FW_ELF, tcp_slots=1)
+    try:
+        link = Link(q.socks[0])
+        link.wait_for(lambda m: m.name == "HELLO", 10.0, "boot HELLO")
+        link.open_session()
+        seq = link.send("REBOOT", mode=ENUMS["reboot_mode"][mode], magic=0x544F4F42)
+        assert link.reply_to(0x2D, seq).name == "ACK"
+        link.seen.clear()
+        hello = link.wait_for(lambda m: m.name == "HELLO" and m.seq == 0, 10.0,
+                              "HELLO after the reboot")
+        assert hello.session_open == 0
+        note = link.wait_for(lambda m: m.name == "TEXT" and bytes(m.text).startswith(b"clock:"),
+                             5.0, "boot notice after the reboot")
+        if mode == "NORMAL":
+            assert hello.reset_cause == ENUMS["reset_cause"]["UNKNOWN"]  # no RCC flags in QEMU
+            assert b"after a fault" not in bytes(note.text)
+        else:
+            assert hello.reset_cause == ENUMS["reset_cause"]["BOOTLOADER_RETURN"]
+            assert bytes(note.text).endswith(b"reset after a fault")
+        # The session is closed again: commands need a new HELLO_REQ.
+        seq = link.send("CONFIG_STREAMS", msg_id=0x10, rate_hz=10)
+        r = link.reply_to(0x25, seq)
+        assert r.name == "NACK" and r.error == NACK["NO_SESSION"]
+    finally:
+        q.close()
+
+
 def test_port_selftest_echo_and_time_base() -> None:
     """The port alone: USART1 rings pass all 256 byte values, SysTick keeps time."""
     if shutil.which(QEMU) is None:
