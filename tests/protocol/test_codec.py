@@ -264,3 +264,14 @@ def test_messages_are_immutable_and_picklable() -> None:
         m.lat = 5
     assert pickle.loads(pickle.dumps(m)) == m
     assert type(pickle.loads(pickle.dumps(m))) is messages.GPS
+
+
+def test_encode_message_object_checks_again() -> None:
+    bare = messages.IMU((1, 0x11, 5, 1, 2, 3, 4, 5, 6, 70000))   # temp out of i16 range
+    with pytest.raises(FieldRangeError, match=r"IMU\.temp: 70000 out of range"):
+        encode_message(bare)
+    with pytest.raises(ProtocolError, match="not a message tuple"):
+        encode_message(messages.IMU((1, 0x12)))
+    ok = messages.IMU.build(3, t_us=5, accel=(1, 2, 3), gyro=(4, 5, 6), temp=7)
+    with pytest.raises(ProtocolError, match="not both"):
+        Encoder().encode(ok, temp=1)

@@ -139,7 +139,10 @@ def encode_message(msg: Message, seq: int | None = None) -> bytes:
     s = msg[0] if seq is None else seq
     if isinstance(s, bool) or not isinstance(s, int) or not 0 <= s <= 255:
         raise SequenceError(f"{spec.name}: seq {s!r} is not an integer in 0..255")
-    return _cobs_encode(_pack(spec, s, list(msg[2:]))) + b"\0"
+    if len(msg) < 2 or msg[1] != spec.msg_id:
+        raise ProtocolError(f"{spec.name}: not a message tuple (seq, msg_id, values...)")
+    # values are checked again: a message may have been built from a bare tuple
+    return _cobs_encode(_pack(spec, s, check_fields(spec, msg.to_dict()))) + b"\0"
 
 
 class Encoder:
@@ -166,7 +169,8 @@ class Encoder:
         seq = self._seq
         if isinstance(message, Message):
             if fields:
-                raise UnknownMessageError("give either a message object or field values")
+                raise ProtocolError("Encoder.encode: give a message object or field values, "
+                                    "not both")
             out = encode_message(message, seq)
         else:
             out = encode_frame(message, seq, **fields)
