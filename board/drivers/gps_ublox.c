@@ -691,8 +691,17 @@ static void config_step(gps_dev *d, uint32_t now_us)
             uint32_t since_msg = drv_elapsed_us(now_us, d->t_last_msg_us);
             uint32_t since_cfg = drv_elapsed_us(now_us, d->t_cstate_us);
             if (since_msg > CFG_GPS_CONFIG_RETRY_US && since_cfg > CFG_GPS_CONFIG_RETRY_US) {
-                d->start_at_initial = !d->start_at_initial;
-                d->cstate = GPS_CFG_ST_START;
+                /* Rounds: configure from the power-on baud, configure from
+                 * the working baud, listen at the power-on baud without
+                 * configuring (a receiver that ignores UBX but talks NMEA). */
+                d->round = (uint8_t)((d->round + 1u) % 3u);
+                if (d->round == 2u) {
+                    u->configure(u, d->cfg.initial_baud, HAL_PARITY_NONE, 1);
+                    d->t_cstate_us = now_us;
+                } else {
+                    d->start_at_initial = d->round == 0u;
+                    d->cstate = GPS_CFG_ST_START;
+                }
             }
         }
         break;

@@ -18,8 +18,10 @@
  * (cfg->initial_baud), switches its own UART to cfg->baud once the bytes
  * have left the ring plus two character times, then repeats the rate and
  * message settings at the new baud. If no valid UBX or NMEA message arrives
- * within CFG_GPS_CONFIG_RETRY_US it configures again, alternating the
- * baud it starts from, so a receiver already at cfg->baud is found too.
+ * within CFG_GPS_CONFIG_RETRY_US it moves to the next of three rounds:
+ * configure from the power-on baud, configure from cfg->baud (a receiver
+ * already switched), listen at the power-on baud without sending (an NMEA
+ * receiver that ignores UBX); a round in which messages arrive is kept.
  *
  * Parsing: UBX frames (0xB5 0x62, class, id, u16 length, payload, Fletcher-8
  * CK_A CK_B over class..payload). A bad checksum or a NAV-PVT whose length
@@ -156,6 +158,7 @@ typedef struct {
     uint32_t t_cstate_us;
     uint32_t t_last_msg_us;  /* last valid message of any kind (for reconfiguration) */
     bool start_at_initial;   /* which baud the next configuration round starts from */
+    uint8_t round;           /* 0, 1: configuration rounds; 2: listening at the power-on baud */
     size_t tx_free_before;   /* tx_free before the port configuration was queued */
     bool tx_drained;
     uint32_t t_drained_us;

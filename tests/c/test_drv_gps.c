@@ -121,6 +121,26 @@ static void test_config_m8_and_retry(void)
         (void)gps_poll(&g_d, hal_time_us());
     }
     CHECK_EQ(g_d.cstate, GPS_CFG_ST_RUN);
+    drain(tx, sizeof tx);
+    /* still silent: the third round only listens, at the power-on baud */
+    for (int i = 0; i < 20; i++) {
+        hp_time_advance(100000);
+        (void)gps_poll(&g_d, hal_time_us());
+    }
+    CHECK_EQ(hp_stream_baud(HP_STREAM_GPS), 9600);
+    CHECK_EQ(g_d.cnt.configs_sent, 2);
+    CHECK_EQ(drain(tx, sizeof tx), 0);
+    /* an NMEA-only receiver at 9600 is heard, and the round is kept */
+    static const char gga[] = "$GPGGA,123519,4807.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,*47\r\n";
+    for (int i = 0; i < 30; i++) {
+        hp_stream_inject(HP_STREAM_GPS, (const uint8_t *)gga, sizeof gga - 1);
+        hp_time_advance(100000);
+        (void)gps_poll(&g_d, hal_time_us());
+    }
+    CHECK_EQ(hp_stream_baud(HP_STREAM_GPS), 9600);
+    CHECK_EQ(g_d.cnt.configs_sent, 2);
+    CHECK_EQ(g_d.health, DRV_HEALTH_OK);
+    CHECK_EQ(g_d.sample.source, GPS_SRC_NMEA);
 }
 
 /* A NAV-PVT payload with chosen values (offsets: UBX-NAV-PVT). */
