@@ -1,6 +1,17 @@
-# proto-py: the Python protocol benchmarks (issue 2). Tests run through `pytest tests`.
+# proto-py: the Python side of the wire contract (issue 2).
+#   make bench-protocol-py   streaming/batch decode and wire-size figures (also in `make bench`)
+#   make check-protocol-py   messages.py and protocol/vectors/*.json up to date (run by
+#                            check-generated; the tests check the same)
 BENCHES += bench-protocol-py
+GENERATED += host/rotorlink/protocol/messages.py protocol/vectors/messages.json \
+             protocol/vectors/hostile.json protocol/vectors/sequence.json
 
-.PHONY: bench-protocol-py
+.PHONY: bench-protocol-py check-protocol-py
 bench-protocol-py: bootstrap
 	@$(PY) tests/bench/bench_protocol.py
+
+check-protocol-py: bootstrap
+	@$(PY) -m rotorlink.protocol.codegen --check
+	@$(PY) protocol/make_vectors.py --check
+
+check-generated: check-protocol-py
