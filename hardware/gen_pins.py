@@ -317,6 +317,9 @@ def render(pins: list[Pin], hal: list[str]) -> dict[Path, str]:
             ph.append(f"#define PIN_{p.signal}_CH {ch}u")
         if p.mode == "analog":
             ph.append(f"#define PIN_{p.signal}_ADC_CH {int(p.function.split('_IN')[1])}u")
+        if p.mode == "exti":
+            edge = EDGES[p.edge]
+            ph.append(f"#define PIN_{p.signal}_EDGE {edge}u /* bit0 rising, bit1 falling */")
     pwm = [by_sig[f"PWM{c}"] for c in range(8)]
     ph += ["", "/* PWM outputs: {timer number, channel 1..4}, in output order. */",
            "#define PORT_PWM_MAP { " + ", ".join(f"{{{_timer_of(p)[0]}u, {_timer_of(p)[1]}u}}"

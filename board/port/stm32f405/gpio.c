@@ -154,7 +154,13 @@ _Static_assert(PIN_IMU_DRDY_PIN == 4u, "IMU_DRDY must stay on EXTI line 4 (its o
 void EXTI4_IRQHandler(void)
 {
     EXTI_PR = 1u << PIN_IMU_DRDY_PIN; /* rc_w1 (12.3.6) */
-    port_edge_push(HAL_EDGES_IMU_DRDY, hal_time_us(), 1u);
+    uint8_t rising = 1u;
+    if (PIN_IMU_DRDY_EDGE == 3u) { /* both edges: the level now tells which */
+        rising = (uint8_t)((GPIO_IDR(PIN_IMU_DRDY_PORT) >> PIN_IMU_DRDY_PIN) & 1u);
+    } else if (PIN_IMU_DRDY_EDGE == 2u) {
+        rising = 0u;
+    }
+    port_edge_push(HAL_EDGES_IMU_DRDY, hal_time_us(), rising);
 }
 
 void port_exti_init(void)
@@ -165,8 +171,16 @@ void port_exti_init(void)
     volatile uint32_t *cr = &SYSCFG_EXTICR(line / 4u); /* RM0090 9.2.3: 4 bits per line */
     uint32_t shift = 4u * (line % 4u);
     *cr = (*cr & ~(0xFu << shift)) | (PIN_IMU_DRDY_PORT << shift);
-    EXTI_RTSR |= 1u << line;
-    EXTI_FTSR &= ~(1u << line);
+    if ((PIN_IMU_DRDY_EDGE & 1u) != 0u) {
+        EXTI_RTSR |= 1u << line;
+    } else {
+        EXTI_RTSR &= ~(1u << line);
+    }
+    if ((PIN_IMU_DRDY_EDGE & 2u) != 0u) {
+        EXTI_FTSR |= 1u << line;
+    } else {
+        EXTI_FTSR &= ~(1u << line);
+    }
     EXTI_PR = 1u << line;
     EXTI_IMR |= 1u << line;
     port_irq_enable(IRQ_EXTI4, PORT_PRIO_EDGES);

@@ -64,6 +64,7 @@ extern const port_pin port_hal_pins[HAL_PIN_COUNT];
 #define PIN_IMU_CS_PIN 4u
 #define PIN_IMU_DRDY_PORT 2u
 #define PIN_IMU_DRDY_PIN 4u
+#define PIN_IMU_DRDY_EDGE 1u /* bit0 rising, bit1 falling */
 #define PIN_PWM0_PORT 1u
 #define PIN_PWM0_PIN 4u
 #define PIN_PWM0_TIM 3u
