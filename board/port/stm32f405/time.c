@@ -48,6 +48,9 @@ void port_time_init(void)
 
 uint64_t hal_time_us64(void)
 {
+    if (reload == 0u) {
+        return 0u; /* before port_time_init(): time has not started */
+    }
     uint32_t s = hal_irq_save();
     uint64_t ms = tick_ms;
     uint32_t v1 = SYST_CVR;
