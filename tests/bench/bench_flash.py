@@ -18,6 +18,12 @@ Figures, each against the line rate baud/11 bytes/s:
   any AN3155 client could reach.
 
 Erase time is reported apart (it is the flash's, not the link's).
+
+A second run goes end to end through the emulator (REBOOT, the emulator's
+ROM model, GO, HELLO) behind ``sim.bootloader_line.PacedLine``, a TCP proxy
+with the same UART timing in both directions, once with read-back verify and
+once with ``--verify boot-crc`` (the firmware's own CRC of its image after
+GO: the time from GO to the confirming HELLO is the verify time).
 """
 
 from __future__ import annotations
@@ -65,6 +71,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--baud", type=int, default=115200)
     parser.add_argument("--size", type=int, default=48 * 1024, help="image bytes")
+    parser.add_argument("--no-emulator", action="store_true", help="only the pty model run")
     args = parser.parse_args(argv)
     line_rate = args.baud / BITS_PER_BYTE
     with tempfile.TemporaryDirectory() as tmp:
@@ -100,7 +107,57 @@ def main(argv: list[str] | None = None) -> int:
           f"(AN3155 ceiling {cb:.3f} with read-back; {both_ratio / cb:.3f} of it); "
           f"goal {GOAL:.2f}: ratio to goal {both_ratio / GOAL:.2f}")
     print(f"  whole flash_image call {total:.2f} s")
+    if not args.no_emulator:
+        emulator_runs(args.baud, args.size, line_rate)
     return 0
+
+
+def emulator_runs(baud: int, size: int, line_rate: float) -> None:
+    from sim.bootloader_line import PacedLine
+    from sim.client import launch
+
+    with tempfile.TemporaryDirectory() as tmp:
+        print(f"bench-flash: through the emulator behind a {baud} baud 8E1 paced line")
+        with launch(rig="still", speed="real") as emu:
+            mode = ModeWatch(emu)
+            try:
+                for n, verify in enumerate(("readback", "boot-crc")):
+                    image = Path(tmp) / f"emu{n}.bin"
+                    make_image(image, size, seed=20 + n)
+                    # the ROM at `baud`, the firmware's protocol link at 921600
+                    with PacedLine(emu.url, baud=lambda: baud if mode.rom else 921600) as line:
+                        t0 = time.monotonic()
+                        r = flash_image(image, line.url, verify=verify)
+                        total = time.monotonic() - t0
+                    assert r.board is not None and r.board.image_state == "VALID"
+                    ratio = r.write_verify_rate / line_rate
+                    print(f"  {verify:9s} write {r.write_rate / line_rate:.3f}, write+verify "
+                          f"{r.write_verify_rate:6.0f} B/s = {ratio:.3f} of line rate "
+                          f"(verify {r.verify_s:.2f} s); goal {GOAL:.2f}: ratio to goal "
+                          f"{ratio / GOAL:.2f}; whole command {total:.2f} s")
+            finally:
+                mode.stop()
+
+
+class ModeWatch:
+    """Polls the emulator's mode (firmware or ROM bootloader) every 10 ms."""
+
+    def __init__(self, emu: object) -> None:
+        import threading
+
+        self.emu = emu
+        self.rom = False
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.wait(0.01):
+            self.rom = self.emu.truth()["mode"] == "bootloader"  # type: ignore[attr-defined]
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(2)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,104 @@
+"""A serial line's timing in front of the emulator's TCP link.
+
+The emulator moves link bytes as fast as the host sends them; a flashing
+benchmark needs the timing of the real USART instead. ``PacedLine`` is a TCP
+proxy that delivers every chunk, in each direction, no earlier than a UART
+at ``baud`` with ``bits_per_byte`` (11 for the ROM bootloader's 8E1) would
+have finished sending its last byte::
+
+    from sim.bootloader_line import PacedLine
+    with PacedLine("socket://127.0.0.1:40123", baud=115200) as line:
+        flash_image("fw.elf", line.url)
+
+Chunks are forwarded whole (store and forward), which is how the receiving
+side of AN3155 sees them anyway: the ROM acts on a command once its last
+byte is in.
+
+``baud`` may be a callable, asked for every chunk: the board's USART1 runs
+the protocol at 921600 and the ROM bootloader at the rate it autobauded to,
+so a benchmark can follow the emulator's mode (``truth()["mode"]``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import socket
+import threading
+import time
+from collections.abc import Callable
+
+
+class PacedLine:
+    """A TCP proxy pacing both directions at ``baud``; ``url`` is the client side."""
+
+    def __init__(
+        self, upstream: str, baud: int | Callable[[], int], bits_per_byte: int = 11
+    ) -> None:
+        if isinstance(baud, int) and baud <= 0:
+            raise ValueError(f"baud must be > 0, got {baud}")
+        host, port = upstream.removeprefix("socket://").rsplit(":", 1)
+        self._upstream = (host, int(port))
+        self._baud = baud
+        self.bits_per_byte = bits_per_byte
+        self.bytes = [0, 0]  # host to board, board to host
+        self._server = socket.create_server(("127.0.0.1", 0))
+        self._server.settimeout(0.1)
+        self.url = f"socket://127.0.0.1:{self._server.getsockname()[1]}"
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._accept, name="paced-line", daemon=True)
+
+    def __enter__(self) -> PacedLine:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self._stop.set()
+        self._server.close()
+        if self._thread.is_alive():
+            self._thread.join(2)
+
+    def _accept(self) -> None:
+        while not self._stop.is_set():
+            try:
+                client, _ = self._server.accept()
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+            try:
+                board = socket.create_connection(self._upstream, timeout=5)
+            except OSError:
+                client.close()
+                continue
+            for src, dst, d in ((client, board, 0), (board, client, 1)):
+                for s in (src, dst):
+                    s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                threading.Thread(target=self._pump, args=(src, dst, d), daemon=True).start()
+
+    def _pump(self, src: socket.socket, dst: socket.socket, direction: int) -> None:
+        line_free = 0.0  # when the simulated UART finishes its current byte
+        try:
+            src.settimeout(None)
+            while True:
+                data = src.recv(4096)
+                if not data:
+                    break
+                baud = self._baud() if callable(self._baud) else self._baud
+                now = time.monotonic()
+                line_free = max(now, line_free) + len(data) * self.bits_per_byte / baud
+                delay = line_free - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+                dst.sendall(data)
+                self.bytes[direction] += len(data)
+        except OSError:
+            pass
+        finally:
+            for s in (src, dst):
+                with contextlib.suppress(OSError):
+                    s.shutdown(socket.SHUT_RDWR)
+                with contextlib.suppress(OSError):
+                    s.close()
