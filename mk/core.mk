@@ -60,3 +60,20 @@ bench-board-loop: $(BUILD)/bench_board_loop
 	@$(PY) $(ROOT)/tests/bench/bench_board_loop.py $(BUILD) 2
 
 BENCHES += bench-board-latency bench-board-loop
+
+# ---- portability: the core compiles for the Cortex-M4 with only hal.h, the
+# drivers' headers and proto_* on the include path (no port headers).
+CORE_ARM_CC     ?= arm-none-eabi-gcc
+CORE_ARM_CFLAGS := -std=c11 -mcpu=cortex-m4 -mthumb -mfloat-abi=hard -mfpu=fpv4-sp-d16 -Os \
+                   -Wall -Wextra -Werror -Wshadow -Wconversion -Wno-sign-conversion \
+                   -ffunction-sections -fdata-sections
+.PHONY: test-core-arm-compile
+test-core-arm-compile:
+	@mkdir -p $(BUILD)/core-arm
+	@set -e; for f in $(CORE_SRCS); do \
+	    $(CORE_ARM_CC) $(CORE_ARM_CFLAGS) -I$(ROOT)/board/hal -I$(ROOT)/board/core \
+	        -I$(ROOT)/board/drivers -c $$f -o $(BUILD)/core-arm/$$(basename $$f .c).o; done
+	@arm-none-eabi-size -t $(BUILD)/core-arm/*.o | tail -1 | \
+	    awk '{printf "test-core-arm-compile: board/core for Cortex-M4: text %d B, data %d B, bss %d B\n", $$1, $$2, $$3}'
+
+TEST_TARGETS += test-core-arm-compile

@@ -15,6 +15,8 @@
 #include "host_port.h"
 #include "proto_frame.h"
 #include "test_core_util.h"
+#include "arm.h"
+#include "out.h"
 
 /* ---- an ICM-42688-P register model on the SPI bus --------------------- */
 
@@ -104,7 +106,7 @@ static void take(proto_rx *rx, const uint8_t *b, size_t n)
             r->t_us = hp_time_now();
             r->can = rx == &can_rx;
             CHECK_EQ(proto_unpack(ev.id, ev.payload, ev.len, &r->m), PROTO_OK);
-        } else if (ev.result != PROTO_RX_NONE) {
+        } else if (ev.result != PROTO_RX_NONE && ev.result != PROTO_RX_MESSAGE) {
             fprintf(stderr, "board sent a bad frame: %s\n", proto_rx_result_name(ev.result));
             CHECK(0);
         }
@@ -1207,6 +1209,68 @@ static void test_imu_batch_and_forwarding(void)
     CHECK(r && (r->m.rpm.stale & 2u) == 0);
 }
 
+/* Random commands with the right lengths and random field values, mixed
+ * with random bytes: every command is answered exactly once, nothing
+ * crashes, and no output ever leaves what the safety rules allow. */
+static void test_random_commands(void)
+{
+    boot_with_imu();
+    open_session();
+    static const uint8_t ids[] = {0x01, 0x06, 0x20, 0x21, 0x22, 0x23, 0x24, 0x25, 0x26, 0x27,
+                                  0x28, 0x29, 0x2A, 0x2B, 0x2C, 0x2D};
+    srand(12345);
+    unsigned commands = 0, answers = 0;
+    for (int k = 0; k < 6000; k++) {
+        uint8_t id = ids[rand() % (int)sizeof ids];
+        const proto_msg_info_t *info = proto_msg_info(id);
+        uint8_t p[PROTO_MAX_PAYLOAD];
+        for (unsigned i = 0; i < info->fixed_size; i++)
+            p[i] = (uint8_t)rand();
+        if (id == PROTO_ID_REBOOT)
+            p[1] ^= 0x5A; /* never the reboot magic */
+        if (id == PROTO_ID_HELLO_REQ && rand() % 2) {
+            p[0] = PROTO_VERSION;
+            for (int i = 0; i < 4; i++)
+                p[1 + i] = (uint8_t)(PROTO_CATALOGUE_HASH >> (8 * i));
+        }
+        if (rand() % 8 == 0) {
+            uint8_t junk[40];
+            size_t n = (size_t)(rand() % 40);
+            for (size_t i = 0; i < n; i++)
+                junk[i] = (uint8_t)rand();
+            send_raw(junk, n);
+            send_raw((const uint8_t *)"", 1); /* the sender's resync delimiter */
+        }
+        rxn = 0; /* a long run: keep only this round's frames */
+        size_t from = 0;
+        uint8_t seq = send(id, p, info->fixed_size);
+        if (info->reply_id == PROTO_ID_ACK)
+            commands++;
+        run_ms(1 + (unsigned)(rand() % 3));
+        for (size_t i = from; i < rxn; i++) {
+            if ((rxm[i].id == PROTO_ID_ACK && rxm[i].m.ack.seq == seq && rxm[i].m.ack.msg_id == id) ||
+                (rxm[i].id == PROTO_ID_NACK && rxm[i].m.nack.seq == seq && rxm[i].m.nack.msg_id == id))
+                answers++;
+        }
+        for (uint8_t ch = 0; ch < 8; ch++) {
+            uint16_t v = hp_pwm_pulse(ch);
+            const out_channel_cfg *c = out_channel(ch);
+            CHECK(v == 0 || (v >= 500 && v <= 2500));
+            if (c->kind == OUT_KIND_DISABLED)
+                CHECK_EQ(v, 0);
+            else
+                CHECK(v >= c->min_us && v <= c->max_us);
+            if (c->kind == OUT_KIND_MOTOR && !arm_is_armed())
+                CHECK(v == c->disarmed_us || v == c->failsafe_us);
+        }
+        CHECK_EQ(last_run, HP_RUN_RETURNED);
+        if (last_run != HP_RUN_RETURNED)
+            break;
+    }
+    /* junk ended by a delimiter costs no command */
+    CHECK_EQ(answers, commands);
+}
+
 int main(void)
 {
     RUN(test_boot);
@@ -1225,5 +1289,6 @@ int main(void)
     RUN(test_streams);
     RUN(test_tx_full);
     RUN(test_imu_batch_and_forwarding);
+    RUN(test_random_commands);
     return core_report("test_core_app");
 }
