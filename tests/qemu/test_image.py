@@ -177,3 +177,16 @@ def test_port_template_defines_every_hal_function(tmp_path: Path) -> None:
     proc = subprocess.run(["gcc", "-std=c11", f"-I{ROOT / 'board' / 'hal'}", "-c", str(src),
                            "-o", str(obj)], capture_output=True, text=True)
     assert proc.returncode != 0 and "is a template" in proc.stderr
+
+
+def test_connector_table_names_every_pin() -> None:
+    """hardware/connectors.md has a row with each pin-map signal and its pad."""
+    import tomllib
+
+    pins = tomllib.loads(PINMAP.read_text())["pin"]
+    rows = [[c.strip() for c in line.split("|")[1:-1]]
+            for line in (ROOT / "hardware" / "connectors.md").read_text().splitlines()
+            if line.startswith("|")]
+    have = {(r[2], r[3]) for r in rows if len(r) >= 4}
+    missing = [(p["signal"], p["pad"]) for p in pins if (p["signal"], p["pad"]) not in have]
+    assert not missing, f"connectors.md lacks rows for {missing}"
