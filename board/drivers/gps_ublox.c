@@ -422,10 +422,11 @@ static bool nmea_rmc(gps_dev *d, char **f, unsigned n)
     }
     int64_t kn_e3 = 0, crs_e2 = 0;
     if (f[2][0] == 'A' && parse_fixed(f[7], 3, &kn_e3) && kn_e3 >= 0) {
-        double v = (double)kn_e3 * 0.514444; /* knots*1e3 -> mm/s */
-        double c = parse_fixed(f[8], 2, &crs_e2) ? (double)crs_e2 * 0.01 * 3.14159265358979 / 180.0 : 0.0;
-        a->vel_n = (int32_t)lround(v * cos(c));
-        a->vel_e = (int32_t)lround(v * sin(c));
+        /* single precision: the FPU does it, and mm/s needs 7 digits at most */
+        float v = (float)kn_e3 * 0.514444f; /* knots*1e3 -> mm/s */
+        float c = parse_fixed(f[8], 2, &crs_e2) ? (float)crs_e2 * (0.01f * 3.14159265f / 180.0f) : 0.0f;
+        a->vel_n = (int32_t)lroundf(v * cosf(c));
+        a->vel_e = (int32_t)lroundf(v * sinf(c));
         a->vel_d = 0;
         d->nmea_have_rmc = true;
     }

@@ -120,7 +120,7 @@ bool hx711_poll(hx711_dev *d, uint32_t now_us)
     }
     d->sample.t_us = now_us;
     d->sample.raw = raw;
-    d->sample.value = (float)((double)(raw - d->offset) * (double)d->cfg.scale);
+    d->sample.value = (float)(raw - d->offset) * d->cfg.scale;
     d->sample.tared = d->tared;
     return true;
 }

@@ -24,7 +24,7 @@ void power_init(power_dev *d, const power_cfg *cfg, uint32_t now_us)
 
 void power_reset_consumed(power_dev *d)
 {
-    d->consumed_mas = 0.0;
+    d->consumed_2maus = 0;
     d->sample.consumed_mah = 0.0f;
 }
 
@@ -60,9 +60,10 @@ bool power_poll(power_dev *d, uint32_t now_us)
             dt = CFG_POWER_MAX_GAP_US;
             d->cnt.gaps_clamped++;
         }
-        double avg = 0.5 * ((double)d->last_ma + (double)ma);
-        if (avg > 0.0) {
-            d->consumed_mas += avg * (double)dt * 1e-6;
+        /* integer mA*us (2 x the trapezoid), exact over any run time */
+        int64_t twice = ((int64_t)d->last_ma + (int64_t)ma) * (int64_t)dt;
+        if (twice > 0) {
+            d->consumed_2maus += twice;
         }
     }
     d->started = true;
@@ -71,7 +72,7 @@ bool power_poll(power_dev *d, uint32_t now_us)
     d->sample.t_us = now_us;
     d->sample.voltage_mv = (uint32_t)(vb + 0.5f);
     d->sample.current_ma = ma;
-    d->sample.consumed_mah = (float)(d->consumed_mas / 3600.0);
+    d->sample.consumed_mah = (float)d->consumed_2maus * (1.0f / 7.2e9f); /* 2 x 3600e6 mA*us per mAh */
     d->health = d->sample.voltage_mv >= d->cfg.present_mv ? DRV_HEALTH_OK : DRV_HEALTH_ABSENT;
     d->cnt.samples++;
     return true;

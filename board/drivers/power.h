@@ -51,7 +51,7 @@ typedef struct {
     bool started;
     uint32_t t_last_us;
     int32_t last_ma;
-    double consumed_mas; /* milliamp-seconds */
+    int64_t consumed_2maus; /* twice the discharge, mA*us */
     drv_health health;
     power_sample sample;
     power_counters cnt;

@@ -73,8 +73,8 @@ bool rpm_poll(rpm_dev *d, uint32_t now_us)
     }
     if (d->span_pulses > 0) {
         uint32_t span = drv_elapsed_us(d->t_ref_us, d->t_span0_us);
-        d->sample.rpm = (float)(60.0e6 * (double)d->span_pulses /
-                                ((double)d->cfg.pulses_per_rev * (double)span));
+        d->sample.rpm = 60.0e6f * (float)d->span_pulses /
+                        ((float)d->cfg.pulses_per_rev * (float)span);
         d->sample.t_us = d->t_ref_us;
         d->sample.stale = false;
         d->health = DRV_HEALTH_OK;

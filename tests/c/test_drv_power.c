@@ -77,10 +77,29 @@ static void test_absent_battery_and_no_sensor(void)
     CHECK_EQ(g_p.sample.current_ma, 0);
 }
 
+static void test_long_run_exact(void)
+{
+    /* one hour at a steady current at 100 Hz: integer accumulation keeps
+     * every 10 ms step (a float accumulator would lose 4 % by then) */
+    setup();
+    hp_adc_set_mv(HAL_ADC_BATTERY_V, 1400);
+    hp_adc_set_mv(HAL_ADC_BATTERY_I, 1650 + 400);
+    uint32_t t = 0;
+    power_poll(&g_p, t);
+    double amps = (double)g_p.sample.current_ma / 1000.0;
+    for (long i = 0; i < 360000; i++) {
+        t += 10000;
+        power_poll(&g_p, t);
+    }
+    CHECK_NEAR(g_p.sample.consumed_mah, amps * 1000.0, amps * 1000.0 * 1e-6);
+    CHECK(g_p.sample.consumed_mah > 9900.0f);
+}
+
 int main(void)
 {
     RUN(test_voltage_current);
     RUN(test_consumed);
     RUN(test_absent_battery_and_no_sensor);
+    RUN(test_long_run_exact);
     return test_summary("test_drv_power");
 }

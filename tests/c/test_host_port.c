@@ -1,5 +1,9 @@
+#define _POSIX_C_SOURCE 200809L
 /* The host port: every virtual peripheral against what hal.h promises. */
+#include <signal.h>
 #include <string.h>
+#include <sys/wait.h>
+#include <unistd.h>
 
 #include "host_port.h"
 #include "test_drv_util.h"
@@ -327,6 +331,26 @@ static void test_reboot_and_reset(void)
     CHECK(!hp_flash_load(img, HP_FLASH_SIZE + 1u));
 }
 
+/* Outside hp_run there is nobody to model the reset: the port must not
+ * return (it aborts with a message). Checked in a child process. */
+static void test_reboot_outside_run_aborts(void)
+{
+    fflush(NULL);
+    pid_t pid = fork();
+    CHECK(pid >= 0);
+    if (pid == 0) {
+        if (freopen("/dev/null", "w", stderr) == NULL) {
+            _exit(3);
+        }
+        hp_power_on();
+        hal_reboot();
+        _exit(0); /* must not get here */
+    }
+    int st = 0;
+    CHECK_EQ(waitpid(pid, &st, 0), pid);
+    CHECK(WIFSIGNALED(st) && WTERMSIG(st) == SIGABRT);
+}
+
 static void test_irq_nesting(void)
 {
     hp_power_on();
@@ -349,5 +373,6 @@ int main(void)
     RUN(test_watchdog);
     RUN(test_reboot_and_reset);
     RUN(test_irq_nesting);
+    RUN(test_reboot_outside_run_aborts);
     return test_summary("test_host_port");
 }
