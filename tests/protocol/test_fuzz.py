@@ -140,3 +140,40 @@ def test_memory_bounded_without_delimiters(byte: int, n: int) -> None:
     assert [e.kind for e in ev if isinstance(e, DecodeError)] == ["OVERSIZE"]
     assert isinstance(ev[-1], Message)
     assert d.oversize == 1 and d.frames_ok == 1
+
+
+@st.composite
+def crc_valid_stream(draw: Any) -> bytes:
+    """Frames that all pass COBS and CRC: known and unknown ids, right and wrong lengths,
+    tails, any seq numbers (gaps, repeats, wraps): the decoder's bulk path."""
+    out = b""
+    seq = draw(st.integers(0, 255))
+    for _ in range(draw(st.integers(1, 60))):
+        seq = (seq + draw(st.sampled_from([1, 1, 1, 1, 2, 0, 200]))) % 256
+        kind = draw(st.integers(0, 9))
+        if kind < 6:
+            payload = draw(st.binary(min_size=18, max_size=18))
+            out += MV.wire(MV.frame(seq, 0x11, payload))
+        elif kind == 6:
+            out += MV.wire(MV.frame(seq, 0x05, draw(st.binary(min_size=1, max_size=201))))
+        elif kind == 7:
+            out += MV.wire(MV.frame(seq, draw(st.integers(0, 255)),
+                                    draw(st.binary(max_size=40))))
+        elif kind == 8:
+            out += MV.wire(MV.frame(seq, 0x22, b""))
+        else:
+            out += MV.wire(MV.frame(seq, 0x14, draw(st.binary(min_size=8, max_size=8))))
+    return out
+
+
+@SETTINGS
+@given(crc_valid_stream(), st.integers(1, 5000))
+def test_healthy_link_bulk_path_matches_the_reference(stream: bytes, chunk: int) -> None:
+    ref_events, ref_counters = MV.judge(stream)
+    for size in (len(stream), chunk):
+        d = StreamDecoder()
+        ev: list[Message | DecodeError] = []
+        for i in range(0, len(stream), size):
+            ev += d.feed(stream[i:i + size])
+        assert [event_json(e) for e in ev] == ref_events
+        assert d.counters() == ref_counters

@@ -5,6 +5,8 @@ from __future__ import annotations
 import zlib
 from collections.abc import Iterable
 from enum import StrEnum
+from itertools import pairwise, repeat
+from operator import itemgetter
 from typing import Any, Final
 
 from cobs.cobs import DecodeError as _CobsDecodeError
@@ -193,6 +195,30 @@ for _spec in MESSAGES.values():
 del _spec
 
 
+_BULK_MIN: Final = 4
+_RAMP: Final = bytes(range(256))
+_first = itemgetter(0)
+_second = itemgetter(1)
+
+
+def _decode_all(parts: list[bytes]) -> list[bytes] | None:
+    """Every part COBS-decoded, if every one is a frame of 6..246 bytes with a good CRC.
+
+    The common case of a healthy link, checked with C-level loops only; None
+    sends the caller down the frame-by-frame path, which judges each one.
+    """
+    try:
+        raws = list(map(_cobs_decode, parts))
+    except _CobsDecodeError:
+        return None
+    if list(map(zlib.crc32, raws, repeat(CRC_INIT, len(raws)))).count(CRC_RESIDUE) != len(raws):
+        return None
+    lens = list(map(len, raws))
+    if min(lens) < MIN_FRAME or max(lens) > MAX_COLLECTED - 1:
+        return None
+    return raws
+
+
 def _judge_bad_crc(raw: bytes, data: bytes) -> DecodeError:
     for v, init in _OTHER_VERSIONS:
         if zlib.crc32(raw, init) == CRC_RESIDUE:
@@ -270,6 +296,12 @@ class StreamDecoder:
             self._pend = tail
         if not parts:
             return out
+        if len(parts) >= _BULK_MIN:
+            raws = _decode_all(parts)
+            if raws is not None:
+                self._deliver_valid(raws, parts, out)
+                self.frames_ok += len(out) - (self._errors() - errors_before)
+                return out
         append = out.append
         decode = _cobs_decode
         cobs_error = _CobsDecodeError
@@ -313,6 +345,33 @@ class StreamDecoder:
         self.frames_ok += len(out) - (self._errors() - errors_before)
         self.seq_gaps += gaps
         return out
+
+    def _deliver_valid(self, raws: list[bytes], parts: list[bytes],
+                       out: list[Message | DecodeError]) -> None:
+        """Deliver frames whose COBS, CRC and length (6..246) all checked out."""
+        k = len(raws)
+        seqs = bytes(map(_first, raws))
+        ids = bytes(map(_second, raws))
+        exp = self._expected
+        s0 = seqs[0]
+        gaps = (s0 - exp) & 0xFF if exp >= 0 else 0
+        if seqs != (_RAMP * (k // 256 + 2))[s0:s0 + k]:     # not consecutive: count
+            gaps += sum((b - a - 1) & 0xFF for a, b in pairwise(seqs))
+        self._expected = (seqs[-1] + 1) & 0xFF
+        self.seq_gaps += gaps
+        mid = ids[0]
+        ent = _TABLE[mid]
+        if ent is not None and ids.count(mid) == k and set(map(len, raws)) == {ent[0]}:
+            out.extend(map(ent[1], map(ent[2], raws)))     # one message type, one length
+            return
+        append = out.append
+        table = _TABLE
+        for raw, part in zip(raws, parts, strict=True):
+            ent = table[raw[1]]
+            if ent is not None and len(raw) == ent[0]:
+                append(ent[1](ent[2](raw)))
+            else:
+                append(self._judge_valid(ent, raw, part))
 
     def _errors(self) -> int:
         return (self.cobs_errors + self.too_short + self.oversize + self.crc_errors
