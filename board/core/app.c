@@ -530,3 +530,8 @@ void app_poll(void)
     if (pass <= CFG_WDG_PASS_MAX_US)
         hal_watchdog_kick();
 }
+
+void app_notice(uint8_t severity, const char *text)
+{
+    core_text(severity, text);
+}

@@ -400,6 +400,13 @@ static void test_boot(void)
     CHECK_EQ(s.sensors_healthy & 1u, 0); /* no IMU on the bus */
     CHECK_EQ(s.flags & 0x08u, 0x08u);    /* watchdog armed */
     CHECK_EQ(s.flags & 0x02u, 0);        /* no session */
+    /* a port's notice reaches the host as TEXT, with its severity */
+    size_t from = rxn;
+    app_notice(PROTO_SEVERITY_WARNING, "clock: HSI fallback");
+    drain();
+    const rx_msg *n = last_id(PROTO_ID_TEXT);
+    CHECK(n && (size_t)(n - rxm) >= from && n->m.text.severity == PROTO_SEVERITY_WARNING);
+    CHECK(text_seen("clock: HSI fallback", from));
 }
 
 static void test_handshake(void)
