@@ -85,6 +85,7 @@ fuzz-proto-smoke: $(PROTO_FUZZ) $(PROTO_VECTORS_H)
 	@rm -rf $(PROTO_BUILD)/fuzz_smoke && mkdir -p $(PROTO_BUILD)/fuzz_smoke
 	@echo "== fuzz-proto-smoke ($(FUZZ_SMOKE_SECONDS) s, seed 1)"
 	@$(PROTO_FUZZ) -seed=1 -max_total_time=$(FUZZ_SMOKE_SECONDS) -max_len=4096 \
+	  -artifact_prefix=$(PROTO_BUILD)/fuzz-smoke- \
 	  -print_final_stats=1 $(PROTO_BUILD)/fuzz_smoke $(PROTO_BUILD)/fuzz_seeds 2>&1 \
 	  | grep -E '^(stat::number_of_executed_units|stat::new_units_added|==|INFO: Running with|SUMMARY|Done)|ERROR|failed' ; \
 	  exit $${PIPESTATUS[0]}
@@ -92,6 +93,7 @@ fuzz-proto-smoke: $(PROTO_FUZZ) $(PROTO_VECTORS_H)
 fuzz: $(PROTO_FUZZ) $(PROTO_VECTORS_H)
 	@mkdir -p $(PROTO_FUZZ_CORPUS)
 	$(PROTO_FUZZ) -max_total_time=$(FUZZ_SECONDS) -max_len=4096 -print_final_stats=1 \
+	  -artifact_prefix=$(PROTO_BUILD)/fuzz- \
 	  $(PROTO_FUZZ_CORPUS) $(PROTO_BUILD)/fuzz_seeds
 
 # ---- benchmark ---------------------------------------------------------------

@@ -230,6 +230,31 @@ static size_t reference(const uint8_t *s, size_t n, outcome *out, proto_rx_count
 
 static outcome out_ref[MAX_OUTCOMES];
 
+/* COBS on its own: any input round-trips through the encoder, the encoding
+ * has no zero and the canonical size; decoding arbitrary bytes never writes
+ * past cap and, when it succeeds, re-encodes to the same bytes unless the
+ * input was a non-canonical form (a trailing empty block after 0xFF). */
+static void check_cobs(const uint8_t *d, size_t n)
+{
+    static uint8_t enc[STREAM_MAX + STREAM_MAX / 254 + 2], dec[STREAM_MAX];
+    if (n > STREAM_MAX) {
+        n = STREAM_MAX;
+    }
+    size_t e = proto_cobs_encode(d, n, enc, sizeof enc);
+    REQUIRE(e >= n + 1 && e <= PROTO_COBS_MAX_ENCODED(n));
+    REQUIRE(memchr(enc, 0, e) == NULL);
+    size_t got = 0;
+    REQUIRE(proto_cobs_decode(enc, e, dec, sizeof dec, &got));
+    REQUIRE(got == n && (n == 0 || memcmp(dec, d, n) == 0));
+    size_t cap = n / 2;
+    if (n > 0 && proto_cobs_decode(d, n, dec, cap, &got)) {
+        REQUIRE(got <= cap);
+        size_t e2 = proto_cobs_encode(dec, got, enc, sizeof enc);
+        REQUIRE(e2 <= n);
+        REQUIRE(e2 == n ? memcmp(enc, d, n) == 0 : e2 + 1 == n && d[n - 1] == 0x01);
+    }
+}
+
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
 {
     if (size == 0) {
@@ -244,6 +269,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     } else {
         s = data + 1;
         n = size - 1;
+        check_cobs(s, n);
     }
     size_t chunk = (size_t)(mode >> 1) + 1u;
     proto_rx a, b;
