@@ -87,7 +87,7 @@ fuzz-proto-smoke: $(PROTO_FUZZ) $(PROTO_VECTORS_H)
 	@$(PROTO_FUZZ) -seed=1 -max_total_time=$(FUZZ_SMOKE_SECONDS) -max_len=4096 \
 	  -artifact_prefix=$(PROTO_BUILD)/fuzz-smoke- \
 	  -print_final_stats=1 $(PROTO_BUILD)/fuzz_smoke $(PROTO_BUILD)/fuzz_seeds 2>&1 \
-	  | grep -E '^(stat::number_of_executed_units|stat::new_units_added|==|INFO: Running with|SUMMARY|Done)|ERROR|failed' ; \
+	  | grep -E '^(stat::number_of_executed_units|stat::new_units_added|==|INFO: Running with|SUMMARY|Done)|ERROR|failed|Test unit written' ; \
 	  exit $${PIPESTATUS[0]}
 
 fuzz: $(PROTO_FUZZ) $(PROTO_VECTORS_H)
