@@ -1,15 +1,17 @@
 /*
  * TDK ICM-42688-P over SPI; see imu_icm42688.h.
  *
- * Register addresses and fields: DS-000347 section 13 (register map, user
- * bank 0) and section 14 (bank 0 register descriptions); SPI protocol
- * (bit 7 of the first byte = read, auto-increment on bursts): section 9.
+ * Register addresses and fields: DS-000347 rev 1.7, chapters "Register
+ * Map" (user bank 0) and "User Bank 0 Register Map - Descriptions" (cited
+ * below as "bank 0 descriptions", by register name); SPI protocol (bit 7
+ * of the first byte = read, address auto-increment on bursts): chapter
+ * "Serial Interface Considerations".
  */
 #include "imu_icm42688.h"
 
 #include <string.h>
 
-/* User bank 0 registers (DS-000347 section 13). */
+/* User bank 0 registers (DS-000347 "Register Map"). */
 #define REG_DEVICE_CONFIG 0x11u   /* bit0 SOFT_RESET_CONFIG */
 #define REG_INT_CONFIG 0x14u      /* bit2 INT1_MODE (0 pulsed), bit1 INT1_DRIVE_CIRCUIT (1 push-pull), bit0 INT1_POLARITY (1 high) */
 #define REG_TEMP_DATA1 0x1Du      /* TEMP_DATA1..GYRO_DATA_Z0: 0x1D..0x2A, 14 bytes, big-endian */
@@ -27,15 +29,16 @@
 #define VAL_SOFT_RESET 0x01u
 #define VAL_INT_CONFIG 0x03u      /* INT1 pulsed, push-pull, active high */
 #define VAL_INT_CONFIG1 0x00u     /* INT_TPULSE_DURATION 100 us, INT_ASYNC_RESET 0 */
-#define VAL_INT_CONFIG1_FAST 0x60u /* ODR >= 4 kHz: 8 us pulses, de-assert disabled (section 14, INT_CONFIG1) */
+#define VAL_INT_CONFIG1_FAST 0x60u /* ODR >= 4 kHz: 8 us pulses, de-assert disabled (bank 0 descriptions, INT_CONFIG1) */
 #define VAL_INT_SOURCE0 0x08u     /* data-ready to INT1 only */
 #define VAL_PWR_LN 0x0Fu          /* gyro and accel low-noise mode, temperature on */
 #define FS_GYRO_2000 (0u << 5)
 #define FS_ACCEL_16G (0u << 5)
 
-/* DS-000347 section 14 (DEVICE_CONFIG): wait 1 ms after a soft reset;
- * (PWR_MGMT0): no register writes for 200 us after turning sensors on;
- * table 1: gyroscope start-up time from sleep 30 ms (we allow 45). */
+/* Bank 0 descriptions, DEVICE_CONFIG: wait 1 ms after a soft reset;
+ * PWR_MGMT0: no register writes for 200 us after turning sensors on;
+ * table 1 (gyroscope specifications): start-up time from sleep 30 ms (we
+ * allow 45). */
 #define T_SOFT_RESET_US 1000u
 #define T_GYRO_STARTUP_US 45000u
 
@@ -44,7 +47,7 @@
 
 typedef struct {
     uint16_t hz;
-    uint8_t code; /* GYRO_ODR / ACCEL_ODR field, DS-000347 section 14 */
+    uint8_t code; /* GYRO_ODR / ACCEL_ODR field, bank 0 descriptions (GYRO_CONFIG0, ACCEL_CONFIG0) */
 } odr_code;
 
 static const odr_code k_odr[] = {

@@ -2,7 +2,7 @@
  * TDK InvenSense ICM-42688-P 6-axis IMU over SPI, sampled on data-ready.
  *
  * Datasheet: TDK DS-000347 "ICM-42688-P Datasheet" rev 1.x. Register
- * addresses and fields are in the .c file, each with its section.
+ * addresses and fields are in the .c file, each citing its chapter.
  *
  * Set-up (run by imu_poll as a state machine, never waiting): read WHO_AM_I
  * (0x47 expected; 0x00 or 0xFF = nobody answers -> ABSENT, any other value
@@ -38,7 +38,7 @@
 #define CFG_IMU_STUCK_SAMPLES 50u /* 50 ms of bit-identical 14-byte bursts at 1 kHz */
 #endif
 
-#define IMU_WHO_AM_I_ICM42688P 0x47u /* DS-000347 section 14, WHO_AM_I (0x75) reset value */
+#define IMU_WHO_AM_I_ICM42688P 0x47u /* DS-000347 bank 0 descriptions: WHO_AM_I (0x75) reset value */
 
 /* Scales of the raw counts at the ranges the driver sets (DS-000347 tables 1 and 2: sensitivity
  * scale factor; section 4.13 temperature sensor). */
