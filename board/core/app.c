@@ -31,7 +31,7 @@ core_state core;
 
 static struct {
     uint32_t loop_max_us;    /* since the last STATUS */
-    uint64_t busy_us;        /* pass time since the last STATUS */
+    uint64_t busy_us;        /* time of passes that did work, since the last STATUS */
     uint64_t window_start_us;
     uint16_t load_permille;
     bool wdg_started;
@@ -492,7 +492,8 @@ void app_poll(void)
 {
     uint64_t t0 = hal_time_us64();
 
-    (void)link_poll(link_frame);
+    uint32_t tx0 = link_tx_frames();
+    size_t taken = link_poll(link_frame);
 
     /* The outputs are decided again whenever what they depend on changed:
      * a command (cmd.c decides at once), the arming stage, the takeover, or
@@ -523,7 +524,11 @@ void app_poll(void)
     uint64_t pass = t1 - t0;
     if (pass > a.loop_max_us)
         a.loop_max_us = pass > 0xFFFFFFFFu ? 0xFFFFFFFFu : (uint32_t)pass;
-    a.busy_us += pass;
+    /* Load: the share of time spent in passes that had something to do
+     * (bytes, samples, frames to send). A spinning loop's idle passes are
+     * not load, so the figure means the same on the chip and the host. */
+    if (taken > 0 || fresh != 0 || link_tx_frames() != tx0)
+        a.busy_us += pass;
     /* Healthy pass: it ended within CFG_WDG_PASS_MAX_US of its start. A
      * hung loop never gets here; a pass stretched by a stuck driver or bus
      * does not kick, so a run of them resets the board. */

@@ -20,6 +20,7 @@ static struct {
     size_t uart_tx_cap; /* largest tx_free() seen: the ring's size */
     uint32_t tx_dropped;
     uint32_t can_tx_frames;
+    uint32_t tx_frames;
 } s;
 
 void link_init(void)
@@ -35,6 +36,7 @@ void link_init(void)
     s.can_used = 0;
     s.tx_dropped = 0;
     s.can_tx_frames = 0;
+    s.tx_frames = 0;
     const hal_stream *h = hal_stream_host();
     s.uart_tx_cap = h->tx_free(h);
 }
@@ -119,6 +121,7 @@ void link_flush(void)
 bool link_send(link_id to, link_class cls, uint8_t id, const uint8_t *payload, size_t n)
 {
     link_state *l = &s.l[to];
+    s.tx_frames++;
     size_t len = proto_encode_frame(s.wire, sizeof s.wire, l->tx_seq, id, payload, n);
     l->tx_seq++;
     if (len == 0) {
@@ -192,3 +195,5 @@ void link_counters_get(link_counters *c)
     c->tx_dropped = s.tx_dropped;
     c->can_tx_frames = s.can_tx_frames;
 }
+
+uint32_t link_tx_frames(void) { return s.tx_frames; }

@@ -67,5 +67,7 @@ bool link_active(link_id l);
 /* Board time of the last valid frame on a link (0 if none). */
 uint64_t link_last_valid_us(link_id l);
 void link_counters_get(link_counters *c);
+/* Frames handed to link_send since init (sent or dropped). */
+uint32_t link_tx_frames(void);
 
 #endif /* LINK_H */

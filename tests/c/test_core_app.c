@@ -1129,6 +1129,24 @@ static void test_streams(void)
     CHECK_EQ(rxn - from, 0);
 }
 
+static void test_load_and_loop_time(void)
+{
+    /* every IMU transfer takes 200 us of board time: a pass with a sample
+     * lasts 200 us, one pass per 1200 us of board time */
+    boot_with_imu();
+    imu.stall_us = 200;
+    run_ms(300);
+    proto_status_t s = status_now();
+    CHECK_EQ(s.loop_max_us, 200);
+    CHECK(s.load_permille >= 160 && s.load_permille <= 172); /* 200 / 1200 = 16.7 % */
+    /* idle passes are not load */
+    imu.stall_us = 0;
+    imu.drdy = false;
+    run_ms(300);
+    s = status_now();
+    CHECK(s.load_permille <= 5);
+}
+
 static void test_tx_full(void)
 {
     /* nobody drains the UART: telemetry is dropped and counted, never waited for */
@@ -1295,6 +1313,7 @@ int main(void)
     RUN(test_image);
     RUN(test_streams);
     RUN(test_tx_full);
+    RUN(test_load_and_loop_time);
     RUN(test_imu_batch_and_forwarding);
     RUN(test_random_commands);
     return core_report("test_core_app");
