@@ -34,6 +34,7 @@ typedef struct {
     uint32_t irq;
     uint8_t apb2; /* 1: clocked from PCLK2 */
     uint32_t baud;
+    uint32_t old_baud; /* the rate the line runs at now (0 before the first set-up) */
     hal_parity parity;
     uint8_t stop_bits;
     ring rx;
@@ -55,13 +56,13 @@ RING(rc_rx, 128u);
 RING(rc_tx, 16u);
 
 static uart uarts[4] = {
-    {USART1_BASE, IRQ_USART1, 1, 921600u, HAL_PARITY_NONE, 1, {host_rx, sizeof host_rx, 0, 0},
+    {USART1_BASE, IRQ_USART1, 1, 921600u, 0u, HAL_PARITY_NONE, 1, {host_rx, sizeof host_rx, 0, 0},
      {host_tx, sizeof host_tx, 0, 0}, 0},
-    {USART2_BASE, IRQ_USART2, 0, 9600u, HAL_PARITY_NONE, 1, {gps_rx, sizeof gps_rx, 0, 0},
+    {USART2_BASE, IRQ_USART2, 0, 9600u, 0u, HAL_PARITY_NONE, 1, {gps_rx, sizeof gps_rx, 0, 0},
      {gps_tx, sizeof gps_tx, 0, 0}, 0},
-    {UART5_BASE, IRQ_UART5, 0, 9600u, HAL_PARITY_NONE, 1, {sonar_rx, sizeof sonar_rx, 0, 0},
+    {UART5_BASE, IRQ_UART5, 0, 9600u, 0u, HAL_PARITY_NONE, 1, {sonar_rx, sizeof sonar_rx, 0, 0},
      {sonar_tx, sizeof sonar_tx, 0, 0}, 0},
-    {USART6_BASE, IRQ_USART6, 1, 100000u, HAL_PARITY_EVEN, 2, {rc_rx, sizeof rc_rx, 0, 0},
+    {USART6_BASE, IRQ_USART6, 1, 100000u, 0u, HAL_PARITY_EVEN, 2, {rc_rx, sizeof rc_rx, 0, 0},
      {rc_tx, sizeof rc_tx, 0, 0}, 0},
 };
 
@@ -131,6 +132,12 @@ static void apply_line(uart *u)
     if (u->parity == HAL_PARITY_EVEN) {
         cr1 |= USART_CR1_M | USART_CR1_PCE; /* 8 data + parity = 9-bit word (30.6.4) */
     }
+    if (u->old_baud != 0u && u->tx.head == u->tx.tail) {
+        /* Let the byte in the shift register finish at the old rate (TC,
+         * 30.3.2): a GPS baud switch follows its last configuration byte.
+         * Bounded by two characters' time. */
+        (void)port_wait(&USART_SR(u->base), USART_SR_TC, USART_SR_TC, 22000000u / u->old_baud + 1u);
+    }
     uint32_t s = hal_irq_save();
     USART_CR1(u->base) = 0u;
     /* 16x oversampling: BRR = fPCLK / baud, mantissa.fraction in one value (30.3.4). */
@@ -139,6 +146,7 @@ static void apply_line(uart *u)
     USART_CR3(u->base) = 0u;
     bool pending = u->tx.head != u->tx.tail;
     USART_CR1(u->base) = cr1 | (pending ? USART_CR1_TXEIE : 0u);
+    u->old_baud = u->baud;
     hal_irq_restore(s);
 }
 
