@@ -64,7 +64,7 @@ proto-arm-check:
 # gen.py --check catches stale C output; the C emitter's catalogue errors.
 .PHONY: proto-gen-selftest
 proto-gen-selftest: | bootstrap
-	@$(PY) tests/c/test_proto_gen_check.py
+	@$(PY) tests/c/proto_gen_selftest.py
 
 # ---- libFuzzer ---------------------------------------------------------------
 FUZZ_CC ?= clang

@@ -117,9 +117,9 @@ def main() -> int:
         bad_catalogue(tmp, "bad_type", '{ name = "stale", type = "u8"',
                       '{ name = "stale", type = "u9"', "RPM.stale: unknown type 'u9'")
     if failures:
-        print(f"test_proto_gen_check: {len(failures)} check(s) failed", file=sys.stderr)
+        print(f"proto_gen_selftest: {len(failures)} check(s) failed", file=sys.stderr)
         return 1
-    print("test_proto_gen_check: gen.py --check and the C emitter's errors behave")
+    print("proto_gen_selftest: gen.py --check and the C emitter's errors behave")
     return 0
 
 
