@@ -61,10 +61,12 @@ proto-arm-check:
 	@echo "proto-arm-check: $(PROTO_C_SRC) build warning-free for cortex-m4 -Os:"
 	@arm-none-eabi-size $(PROTO_BUILD)/arm/*.o
 
-# gen.py --check catches stale C output; the C emitter's catalogue errors.
+# gen.py --check catches stale C output; the C emitter's catalogue errors;
+# the development vectors match the catalogue.
 .PHONY: proto-gen-selftest
 proto-gen-selftest: | bootstrap
 	@$(PY) tests/c/proto_gen_selftest.py
+	@$(PY) tests/c/make_dev_vectors.py --check
 
 # ---- libFuzzer ---------------------------------------------------------------
 FUZZ_CC ?= clang
