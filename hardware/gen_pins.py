@@ -233,11 +233,12 @@ def load(path: Path = PINMAP) -> tuple[dict[str, object], list[Pin], list[str]]:
         raise PinmapError(f"{path}: [hal] pins = [...] is required")
     by_sig = {p.signal: p for p in pins}
     for name in hal:
-        p = by_sig.get(name)
-        if p is None:
+        logical = by_sig.get(name)
+        if logical is None:
             raise PinmapError(f"[hal] pins: {name} is not a signal of any [[pin]]")
-        if p.mode not in ("output", "input"):
-            raise PinmapError(f"[hal] pins: {name} is mode {p.mode}; only GPIO pins are logical")
+        if logical.mode not in ("output", "input"):
+            raise PinmapError(
+                f"[hal] pins: {name} is mode {logical.mode}; only GPIO pins are logical")
     if len(set(hal)) != len(hal):
         raise PinmapError("[hal] pins: a name is listed twice")
     _check_groups(by_sig)

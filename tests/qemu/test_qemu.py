@@ -279,13 +279,16 @@ def test_session_commands_ack_and_nack(qemu_fw: tuple[Qemu, Link, list[Message]]
 
 def test_timesync_runs_on_the_systick_clock(qemu_fw: tuple[Qemu, Link, list[Message]]) -> None:
     _, link, _ = qemu_fw
-    replies = []
+    replies: list[tuple[float, Message]] = []
     for k in range(2):
         tag = 0x1122334455667700 + k
+
+        def is_reply(m: Message, tag: int = tag) -> bool:
+            return m.name == "TIMESYNC" and m.host_time_ns == tag
+
+        sent = time.monotonic()
         link.send("TIMESYNC_REQ", host_time_ns=tag)
-        replies.append((time.monotonic(), link.wait_for(
-            lambda m, tag=tag: m.name == "TIMESYNC" and m.host_time_ns == tag,
-            what="TIMESYNC")))
+        replies.append((sent, link.wait_for(is_reply, what="TIMESYNC")))
         time.sleep(1.0)
     (w0, a), (w1, b) = replies
     board_s = (b.board_time_us - a.board_time_us) / 1e6
