@@ -4,16 +4,11 @@ CAN endpoint, for the transports the emulator does not expose itself.
 UDP: the bridge listens on a UDP port; the host's first datagram tells it
 where to answer; board bytes go out as datagrams of whole frames (split at
 the 0x00 delimiters), host datagrams go to the emulator unchanged. CAN: the
-bridge is the board's side of the bus (`role=board`, id 0x7A1 out, 0x7A0 in).
-
-Runs as threads (`Bridge(...)`) or as a process:
-`python bridge.py socket://127.0.0.1:PORT can://udp_multicast/GROUP?port=P`
-(prints `ready` once relaying)."""
+bridge is the board's side of the bus (`role=board`, id 0x7A1 out, 0x7A0 in)."""
 
 from __future__ import annotations
 
 import socket
-import sys
 import threading
 import time
 from urllib.parse import urlsplit
@@ -136,11 +131,3 @@ class Bridge:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-
-if __name__ == "__main__":
-    bridge = Bridge(sys.argv[1], sys.argv[2])
-    print("ready", bridge.url, flush=True)
-    try:
-        sys.stdin.read()  # run until the parent closes our stdin
-    finally:
-        bridge.close()

@@ -1,20 +1,17 @@
 """The Board client's suite, run over every transport against the emulator
 (python-can's back2back way: one test class, one subclass per transport).
 
-pty and socket:// are the emulator's own endpoints; UDP and CAN (virtual,
-udp_multicast) go through tests/host/bridge.py, which relays between the
-emulator's TCP link and the endpoint (in a thread, or for udp_multicast in
-another process, as a board on the far side of a bus would be)."""
+pty, socket:// and CAN udp_multicast are the emulator's own endpoints; UDP
+and CAN virtual (an in-process bus) go through tests/host/bridge.py, which
+relays between the emulator's TCP link and the endpoint in a thread."""
 
 from __future__ import annotations
 
 import itertools
+import os
 import statistics
-import subprocess
-import sys
 import time
 from collections.abc import Iterator
-from pathlib import Path
 from typing import Any, ClassVar
 
 import pytest
@@ -73,10 +70,11 @@ class BoardSuite:
         assert az == pytest.approx(-9.80665, abs=0.3)
         clock = board.clock
         assert clock is not None
-        # board time mapped to host time precedes the host's receive time,
-        # by the link latency (loose bound: queueing on a loaded machine)
+        # board time mapped to host time precedes the host's receive time by
+        # the link latency; loose bounds: the emulator's "real" clock is paced
+        # to the wall clock only loosely on a loaded machine
         lag = statistics.median(s.t_host_ns - clock.to_host_ns(s.t_board_us) for s in samples)
-        assert -clock.uncertainty_ns - 2_000_000 < lag < 200_000_000
+        assert -clock.uncertainty_ns - 20_000_000 < lag < 200_000_000
 
     def test_stream_rate_is_configurable(self, board: Board) -> None:
         board.configure_stream("IMU", 100)
@@ -179,22 +177,23 @@ class TestCanVirtual(BoardSuite):
 
 
 class TestCanUdpMulticast(BoardSuite):
+    """The emulator's own CAN endpoint on python-can's udp_multicast bus:
+    the board's side in another process, as on a real bus."""
+
     transport = "can-udp_multicast"
 
+    @pytest.fixture(scope="class")
+    @classmethod
+    def can_emu(cls) -> Iterator[Any]:
+        import sim
+
+        group = f"239.74.{os.getpid() % 200 + 20}.{os.getpid() // 200 % 250 + 1}"
+        with sim.launch(
+            rig="still", seed=4, speed="real", extra_args=("--can", f"udp_multicast:{group}")
+        ) as emu:
+            yield emu
+
     @pytest.fixture
-    def url(self, still: Any) -> Iterator[str]:
-        far = "can://udp_multicast/239.74.163.2?port=43197"
-        proc = subprocess.Popen(
-            [sys.executable, str(Path(__file__).parent / "bridge.py"), still.url, far],
-            stdin=subprocess.PIPE,
-            stdout=subprocess.PIPE,
-            text=True,
-        )
-        try:
-            assert proc.stdout is not None
-            assert proc.stdout.readline().startswith("ready")
-            yield far
-        finally:
-            assert proc.stdin is not None
-            proc.stdin.close()
-            proc.wait(timeout=10)
+    def url(self, can_emu: Any) -> Iterator[str]:
+        assert can_emu.can == {"interface": "udp_multicast", "channel": can_emu.can["channel"]}
+        yield f"can://udp_multicast/{can_emu.can['channel']}"
