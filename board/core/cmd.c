@@ -81,6 +81,34 @@ static void on_set_outputs(const proto_set_outputs_t *m, uint64_t t_us)
     core_outputs_update(t_us);
 }
 
+/* Says why ARM was refused, naming the sensors for SENSOR_UNHEALTHY. */
+static void text_arm_refused(arm_refuse r)
+{
+    static const char *const why[] = {
+        "", "already armed", "link not live (no valid frame within hold_ms before ARM)",
+        "a motor channel is not commanded at its disarmed value", "required sensor unhealthy:",
+        "pilot takeover active", "failsafe stage active (send SET_OUTPUTS first)",
+        "image self-check failed",
+    };
+    core_str t;
+    core_str_init(&t);
+    core_str_add(&t, "ARM refused: ");
+    core_str_add(&t, (unsigned)r < sizeof why / sizeof why[0] ? why[r] : "?");
+    if (r == ARM_REFUSE_SENSOR_UNHEALTHY) {
+        uint16_t missing = (uint16_t)(arm_required() & ~health_healthy());
+        for (unsigned b = 0; b < 8; b++) {
+            if (!((missing >> b) & 1u))
+                continue;
+            core_str_add(&t, " ");
+            core_str_add(&t, health_sensor_name(b));
+            core_str_add(&t, " (");
+            core_str_add(&t, b == 7 ? "silent" : drv_health_name(health_verdict(b)));
+            core_str_add(&t, ")");
+        }
+    }
+    core_text(PROTO_SEVERITY_WARNING, t.buf);
+}
+
 /* Returns the NACK error (0 = ACK) and sets *detail. */
 static uint8_t run_command(uint8_t id, const proto_msg_t *m, uint64_t t_us, uint8_t *detail)
 {
@@ -99,6 +127,7 @@ static uint8_t run_command(uint8_t id, const proto_msg_t *m, uint64_t t_us, uint
         };
         arm_refuse r = arm_request(t_us, &in);
         if (r != ARM_REFUSE_NONE) {
+            text_arm_refused(r);
             *detail = (uint8_t)r;
             return PROTO_NACK_REFUSED_SAFETY;
         }

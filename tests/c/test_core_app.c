@@ -545,7 +545,9 @@ static void test_every_nack(void)
     /* REFUSED_SAFETY: no IMU on the bus, IMU required by default */
     set_outputs(0xFF, motors_off);
     run_ms(1);
+    from = rxn;
     CHECK_NACK(arm(PROTO_ARM_MAGIC), PROTO_NACK_REFUSED_SAFETY, PROTO_REFUSE_SENSOR_UNHEALTHY);
+    CHECK(text_seen("ARM refused: required sensor unhealthy: IMU (", from));
     /* the default outputs configuration was never changed by the refusals */
     m.config_arming.required_sensors = 0;
     CHECK_ACK(command(PROTO_ID_CONFIG_ARMING, &m));
