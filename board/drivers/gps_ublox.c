@@ -188,6 +188,11 @@ void gps_init(gps_dev *d, const gps_cfg *cfg, uint32_t now_us)
     d->t_last_msg_us = now_us;
     d->t_valid_us = now_us;
     d->health = DRV_HEALTH_INIT;
+    if (d->cfg.uart == NULL) {
+        d->health = DRV_HEALTH_ABSENT; /* not wired on this board */
+        d->cstate = GPS_CFG_ST_RUN;
+        return;
+    }
     if (d->cfg.generation == GPS_GEN_NONE) {
         d->cfg.uart->configure(d->cfg.uart, d->cfg.baud, HAL_PARITY_NONE, 1);
         d->cstate = GPS_CFG_ST_RUN;
@@ -711,6 +716,9 @@ static void config_step(gps_dev *d, uint32_t now_us)
 
 bool gps_poll(gps_dev *d, uint32_t now_us)
 {
+    if (d->cfg.uart == NULL) {
+        return false;
+    }
     config_step(d, now_us);
     uint8_t buf[CFG_DRV_MAX_BYTES_PER_POLL];
     size_t n = d->cfg.uart->read(d->cfg.uart, buf, sizeof buf);

@@ -91,7 +91,7 @@ typedef enum {
 } gps_source;
 
 typedef struct {
-    const hal_stream *uart;
+    const hal_stream *uart;  /* NULL: not wired (health ABSENT, poll does nothing) */
     gps_generation generation;
     uint32_t initial_baud; /* receiver power-on baud; 0 means 9600 (M8) / 38400 (M9/M10) */
     uint32_t baud;         /* working baud; 0 means 115200 */

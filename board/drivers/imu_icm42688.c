@@ -263,6 +263,10 @@ static bool run(imu_dev *d, uint32_t now_us)
 
 bool imu_poll(imu_dev *d, uint32_t now_us)
 {
+    if (d->cfg.spi == NULL) {
+        d->health = DRV_HEALTH_ABSENT; /* no bus on this board */
+        return false;
+    }
     switch (d->state) {
     case IMU_ST_PROBE:
         probe(d, now_us);

@@ -48,7 +48,7 @@
 #define IMU_TEMP_OFFSET_DEGC 25.0f
 
 typedef struct {
-    const hal_spi_dev *spi; /* chip select handled by the bus */
+    const hal_spi_dev *spi; /* chip select handled by the bus; NULL: none (ABSENT) */
     hal_edges_id drdy;      /* data-ready edges (INT1, rising) */
     uint16_t odr_hz;        /* 1000 default; 0 means 1000; see imu_odr_supported() */
     uint32_t stale_us;      /* no valid sample for this long -> STALE; 0 means 20000 */

@@ -382,6 +382,15 @@ static void test_loss(void)
     CHECK_EQ(g_d.cnt.stale, 1);
 }
 
+static void test_not_wired(void)
+{
+    hp_power_on();
+    gps_cfg c = {NULL, GPS_GEN_M8, 0, 0, 0, 0};
+    gps_init(&g_d, &c, 0);
+    CHECK(!gps_poll(&g_d, 1000));
+    CHECK_EQ(g_d.health, DRV_HEALTH_ABSENT);
+}
+
 static void test_bounded_work(void)
 {
     start(GPS_GEN_NONE);
@@ -426,5 +435,6 @@ int main(void)
     RUN(test_ubx_preferred_over_nmea);
     RUN(test_loss);
     RUN(test_bounded_work);
+    RUN(test_not_wired);
     return test_summary("test_drv_gps");
 }

@@ -271,6 +271,16 @@ static void test_odr(void)
     CHECK_EQ(g_f.reg[0x64], 0x60); /* short pulses above 4 kHz */
 }
 
+static void test_no_bus(void)
+{
+    hp_power_on();
+    imu_cfg cfg = {NULL, HAL_EDGES_IMU_DRDY, 0, 0};
+    imu_init(&g_d, &cfg, 0);
+    CHECK(!imu_poll(&g_d, 1000));
+    CHECK_EQ(g_d.health, DRV_HEALTH_ABSENT);
+    CHECK_EQ(hp_spi_transfers(), 0);
+}
+
 static void test_bounded_work(void)
 {
     bring_up(0x47);
@@ -293,5 +303,6 @@ int main(void)
     RUN(test_stuck_and_bus_error);
     RUN(test_odr);
     RUN(test_bounded_work);
+    RUN(test_no_bus);
     return test_summary("test_drv_imu");
 }
