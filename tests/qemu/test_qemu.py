@@ -377,7 +377,11 @@ def test_reboot_paths(mode: str) -> None:
             assert b"after a fault" not in bytes(note.text)
         else:
             assert hello.reset_cause == ENUMS["reset_cause"]["BOOTLOADER_RETURN"]
-            assert bytes(note.text).endswith(b"reset after a fault")
+            # A HardFault (exception 3) at the jump's read of 0x1FFF0000, a
+            # precise bus error (CFSR BFARVALID|PRECISERR = 0x8200).
+            text = bytes(note.text).decode()
+            assert "reset after a fault, exception 3 at pc 0x80" in text, text
+            assert text.endswith("cfsr 0x8200"), text
         # The session is closed again: commands need a new HELLO_REQ.
         seq = link.send("CONFIG_STREAMS", msg_id=0x10, rate_hz=10)
         r = link.reply_to(0x25, seq)

@@ -15,7 +15,7 @@
 
 static hal_reset_cause cause = HAL_RESET_UNKNOWN;
 static bool watchdog_on;
-static char note[160]; /* a TEXT carries up to 200 bytes */
+static char note[201]; /* a TEXT carries up to 200 bytes */
 
 void hal_watchdog_start(uint32_t timeout_ms)
 {
@@ -134,6 +134,19 @@ static void read_reset_cause(void)
     RCC_CSR |= RCC_CSR_RMVF;
 }
 
+/* Text of v in base 10 or 16 (lower case), in out[11]. */
+static const char *u32_text(uint32_t v, uint32_t base, char out[11])
+{
+    char *p = out + 10;
+    *p = '\0';
+    do {
+        uint32_t d = v % base;
+        *--p = (char)(d < 10u ? '0' + d : 'a' + (d - 10u));
+        v /= base;
+    } while (v != 0u && p > out);
+    return p;
+}
+
 static size_t append(size_t n, const char *s)
 {
     while (*s != '\0' && n + 1u < sizeof note) {
@@ -159,7 +172,22 @@ void port_system_init(void)
         n = append(n, n > 0u ? "; CAN absent" : "CAN absent");
     }
     if (port_noinit.fault_magic == PORT_FAULT_MAGIC) {
-        n = append(n, n > 0u ? "; reset after a fault" : "reset after a fault");
+        if (n > 0u) {
+            n = append(n, "; ");
+        }
+        if (port_noinit.fault_kind == 2u) {
+            /* NMI: the clock security system saw the HSE stop (RM0090 6.2.7);
+             * the timers ran from the wrong clock, so the port reset. */
+            n = append(n, "reset after the HSE clock failed (CSS)");
+        } else {
+            char hex[11];
+            n = append(n, "reset after a fault, exception ");
+            n = append(n, u32_text(port_noinit.fault_kind, 10u, hex));
+            n = append(n, " at pc 0x");
+            n = append(n, u32_text(port_noinit.fault_pc, 16u, hex));
+            n = append(n, " cfsr 0x");
+            n = append(n, u32_text(port_noinit.fault_cfsr, 16u, hex));
+        }
         port_noinit.fault_magic = 0u;
     }
 }
