@@ -13,6 +13,10 @@ Interface for the emulator (stable; code against this)::
     rom.reset()                        # a system reset with BOOT0 high: back to autobaud
     rom.take_busy_s()                  # modelled flash erase/program time since last call
 
+Around it: ``sim.bootloader_server`` serves the model alone on a pty (paced
+at a baud rate if asked; what ``stm32flash`` and the flashing tests talk to),
+``sim.bootloader_line.PacedLine`` gives the emulator's TCP link UART timing.
+
 ``feed`` never blocks and keeps no reference to ``data``; bytes after an
 accepted GO are ignored (the ROM has jumped away). The emulator boots the
 firmware from ``bytes(flash.data)`` when ``go_requested`` is set and keeps the

@@ -4,11 +4,14 @@ against the independent stm32flash tool."""
 from __future__ import annotations
 
 import os
+import select
 import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
+import tty
 from pathlib import Path
 
 import pytest
@@ -21,11 +24,13 @@ from rotorlink.flash import (
     ImageError,
     NackError,
     NoSyncError,
+    OtherCatalogueError,
     VerifyError,
 )
 from rotorlink.flash.an3155 import Bootloader
 from rotorlink.flash.flasher import flash_image, open_bootloader_port, sectors_for
 from rotorlink.flash.image import FLASH_BASE, load_image
+from rotorlink.protocol import Encoder, StreamDecoder
 
 from sim.bootloader import FlashMemory
 from sim.bootloader_server import PtyBootloader
@@ -355,3 +360,59 @@ def test_readback_catches_what_the_xor_checksum_misses(firmware) -> None:
         flash_image(elf, "/dev/null", verify="boot-crc", confirm=False)
     with pytest.raises(FlashError, match="unknown verify mode 'md5'"):
         flash_image(elf, "/dev/null", verify="md5")
+
+
+class OldFirmware:
+    """A board running firmware of another protocol catalogue on a pty: it
+    answers HELLO_REQ with its own hash and never opens a session."""
+
+    def __init__(self) -> None:
+        self.master, self.slave = os.openpty()
+        tty.setraw(self.slave)
+        self.pty = os.ttyname(self.slave)
+        self.hello_reqs = 0
+        self.other_frames = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        decoder, encoder = StreamDecoder(), Encoder()
+        while not self._stop.is_set():
+            r, _, _ = select.select([self.master], [], [], 0.05)
+            if not r:
+                continue
+            try:
+                data = os.read(self.master, 4096)
+            except OSError:
+                continue
+            for item in decoder.feed(data):
+                if getattr(item, "name", None) == "HELLO_REQ":
+                    self.hello_reqs += 1
+                    os.write(self.master, encoder.encode(
+                        "HELLO", proto_version=1, catalogue_hash=0xDEADBEEF, session_open=0,
+                        fw_major=0, fw_minor=9, fw_patch=0, build_id=1, board_id=0x405,
+                        board_serial=7, platform=0, capabilities=0, image_state=1,
+                        reset_cause=0,
+                    ))
+                elif getattr(item, "name", None) is not None:
+                    self.other_frames += 1
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(2)
+        os.close(self.master)
+        os.close(self.slave)
+
+
+def test_firmware_of_another_catalogue_needs_boot0(firmware) -> None:
+    old = OldFirmware()
+    try:
+        with pytest.raises(OtherCatalogueError) as info:
+            flash_image(firmware(fill=1000), old.pty, timeout=0.5)
+        text = str(info.value)
+        assert "0xdeadbeef" in text.lower() and "BOOT0" in text and "--enter lines" in text
+        assert old.hello_reqs >= 1
+        assert old.other_frames == 0  # no REBOOT (nor anything else) was sent
+    finally:
+        old.close()

@@ -15,6 +15,7 @@ from rotorlink.flash.errors import (
     ImageError,
     NackError,
     NoSyncError,
+    OtherCatalogueError,
     PostFlashError,
     VerifyError,
 )
@@ -53,6 +54,7 @@ __all__ = [
     "ImageHeader",
     "NackError",
     "NoSyncError",
+    "OtherCatalogueError",
     "PostFlashError",
     "VerifyError",
     "check_image",

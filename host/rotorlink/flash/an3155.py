@@ -317,12 +317,20 @@ class Bootloader:
 
         self._retry(what, op)
 
-    def go(self, address: int) -> None:
+    def go(self, address: int) -> bool:
+        """GO: True once ACKed; False if the ACK never came (the ROM may have
+        jumped anyway, so the caller checks the board instead of retrying)."""
         what = f"GO 0x{address:08X}"
-
-        def op() -> None:
-            self._command(CMD_GO, what)
-            self._write(_address(address))
-            self._expect_ack(what)
-
-        self._retry(what, op)
+        for attempt in range(self.retries + 1):
+            if attempt:
+                self.resync()
+            try:
+                self._command(CMD_GO, what)
+                self._write(_address(address))
+                self._expect_ack(what)
+                return True
+            except NackError:
+                continue
+            except BootloaderError:
+                return False
+        raise NackError(f"{what}: the bootloader answered NACK (after {self.retries + 1} attempts)")

@@ -43,6 +43,10 @@ class BoardArmedError(EnterBootloaderError):
     """The firmware refused REBOOT to bootloader because the board is armed."""
 
 
+class OtherCatalogueError(EnterBootloaderError):
+    """The firmware speaks another protocol catalogue: no session, so no REBOOT."""
+
+
 class VerifyError(FlashError):
     """Read-back differs from the image; ``address`` is the first bad byte."""
 

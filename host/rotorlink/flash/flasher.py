@@ -37,13 +37,15 @@ from typing import Any
 
 import serial
 
-from rotorlink.errors import RotorlinkError
+from rotorlink.board import BoardInfo, connect
+from rotorlink.errors import CommandRefused, RotorlinkError
 from rotorlink.flash.an3155 import BLOCK, ENTER_ADVICE, Bootloader
 from rotorlink.flash.errors import (
     BoardArmedError,
     EnterBootloaderError,
     FlashError,
     NoSyncError,
+    OtherCatalogueError,
     PostFlashError,
     VerifyError,
 )
@@ -54,6 +56,7 @@ from rotorlink.flash.image import (
     check_image,
     load_image,
 )
+from rotorlink.protocol.errors import CatalogueMismatch
 
 log = logging.getLogger("rotorlink.flash")
 
@@ -129,7 +132,7 @@ class FlashResult:
     erase_s: float
     write_s: float
     verify_s: float  # read-back time, or GO to confirmed HELLO for "boot-crc"
-    board: Any | None  # rotorlink.board.BoardInfo after the post-GO check
+    board: BoardInfo | None  # what HELLO said after GO (None without the check)
     verify: str = "readback"
 
     @property
@@ -185,16 +188,21 @@ def open_bootloader_port(url: str, baudrate: int = BOOTLOADER_BAUD) -> serial.Se
         raise FlashError(f"cannot open {url} for the bootloader ({baudrate} 8E1): {exc}") from exc
 
 
-def reboot_to_bootloader(url: str, baudrate: int = PROTOCOL_BAUD, timeout: float = 1.0) -> Any:
+def reboot_to_bootloader(
+    url: str, baudrate: int = PROTOCOL_BAUD, timeout: float = 1.0
+) -> BoardInfo | None:
     """Send REBOOT(BOOTLOADER) to the running firmware; returns its BoardInfo.
 
     EnterBootloaderError if the board refuses (armed) or does not answer.
     """
-    from rotorlink.board import connect
-    from rotorlink.errors import CommandRefused
-
     try:
         board = connect(url, baudrate=baudrate, timeout=timeout)
+    except CatalogueMismatch as exc:
+        raise OtherCatalogueError(
+            f"the board runs firmware of another protocol catalogue ({exc}); without a "
+            f"session it refuses REBOOT, so enter its bootloader with BOOT0: `--enter lines` "
+            f"if DTR/RTS are wired, or hold BOOT0 high, press reset and use `--enter bootloader`"
+        ) from exc
     except RotorlinkError as exc:
         raise EnterBootloaderError(
             f"no rotorlink firmware answers on {url} ({exc}); " + ENTER_ADVICE
@@ -267,7 +275,7 @@ def enter_bootloader(
             port.close()
             try:
                 reboot_to_bootloader(url, protocol_baudrate, timeout)
-            except BoardArmedError:
+            except (BoardArmedError, OtherCatalogueError):
                 raise
             except EnterBootloaderError:
                 port = open_bootloader_port(url, baudrate)
@@ -352,13 +360,12 @@ def confirm_running(
     within: float = 10.0,
     timeout: float = 1.0,
     require_valid: bool = False,
-) -> Any:
+) -> BoardInfo:
     """Reconnect after GO; PostFlashError unless HELLO reports this image.
 
     ``require_valid``: the firmware's own image check must say VALID (for
     the "boot-crc" verification), not only "not INVALID".
     """
-    from rotorlink.board import connect
 
     deadline = time.monotonic() + within
     last: Exception | None = None
@@ -449,7 +456,12 @@ def flash_image(
         if go:
             if enter == "lines":
                 release_lines(port, invert_lines)
-            rom.go(img.base)
+            started = rom.go(img.base)
+            if not started and not confirm:
+                raise FlashError(
+                    f"GO 0x{img.base:08X} got no ACK: the board may or may not run the new "
+                    f"image; reconnect to check, or run the same command again"
+                )
     finally:
         port.close()
     info = None
