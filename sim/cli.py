@@ -31,6 +31,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds of board time")
     p.add_argument("--image", metavar="FILE", help="firmware image (.bin) to hold in flash")
     p.add_argument("--record", metavar="FILE", help="also write every board-to-host byte here")
+    p.add_argument("--no-build", action="store_true",
+                   help="use the library as built, do not run make first")
     p.add_argument("--wait-client", action="store_true",
                    help="hold board time at 0 until the first TCP link client connects")
 
@@ -61,7 +63,7 @@ def options_from_args(args: argparse.Namespace) -> object:
         faults += load_scenario(args.scenario)
     values: dict[str, float] = {}
     if args.params:
-        eng = Engine()
+        eng = Engine(build_first=not args.no_build)
         known = {n: (i.lo, i.hi) for n, i in eng.params.items()}
         values = params_mod.load(args.params, known)
     if args.pace_lead_ms < 0:
@@ -71,7 +73,7 @@ def options_from_args(args: argparse.Namespace) -> object:
                    tcp_host=args.host, tcp_port=args.tcp_port, control_port=args.control_port,
                    pty=not args.no_pty, can=args.can, pace_lead_ms=args.pace_lead_ms,
                    duration_s=args.duration, image=img, record=args.record,
-                   wait_client=args.wait_client)
+                   wait_client=args.wait_client, build=not args.no_build)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -232,7 +232,8 @@ def launch(rig: str = "stand", seed: int = 1, speed: str | float = "max",
            extra_args: Sequence[str] = (), timeout: float = START_TIMEOUT_S) -> EmulatorProcess:
     """Starts ``python -m sim`` as a subprocess and waits for its start line."""
     build()  # once here, so the child does not race other builds
-    argv = [sys.executable, "-m", "sim", "--rig", rig, "--seed", str(seed), "--speed", str(speed)]
+    argv = [sys.executable, "-m", "sim", "--no-build", "--rig", rig, "--seed", str(seed),
+            "--speed", str(speed)]
     tmp: tempfile.TemporaryDirectory[str] | None = None
     if params is not None:
         if isinstance(params, Mapping):

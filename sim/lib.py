@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import ctypes
 import subprocess
+import sys
 from pathlib import Path
 
 from sim.errors import BuildError
@@ -16,8 +17,10 @@ RIGS = {"still": 0, "stand": 1, "coaxial": 2}
 MODE_FIRMWARE, MODE_BOOTLOADER, MODE_HUNG = 0, 1, 2
 
 
-def build(quiet: bool = True) -> Path:
-    """Runs `make sim-lib` (a no-op when the library is up to date)."""
+def build(quiet: bool = True, strict: bool = False) -> Path:
+    """Runs `make sim-lib` (a no-op when the library is up to date). If the
+    rebuild fails and a previous build exists, warns and keeps that one
+    unless `strict`."""
     cmd = ["make", "--no-print-directory", "-C", str(ROOT), "sim-lib"]
     if quiet:
         cmd.insert(1, "-s")
@@ -25,8 +28,15 @@ def build(quiet: bool = True) -> Path:
         res = subprocess.run(cmd, capture_output=True, text=True, check=False)
     except OSError as e:
         raise BuildError(f"cannot run make to build the emulator library: {e}") from e
-    if res.returncode != 0 or not LIB_PATH.exists():
+    if res.returncode != 0:
+        if LIB_PATH.exists() and not strict:
+            # the sources are mid-edit: keep running the last good build, loudly
+            print(f"rotorlink-sim: warning: rebuilding {LIB_PATH.name} failed; using the "
+                  f"previous build:\n{res.stderr.strip()}", file=sys.stderr)
+            return LIB_PATH
         raise BuildError(f"building {LIB_PATH} failed:\n{res.stdout}{res.stderr}")
+    if not LIB_PATH.exists():
+        raise BuildError(f"make sim-lib succeeded but {LIB_PATH} is missing")
     return LIB_PATH
 
 

@@ -44,6 +44,7 @@ class Options:
     image: bytes | None = None
     record: str | None = None
     wait_client: bool = False
+    build: bool = True  # run `make sim-lib` first
 
 
 def structure_truth(flat: dict[str, float], rig: str, active: list[str]) -> dict[str, Any]:
@@ -101,7 +102,7 @@ class Emulator:
             raise SimError(f"unknown rig {opts.rig!r} (choose {', '.join(RIGS)})")
         self.opts = opts
         self.log = log
-        self.eng = Engine()
+        self.eng = Engine(build_first=opts.build)
         for name, value in opts.params.items():
             try:
                 self.eng.set_param(name, value)
@@ -185,7 +186,8 @@ class Emulator:
             return
         self.eng.link_rx(data)
         if 0 in data:
-            self.last_frame_us = self.eng.link_rx_done_us()
+            # when the frame reaches the firmware (later under a latency fault; now if dropped)
+            self.last_frame_us = max(self.eng.link_rx_done_us(), self.eng.time_us())
             self.last_frame_wall = time.monotonic()
 
     def _board_bytes(self, data: bytes) -> None:

@@ -588,7 +588,7 @@ static void models_tick(uint64_t now)
     /* RC receiver */
     rc_rx_tick(&E.rc, now, edge_cb, (void *)(intptr_t)HAL_EDGES_PPM);
     n = uart_wire_due(&E.rc.out, now, buf, sizeof buf);
-    if (n && !E.f[SIM_F_RC_LOSS].on) {
+    if (n && !(E.f[SIM_F_RC_LOSS].on && E.f[SIM_F_RC_LOSS].a < 0.5)) {
         hp_stream_inject(HP_STREAM_RC, buf, n);
     }
     (void)hp_stream_drain(HP_STREAM_RC, buf, sizeof buf);
