@@ -871,6 +871,14 @@ static void test_reboot(void)
 
 static void test_watchdog(void)
 {
+    /* a loop that stops being called: the watchdog expires after 50 ms */
+    boot();
+    run_ms(1);
+    CHECK_EQ(hp_time_advance(CFG_WDG_TIMEOUT_MS * 1000u) & HP_EVT_WATCHDOG, 0);
+    poll_once(); /* a pass at exactly the deadline still kicks */
+    CHECK_EQ(hp_events() & HP_EVT_WATCHDOG, 0);
+    CHECK((hp_time_advance(CFG_WDG_TIMEOUT_MS * 1000u + 1u) & HP_EVT_WATCHDOG) != 0);
+
     /* a healthy loop never lets it expire */
     boot_with_imu();
     for (int i = 0; i < 2000; i++) {
