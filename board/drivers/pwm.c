@@ -97,6 +97,17 @@ uint16_t pwm_write(pwm_dev *d, uint8_t channel, uint16_t pulse_us)
     return v;
 }
 
+void pwm_stop(pwm_dev *d, uint8_t channel)
+{
+    if (channel >= CFG_PWM_CHANNELS) {
+        d->cnt.rejected++;
+        return;
+    }
+    d->cmd_us[channel] = 0;
+    d->clamped_mask = (uint8_t)(d->clamped_mask & ~(1u << channel));
+    hal_pwm_write(channel, 0);
+}
+
 uint16_t pwm_read(const pwm_dev *d, uint8_t channel)
 {
     (void)d;

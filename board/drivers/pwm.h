@@ -74,6 +74,9 @@ int pwm_set_rate(pwm_dev *d, uint8_t group, uint16_t rate_hz);
 int pwm_set_limits(pwm_dev *d, uint8_t channel, uint16_t min_us, uint16_t max_us);
 /* Writes a pulse, clamped; returns the width written (0 for a bad channel). */
 uint16_t pwm_write(pwm_dev *d, uint8_t channel, uint16_t pulse_us);
+/* Stops a channel's pulses (compare 0: the pin is held low), for disabled
+ * outputs; the only value outside 500..2500 us this driver ever writes. */
+void pwm_stop(pwm_dev *d, uint8_t channel);
 /* The width the timer drives now (hal_pwm_read). */
 uint16_t pwm_read(const pwm_dev *d, uint8_t channel);
 /* Group of a channel. */

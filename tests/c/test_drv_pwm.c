@@ -61,6 +61,13 @@ static void test_limits_and_clamp(void)
         bad += (w < 500 || w > 2500 || hp_pwm_pulse(0) != w) ? 1u : 0u;
     }
     CHECK_EQ(bad, 0);
+    /* a disabled output: no pulses at all */
+    pwm_stop(&g_p, 3);
+    CHECK_EQ(hp_pwm_pulse(3), 0);
+    CHECK_EQ(pwm_read(&g_p, 3), 0);
+    uint32_t rej = g_p.cnt.rejected;
+    pwm_stop(&g_p, 9);
+    CHECK_EQ(g_p.cnt.rejected, rej + 1);
 }
 
 static void test_rates(void)
