@@ -53,7 +53,7 @@ def sh(cmd: list[str], what: str) -> str:
     return res.stdout
 
 
-def build() -> tuple[Path, Path]:
+def build() -> tuple[Path, Path, Path]:
     BUILD.mkdir(parents=True, exist_ok=True)
     ours = BUILD / "bench_proto_c"
     sh(["gcc", "-std=c11", "-Os", "-Wall", "-Wextra", "-Werror", f"-I{ROOT / 'board/core'}",
@@ -69,7 +69,7 @@ def build() -> tuple[Path, Path]:
     # mavgen's headers are not warning-clean under -Wextra; they are the peer, not ours.
     sh(["gcc", "-std=gnu11", "-Os", "-w", f"-I{mav_dir}", "-o", str(peer),
         str(ROOT / "tests/bench/bench_proto_c_mavlink.c")], "building the MAVLink peer")
-    return ours, peer
+    return ours, peer, mav_dir
 
 
 def instructions(binary: Path, mode: str, frames: int) -> int:
@@ -85,25 +85,42 @@ def instructions(binary: Path, mode: str, frames: int) -> int:
     return int(m.group(1))
 
 
-def m4_per_frame() -> float:
-    """Thumb-2 instructions per frame, counted by QEMU in single-step mode."""
-    elf = BUILD / "bench_proto_c_m4.elf"
-    sh(["arm-none-eabi-gcc", "-std=c11", "-Wall", "-Wextra", "-Werror", "-mcpu=cortex-m4",
-        "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16", "-Os", "-ffunction-sections",
-        "-fdata-sections", "-nostartfiles", "--specs=nano.specs", "--specs=nosys.specs",
-        "-Wl,--gc-sections", "-T", str(ROOT / "tests/bench/bench_proto_c_m4.ld"),
-        f"-I{ROOT / 'board/core'}", "-o", str(elf), str(ROOT / "tests/bench/bench_proto_c_m4.c"),
+M4_FLAGS = ["-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16", "-Os",
+            "-ffunction-sections", "-fdata-sections", "-nostartfiles", "--specs=nano.specs",
+            "--specs=nosys.specs", "-Wl,--gc-sections",
+            "-T", str(ROOT / "tests/bench/bench_proto_c_m4.ld")]
+
+
+def build_m4(mav_dir: Path) -> dict[str, tuple[Path, Path]]:
+    """The three Cortex-M4 ELFs, each with the source that sets its frame counts."""
+    start = str(ROOT / "tests/bench/bench_proto_c_m4_start.c")
+    ours_src = ROOT / "tests/bench/bench_proto_c_m4.c"
+    mav_src = ROOT / "tests/bench/bench_proto_c_m4_mavlink.c"
+    out = {"rotorlink": (BUILD / "bench_proto_c_m4.elf", ours_src),
+           "highres": (BUILD / "bench_proto_c_m4_highres.elf", mav_src),
+           "scaled": (BUILD / "bench_proto_c_m4_scaled.elf", mav_src)}
+    sh(["arm-none-eabi-gcc", "-std=c11", "-Wall", "-Wextra", "-Werror", *M4_FLAGS,
+        f"-I{ROOT / 'board/core'}", "-o", str(out["rotorlink"][0]), str(ours_src), start,
         str(ROOT / "board/core/proto_frame.c"), str(ROOT / "board/core/proto_gen.c")],
        "building the Cortex-M4 benchmark")
-    src = (ROOT / "tests/bench/bench_proto_c_m4.c").read_text()
-    fa = re.search(r"#define FRAMES_A (\d+)u", src)
-    fb = re.search(r"#define FRAMES_B (\d+)u", src)
+    for name, flag in (("highres", "1"), ("scaled", "0")):
+        sh(["arm-none-eabi-gcc", "-std=gnu11", "-w", *M4_FLAGS, f"-DBENCH_HIGHRES={flag}",
+            f"-I{mav_dir}", "-o", str(out[name][0]), str(mav_src), start],
+           f"building the Cortex-M4 MAVLink peer ({name})")
+    return out
+
+
+def m4_per_frame(elf: Path, src: Path) -> float:
+    """Thumb-2 instructions per frame, counted by QEMU in single-step mode."""
+    text = src.read_text()
+    fa = re.search(r"#define FRAMES_A (\d+)u", text)
+    fb = re.search(r"#define FRAMES_B (\d+)u", text)
     if not fa or not fb:
-        raise BenchError("FRAMES_A/FRAMES_B not found in bench_proto_c_m4.c")
+        raise BenchError(f"FRAMES_A/FRAMES_B not found in {src.name}")
     syms = sh(["arm-none-eabi-nm", str(elf)], "reading the ELF's symbols")
     m = re.search(r"^([0-9a-f]{8}) T bench_mark$", syms, re.M)
     if not m:
-        raise BenchError("bench_mark not found in the M4 ELF")
+        raise BenchError(f"bench_mark not found in {elf.name}")
     marker = f"/{m.group(1)}/"
     with tempfile.TemporaryDirectory() as tmp:
         log = Path(tmp) / "exec.log"
@@ -112,11 +129,11 @@ def m4_per_frame() -> float:
                 ["qemu-system-arm", "-M", "netduinoplus2", "-nographic", "-monitor", "none",
                  "-serial", "none", "-semihosting-config", "enable=on,target=native",
                  "-kernel", str(elf), "-singlestep", "-d", "exec,nochain", "-D", str(log)],
-                capture_output=True, text=True, timeout=120, check=False)
+                capture_output=True, text=True, timeout=300, check=False)
         except (FileNotFoundError, subprocess.TimeoutExpired) as e:
             raise BenchError(f"qemu-system-arm: {e}") from None
         if res.returncode != 0:
-            raise BenchError(f"the M4 benchmark exited {res.returncode} (frames lost?) "
+            raise BenchError(f"{elf.name} exited {res.returncode} (frames lost?) "
                              f"{res.stderr.strip()}")
         marks = []
         with log.open() as f:
@@ -124,7 +141,8 @@ def m4_per_frame() -> float:
                 if marker in line:
                     marks.append(i)
     if len(marks) != 3:
-        raise BenchError(f"expected 3 marker hits in the QEMU trace, got {len(marks)}")
+        raise BenchError(f"expected 3 marker hits in the QEMU trace of {elf.name}, "
+                         f"got {len(marks)}")
     small, large = marks[1] - marks[0], marks[2] - marks[1]
     return (large - small) / (int(fb.group(1)) - int(fa.group(1)))
 
@@ -143,12 +161,12 @@ def main(argv: list[str] | None = None) -> int:
         print("bench_proto_c: --frames must be at least 100", file=sys.stderr)
         return 2
     try:
-        ours, peer = build()
+        ours, peer, mav_dir = build()
         chunk = per_frame(ours, "chunk", args.frames)
         byte = per_frame(ours, "byte", args.frames)
         highres = per_frame(peer, "highres", args.frames)
         scaled = per_frame(peer, "scaled", args.frames)
-        m4 = m4_per_frame()
+        m4 = {name: m4_per_frame(elf, src) for name, (elf, src) in build_m4(mav_dir).items()}
     except BenchError as e:
         print(f"bench_proto_c: {e}", file=sys.stderr)
         return 1
@@ -168,10 +186,17 @@ def main(argv: list[str] | None = None) -> int:
           f"(36 bytes) -> {share(scaled):.3f}%")
     print(f"  ratio MAVLink/rotorlink (chunks): HIGHRES_IMU {highres / chunk:.2f}x, "
           f"SCALED_IMU {scaled / chunk:.2f}x")
-    print("Cortex-M4 build (arm-none-eabi-gcc -mcpu=cortex-m4 -Os, Thumb-2, counted by QEMU "
-          "single-step):")
-    print(f"  rotorlink, 64-byte chunks : {m4:7.0f} instr/frame -> ~{m4 * CPI:.0f} cycles, "
-          f"{m4 * CPI / CPU_HZ * 1e6:.2f} us -> {share(m4):.3f}% of a 168 MHz M4 at 1 kHz")
+    print("Cortex-M4 build (arm-none-eabi-gcc -mcpu=cortex-m4 -Os, Thumb-2 instructions counted "
+          "by QEMU single-step):")
+    ours_m4 = m4["rotorlink"]
+    for label, key in (("rotorlink, 64-byte chunks", "rotorlink"),
+                       ("MAVLink 2 HIGHRES_IMU    ", "highres"),
+                       ("MAVLink 2 SCALED_IMU     ", "scaled")):
+        v = m4[key]
+        print(f"  {label} : {v:7.0f} instr/frame -> ~{v * CPI:.0f} cycles, "
+              f"{v * CPI / CPU_HZ * 1e6:.2f} us -> {share(v):.3f}% of a 168 MHz M4 at 1 kHz")
+    print(f"  ratio MAVLink/rotorlink on the M4: HIGHRES_IMU {m4['highres'] / ours_m4:.2f}x, "
+          f"SCALED_IMU {m4['scaled'] / ours_m4:.2f}x")
     print(f"  (cycles assume {CPI} cycles per instruction; QEMU counts instructions, "
           "not cycles)")
     return 0

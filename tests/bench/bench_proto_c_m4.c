@@ -5,7 +5,8 @@
  *
  * bench_run() decodes + unpacks FRAMES_A, then FRAMES_B IMU frames in 64-byte
  * chunks; the difference divided by FRAMES_B - FRAMES_A is the marginal cost
- * of one frame. Exits through semihosting (SYS_EXIT), so QEMU stops. */
+ * of one frame. Startup and exit (semihosting SYS_EXIT, so QEMU stops) are in
+ * bench_proto_c_m4_start.c. */
 #include <stdint.h>
 #include <string.h>
 
@@ -19,10 +20,7 @@ static size_t stream_len;
 static proto_rx rx;
 volatile uint32_t bench_sink;
 
-__attribute__((noinline)) void bench_mark(void)
-{
-    __asm__ volatile("" ::: "memory");
-}
+void bench_mark(void);
 
 static void make_stream(void)
 {
@@ -65,42 +63,6 @@ __attribute__((noinline)) static uint32_t bench_run(size_t bytes)
     }
     return sum + rx.counters.frames_ok;
 }
-
-static void semihost_exit(uint32_t code)
-{
-    /* SYS_EXIT (0x18) with ADP_Stopped_ApplicationExit or RunTimeErrorUnknown */
-    uint32_t reason = code == 0 ? 0x20026u : 0x20023u;
-    register uint32_t r0 __asm__("r0") = 0x18u;
-    register uint32_t r1 __asm__("r1") = reason;
-    __asm__ volatile("bkpt 0xab" : : "r"(r0), "r"(r1) : "memory");
-    for (;;) {
-    }
-}
-
-extern uint32_t _sidata, _sdata, _edata, _sbss, _ebss, _estack;
-int main(void);
-
-void reset_handler(void)
-{
-    uint32_t *src = &_sidata;
-    for (uint32_t *dst = &_sdata; dst < &_edata;) {
-        *dst++ = *src++;
-    }
-    for (uint32_t *dst = &_sbss; dst < &_ebss;) {
-        *dst++ = 0;
-    }
-    semihost_exit((uint32_t)main());
-}
-
-static void fault_handler(void)
-{
-    semihost_exit(1);
-}
-
-__attribute__((section(".isr_vector"), used)) static void (*const vectors[16])(void) = {
-    (void (*)(void))(&_estack), reset_handler, fault_handler, fault_handler,
-    fault_handler, fault_handler, fault_handler,
-};
 
 int main(void)
 {
