@@ -416,3 +416,28 @@ def test_firmware_of_another_catalogue_needs_boot0(firmware) -> None:
         assert old.other_frames == 0  # no REBOOT (nor anything else) was sent
     finally:
         old.close()
+
+
+@needs_stm32flash
+def test_stm32flash_protection_and_erase_commands(rom: PtyBootloader, tmp_path: Path) -> None:
+    """Readout protect/unprotect, write unprotect and erase-only, as stm32flash sends them."""
+    payload = bytes((i * 13 + 1) & 0xFF for i in range(20_000))
+    src = tmp_path / "p.bin"
+    src.write_bytes(payload)
+    assert stm32flash("-w", str(src), rom.pty).returncode == 0
+    j = stm32flash("-j", rom.pty)  # READOUT PROTECT: ACK, ACK, system reset
+    assert j.returncode == 0, j.stdout + j.stderr
+    assert rom.rom.readout_protected
+    blocked = stm32flash("-r", str(tmp_path / "x.bin"), "-S", "0x08000000:256", rom.pty)
+    assert blocked.returncode != 0
+    assert "Failed to read memory at address 0x08000000" in blocked.stdout + blocked.stderr
+    k = stm32flash("-k", rom.pty)  # READOUT UNPROTECT: mass erase, reset
+    assert k.returncode == 0, k.stdout + k.stderr
+    assert not rom.rom.readout_protected
+    assert bytes(rom.flash.data[: len(payload)]) == b"\xff" * len(payload)
+    assert stm32flash("-w", str(src), rom.pty).returncode == 0
+    assert stm32flash("-u", rom.pty).returncode == 0  # WRITE UNPROTECT
+    o = stm32flash("-o", rom.pty)  # erase only: the whole flash
+    assert o.returncode == 0, o.stdout + o.stderr
+    assert bytes(rom.flash.data) == b"\xff" * (1 << 20)
+    assert rom.rom.resets >= 3
