@@ -149,7 +149,7 @@ def piece(draw: st.DrawFn) -> bytes:
     return good
 
 
-@settings(max_examples=400, deadline=None, derandomize=True,
+@settings(max_examples=400, deadline=None, derandomize=True, database=None,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 @given(pieces=st.lists(piece(), max_size=12), chunk=st.integers(0, 80),
        cuts=st.lists(st.integers(0, 4000), max_size=6))
