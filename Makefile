@@ -46,7 +46,7 @@ check-generated: bootstrap
 	@$(PY) protocol/gen.py --check
 
 lint: bootstrap
-	@$(VENV)/bin/ruff check host sim tests protocol tools
+	@$(VENV)/bin/ruff check host sim tests protocol tools hardware board
 
 test-c: bootstrap $(C_TESTS)
 	@set -e; for t in $(C_TESTS); do echo "== $$t"; $$t; done
