@@ -154,10 +154,13 @@ def load_vectors(gen: Any, paths: list[Path]) -> list[dict[str, Any]]:
             if vec["name"] in names:
                 raise VectorError(f"{where}: duplicate name")
             names.add(vec["name"])
+            hexstream = vec.get("stream")
+            if not isinstance(hexstream, str):
+                raise VectorError(f"{where}: 'stream' must be a hex string")
             try:
-                stream = bytes.fromhex(vec.get("stream", None))
-            except (TypeError, ValueError):
-                raise VectorError(f"{where}: 'stream' must be a hex string") from None
+                stream = bytes.fromhex(hexstream)
+            except ValueError:
+                raise VectorError(f"{where}: 'stream' is not valid hex") from None
             events = vec.get("events")
             if not isinstance(events, list):
                 raise VectorError(f"{where}: 'events' must be a list")
