@@ -7,7 +7,9 @@ Runs the real generator as a subprocess into a temporary tree and checks that
     the catalogue defines (SHA-256 of the doc-free canonical JSON, first four
     bytes little-endian), computed here independently;
   - catalogues the C emitter cannot express fail with a message naming the
-    message, field or enum.
+    message, field or enum;
+  - malformed golden vectors make tests/c/vectors_to_c.py fail naming the
+    file, vector and field.
 Exit status 0 when every check holds; each failure is printed.
 """
 
@@ -67,6 +69,40 @@ def bad_catalogue(tmp: Path, name: str, old: str, new: str, want: str) -> None:
     check(want in res.stderr, f"{name}: error {res.stderr.strip()!r} does not say {want!r}")
 
 
+def bad_vectors(tmp: Path) -> None:
+    """tests/c/vectors_to_c.py names the file, vector and field of a bad vector."""
+    counters = dict.fromkeys(("frames_ok", "cobs_errors", "too_short", "oversize", "crc_errors",
+                              "wrong_version", "unknown_id", "bad_length", "seq_gaps"), 0)
+    imu = {"t_us": 1, "accel": [1, 2, 3], "gyro": [4, 5, 6], "temp": 7}
+    cases = [
+        ("unknown_message", {"message": "IMUX", "seq": 0, "fields": imu}, counters,
+         "unknown message 'IMUX'"),
+        ("missing_field", {"message": "IMU", "seq": 0, "fields": {"t_us": 1}}, counters,
+         "IMU fields differ from the catalogue (missing ['accel', 'gyro', 'temp']"),
+        ("int_range", {"message": "IMU", "seq": 0, "fields": {**imu, "temp": 40000}}, counters,
+         "IMU.temp: 40000 is out of range for i16"),
+        ("array_length", {"message": "IMU", "seq": 0, "fields": {**imu, "accel": [1, 2]}},
+         counters, "IMU.accel: expected a list of 3 values"),
+        ("f32_inexact", {"message": "RPM", "seq": 0,
+                         "fields": {"t_us": 0, "rpm": [0.1, 0.0], "stale": 0}},
+         counters, "RPM.rpm[0]: 0.1 is not exactly representable as f32"),
+        ("bad_seq", {"message": "IMU", "seq": 256, "fields": imu}, counters,
+         "seq 256 is not a u8"),
+        ("bad_error", {"error": "CRC32"}, counters, "unknown error 'CRC32'"),
+        ("missing_counter", {"error": "CRC"}, {"frames_ok": 0}, "'counters' must have exactly"),
+    ]
+    for name, event, ctrs, want in cases:
+        path = tmp / f"{name}.json"
+        path.write_text(json.dumps({"protocol_version": 1, "catalogue_hash": 0, "vectors": [
+            {"name": name, "stream": "00", "events": [event], "counters": ctrs}]}))
+        res = subprocess.run([sys.executable, str(ROOT / "tests/c/vectors_to_c.py"), "-o",
+                              str(tmp / "out.h"), str(path)],
+                             capture_output=True, text=True, check=False)
+        check(res.returncode == 1, f"vectors_to_c {name}: exit {res.returncode}, want 1")
+        check(want in res.stderr and f"{name}.json" in res.stderr,
+              f"vectors_to_c {name}: {res.stderr.strip()!r} does not say {want!r}")
+
+
 def main() -> int:
     with tempfile.TemporaryDirectory() as t:
         tmp = Path(t)
@@ -116,6 +152,7 @@ def main() -> int:
                       "protocol.output_channels: only integer constants")
         bad_catalogue(tmp, "bad_type", '{ name = "stale", type = "u8"',
                       '{ name = "stale", type = "u9"', "RPM.stale: unknown type 'u9'")
+        bad_vectors(tmp)
     if failures:
         print(f"proto_gen_selftest: {len(failures)} check(s) failed", file=sys.stderr)
         return 1
