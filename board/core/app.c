@@ -451,6 +451,7 @@ void app_init(void)
     core.reboot_pending = false;
     core.reboot_drained = false;
     core.boot_us = now;
+    core.wrong_version_told = false;
     img_check(hal_image_base(), hal_image_max_size(), &core.img);
 
     a.loop_max_us = 0;

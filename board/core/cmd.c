@@ -287,6 +287,17 @@ void cmd_on_frame(link_id from, const proto_rx_event *ev, uint64_t t_us)
         reply_nack(from, ev->id, ev->seq, PROTO_NACK_BAD_LENGTH, 0);
         return;
     }
+    if (ev->result == PROTO_RX_WRONG_VERSION && !core.wrong_version_told) {
+        /* intact frames of another protocol version: say so once per boot */
+        core.wrong_version_told = true;
+        core_str t;
+        core_str_init(&t);
+        core_str_add(&t, "frames of protocol version ");
+        core_str_u32(&t, ev->version);
+        core_str_add(&t, " received; this board speaks version ");
+        core_str_u32(&t, PROTO_VERSION);
+        core_text(PROTO_SEVERITY_WARNING, t.buf);
+    }
     if (ev->result != PROTO_RX_MESSAGE)
         return; /* steps 1-4: counted by the decoder, cannot be attributed */
 

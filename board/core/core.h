@@ -25,6 +25,7 @@ typedef struct {
     bool reboot_drained;
     uint64_t reboot_drained_us;
     uint64_t boot_us;
+    bool wrong_version_told; /* TEXT about another protocol version sent */
 } core_state;
 
 extern core_state core;

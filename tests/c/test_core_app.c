@@ -18,6 +18,19 @@
 #include "arm.h"
 #include "out.h"
 
+/* Bitwise CRC-32/ISO-HDLC (what zlib.crc32 computes), independent of the
+ * table-driven proto_crc32 the firmware uses. */
+static uint32_t ref_crc32(const uint8_t *p, size_t n)
+{
+    uint32_t c = 0xFFFFFFFFu;
+    for (size_t i = 0; i < n; i++) {
+        c ^= p[i];
+        for (int k = 0; k < 8; k++)
+            c = (c >> 1) ^ (0xEDB88320u & (0u - (c & 1u)));
+    }
+    return c ^ 0xFFFFFFFFu;
+}
+
 /* ---- an ICM-42688-P register model on the SPI bus --------------------- */
 
 static struct {
@@ -684,6 +697,24 @@ static void test_flood_and_garbage(void)
     boot_with_imu();
     open_session();
     proto_status_t s0 = status_now();
+    /* a frame of protocol version 2: counted as a CRC error, told once */
+    {
+        uint8_t raw[8] = {host_seq++, PROTO_ID_DISARM, 0, 0, 0, 0};
+        const uint8_t covered[3] = {0x02, raw[0], raw[1]}; /* version byte 2, seq, id */
+        uint32_t c = ref_crc32(covered, 3);
+        for (int i = 0; i < 4; i++)
+            raw[2 + i] = (uint8_t)(c >> (8 * i));
+        uint8_t enc[16];
+        size_t en = proto_cobs_encode(raw, 6, enc, sizeof enc);
+        enc[en++] = 0;
+        size_t from_v = rxn;
+        send_raw(enc, en);
+        send_raw(enc, en);
+        run_ms(1);
+        CHECK(text_seen("protocol version 2", from_v));
+        size_t texts = count_id(PROTO_ID_TEXT, from_v);
+        CHECK_EQ(texts, 1);
+    }
     /* garbage: random bytes, then a frame must get through within one frame */
     srand(3);
     uint8_t junk[300];
@@ -1016,19 +1047,6 @@ static void test_sensor_fault_while_armed(void)
     s = status_now();
     CHECK_EQ(s.sensors_healthy & 1u, 0);
     CHECK_EQ(s.sensors_present & 1u, 1u);
-}
-
-/* Bitwise CRC-32/ISO-HDLC (what zlib.crc32 computes), independent of the
- * table-driven proto_crc32 the firmware uses. */
-static uint32_t ref_crc32(const uint8_t *p, size_t n)
-{
-    uint32_t c = 0xFFFFFFFFu;
-    for (size_t i = 0; i < n; i++) {
-        c ^= p[i];
-        for (int k = 0; k < 8; k++)
-            c = (c >> 1) ^ (0xEDB88320u & (0u - (c & 1u)));
-    }
-    return c ^ 0xFFFFFFFFu;
 }
 
 static void put32(uint8_t *p, uint32_t v)
