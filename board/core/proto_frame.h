@@ -69,7 +69,8 @@ size_t proto_cobs_encode(const uint8_t *in, size_t n, uint8_t *out, size_t cap);
 /* Decodes n encoded bytes (without the delimiter) into out; out may equal in
  * (in-place decoding is safe: the output never overtakes the input).
  * Returns false, leaving *out_len untouched, if a code byte points past the
- * end, a 0x00 appears in the input, or the output would exceed cap. */
+ * end, a 0x00 appears in the input, or the output would exceed cap. An empty
+ * input (no code byte at all) decodes to nothing. */
 bool proto_cobs_decode(const uint8_t *in, size_t n, uint8_t *out, size_t cap, size_t *out_len);
 
 /* ---- sending ------------------------------------------------------------- */
