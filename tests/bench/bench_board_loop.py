@@ -17,11 +17,13 @@ import subprocess
 import sys
 from pathlib import Path
 
+from rotorlink.errors import RotorlinkError
+
 M4_HZ = 168e6
 _LINE = re.compile(r"^\s*([\d,]+)\s+\([\s\d.]+%\)\s+(\S+):(\S+)\s+\[")
 
 
-class BenchError(Exception):
+class BenchError(RotorlinkError):
     """The benchmark could not run or its output could not be read."""
 
 
