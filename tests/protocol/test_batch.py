@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import random
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,6 +11,7 @@ from protocol_testutil import capture_events, event_json
 from rotorlink.protocol import (
     MESSAGES,
     Encoder,
+    LogWriter,
     StreamDecoder,
     UnexpectedFieldError,
     UnknownMessageError,
@@ -121,3 +123,19 @@ def test_every_message_in_one_capture() -> None:
     assert cap.names() == list(MESSAGES)
     d = StreamDecoder()
     assert capture_events(cap) == [event_json(e) for e in d.feed(data)]
+
+
+def test_readme_three_lines(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The README's 'decode a capture in three lines', run for real on a real log."""
+    monkeypatch.chdir(tmp_path)
+    enc = Encoder()
+    with LogWriter("flight.rlog") as w:
+        for i in range(50):
+            w.write(enc.encode("IMU", t_us=1000 * i, accel=(0, 0, 2048), gyro=(0, 0, 0), temp=0))
+
+    from rotorlink.protocol import decode_log as decode_log_
+    cap = decode_log_("flight.rlog")
+    accel = cap.scaled("IMU", "accel")
+
+    assert accel.shape == (50, 3) and np.allclose(accel[:, 2], 9.80665)
+    assert cap["IMU"]["t_us"][-1] == 49_000 and (np.diff(cap["IMU"]["t_host_ns"]) >= 0).all()

@@ -36,8 +36,8 @@ Batch decode and logs
     file format.
 
     >>> from rotorlink.protocol import decode_log
-    >>> cap = decode_log("flight.rlog")
-    >>> accel = cap["IMU"]["accel"] * cap.scale("IMU", "accel")
+    >>> cap = decode_log("flight.rlog")           # doctest: +SKIP
+    >>> accel = cap.scaled("IMU", "accel")        # doctest: +SKIP  (n, 3) array in m/s^2
 
 Session
     :func:`check_hello` raises :class:`CatalogueMismatch` naming both versions
