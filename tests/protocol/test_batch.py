@@ -110,7 +110,7 @@ def test_every_message_in_one_capture() -> None:
     enc = Encoder()
     data = b""
     for spec in MESSAGES.values():
-        fields = {}
+        fields: dict[str, object] = {}
         for f in spec.fields:
             if f.is_tail:
                 fields[f.name] = b"tail"
