@@ -80,6 +80,30 @@ static void test_config_m10(void)
     CHECK_EQ(g_d.cnt.ubx_ok, 1);
 }
 
+/* With the UART sending at 9600 baud for real, the driver must not switch
+ * the baud before its CFG-PRT (28 bytes, 29.2 ms) has left. */
+static void test_config_waits_for_the_line(void)
+{
+    hp_power_on();
+    hp_stream_pace(HP_STREAM_GPS, true);
+    gps_cfg c = {hp_stream(HP_STREAM_GPS), GPS_GEN_M8, 0, 0, 0, 0};
+    gps_init(&g_d, &c, hal_time_us());
+    uint8_t line[64];
+    size_t got = 0;
+    uint64_t t_switch = 0;
+    for (int i = 0; i < 100 && t_switch == 0; i++) {
+        (void)gps_poll(&g_d, hal_time_us());
+        if (hp_stream_baud(HP_STREAM_GPS) == 115200) {
+            t_switch = hp_time_now();
+        }
+        got += hp_stream_drain(HP_STREAM_GPS, line + got, sizeof line - got);
+        hp_time_advance(1000);
+    }
+    CHECK_EQ(got, 28); /* the whole CFG-PRT made it out at 9600 */
+    CHECK(t_switch >= 29167 + 10000);
+    CHECK(t_switch <= 29167 + 12000);
+}
+
 static void test_config_m8_and_retry(void)
 {
     start(GPS_GEN_M8);
@@ -429,6 +453,7 @@ int main(void)
     RUN(test_checksum_vectors);
     RUN(test_config_m10);
     RUN(test_config_m8_and_retry);
+    RUN(test_config_waits_for_the_line);
     RUN(test_nav_pvt);
     RUN(test_bad_ubx);
     RUN(test_nmea);

@@ -73,6 +73,60 @@ static void test_streams(void)
     CHECK(hp_stream(HP_STREAM_COUNT) == NULL);
 }
 
+static void test_paced_uart(void)
+{
+    hp_power_on();
+    const hal_stream *g = hal_stream_gps();
+    g->configure(g, 9600, HAL_PARITY_NONE, 1); /* 10 bits: 1041.7 us per byte */
+    hp_stream_pace(HP_STREAM_GPS, true);
+    uint8_t msg[10] = {0, 1, 2, 3, 4, 5, 6, 7, 8, 9}, out[16];
+    size_t free0 = g->tx_free(g);
+    CHECK_EQ(g->write(g, msg, 10), 10);
+    CHECK_EQ(hp_stream_drain(HP_STREAM_GPS, out, sizeof out), 0);
+    hp_time_advance(1041);
+    CHECK_EQ(hp_stream_drain(HP_STREAM_GPS, out, sizeof out), 0);
+    hp_time_advance(1);
+    CHECK_EQ(hp_stream_drain(HP_STREAM_GPS, out, sizeof out), 1);
+    CHECK_EQ(out[0], 0);
+    CHECK_EQ(g->tx_free(g), free0 - 9);
+    hp_time_advance(10417 - 1042);
+    CHECK_EQ(hp_stream_drain(HP_STREAM_GPS, out, sizeof out), 9);
+    CHECK_EQ(out[8], 9);
+    CHECK_EQ(g->tx_free(g), free0);
+    /* an idle line earns no credit: the next byte still takes a character time */
+    hp_time_advance(100000);
+    CHECK_EQ(g->write(g, msg, 1), 1);
+    CHECK_EQ(hp_stream_drain(HP_STREAM_GPS, out, sizeof out), 0);
+    hp_time_advance(1042);
+    CHECK_EQ(hp_stream_drain(HP_STREAM_GPS, out, sizeof out), 1);
+    /* S.BUS framing, 100000 8E2: 12 bits, 120 us per byte */
+    const hal_stream *rc = hal_stream_rc();
+    rc->configure(rc, 100000, HAL_PARITY_EVEN, 2);
+    hp_stream_pace(HP_STREAM_RC, true);
+    CHECK_EQ(rc->write(rc, msg, 5), 5);
+    hp_time_advance(599);
+    CHECK_EQ(hp_stream_drain(HP_STREAM_RC, out, sizeof out), 4);
+    hp_time_advance(1);
+    CHECK_EQ(hp_stream_drain(HP_STREAM_RC, out, sizeof out), 1);
+    /* nobody draining the host line: what overflows the line buffer is lost */
+    const hal_stream *h = hal_stream_host();
+    h->configure(h, 921600, HAL_PARITY_NONE, 1);
+    hp_stream_pace(HP_STREAM_HOST, true);
+    uint8_t big[1000];
+    memset(big, 0x5A, sizeof big);
+    for (int i = 0; i < 3; i++) {
+        CHECK_EQ(h->write(h, big, sizeof big), sizeof big);
+        hp_time_advance(20000); /* 1843 bytes' time: all of it leaves */
+    }
+    CHECK_EQ(hp_stream_line_lost(HP_STREAM_HOST), 3000 - HP_LINE_BUF);
+    /* unconfigured UART: nothing leaves */
+    hp_stream_pace(HP_STREAM_SONAR, true);
+    const hal_stream *so = hal_stream_sonar();
+    CHECK_EQ(so->write(so, msg, 2), 2);
+    hp_time_advance(100000);
+    CHECK_EQ(hp_stream_drain(HP_STREAM_SONAR, out, sizeof out), 0);
+}
+
 typedef struct {
     uint8_t last_tx[4];
     size_t n;
@@ -366,6 +420,7 @@ int main(void)
 {
     RUN(test_time_and_delay);
     RUN(test_streams);
+    RUN(test_paced_uart);
     RUN(test_spi);
     RUN(test_gpio);
     RUN(test_edges);

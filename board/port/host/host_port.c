@@ -27,6 +27,12 @@ typedef struct {
     hal_parity parity;
     uint8_t stop_bits;
     uint64_t rx_taken;
+    /* paced transmission */
+    bool paced;
+    uint64_t t_pace;      /* board time of the last pacing update */
+    uint64_t credit;      /* bit-microseconds earned towards the next character */
+    hp_ring line;         /* sent, not yet drained */
+    uint32_t line_lost;
 } hp_uart;
 
 static uint8_t s_rx_host[HP_RX_RING_HOST], s_tx_host[HP_TX_RING_HOST];
@@ -35,6 +41,7 @@ static uint8_t s_rx_sonar[HP_RX_RING_SONAR], s_tx_sonar[HP_TX_RING_SONAR];
 static uint8_t s_rx_rc[HP_RX_RING_RC], s_tx_rc[HP_TX_RING_RC];
 
 static hp_uart s_uart[HP_STREAM_COUNT];
+static uint8_t s_line[HP_STREAM_COUNT][HP_LINE_BUF];
 
 typedef struct {
     hal_edge q[HP_EDGE_QUEUE];
@@ -135,6 +142,38 @@ static size_t ring_get(hp_ring *r, uint8_t *dst, size_t max)
 
 static hp_uart *uart_of(const hal_stream *st) { return (hp_uart *)st->ctx; }
 
+static uint64_t s_now_for_uarts(void);
+
+/* Paced UART: moves the characters the line rate allows since the last
+ * update from the transmit ring onto the line. */
+static void uart_progress(hp_uart *u)
+{
+    uint64_t now = s_now_for_uarts();
+    if (!u->paced) {
+        return;
+    }
+    uint64_t el = now >= u->t_pace ? now - u->t_pace : 0; /* time set back: no credit */
+    u->t_pace = now;
+    if (u->tx.count == 0 || u->baud == 0) {
+        u->credit = 0;
+        return;
+    }
+    uint64_t bits = 1u + 8u + (u->parity != HAL_PARITY_NONE ? 1u : 0u) + u->stop_bits;
+    uint64_t cost = bits * 1000000u; /* bit-microseconds per character at 1 baud */
+    u->credit += el * u->baud;
+    while (u->tx.count > 0 && u->credit >= cost) {
+        uint8_t b;
+        (void)ring_get(&u->tx, &b, 1);
+        if (ring_put(&u->line, &b, 1) == 0) {
+            u->line_lost++;
+        }
+        u->credit -= cost;
+    }
+    if (u->tx.count == 0) {
+        u->credit = 0;
+    }
+}
+
 static size_t op_read(const hal_stream *st, uint8_t *dst, size_t max)
 {
     hp_uart *u = uart_of(st);
@@ -145,18 +184,26 @@ static size_t op_read(const hal_stream *st, uint8_t *dst, size_t max)
 
 static size_t op_write(const hal_stream *st, const uint8_t *src, size_t len)
 {
-    return ring_put(&uart_of(st)->tx, src, len);
+    hp_uart *u = uart_of(st);
+    uart_progress(u);
+    if (u->paced && u->tx.count == 0) {
+        u->t_pace = s_now_for_uarts(); /* the line was idle: start counting now */
+        u->credit = 0;
+    }
+    return ring_put(&u->tx, src, len);
 }
 
 static size_t op_tx_free(const hal_stream *st)
 {
     hp_uart *u = uart_of(st);
+    uart_progress(u);
     return u->tx.size - u->tx.count;
 }
 
 static void op_configure(const hal_stream *st, uint32_t baud, hal_parity parity, uint8_t stop_bits)
 {
     hp_uart *u = uart_of(st);
+    uart_progress(u); /* what left at the old rate */
     u->baud = baud;
     u->parity = parity;
     u->stop_bits = stop_bits;
@@ -175,6 +222,8 @@ static void uart_setup(hp_stream_id id, uint8_t *rx, size_t rxn, uint8_t *tx, si
     u->rx.size = rxn;
     u->tx.buf = tx;
     u->tx.size = txn;
+    u->line.buf = s_line[id];
+    u->line.size = HP_LINE_BUF;
     u->stop_bits = 1;
 }
 
@@ -184,6 +233,8 @@ static void uarts_reset(void)
         hp_uart *u = &s_uart[i];
         ring_clear(&u->rx);
         ring_clear(&u->tx);
+        ring_clear(&u->line);
+        u->credit = 0;
         u->overruns = 0;
         u->baud = 0;
         u->parity = HAL_PARITY_NONE;
@@ -249,9 +300,14 @@ void hp_model_reset(hal_reset_cause cause)
 
 static void can_progress(void);
 
+static uint64_t s_now_for_uarts(void) { return s.now; }
+
 static void watchdog_check(void)
 {
     can_progress();
+    for (int i = 0; i < HP_STREAM_COUNT; i++) {
+        uart_progress(&s_uart[i]);
+    }
     if (s.wdg_running && s.now > s.wdg_deadline) {
         s.events |= HP_EVT_WATCHDOG;
     }
@@ -390,11 +446,40 @@ size_t hp_stream_inject(hp_stream_id id, const uint8_t *src, size_t n)
 
 size_t hp_stream_drain(hp_stream_id id, uint8_t *dst, size_t max)
 {
-    return stream_ok(id) ? ring_get(&s_uart[id].tx, dst, max) : 0;
+    if (!stream_ok(id)) {
+        return 0;
+    }
+    hp_uart *u = &s_uart[id];
+    if (!u->paced) {
+        return ring_get(&u->tx, dst, max);
+    }
+    uart_progress(u);
+    return ring_get(&u->line, dst, max);
 }
 
+void hp_stream_pace(hp_stream_id id, bool on)
+{
+    check_powered();
+    if (!stream_ok(id)) {
+        return;
+    }
+    hp_uart *u = &s_uart[id];
+    u->paced = on;
+    u->t_pace = s.now;
+    u->credit = 0;
+}
+
+uint32_t hp_stream_line_lost(hp_stream_id id) { return stream_ok(id) ? s_uart[id].line_lost : 0; }
+
 size_t hp_stream_rx_pending(hp_stream_id id) { return stream_ok(id) ? s_uart[id].rx.count : 0; }
-size_t hp_stream_tx_pending(hp_stream_id id) { return stream_ok(id) ? s_uart[id].tx.count : 0; }
+size_t hp_stream_tx_pending(hp_stream_id id)
+{
+    if (!stream_ok(id)) {
+        return 0;
+    }
+    uart_progress(&s_uart[id]);
+    return s_uart[id].tx.count + s_uart[id].line.count;
+}
 uint32_t hp_stream_baud(hp_stream_id id) { return stream_ok(id) ? s_uart[id].baud : 0; }
 hal_parity hp_stream_parity(hp_stream_id id) { return stream_ok(id) ? s_uart[id].parity : HAL_PARITY_NONE; }
 uint8_t hp_stream_stop_bits(hp_stream_id id) { return stream_ok(id) ? s_uart[id].stop_bits : 0; }

@@ -12,6 +12,15 @@
  *    The caller injects received bytes (what does not fit is dropped and
  *    counted as an overrun, as the ISR would) and drains transmitted ones.
  *    Line settings (baud, parity, stop bits) are recorded for the caller.
+ *    By default hp_stream_drain takes bytes straight from the transmit
+ *    ring. With hp_stream_pace(id, true) the UART sends at its configured
+ *    line rate instead: as board time passes, bytes leave the ring (so
+ *    tx_free grows only as fast as the real UART empties it) onto the
+ *    modelled line, one character per (1 start + 8 data + parity + stop)
+ *    bits at the baud, and hp_stream_drain reads the line; HP_LINE_BUF
+ *    bytes left unread there are lost (counted by hp_stream_line_lost), as
+ *    on a wire nobody listens to. An unconfigured UART (baud 0) sends
+ *    nothing.
  *  - SPI: one device callback on the IMU bus; with none attached the bus
  *    reads 0xFF (MISO pulled up, nobody driving it).
  *  - GPIO: per pin, an optional write listener and read provider; without a
@@ -88,6 +97,9 @@
 #endif
 #ifndef HP_TX_RING_RC
 #define HP_TX_RING_RC 16u
+#endif
+#ifndef HP_LINE_BUF
+#define HP_LINE_BUF 2048u /* per stream: paced bytes sent but not yet drained */
 #endif
 #ifndef HP_EDGE_QUEUE
 #define HP_EDGE_QUEUE 32u /* per source, as board/port/stm32f405 CFG_EDGE_QUEUE */
@@ -167,6 +179,9 @@ size_t hp_stream_tx_pending(hp_stream_id id);
 uint32_t hp_stream_baud(hp_stream_id id);
 hal_parity hp_stream_parity(hp_stream_id id);
 uint8_t hp_stream_stop_bits(hp_stream_id id);
+/* Paced transmission (see the header comment); off at power-on. */
+void hp_stream_pace(hp_stream_id id, bool on);
+uint32_t hp_stream_line_lost(hp_stream_id id);
 /* Bytes handed to the firmware by read() since power-on (tests of bounded work). */
 uint64_t hp_stream_rx_taken(hp_stream_id id);
 
