@@ -17,7 +17,8 @@ The library a 20-line control script is written against::
 
 API (everything else is private):
 
-- `connect(url, *, timeout=1.0, baudrate=921600, handshake=True) -> Board`;
+- `connect(url, *, timeout=1.0, baudrate=921600, handshake=True,
+  link_timeout=2.0, sync_interval=1.0) -> Board`;
   `Board(transport, ...)` for a transport opened by hand.
 - `board.info: BoardInfo` (from HELLO), `board.status` (latest STATUS
   message or None), `board.board_counters` (its counters as a dict),
@@ -46,8 +47,9 @@ API (everything else is private):
 
 Times: host times are `time.time_ns()`; board timestamps (`t_us`, `t0_us`)
 are unwrapped to 64-bit board microseconds, anchored on TIMESYNC's 64-bit
-board clock. The reader thread sends TIMESYNC_REQ when the link is quiet and
-declares the board lost after `link_timeout` seconds without a valid frame.
+board clock. The reader thread runs one TIMESYNC round every
+`sync_interval` s (the clock fit then tracks drift: `ClockSync.skew_ppm`)
+and declares the board lost after `link_timeout` s without a valid frame.
 """
 
 from __future__ import annotations
@@ -117,8 +119,10 @@ DEFAULT_TIMEOUT = 1.0
 """Seconds a command waits for its ACK, and the handshake for HELLO."""
 LINK_TIMEOUT = 2.0
 """Seconds without a valid frame after which the board counts as lost."""
-PROBE_AFTER = 0.5
-"""Seconds of silence after which the reader sends a TIMESYNC_REQ probe."""
+SYNC_INTERVAL = 1.0
+"""Seconds between the reader's background TIMESYNC rounds."""
+SYNC_WINDOW = 64
+"""Round trips the clock fit keeps (about a minute at SYNC_INTERVAL)."""
 HELLO_ATTEMPTS = 3
 
 _WRAP = 1 << 32
@@ -199,21 +203,64 @@ class Sample:
 
 @dataclass(frozen=True)
 class ClockSync:
-    """Board clock -> host clock: host_ns ~ board_us * 1000 + offset_ns,
-    within +-uncertainty_ns (half the best TIMESYNC round trip)."""
+    """Board clock -> host clock, from TIMESYNC round trips:
+    host_ns ~ board_us * 1000 + offset_ns + (board_us - board_time_us) * skew_ppm / 1000,
+    within +-uncertainty_ns (half the best round trip, or the fit's scatter
+    if larger). Host time advances (1 + skew_ppm / 1e6) * 1000 ns per board
+    microsecond: a board clock that runs fast gives a negative skew. Skew is
+    fitted once the round trips span a second of board time, else 0."""
 
     offset_ns: int
     uncertainty_ns: int
     rtt_ns: int
     rounds: int
+    """Round trips the estimate rests on."""
     board_time_us: int
-    """64-bit board time of the best round's reply."""
+    """64-bit board time of the best round's reply: the fit's reference."""
+    skew_ppm: float = 0.0
 
     def to_host_ns(self, board_us: int) -> int:
-        return board_us * 1000 + self.offset_ns
+        drift = (board_us - self.board_time_us) * self.skew_ppm / 1000.0
+        return board_us * 1000 + self.offset_ns + round(drift)
 
     def to_board_us(self, host_ns: int) -> int:
-        return (host_ns - self.offset_ns) // 1000
+        k = self.skew_ppm / 1000.0  # ns of offset per us of board time
+        return round((host_ns - self.offset_ns + self.board_time_us * k) / (1000.0 + k))
+
+
+def fit_clock(points: Sequence[tuple[int, int, int]]) -> ClockSync:
+    """ClockSync from (host send ns, host receive ns, board us) round trips.
+
+    Rounds slower than twice the fastest (plus 20 us) are dropped: queueing
+    delays them asymmetrically. With at least 3 rounds spanning 1 s of board
+    time, offset and skew come from a least-squares line through the rest."""
+    if not points:
+        raise ValueError("fit_clock needs at least one round trip")
+    min_rtt = min(r - s for s, r, _ in points)
+    good = [(s + (r - s) // 2, b, r - s) for s, r, b in points if r - s <= 2 * min_rtt + 20_000]
+    best_mid, best_b, best_rtt = min(good, key=lambda g: g[2])
+    span = max(g[1] for g in good) - min(g[1] for g in good)
+    offset = best_mid - best_b * 1000
+    k = 0.0
+    scatter = 0.0
+    if len(good) >= 3 and span >= 1_000_000:
+        xs = [float(b - best_b) for _, b, _ in good]
+        ys = [float(mid - b * 1000) for mid, b, _ in good]
+        mx = sum(xs) / len(xs)
+        my = sum(ys) / len(ys)
+        var = sum((x - mx) ** 2 for x in xs)
+        k = sum((x - mx) * (y - my) for x, y in zip(xs, ys, strict=True)) / var
+        offset = round(my - k * mx)
+        scatter = (sum((y - (offset + k * x)) ** 2 for x, y in zip(xs, ys, strict=True))
+                   / len(xs)) ** 0.5
+    return ClockSync(
+        offset_ns=offset,
+        uncertainty_ns=max((best_rtt + 1) // 2, round(scatter)),
+        rtt_ns=best_rtt,
+        rounds=len(good),
+        board_time_us=best_b,
+        skew_ppm=k * 1000.0,
+    )
 
 
 @dataclass
@@ -400,6 +447,7 @@ class Board:
         timeout: float = DEFAULT_TIMEOUT,
         handshake: bool = True,
         link_timeout: float = LINK_TIMEOUT,
+        sync_interval: float = SYNC_INTERVAL,
     ) -> None:
         self.transport = transport
         self.timeout = timeout
@@ -427,7 +475,10 @@ class Board:
         self._lost: RotorlinkError | None = None
         self._callback_error: BaseException | None = None
         self._last_rx = time.monotonic()
-        self._last_probe = 0.0
+        self._last_sync = time.monotonic()
+        self._bg_sync: dict[int, float] = {}
+        self._sync_points: deque[tuple[int, int, int]] = deque(maxlen=SYNC_WINDOW)
+        self.sync_interval = sync_interval
         self._closing = False
         self._rx_raw = bytearray()
         self._rx_raw_limit = 64
@@ -729,9 +780,10 @@ class Board:
     # ------------------------------------------------------------ timesync
 
     def timesync(self, rounds: int = 8, timeout: float | None = None) -> ClockSync:
-        """Measure the board clock against the host's; keep the best round."""
-        best: tuple[int, int] | None = None  # (rtt_ns, board_us) of the best round
-        best_mid = 0
+        """Measure the board clock against the host's with `rounds` round
+        trips (the reader adds one every SYNC_INTERVAL s in the background)."""
+        if rounds < 1:
+            raise ValueError(f"timesync needs at least one round, not {rounds}")
         wait = self.timeout if timeout is None else timeout
         for _ in range(rounds):
             pending = _Pending("TIMESYNC_REQ")
@@ -748,26 +800,16 @@ class Board:
             finally:
                 with self._lock:
                     self._timesync.pop(t_send, None)
-            reply = pending.reply
-            if isinstance(reply, BaseException):
-                raise reply
-            assert reply is not None
-            board_us = reply.field("board_time_us")
-            rtt = pending.rx_ns - t_send
-            if best is None or rtt < best[0]:
-                best = (rtt, board_us)
-                best_mid = t_send + rtt // 2
-        if best is None:
-            raise ValueError(f"timesync needs at least one round, not {rounds}")
-        rtt, board_us = best
-        self.clock = ClockSync(
-            offset_ns=best_mid - board_us * 1000,
-            uncertainty_ns=(rtt + 1) // 2,
-            rtt_ns=rtt,
-            rounds=rounds,
-            board_time_us=board_us,
-        )
+            if isinstance(pending.reply, BaseException):
+                raise pending.reply
+        assert self.clock is not None
         return self.clock
+
+    def _add_sync_point(self, t_send: int, t_recv: int, board_us: int) -> None:
+        with self._lock:
+            self._sync_points.append((t_send, t_recv, board_us))
+            points = list(self._sync_points)
+        self.clock = fit_clock(points)
 
     # ---------------------------------------------------------- subscriptions
 
@@ -864,7 +906,8 @@ class Board:
     def _watch_silence(self) -> None:
         if self.info is None or self._lost is not None or self._closing:
             return
-        quiet = time.monotonic() - self._last_rx
+        now = time.monotonic()
+        quiet = now - self._last_rx
         if quiet > self.link_timeout:
             self._set_lost(
                 BoardLost(
@@ -872,10 +915,17 @@ class Board:
                     f"for {quiet:.1f} s (unplugged, reset or stopped?)"
                 )
             )
-        elif quiet > PROBE_AFTER and time.monotonic() - self._last_probe > PROBE_AFTER:
-            self._last_probe = time.monotonic()
+        elif now - self._last_sync >= self.sync_interval:
+            # one background TIMESYNC round: tracks the clock's drift, and
+            # keeps a board that streams nothing answering
+            self._last_sync = now
+            t_send = time.time_ns()
+            with self._lock:
+                self._bg_sync[t_send] = now
+                for old in [t for t, at in self._bg_sync.items() if now - at > 10.0]:
+                    del self._bg_sync[old]
             with contextlib.suppress(RotorlinkError):
-                self.send("TIMESYNC_REQ", host_time_ns=time.time_ns())
+                self.send("TIMESYNC_REQ", host_time_ns=t_send)
 
     def _on_bytes(self, data: bytes, now_ns: int) -> None:
         self._note_raw(data)
@@ -955,13 +1005,17 @@ class Board:
                 pending.event.set()
         elif name == "TIMESYNC":
             echo = msg.field("host_time_ns")
+            board_us = msg.field("board_time_us")
             with self._lock:
                 pending = self._timesync.get(echo)
+                background = self._bg_sync.pop(echo, None) is not None
+            if pending is not None or background:
+                self._add_sync_point(echo, now_ns, board_us)
             if pending is not None:
                 pending.rx_ns = now_ns
                 pending.reply = msg
                 pending.event.set()
-            self._unwrap.anchor(msg.field("board_time_us"))
+            self._unwrap.anchor(board_us)
         elif name == "STATUS":
             self.status = msg
             self.status_time_ns = now_ns
@@ -993,11 +1047,18 @@ def connect(
     baudrate: int = DEFAULT_BAUD,
     handshake: bool = True,
     link_timeout: float = LINK_TIMEOUT,
+    sync_interval: float = SYNC_INTERVAL,
 ) -> Board:
     """Open `url` (see `rotorlink.transport`) and start a session on it."""
     transport = open_transport(url, baudrate=baudrate)
     try:
-        return Board(transport, timeout=timeout, handshake=handshake, link_timeout=link_timeout)
+        return Board(
+            transport,
+            timeout=timeout,
+            handshake=handshake,
+            link_timeout=link_timeout,
+            sync_interval=sync_interval,
+        )
     except BaseException:
         transport.close()
         raise

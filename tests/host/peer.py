@@ -51,6 +51,7 @@ class PtyPeer:
         garbage: bytes = b"",
         nack: dict[str, tuple[int, int]] | None = None,
         ignore: frozenset[str] = frozenset(),
+        clock_rate: float = 1.0,
     ) -> None:
         self.master, self.slave = os.openpty()
         tty.setraw(self.master)
@@ -62,6 +63,7 @@ class PtyPeer:
         self.garbage = garbage
         self.nack = nack or {}
         self.ignore = ignore
+        self.clock_rate = clock_rate
         self.received: list[Message] = []
         self.errors: list[DecodeError] = []
         self.encoder = Encoder(first_seq=200)
@@ -72,7 +74,8 @@ class PtyPeer:
         self._thread.start()
 
     def board_us(self) -> int:
-        return (time.monotonic_ns() - self._t0) // 1000 + 5_000_000_000
+        elapsed_us = (time.monotonic_ns() - self._t0) / 1000 * self.clock_rate
+        return round(elapsed_us) + 5_000_000_000
 
     def send(self, name: str, **fields: object) -> None:
         os.write(self.master, self.encoder.encode(name, **fields))

@@ -46,7 +46,7 @@ def test_handshake_reads_identity_and_aligns_clock() -> None:
         assert info.image_state == "VALID"
         clock = board.clock
         assert clock is not None
-        assert clock.rounds == 8
+        assert 1 <= clock.rounds <= 8
         assert 0 < clock.uncertainty_ns <= clock.rtt_ns
         # the peer's board clock read now, mapped to host time, lands within
         # the stated uncertainty plus the time between the two reads
@@ -159,12 +159,12 @@ def test_board_vanishing_mid_session_is_board_lost() -> None:
 
 def test_silent_board_mid_session_is_board_lost() -> None:
     with PtyPeer() as peer:
-        board = rotorlink.connect(peer.path, link_timeout=0.8)
+        board = rotorlink.connect(peer.path, link_timeout=0.8, sync_interval=0.1)
         peer.answer = False
         with pytest.raises(BoardLost, match=r"nothing valid received .* for 0\.\d s"):
             wait_for(lambda: board.check() or False, timeout=3.0)
         probes = [m for m in peer.received if m.name == "TIMESYNC_REQ"]
-        assert len(probes) > 8  # the reader probed the quiet link
+        assert len(probes) >= 8 + 5  # the reader kept probing the quiet link
         board.close()
 
 
@@ -316,3 +316,39 @@ def test_real_ctrl_c_in_a_script_disarms_and_closes() -> None:
         names = [m.name for m in peer.received]
         assert "DISARM" in names
         assert names.index("DISARM") > names.index("SET_OUTPUTS")
+
+
+def test_clock_fit_tracks_a_board_clock_that_runs_fast() -> None:
+    with PtyPeer(clock_rate=1.002) as peer:  # 2000 ppm fast
+        board = rotorlink.connect(peer.path, sync_interval=0.1)
+        try:
+            assert board.clock is not None and board.clock.skew_ppm == 0.0
+            time.sleep(2.5)
+            clock = board.clock
+            assert clock.rounds >= 10
+            assert clock.skew_ppm == pytest.approx(1e6 / 1.002 - 1e6, abs=300)  # -1996 ppm
+            t0 = time.time_ns()
+            mapped = clock.to_host_ns(peer.board_us())
+            t1 = time.time_ns()
+            slack = clock.uncertainty_ns + 2_000_000
+            assert t0 - slack <= mapped <= t1 + slack
+            assert clock.to_board_us(clock.to_host_ns(7_000_000_123)) == 7_000_000_123
+        finally:
+            board.close()
+
+
+def test_fit_clock_recovers_offset_and_skew_exactly() -> None:
+    from rotorlink.board import fit_clock
+
+    # board clock: b = (host - 1e9) / 1000 * (1 + 50e-6); symmetric 40 us round trips
+    points = []
+    for i in range(20):
+        mid = 1_000_000_000 + i * 500_000_000
+        b = round((mid - 1_000_000_000) / 1000 * (1 + 50e-6)) + 3_000_000
+        points.append((mid - 20_000, mid + 20_000, b))
+    points.append((6_000_000_000, 6_900_000_000, 1))  # a slow round: ignored
+    c = fit_clock(points)
+    assert c.rounds == 20 and c.rtt_ns == 40_000
+    assert c.skew_ppm == pytest.approx(-50, abs=0.5)  # host per board: 1/(1+50e-6)
+    for mid, b in ((1_000_000_000, 3_000_000), (10_500_000_000, points[19][2])):
+        assert abs(c.to_host_ns(b) - mid) < 2_000
