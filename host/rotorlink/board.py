@@ -480,6 +480,7 @@ class Board:
         self._sync_points: deque[tuple[int, int, int]] = deque(maxlen=SYNC_WINDOW)
         self.sync_interval = sync_interval
         self._closing = False
+        self._quiet = False
         self._rx_raw = bytearray()
         self._rx_raw_limit = 64
         self._reader = threading.Thread(
@@ -506,7 +507,7 @@ class Board:
         if self._closing:
             return
         try:
-            if disarm and self._lost is None and self.transport.is_open:
+            if disarm and self._lost is None and not self._quiet and self.transport.is_open:
                 with contextlib.suppress(RotorlinkError):
                     self.disarm(timeout=min(self.timeout, 0.5))
         finally:  # a second Ctrl-C during the DISARM still closes the port
@@ -774,8 +775,12 @@ class Board:
         self.command("TARE", mask=mask, samples=samples)
 
     def reboot(self, mode: str = "NORMAL") -> None:
-        """REBOOT (NORMAL or BOOTLOADER); the session ends with the reset."""
+        """REBOOT (NORMAL or BOOTLOADER); the session ends with the reset.
+        After the ACK the client sends nothing more (no background TIMESYNC,
+        no DISARM on close: the board boots disarmed, and a ROM bootloader
+        would take those bytes for its autobaud)."""
         self.command("REBOOT", mode=ENUMS["reboot_mode"][mode.upper()], magic=REBOOT_MAGIC)
+        self._quiet = True
 
     # ------------------------------------------------------------ timesync
 
@@ -904,7 +909,7 @@ class Board:
                 return
 
     def _watch_silence(self) -> None:
-        if self.info is None or self._lost is not None or self._closing:
+        if self.info is None or self._lost is not None or self._closing or self._quiet:
             return
         now = time.monotonic()
         quiet = now - self._last_rx

@@ -352,3 +352,16 @@ def test_fit_clock_recovers_offset_and_skew_exactly() -> None:
     assert c.skew_ppm == pytest.approx(-50, abs=0.5)  # host per board: 1/(1+50e-6)
     for mid, b in ((1_000_000_000, 3_000_000), (10_500_000_000, points[19][2])):
         assert abs(c.to_host_ns(b) - mid) < 2_000
+
+
+def test_after_reboot_the_client_sends_nothing_more() -> None:
+    with PtyPeer() as peer:
+        board = rotorlink.connect(peer.path, sync_interval=0.1)
+        board.reboot("BOOTLOADER")
+        n = len(peer.received)
+        assert peer.received[-1].name == "REBOOT"
+        assert peer.received[-1].to_dict() == {"mode": 1, "magic": 0x544F4F42}
+        time.sleep(0.5)
+        board.close()
+        time.sleep(0.1)
+        assert len(peer.received) == n  # no TIMESYNC, no DISARM for the ROM to misread
