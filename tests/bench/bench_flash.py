@@ -72,8 +72,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--baud", type=int, default=115200)
     parser.add_argument("--size", type=int, default=48 * 1024, help="image bytes")
     parser.add_argument("--no-emulator", action="store_true", help="only the pty model run")
+    parser.add_argument("--repeat", type=int, default=3, help="pty model runs (median shown)")
     args = parser.parse_args(argv)
     line_rate = args.baud / BITS_PER_BYTE
+    runs = []
     with tempfile.TemporaryDirectory() as tmp:
         image = Path(tmp) / "bench.bin"
         make_image(image, args.size)
@@ -88,17 +90,23 @@ def main(argv: list[str] | None = None) -> int:
             assert server.stdout is not None
             line = server.stdout.readline()
             pty = dict(kv.split("=", 1) for kv in line.split()[1:])["pty"]
-            t0 = time.monotonic()
-            result = flash_image(image, pty, enter="bootloader", confirm=False)
-            total = time.monotonic() - t0
+            for _ in range(args.repeat):
+                t0 = time.monotonic()
+                r = flash_image(image, pty, enter="auto", confirm=False)
+                runs.append((r, time.monotonic() - t0))
         finally:
             server.terminate()
             server.wait(10)
+    # the median run by write+verify time (the machine is shared: one run can stall)
+    runs.sort(key=lambda rt: rt[0].write_s + rt[0].verify_s)
+    result, total = runs[len(runs) // 2]
+    spread = ", ".join(f"{r.write_verify_rate / line_rate:.3f}" for r, _ in runs)
     write_ratio = result.write_rate / line_rate
     both_ratio = result.write_verify_rate / line_rate
     cw, cb = ceilings()
     print(f"bench-flash: {args.size} B image at {args.baud} baud 8E1, line rate "
-          f"{line_rate:.0f} B/s, model paced per byte")
+          f"{line_rate:.0f} B/s, model paced per byte; median of {len(runs)} runs "
+          f"(write+verify shares {spread})")
     print(f"  erase   {result.erase_s:6.2f} s  sectors {list(result.sectors)} (flash time)")
     print(f"  write   {result.write_rate:7.0f} B/s = {write_ratio:.3f} of line rate "
           f"(AN3155 ceiling {cw:.3f}; {write_ratio / cw:.3f} of it); goal {GOAL:.2f}: "
@@ -108,11 +116,11 @@ def main(argv: list[str] | None = None) -> int:
           f"goal {GOAL:.2f}: ratio to goal {both_ratio / GOAL:.2f}")
     print(f"  whole flash_image call {total:.2f} s")
     if not args.no_emulator:
-        emulator_runs(args.baud, args.size, line_rate)
+        emulator_runs(args.baud, args.size, line_rate, args.repeat)
     return 0
 
 
-def emulator_runs(baud: int, size: int, line_rate: float) -> None:
+def emulator_runs(baud: int, size: int, line_rate: float, repeat: int) -> None:
     from sim.bootloader_line import PacedLine
     from sim.client import launch
 
@@ -122,19 +130,24 @@ def emulator_runs(baud: int, size: int, line_rate: float) -> None:
             mode = ModeWatch(emu)
             try:
                 for n, verify in enumerate(("readback", "boot-crc")):
-                    image = Path(tmp) / f"emu{n}.bin"
-                    make_image(image, size, seed=20 + n)
-                    # the ROM at `baud`, the firmware's protocol link at 921600
-                    with PacedLine(emu.url, baud=lambda: baud if mode.rom else 921600) as line:
-                        t0 = time.monotonic()
-                        r = flash_image(image, line.url, verify=verify)
-                        total = time.monotonic() - t0
-                    assert r.board is not None and r.board.image_state == "VALID"
+                    runs = []
+                    for k in range(repeat):
+                        image = Path(tmp) / f"emu{n}{k}.bin"
+                        make_image(image, size, seed=20 + 10 * n + k)
+                        # the ROM at `baud`, the firmware's protocol link at 921600
+                        paced = PacedLine(emu.url, baud=lambda: baud if mode.rom else 921600)
+                        with paced as line:
+                            t0 = time.monotonic()
+                            r = flash_image(image, line.url, verify=verify)
+                            runs.append((r, time.monotonic() - t0))
+                        assert r.board is not None and r.board.image_state == "VALID"
+                    runs.sort(key=lambda rt: rt[0].write_s + rt[0].verify_s)
+                    r, total = runs[len(runs) // 2]
                     ratio = r.write_verify_rate / line_rate
                     print(f"  {verify:9s} write {r.write_rate / line_rate:.3f}, write+verify "
                           f"{r.write_verify_rate:6.0f} B/s = {ratio:.3f} of line rate "
                           f"(verify {r.verify_s:.2f} s); goal {GOAL:.2f}: ratio to goal "
-                          f"{ratio / GOAL:.2f}; whole command {total:.2f} s")
+                          f"{ratio / GOAL:.2f}; whole command {total:.2f} s; median of {repeat}")
             finally:
                 mode.stop()
 
