@@ -10,6 +10,7 @@ from __future__ import annotations
 import errno
 import importlib.util
 import os
+import select
 import sys
 from typing import ClassVar
 
@@ -33,6 +34,8 @@ from rotorlink.transport.base import (
 
 DEFAULT_BAUD = 921600
 """USART1 on the board runs 921600 8N1 (protocol/SPEC.md section 5)."""
+
+READ_SIZE = 65536
 
 WRITE_TIMEOUT = 2.0
 """Seconds a write may block before the link counts as dead."""
@@ -94,8 +97,22 @@ class SerialTransport(Transport):
         if is_device:
             # bytes a device buffered before we opened it belong to nobody
             self._ser.reset_input_buffer()
+        fd = getattr(self._ser, "fd", None)
+        self._fd: int | None = fd if is_device and isinstance(fd, int) and os.name == "posix" \
+            else None
 
     def _read_chunk(self) -> bytes:
+        if self._fd is not None:
+            # a POSIX device: one select and one read per chunk, where
+            # pyserial's read(1) + in_waiting + read(n) costs five calls
+            ready, _, _ = select.select([self._fd], [], [], self.read_timeout)
+            if not ready:
+                return b""
+            chunk = os.read(self._fd, READ_SIZE)
+            if not chunk:
+                raise serial.SerialException("device reports readiness to read but returned "
+                                             "no data (device disconnected?)")
+            return chunk
         data: bytes = self._ser.read(1)
         if data:
             waiting = self._ser.in_waiting
