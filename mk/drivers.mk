@@ -42,3 +42,26 @@ bench-drivers: $(BUILD)/bench_drv
 	@$(PY) $(ROOT)/tests/bench/bench_drv.py $(BUILD) 1
 
 BENCHES += bench-drivers
+
+# ---- fuzzing (libFuzzer, clang) -------------------------------------------------
+FUZZ_DRV_SECONDS ?= 60
+FUZZ_DRV_BIN := $(BUILD)/fuzz/fuzz_drv_streams
+
+$(FUZZ_DRV_BIN): $(ROOT)/tests/c/test_drv_fuzz.c $(DRV_SRCS) $(DRV_HP) $(DRV_HDRS)
+	@mkdir -p $(BUILD)/fuzz
+	clang -std=c11 -g -O1 -Wall -Wextra -Werror -DRL_LIBFUZZER -fsanitize=fuzzer,address,undefined \
+		-fno-sanitize-recover=all $(C_INCLUDES) -o $@ $< $(DRV_SRCS) $(DRV_HP) -lm
+
+.PHONY: fuzz-drivers fuzz-drivers-smoke
+fuzz-drivers: $(FUZZ_DRV_BIN)
+	@mkdir -p $(BUILD)/fuzz/corpus_drv
+	$(FUZZ_DRV_BIN) -max_total_time=$(FUZZ_DRV_SECONDS) -max_len=4096 $(BUILD)/fuzz/corpus_drv
+
+fuzz-drivers-smoke: $(FUZZ_DRV_BIN)
+	@mkdir -p $(BUILD)/fuzz
+	@$(FUZZ_DRV_BIN) -max_total_time=5 -max_len=2048 -seed=1 -print_final_stats=1 \
+		> $(BUILD)/fuzz/fuzz_drv_smoke.log 2>&1; rc=$$?; \
+		grep -E "stat::number_of_executed_units|ERROR|SUMMARY" $(BUILD)/fuzz/fuzz_drv_smoke.log; \
+		exit $$rc
+
+TEST_TARGETS += fuzz-drivers-smoke
