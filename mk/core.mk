@@ -36,8 +36,8 @@ $(BUILD)/test_core_app: $(ROOT)/tests/c/test_core_app.c $(CORE_ALL_SRCS) $(CORE_
 C_TESTS += $(BUILD)/test_core_arm $(BUILD)/test_core_out $(BUILD)/test_core_app
 
 # ---- benchmarks (make bench) ------------------------------------------------
-# Built like the host firmware of the emulator: optimised, no sanitizers.
-CORE_BENCH_CFLAGS := $(filter-out -O1,$(HOST_CFLAGS)) -O2
+# Optimised for size like the STM32 image (-Os), no sanitizers.
+CORE_BENCH_CFLAGS := $(filter-out -O1,$(HOST_CFLAGS)) -Os
 CORE_BENCH_SRCS   := $(ROOT)/tests/bench/bench_board_models.c $(CORE_ALL_SRCS)
 
 $(BUILD)/bench_board_latency: $(ROOT)/tests/bench/bench_board_latency.c $(CORE_BENCH_SRCS) \
