@@ -292,19 +292,20 @@ static bool parse_fixed(const char *f, unsigned frac, int64_t *out)
     return true;
 }
 
-/* ddmm.mmmmm / dddmm.mmmmm plus hemisphere -> 1e-7 degrees. */
+/* ddmm.mmmmmm / dddmm.mmmmmm plus hemisphere -> 1e-7 degrees (1e-6 minute
+ * is 1.7e-8 degree: below the output's resolution). */
 static bool parse_angle(const char *f, const char *hemi, int32_t max_deg, int32_t *out)
 {
     int64_t x;
-    if (!parse_fixed(f, 5, &x) || x < 0) {
+    if (!parse_fixed(f, 6, &x) || x < 0) {
         return false;
     }
-    int64_t deg = x / 10000000;          /* 100 minutes * 1e5 */
-    int64_t min_e5 = x % 10000000;       /* minutes * 1e5 */
-    if (min_e5 >= 6000000 || deg > max_deg) {
+    int64_t deg = x / 100000000;         /* 100 minutes * 1e6 */
+    int64_t min_e6 = x % 100000000;      /* minutes * 1e6 */
+    if (min_e6 >= 60000000 || deg > max_deg) {
         return false;
     }
-    int64_t v = deg * 10000000 + (min_e5 * 10 + 3) / 6; /* minutes / 60 in 1e-7 deg */
+    int64_t v = deg * 10000000 + (min_e6 + 3) / 6; /* minutes / 60 in 1e-7 deg, rounded */
     if (v > (int64_t)max_deg * 10000000) {
         return false;
     }
@@ -375,7 +376,7 @@ static bool nmea_gga(gps_dev *d, char **f, unsigned n, uint32_t now_us)
     a->num_sv = (parse_fixed(f[7], 0, &sv) && sv >= 0 && sv < 256) ? (uint8_t)sv : 0u;
     a->pdop = (parse_fixed(f[8], 2, &hdop) && hdop >= 0 && hdop < 65535) ? (uint16_t)hdop : 9999u;
     bool fix = q >= 1 && q <= 5;
-    if (fix) {
+    if (q >= 1 && q <= 6) { /* a fix or dead reckoning: a position */
         if (!parse_angle(f[2], f[3], 90, &a->lat) || !parse_angle(f[4], f[5], 180, &a->lon)) {
             return false;
         }

@@ -78,6 +78,10 @@ static void test_config_m10(void)
     poll_all();
     CHECK_EQ(g_d.cnt.acks, 1);
     CHECK_EQ(g_d.cnt.ubx_ok, 1);
+    static const uint8_t nak[] = {0xB5, 0x62, 0x05, 0x00, 0x02, 0x00, 0x06, 0x8A, 0x97, 0xBC};
+    feed(nak, sizeof nak);
+    poll_all();
+    CHECK_EQ(g_d.cnt.naks, 1);
 }
 
 /* With the UART sending at 9600 baud for real, the driver must not switch
@@ -358,6 +362,41 @@ static void test_nmea(void)
     CHECK_EQ(poll_all(), 0);
     CHECK_EQ(g_d.cnt.nmea_malformed, 4);
 
+    /* southern and western hemispheres, 6 minute decimals, dead reckoning,
+     * negative altitude and geoid separation */
+    feed_str("$GPGGA,235959.50,3356.123456,S,07033.000000,W,6,04,2.5,-12.3,M,-3.0,M,,*63\r\n");
+    CHECK_EQ(poll_all(), 1);
+    CHECK_EQ(g_d.sample.lat, -339353909);
+    CHECK_EQ(g_d.sample.lon, -705500000);
+    CHECK_EQ(g_d.sample.fix_type, 1);
+    CHECK_EQ(g_d.sample.flags, 0); /* dead reckoning is not gnssFixOK */
+    CHECK_EQ(g_d.sample.itow_ms, 86399500);
+    CHECK_EQ(g_d.sample.hmsl, -12300);
+    CHECK_EQ(g_d.sample.height, -15300);
+    CHECK_EQ(g_d.sample.num_sv, 4);
+    CHECK_EQ(g_d.sample.pdop, 250);
+    /* no fix: reported as such */
+    feed_str("$GNGGA,000000.00,,,,,0,00,99.99,,,,,,*78\r\n");
+    CHECK_EQ(poll_all(), 1);
+    CHECK_EQ(g_d.sample.fix_type, 0);
+    CHECK_EQ(g_d.sample.flags, 0);
+    CHECK_EQ(g_d.sample.num_sv, 0);
+    /* RMC with status V: the date counts, no velocity */
+    feed_str("$GNRMC,000000.00,V,,,,,,,010125,,,N*64\r\n");
+    CHECK_EQ(poll_all(), 0);
+    CHECK_EQ(g_d.nmea_acc.year, 2025);
+    CHECK_EQ(g_d.nmea_acc.day, 1);
+    /* lower-case checksum digits are valid; an unknown sentence is counted apart */
+    uint32_t other = g_d.cnt.nmea_other;
+    feed_str("$GPXYZ,1,2*4f\r\n");
+    poll_all();
+    CHECK_EQ(g_d.cnt.nmea_other, other + 1);
+    /* more fields than any GGA has */
+    uint32_t bad = g_d.cnt.nmea_malformed;
+    feed_str("$GNGGA,120000,4807.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,,extra,fields,x,y,z,w*30\r\n");
+    CHECK_EQ(poll_all(), 0);
+    CHECK_EQ(g_d.cnt.nmea_malformed, bad + 1);
+
     /* a sentence longer than NMEA's 82 characters */
     char longs[120];
     memset(longs, 'A', sizeof longs);
@@ -365,7 +404,7 @@ static void test_nmea(void)
     feed(longs, sizeof longs);
     feed_str("\r\n");
     poll_all();
-    CHECK_EQ(g_d.cnt.nmea_malformed, 5);
+    CHECK_EQ(g_d.cnt.nmea_malformed, bad + 2);
 }
 
 static void test_ubx_preferred_over_nmea(void)
