@@ -152,10 +152,14 @@ def main(argv: list[str] | None = None) -> int:
           f"ratio {r_rl / r_sc:5.1f}x (goal >= 10x)")
 
     with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "imu.rlog"
+        path = Path(tmp) / "imu.rlog"        # reads of 4 KiB (a busy serial port)
         with LogWriter(path, autoflush=False) as w:
             for i, p in enumerate(rl_parts):
                 w.write(p, t_ns=i * 1_000_000)
+        can = Path(tmp) / "can.rlog"         # reads of 8 bytes (one CAN frame each)
+        with LogWriter(can, autoflush=False) as w:
+            for i in range(0, len(rl), 8):
+                w.write(rl[i:i + 8], t_ns=i)
 
         def batch_bytes() -> int:
             return len(decode_log(rl)["IMU"])
@@ -163,20 +167,26 @@ def main(argv: list[str] | None = None) -> int:
         def batch_file() -> int:
             return len(decode_log(path)["IMU"])
 
+        def batch_can() -> int:
+            return len(decode_log(can)["IMU"])
+
         t_b, c_b = timed(batch_bytes, args.repeat)
         t_f, c_f = timed(batch_file, args.repeat)
+        t_c, c_c = timed(batch_can, args.repeat)
     cap = decode_log(rl)
-    ok = (c_b == c_f == n and np.array_equal(cap["IMU"]["accel"], s["accel"])
+    ok = (c_b == c_f == c_c == n and np.array_equal(cap["IMU"]["accel"], s["accel"])
           and np.array_equal(cap["IMU"]["temp"], s["temp"]))
     if not ok:
         print("batch decode returned wrong values", file=sys.stderr)
         return 1
-    r_b, r_f = n / t_b, n / t_f
+    r_b, r_f, r_c = n / t_b, n / t_f, n / t_c
     print("batch decode to numpy structured arrays (values checked):")
-    print(f"  rotorlink decode_log(bytes)      {r_b / 1e6:6.2f} M frames/s   "
+    print(f"  rotorlink decode_log(bytes)             {r_b / 1e6:6.2f} M frames/s   "
           f"ratio {r_b / r_hi:5.1f}x HIGHRES, {r_b / r_sc:5.1f}x SCALED (goal >= 40x)")
-    print(f"  rotorlink decode_log(log file)   {r_f / 1e6:6.2f} M frames/s   "
+    print(f"  rotorlink decode_log(log, 4 KiB reads)  {r_f / 1e6:6.2f} M frames/s   "
           f"ratio {r_f / r_hi:5.1f}x HIGHRES, {r_f / r_sc:5.1f}x SCALED (goal >= 40x)")
+    print(f"  rotorlink decode_log(log, 8 B reads)    {r_c / 1e6:6.2f} M frames/s   "
+          f"ratio {r_c / r_hi:5.1f}x HIGHRES, {r_c / r_sc:5.1f}x SCALED (goal >= 40x)")
 
     per_single = len(rl) / n
     per_batch = len(rlb) / (n // 8 * 8)

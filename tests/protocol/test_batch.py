@@ -77,7 +77,7 @@ def test_values_and_scaling() -> None:
     assert np.allclose(acc[:, 0], 9.80665) and np.allclose(acc[:, 1], -9.80665)
     assert np.allclose(cap.scaled("IMU", "temp"), -75.0)
     assert cap.counters["seq_gaps"] == 0 and cap.counters["frames_ok"] == 100
-    assert not cap.host_time and "t_host_ns" not in imu.dtype.names
+    assert not cap.host_time and "t_host_ns" not in (imu.dtype.names or ())
     with pytest.raises(UnexpectedFieldError, match=r"IMU\.nope"):
         cap.scaled("IMU", "nope")
 

@@ -141,10 +141,14 @@ def test_reserved_names_get_an_underscore() -> None:
 
 def test_scaled_values() -> None:
     m = messages.IMU.build(0, t_us=5, accel=(2048, -2048, 0), gyro=(164, 0, -164), temp=-13248)
-    ax, ay, az = m.scaled("accel")
+    acc = m.scaled("accel")
+    assert isinstance(acc, tuple)
+    ax, ay, az = acc
     assert math.isclose(ax, 9.80665) and math.isclose(ay, -9.80665) and az == 0.0
-    assert math.isclose(m.scaled("gyro")[0], math.radians(10.0))
-    assert math.isclose(m.scaled("temp"), -100.0 + 25.0)
+    gyro = m.scaled("gyro")
+    assert isinstance(gyro, tuple) and math.isclose(gyro[0], math.radians(10.0))
+    temp = m.scaled("temp")
+    assert isinstance(temp, float) and math.isclose(temp, -100.0 + 25.0)
     assert m.scaled("t_us") == 5.0
     with pytest.raises(UnexpectedFieldError, match=r"IMU\.nope"):
         m.scaled("nope")
@@ -198,10 +202,10 @@ def test_unknown_messages_and_bad_seq() -> None:
     with pytest.raises(UnknownMessageError, match=r"id 0x7f"):
         message_spec(0x7F)
     with pytest.raises(UnknownMessageError, match="not a message name or message class"):
-        encode_frame(int, 0)
+        encode_frame(int, 0)  # type: ignore[arg-type]
     for bad in (-1, 256, 1.0, True):
         with pytest.raises(SequenceError, match=r"not an integer in 0\.\.255"):
-            encode_frame("DISARM", bad)
+            encode_frame("DISARM", bad)  # type: ignore[arg-type]
     with pytest.raises(SequenceError):
         Encoder(first_seq=300)
     with pytest.raises(SequenceError):
@@ -227,7 +231,9 @@ def test_errors_that_know_the_frame_carry_seq_and_id() -> None:
     d = StreamDecoder()
     ev = d.feed(MV.wire(MV.frame(9, 0x7F, b"")) + MV.wire(MV.frame(10, 0x11, b"\x01"))
                 + MV.wire(MV.frame(11, 0x22, b"", version=3)))
-    assert [(e.kind, e.seq, e.msg_id, e.version) for e in ev] == [
+    errs = [e for e in ev if isinstance(e, DecodeError)]
+    assert len(errs) == len(ev)
+    assert [(e.kind, e.seq, e.msg_id, e.version) for e in errs] == [
         (Outcome.UNKNOWN_ID, 9, 0x7F, None), (Outcome.BAD_LENGTH, 10, 0x11, None),
         (Outcome.WRONG_VERSION, 11, 0x22, 3)]
 
@@ -261,7 +267,7 @@ def test_messages_are_immutable_and_picklable() -> None:
 
     m = messages.GPS.create(1, **{f.name: 1 for f in MESSAGES["GPS"].fields})
     with pytest.raises(AttributeError):
-        m.lat = 5
+        m.lat = 5  # type: ignore[misc]
     assert pickle.loads(pickle.dumps(m)) == m
     assert type(pickle.loads(pickle.dumps(m))) is messages.GPS
 

@@ -40,18 +40,43 @@ def _records(n: int) -> list[tuple[int, bytes]]:
 def test_round_trip(tmp_path: Path) -> None:
     path = tmp_path / "a.rlog"
     recs = _records(50)
-    with LogWriter(path) as w:
+    with LogWriter(path, max_delay_s=0) as w:     # every read its own block
         for t, d in recs:
             w.write(d, t_ns=t)
         w.write(b"")                         # nothing to record
-        assert w.records == 50
+        assert w.records == 50 and w.pending_records == 0
     r = LogReader(path)
     assert [(x.t_ns, x.data) for x in r] == recs
-    assert len(r) == 50 and r.ignored_bytes == 0
+    assert len(r) == 50 and r.blocks == 50 and r.ignored_bytes == 0
     assert r.header.catalogue_hash == CATALOGUE_HASH and r.header.format_version == 1
     assert abs(r.header.created_ns - time.time_ns()) < 60e9
     assert path.read_bytes()[:8] == MAGIC
-    assert path.stat().st_size == HEADER_SIZE + sum(16 + len(d) for _, d in recs)
+    assert path.stat().st_size == HEADER_SIZE + sum(8 + 12 + len(d) + 4 for _, d in recs)
+    # gathered into blocks: the same records
+    path2 = tmp_path / "b.rlog"
+    with LogWriter(path2, max_delay_s=3600, max_block=300) as w:
+        for t, d in recs:
+            w.write(d, t_ns=t)
+        assert 0 < w.records < 50 and w.pending_records > 0
+    r2 = LogReader(path2)
+    assert [(x.t_ns, x.data) for x in r2] == recs and 1 < r2.blocks < 50
+    assert path2.stat().st_size == HEADER_SIZE + sum(12 + len(d) for _, d in recs) \
+        + 12 * r2.blocks
+
+
+def test_block_written_when_old_enough_or_flushed(tmp_path: Path) -> None:
+    path = tmp_path / "d.rlog"
+    w = LogWriter(path, max_delay_s=0.05)
+    w.write(b"\x01", t_ns=1)
+    assert (w.records, w.pending_records, len(LogReader(path))) == (0, 1, 0)
+    time.sleep(0.06)
+    w.write(b"\x02", t_ns=2)                  # the block is now 60 ms old: written
+    assert (w.records, w.pending_records, len(LogReader(path))) == (2, 0, 2)
+    w.write(b"\x03", t_ns=3)
+    w.flush()
+    assert [x.data for x in LogReader(path)] == [b"\x01", b"\x02", b"\x03"]
+    w.close()
+    w.close()                                  # idempotent
 
 
 def test_default_time_is_now_and_clock_recorded(tmp_path: Path) -> None:
@@ -68,13 +93,13 @@ def test_default_time_is_now_and_clock_recorded(tmp_path: Path) -> None:
 def test_every_truncation_is_valid_up_to_the_last_whole_record(tmp_path: Path) -> None:
     path = tmp_path / "t.rlog"
     recs = _records(6)
-    with LogWriter(path) as w:
+    with LogWriter(path, max_delay_s=0) as w:
         for t, d in recs:
             w.write(d, t_ns=t)
     full = path.read_bytes()
     ends = [HEADER_SIZE]
     for _, d in recs:
-        ends.append(ends[-1] + 16 + len(d))
+        ends.append(ends[-1] + 24 + len(d))
     cut = tmp_path / "cut.rlog"
     for n in range(HEADER_SIZE, len(full) + 1):
         cut.write_bytes(full[:n])
@@ -87,12 +112,12 @@ def test_every_truncation_is_valid_up_to_the_last_whole_record(tmp_path: Path) -
 def test_corrupt_record_and_zero_filled_tail_stop_the_reader(tmp_path: Path) -> None:
     path = tmp_path / "c.rlog"
     recs = _records(4)
-    with LogWriter(path) as w:
+    with LogWriter(path, max_delay_s=0) as w:
         for t, d in recs:
             w.write(d, t_ns=t)
     buf = bytearray(path.read_bytes())
-    second = HEADER_SIZE + 16 + len(recs[0][1])
-    buf[second + 14] ^= 0xFF                 # a byte of the second record's data
+    second = HEADER_SIZE + 24 + len(recs[0][1])
+    buf[second + 22] ^= 0xFF                 # a byte of the second block's data
     path.write_bytes(bytes(buf) + bytes(64))
     r = LogReader(path)
     assert [x.data for x in r] == [recs[0][1]]
@@ -106,9 +131,9 @@ def test_append_cuts_a_torn_tail(tmp_path: Path) -> None:
     with LogWriter(path) as w:
         for t, d in recs[:2]:
             w.write(d, t_ns=t)
-    with path.open("ab") as f:                # a torn write: half a record
-        f.write(struct.pack("<QI", 5, 100) + b"\x07" * 20)
-    assert LogReader(path).ignored_bytes == 32
+    with path.open("ab") as f:                # a torn write: half a block
+        f.write(struct.pack("<IIQI", 1, 100, 5, 100) + b"\x07" * 20)
+    assert LogReader(path).ignored_bytes == 40
     with LogWriter(path, append=True) as w:
         w.write(recs[2][1], t_ns=recs[2][0])
     r = LogReader(path)
@@ -171,7 +196,7 @@ _WRITER = textwrap.dedent("""
     if limit:
         resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
     enc = Encoder()
-    w = LogWriter(sys.argv[1])
+    w = LogWriter(sys.argv[1], max_block=int(sys.argv[3]))
     i = 0
     try:
         while True:
@@ -179,6 +204,7 @@ _WRITER = textwrap.dedent("""
                                         temp=0) for _ in range(i % 5 + 1)), t_ns=i)
             i += 1
             if i == 200:
+                w.flush()
                 print("ready", flush=True)
     except LogWriteError as e:
         print(f"stopped after {w.records} records: {e}", flush=True)
@@ -193,14 +219,14 @@ def test_file_size_limit_leaves_a_valid_log(tmp_path: Path) -> None:
     """A real write failure (RLIMIT_FSIZE, the kernel's EFBIG) in a real process."""
     path = tmp_path / "full.rlog"
     limit = 20_000
-    r = subprocess.run([sys.executable, "-c", _WRITER, str(path), str(limit)],
+    r = subprocess.run([sys.executable, "-c", _WRITER, str(path), str(limit), "1500"],
                        capture_output=True, text=True, timeout=60)
     assert "stopped after" in r.stdout, r.stderr
     assert "File too large" in r.stdout and "valid up to its last whole record" in r.stdout
     assert "an earlier write failed" in r.stdout
     written = int(r.stdout.split("stopped after ")[1].split()[0])
     reader = LogReader(path)
-    assert len(reader) == written and written > 50
+    assert len(reader) == written and written > 50 and reader.blocks > 5
     assert path.stat().st_size <= limit
     recs = list(reader)
     assert [x.t_ns for x in recs] == list(range(written))
@@ -211,7 +237,7 @@ def test_file_size_limit_leaves_a_valid_log(tmp_path: Path) -> None:
 
 def test_killed_writer_leaves_a_valid_log(tmp_path: Path) -> None:
     path = tmp_path / "kill.rlog"
-    p = subprocess.Popen([sys.executable, "-c", _WRITER, str(path), "0"],
+    p = subprocess.Popen([sys.executable, "-c", _WRITER, str(path), "0", "65536"],
                          stdout=subprocess.PIPE, text=True)
     assert p.stdout is not None and p.stdout.readline().strip() == "ready"
     time.sleep(0.05)
@@ -231,10 +257,12 @@ def test_bad_times_and_sizes_are_refused(tmp_path: Path) -> None:
     with LogWriter(tmp_path / "b.rlog") as w:
         for bad in (-1, 1 << 63, 1.5):
             with pytest.raises(LogWriteError, match="receive time"):
-                w.write(b"x", t_ns=bad)
+                w.write(b"x", t_ns=bad)  # type: ignore[arg-type]
         with pytest.raises(LogWriteError, match="at most"):
             w.write(bytes(16 << 20 | 1), t_ns=1)
-    with pytest.raises(LogWriteError, match="closed file"):
+    with pytest.raises(LogWriteError, match="closed log"):
         w.write(b"x", t_ns=1)
     with pytest.raises(LogFormatError, match="unknown clock"):
         LogWriter(tmp_path / "c.rlog", clock=7)
+    with pytest.raises(LogFormatError, match="max_delay_s"):
+        LogWriter(tmp_path / "e.rlog", max_delay_s=-1)

@@ -14,17 +14,25 @@ Layout (all integers little-endian)::
      20  8  u64  wall-clock time the log was created, ns since the Unix epoch
      28  4  u32  CRC-32 (zlib) of bytes 0..27
 
-    records, each
-      0  8  u64  host receive time of the bytes, ns (clock as in the header)
-      8  4  u32  n, the number of bytes received (1 .. 16 MiB)
-     12  n       the bytes, exactly as read from the transport
-   12+n  4  u32  CRC-32 (zlib) of bytes 0 .. 12+n-1 of the record
+    blocks, each holding k >= 1 records (one record = one read from the transport)
+      0      4   u32  k
+      4      4   u32  d, the data bytes of the block (k <= d <= 16 MiB)
+      8      12k      k x (u64 host receive time in ns, clock as in the header;
+                           u32 n >= 1, the bytes of that read)
+      8+12k  d        the k reads' bytes, concatenated, exactly as received
+      8+12k+d 4  u32  CRC-32 (zlib) of the block's bytes before it
 
-Records are only ever appended. A reader stops at the first record that is
+Blocks are only ever appended. A reader stops at the first block that is
 incomplete or fails its CRC, so after a crash, a kill or a full disk the file
-is valid up to its last whole record; :attr:`LogReader.ignored_bytes` says how
-much was left over. Opening an existing log for append cuts such a torn tail
-off first.
+is valid up to its last whole block (:attr:`LogReader.ignored_bytes` says how
+much was left over); opening a log for append cuts such a torn tail off first.
+
+Why blocks: a reader walks blocks in Python but reads a block's records with
+numpy, so a log of small reads (CAN: 8 bytes each) still decodes at numpy
+speed. The writer gathers reads into a block for at most ``max_delay_s``
+(default 50 ms) or ``max_block`` bytes, so a crash loses at most that much;
+:meth:`LogWriter.flush` and :meth:`LogWriter.close` write the pending block at
+once, and ``max_delay_s=0`` writes every read as its own block.
 """
 
 from __future__ import annotations
@@ -50,13 +58,16 @@ __all__ = ["CLOCK_MONOTONIC", "CLOCK_REALTIME", "LOG_FORMAT_VERSION", "MAGIC", "
 MAGIC: Final = b"\x89RLOG\r\n\x1a"
 LOG_FORMAT_VERSION: Final = 1
 HEADER_SIZE: Final = 32
-MAX_RECORD: Final = 16 << 20
+MAX_BLOCK_DATA: Final = 16 << 20
+MAX_RECORD: Final = MAX_BLOCK_DATA
 CLOCK_REALTIME: Final = 0
 CLOCK_MONOTONIC: Final = 1
 _CLOCKS: Final[dict[int, Callable[[], int]]] = {CLOCK_REALTIME: time.time_ns,
                                                 CLOCK_MONOTONIC: time.monotonic_ns}
 _HDR = struct.Struct("<8sHHBBHIQ")          # bytes 0..27, then the CRC
-_REC = struct.Struct("<QI")
+_BLK = struct.Struct("<II")
+_IDX = struct.Struct("<QI")
+_IDX_DTYPE: Final = np.dtype([("t_ns", "<u8"), ("n", "<u4")])
 
 
 @dataclass(frozen=True)
@@ -101,43 +112,67 @@ def _parse_header(buf: bytes, path: str) -> tuple[LogHeader, int]:
     return LogHeader(version, proto, clock, chash, created), hlen
 
 
-def _scan(buf: bytes | memoryview, pos: int) -> tuple[list[tuple[int, int, int]], int]:
-    """Records from ``pos``: (t_ns, data offset, length) each, and the end of the last one."""
-    out: list[tuple[int, int, int]] = []
+@dataclass(frozen=True)
+class _Block:
+    index: np.ndarray     # _IDX_DTYPE, one row per record
+    data_off: int         # where the block's data starts in the file
+    data_len: int
+
+
+def _scan(buf: bytes, pos: int) -> tuple[list[_Block], int]:
+    """Blocks from ``pos`` up to the first bad one, and where the last good one ends."""
+    out: list[_Block] = []
     end = len(buf)
-    unpack = _REC.unpack_from
-    crc32 = zlib.crc32
-    while pos + 16 <= end:
-        t_ns, n = unpack(buf, pos)
-        stop = pos + 12 + n
-        if not 0 < n <= MAX_RECORD or stop + 4 > end:
+    while pos + 8 <= end:
+        k, d = _BLK.unpack_from(buf, pos)
+        data_off = pos + 8 + 12 * k
+        stop = data_off + d
+        if not (1 <= k <= d <= MAX_BLOCK_DATA) or stop + 4 > end:
             break
-        if crc32(buf[pos:stop]) != int.from_bytes(buf[stop:stop + 4], "little"):
+        if zlib.crc32(memoryview(buf)[pos:stop]) != int.from_bytes(buf[stop:stop + 4],
+                                                                   "little"):
             break
-        out.append((t_ns, pos + 12, n))
+        index = np.frombuffer(buf, _IDX_DTYPE, k, pos + 8)
+        if int(index["n"].sum()) != d or int(index["n"].min()) < 1:
+            break
+        out.append(_Block(index, data_off, d))
         pos = stop + 4
     return out, pos
 
 
 class LogWriter:
-    """Appends records to a rotorlink log.
+    """Appends reads to a rotorlink log.
 
     ``LogWriter(path)`` creates a new log (refusing to overwrite one);
     ``append=True`` continues an existing one after checking its header and
-    cutting off a torn last record. Each :meth:`write` is flushed to the OS at
-    once unless ``autoflush=False``; :meth:`sync` also asks the disk.
+    cutting off a torn last block. :meth:`write` gathers reads into a block,
+    written when it is ``max_delay_s`` old or ``max_block`` bytes long (and by
+    :meth:`flush`, :meth:`close`); each block is handed to the OS at once
+    unless ``autoflush=False``; :meth:`sync` also asks the disk.
     """
 
     def __init__(self, path: str | os.PathLike[str], *, append: bool = False,
-                 clock: int = CLOCK_REALTIME, autoflush: bool = True) -> None:
+                 clock: int = CLOCK_REALTIME, autoflush: bool = True,
+                 max_delay_s: float = 0.05, max_block: int = 64 * 1024) -> None:
         if clock not in _CLOCKS:
             raise LogFormatError(f"unknown clock {clock!r} (0 realtime, 1 monotonic)")
+        if max_delay_s < 0 or not 1 <= max_block <= MAX_BLOCK_DATA:
+            raise LogFormatError(f"max_delay_s {max_delay_s!r} must be >= 0 and max_block "
+                                 f"{max_block!r} within 1..{MAX_BLOCK_DATA}")
         self.path = Path(path)
         self._now = _CLOCKS[clock]
         self._autoflush = autoflush
+        self._max_delay_ns = int(max_delay_s * 1e9)
+        self._max_block = max_block
         self._failed: str | None = None
+        self._index: list[bytes] = []
+        self._data: list[bytes] = []
+        self._pending = 0
+        self._block_start = 0
         self.records = 0
+        """Reads written to the file so far (a pending block's are not counted yet)."""
         self.bytes_logged = 0
+        """Data bytes of those reads."""
         try:
             if append and self.path.exists() and self.path.stat().st_size > 0:
                 self.header = self._open_append()
@@ -146,7 +181,8 @@ class LogWriter:
                                         CATALOGUE_HASH, time.time_ns())
                 self._f: BinaryIO = open(self.path, "ab" if append else "xb")  # noqa: SIM115
                 try:
-                    self._raw_write(_pack_header(self.header))
+                    self._f.write(_pack_header(self.header))
+                    self._f.flush()
                 except OSError:
                     self._f.close()
                     raise
@@ -172,16 +208,18 @@ class LogWriter:
         self._now = _CLOCKS.get(header.clock, self._now)
         return header
 
-    def _raw_write(self, b: bytes) -> None:
-        self._f.write(b)
-        if self._autoflush:
-            self._f.flush()
+    @property
+    def pending_records(self) -> int:
+        """Reads gathered for the next block, not written yet."""
+        return len(self._index)
 
     def write(self, data: bytes | bytearray | memoryview, t_ns: int | None = None) -> None:
-        """Append one record: ``data`` as received, at ``t_ns`` (default: now)."""
+        """Record one read: ``data`` as received, at ``t_ns`` (default: now)."""
         if self._failed:
             raise LogWriteError(f"{self.path}: an earlier write failed ({self._failed}); the "
                                 "log is valid up to its last whole record")
+        if self._f.closed:
+            raise LogWriteError(f"{self.path}: write to a closed log")
         n = len(data)
         if n == 0:
             return
@@ -192,26 +230,48 @@ class LogWriter:
         elif isinstance(t_ns, bool) or not isinstance(t_ns, int) or not 0 <= t_ns < 1 << 63:
             raise LogWriteError(f"{self.path}: receive time {t_ns!r} is not an integer "
                                 "number of ns in 0..2**63-1")
-        head = _REC.pack(t_ns, n)
-        crc = zlib.crc32(data, zlib.crc32(head))
+        if self._pending + n > MAX_BLOCK_DATA:
+            self._write_block()
+        mono = time.monotonic_ns()
+        if not self._index:
+            self._block_start = mono
+        self._index.append(_IDX.pack(t_ns, n))
+        self._data.append(bytes(data))
+        self._pending += n
+        if self._pending >= self._max_block or mono - self._block_start >= self._max_delay_ns:
+            self._write_block()
+
+    def _write_block(self) -> None:
+        if not self._index:
+            return
+        k = len(self._index)
+        body = _BLK.pack(k, self._pending) + b"".join(self._index) + b"".join(self._data)
+        pending = self._pending
+        self._index.clear()
+        self._data.clear()
+        self._pending = 0
         try:
-            self._raw_write(head + bytes(data) + crc.to_bytes(4, "little"))
+            self._f.write(body + zlib.crc32(body).to_bytes(4, "little"))
+            if self._autoflush:
+                self._f.flush()
         except OSError as e:
             self._failed = e.strerror or str(e)
             raise LogWriteError(f"{self.path}: write failed: {self._failed}; the log is "
                                 "valid up to its last whole record") from e
-        except ValueError as e:  # write to a closed file
-            raise LogWriteError(f"{self.path}: {e}") from e
-        self.records += 1
-        self.bytes_logged += n
+        self.records += k
+        self.bytes_logged += pending
 
     def flush(self) -> None:
-        """Hand buffered records to the OS."""
+        """Write the pending block and hand everything to the OS."""
+        if self._failed or self._f.closed:
+            return
+        self._write_block()
         try:
             self._f.flush()
         except OSError as e:
             self._failed = e.strerror or str(e)
-            raise LogWriteError(f"{self.path}: flush failed: {self._failed}") from e
+            raise LogWriteError(f"{self.path}: write failed: {self._failed}; the log is "
+                                "valid up to its last whole record") from e
 
     def sync(self) -> None:
         """Flush, then wait until the records are on the disk."""
@@ -219,11 +279,19 @@ class LogWriter:
         os.fsync(self._f.fileno())
 
     def close(self) -> None:
-        if not self._f.closed:
+        """Write the pending block and close (a failure is raised, the file still closes)."""
+        if self._f.closed:
+            return
+        try:
+            self.flush()
+        finally:
             try:
                 self._f.close()
             except OSError as e:
-                raise LogWriteError(f"{self.path}: close failed: {e.strerror or e}") from e
+                if self._failed is None:
+                    self._failed = e.strerror or str(e)
+                    raise LogWriteError(f"{self.path}: write failed: {self._failed}; the "
+                                        "log is valid up to its last whole record") from e
 
     def __enter__(self) -> LogWriter:
         return self
@@ -234,7 +302,7 @@ class LogWriter:
 
 
 class LogReader:
-    """Reads a rotorlink log: header, then records up to the last whole one."""
+    """Reads a rotorlink log: header, then records up to the last whole block."""
 
     def __init__(self, path: str | os.PathLike[str]) -> None:
         self.path = Path(path)
@@ -243,25 +311,34 @@ class LogReader:
         except OSError as e:
             raise LogFormatError(f"{self.path}: cannot read: {e.strerror or e}") from e
         self.header, self._hlen = _parse_header(self._buf, str(self.path))
-        self._index, self._end = _scan(self._buf, self._hlen)
+        self._blocks, self._end = _scan(self._buf, self._hlen)
 
     @property
     def ignored_bytes(self) -> int:
-        """Bytes after the last whole record (a torn write, or corruption)."""
+        """Bytes after the last whole block (a torn write, or corruption)."""
         return len(self._buf) - self._end
 
+    @property
+    def blocks(self) -> int:
+        return len(self._blocks)
+
     def __len__(self) -> int:
-        return len(self._index)
+        return sum(len(b.index) for b in self._blocks)
 
     def __iter__(self) -> Iterator[LogRecord]:
         buf = self._buf
-        for t, off, n in self._index:
-            yield LogRecord(t, buf[off:off + n])
+        for b in self._blocks:
+            pos = b.data_off
+            for t, n in b.index.tolist():
+                yield LogRecord(t, buf[pos:pos + n])
+                pos += n
 
     def stream(self) -> tuple[bytes, np.ndarray, np.ndarray]:
         """All received bytes concatenated, each record's end offset in them, and its time."""
-        buf = self._buf
-        data = b"".join(buf[off:off + n] for _, off, n in self._index)
-        ends = np.fromiter((n for _, _, n in self._index), np.int64, len(self._index)).cumsum()
-        times = np.fromiter((t for t, _, _ in self._index), np.int64, len(self._index))
-        return data, ends, times
+        buf = memoryview(self._buf)
+        data = b"".join(buf[b.data_off:b.data_off + b.data_len] for b in self._blocks)
+        if not self._blocks:
+            return data, np.empty(0, np.int64), np.empty(0, np.int64)
+        index = np.concatenate([b.index for b in self._blocks])
+        ends = index["n"].astype(np.int64).cumsum()
+        return data, ends, index["t_ns"].astype(np.int64)
