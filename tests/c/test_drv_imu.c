@@ -252,6 +252,33 @@ static void test_stuck_and_bus_error(void)
     CHECK_EQ(g_d.health, DRV_HEALTH_BUS_ERROR);
 }
 
+/* A chip that answers WHO_AM_I but does not keep its configuration (a
+ * clone, or a bus that corrupts writes): the read-back check refuses it. */
+static int forgetful_xfer(void *ctx, const uint8_t *tx, uint8_t *rx, size_t n)
+{
+    fake_icm *f = ctx;
+    int r = fake_xfer(ctx, tx, rx, n);
+    f->reg[0x4F] = 0x66;
+    return r;
+}
+
+static void test_config_readback(void)
+{
+    hp_power_on();
+    memset(&g_f, 0, sizeof g_f);
+    g_f.who = 0x47;
+    fake_reset_regs(&g_f);
+    hp_spi_attach(forgetful_xfer, &g_f);
+    imu_cfg cfg = {hal_spi_imu(), HAL_EDGES_IMU_DRDY, 0, 0};
+    imu_init(&g_d, &cfg, 0);
+    for (int i = 0; i < 5; i++) {
+        step(1000);
+    }
+    CHECK_EQ(g_d.health, DRV_HEALTH_BUS_ERROR);
+    CHECK(g_d.state != IMU_ST_RUN);
+    CHECK(g_d.cnt.no_answer >= 1);
+}
+
 static void test_odr(void)
 {
     CHECK(imu_odr_supported(1000));
@@ -302,6 +329,7 @@ int main(void)
     RUN(test_stops_answering_then_stale);
     RUN(test_stuck_and_bus_error);
     RUN(test_odr);
+    RUN(test_config_readback);
     RUN(test_bounded_work);
     RUN(test_no_bus);
     return test_summary("test_drv_imu");

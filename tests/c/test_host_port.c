@@ -162,6 +162,12 @@ static void test_spi(void)
     f.fail = 1;
     CHECK_EQ(s->xfer(s, tx, rx, 1), HAL_ERR_BUS);
     CHECK_EQ(hp_spi_transfers(), 4);
+    f.fail = 0;
+    CHECK_EQ(s->xfer(s, NULL, rx, 2), HAL_OK); /* tx NULL: the port clocks 0xFF */
+    CHECK_EQ(f.last_tx[0], 0xFF);
+    static uint8_t big[300];
+    CHECK_EQ(s->xfer(s, big, big, sizeof big), HAL_ERR_ARG);
+    CHECK_EQ(s->xfer(s, tx, rx, 0), HAL_OK);
 }
 
 typedef struct {
@@ -223,6 +229,48 @@ static void test_edges(void)
     CHECK_EQ(e[9].rising, 1);
     CHECK_EQ(hp_edges_pending(HAL_EDGES_RPM0), HP_EDGE_QUEUE - 10);
     CHECK_EQ(hal_edges_read(HAL_EDGES_COUNT, e, 10), 0);
+}
+
+typedef struct {
+    int n;
+    uint8_t ch;
+    uint16_t us;
+    uint64_t t;
+} pwm_seen;
+
+static void pwm_cb(void *ctx, uint8_t channel, uint16_t pulse_us, uint64_t t_us)
+{
+    pwm_seen *p = ctx;
+    p->n++;
+    p->ch = channel;
+    p->us = pulse_us;
+    p->t = t_us;
+}
+
+static void test_pwm_listener_identity_flash(void)
+{
+    hp_power_on();
+    pwm_seen seen = {0, 0, 0, 0};
+    hp_pwm_attach(pwm_cb, &seen);
+    hp_time_set(4321);
+    hal_pwm_write(6, 1900);
+    CHECK_EQ(seen.n, 1);
+    CHECK_EQ(seen.ch, 6);
+    CHECK_EQ(seen.us, 1900);
+    CHECK_EQ(seen.t, 4321);
+    hal_pwm_write(8, 1000); /* no such channel: ignored */
+    CHECK_EQ(seen.n, 1);
+    CHECK_EQ(hp_pwm_pulse(8), 0);
+    hp_set_board_serial(0x12345678u);
+    CHECK_EQ(hal_board_serial(), 0x12345678u);
+    hal_watchdog_start(250);
+    CHECK_EQ(hp_watchdog_timeout_ms(), 250);
+    CHECK_EQ(hp_watchdog_deadline_us(), 4321 + 250000);
+    hal_watchdog_start(10); /* the IWDG cannot be shortened once running */
+    CHECK_EQ(hp_watchdog_timeout_ms(), 250);
+    hp_flash()[0x200] = 0x52; /* what a flasher model writes is what the image reads */
+    CHECK_EQ(hal_image_base()[0x200], 0x52);
+    CHECK_EQ(hp_time_now(), 4321);
 }
 
 static void test_adc_pwm_can(void)
@@ -425,6 +473,7 @@ int main(void)
     RUN(test_gpio);
     RUN(test_edges);
     RUN(test_adc_pwm_can);
+    RUN(test_pwm_listener_identity_flash);
     RUN(test_watchdog);
     RUN(test_reboot_and_reset);
     RUN(test_irq_nesting);
