@@ -211,6 +211,15 @@ static void test_gpio(void)
     CHECK(!hal_gpio_read(HAL_PIN_HX711_0_DOUT));
     hal_gpio_write(HAL_PIN_HX711_0_SCK, false);
     CHECK(hal_gpio_read(HAL_PIN_HX711_0_DOUT));
+    /* a reset drops a high output, and the device on the pin sees it */
+    hal_gpio_write(HAL_PIN_HX711_0_SCK, true);
+    CHECK_EQ(g.writes, 3);
+    hp_model_reset(HAL_RESET_SOFTWARE);
+    CHECK_EQ(g.writes, 4);
+    CHECK(!g.level);
+    CHECK(!hp_gpio_output(HAL_PIN_HX711_0_SCK));
+    hp_model_reset(HAL_RESET_SOFTWARE); /* already low: nothing to tell */
+    CHECK_EQ(g.writes, 4);
 }
 
 static void test_edges(void)

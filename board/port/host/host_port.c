@@ -281,7 +281,13 @@ void hp_model_reset(hal_reset_cause cause)
         memset(&s.edges[i], 0, sizeof s.edges[i]);
     }
     for (int i = 0; i < HAL_PIN_COUNT; i++) {
-        s.gpio[i].out = false;
+        /* outputs return to their reset state (low); a listener hears it,
+         * as a device on the pin would see the level drop */
+        hp_gpio *g = &s.gpio[i];
+        if (g->out && g->on_write != NULL) {
+            g->on_write(g->ctx, (hal_pin)i, false, s.now);
+        }
+        g->out = false;
     }
     memset(s.pwm_pulse, 0, sizeof s.pwm_pulse);
     memset(s.pwm_rate, 0, sizeof s.pwm_rate);

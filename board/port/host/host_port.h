@@ -52,7 +52,8 @@
  *    `app_poll()`, and the firmware's "does not return" holds.
  *  - Reset model: hp_model_reset(cause) does what a reset does to the
  *    peripherals (rings and queues emptied, PWM outputs stopped (read 0),
- *    watchdog stopped, GPIO outputs low, CAN emptied) and keeps what
+ *    watchdog stopped, GPIO outputs low (write listeners of pins that were
+ *    high are told), CAN emptied) and keeps what
  *    survives one (board time, attached device models, flash, the noinit
  *    words, ADC inputs). hal_reset_cause_get() then reports `cause`.
  *  - Flash: a 1 MiB buffer (erased = 0xFF) standing in for the F405's flash
