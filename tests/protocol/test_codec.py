@@ -281,3 +281,17 @@ def test_encode_message_object_checks_again() -> None:
     ok = messages.IMU.build(3, t_us=5, accel=(1, 2, 3), gyro=(4, 5, 6), temp=7)
     with pytest.raises(ProtocolError, match="not both"):
         Encoder().encode(ok, temp=1)
+
+
+def test_crc_residue_and_feed_types() -> None:
+    from rotorlink.protocol.codec import CRC_INIT, CRC_RESIDUE
+
+    rnd = random.Random(3)
+    for n in (0, 1, 7, 100, 246):
+        body = bytes(rnd.randrange(256) for _ in range(n))
+        crc = zlib.crc32(body, CRC_INIT).to_bytes(4, "little")
+        assert zlib.crc32(body + crc, CRC_INIT) == CRC_RESIDUE
+    d = StreamDecoder()
+    with pytest.raises(ProtocolError, match="takes bytes, not str"):
+        d.feed("abc")  # type: ignore[arg-type]
+    assert d.feed(bytearray(b"\x01\x00")) == [DecodeError(Outcome.TOO_SHORT, b"\x01")]

@@ -276,6 +276,9 @@ class StreamDecoder:
         """Decode ``data``; return the messages and errors of every frame it completes."""
         out: list[Message | DecodeError] = []
         if type(data) is not bytes:
+            if not isinstance(data, bytes | bytearray | memoryview):
+                raise ProtocolError(f"StreamDecoder.feed takes bytes, not "
+                                    f"{type(data).__name__}")
             data = bytes(data)
         errors_before = self._errors()
         if self._over:                       # discarding an oversized frame
