@@ -22,6 +22,7 @@ from sim.lib import ROOT, build
 from sim.runner import START_PREFIX
 
 START_TIMEOUT_S = 30.0
+_built = False
 
 
 def _write_params(params: Mapping[str, Any], path: Path) -> None:
@@ -32,6 +33,7 @@ def _write_params(params: Mapping[str, Any], path: Path) -> None:
         for k, v in obj.items():
             name = f"{prefix}.{k}" if prefix else k
             if isinstance(v, Mapping):
+                flat.setdefault(name, {})  # an empty table still counts ([rotor.lower])
                 walk(v, name)
             else:
                 table, _, key = name.rpartition(".")
@@ -40,6 +42,8 @@ def _write_params(params: Mapping[str, Any], path: Path) -> None:
     walk(params, "")
     lines = []
     for table, kv in flat.items():
+        if table and not kv and any(t.startswith(table + ".") for t in flat):
+            continue  # a parent table with only sub-tables needs no header
         if table:
             lines.append(f"[{table}]")
         for k, v in kv.items():
@@ -231,7 +235,10 @@ def launch(rig: str = "stand", seed: int = 1, speed: str | float = "max",
            params: str | Path | Mapping[str, Any] | None = None, faults: Sequence[str] = (),
            extra_args: Sequence[str] = (), timeout: float = START_TIMEOUT_S) -> EmulatorProcess:
     """Starts ``python -m sim`` as a subprocess and waits for its start line."""
-    build()  # once here, so the child does not race other builds
+    global _built
+    if not _built:
+        build()  # once per process, here, so children do not race each other's builds
+        _built = True
     argv = [sys.executable, "-m", "sim", "--no-build", "--rig", rig, "--seed", str(seed),
             "--speed", str(speed)]
     tmp: tempfile.TemporaryDirectory[str] | None = None

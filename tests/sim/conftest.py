@@ -10,8 +10,6 @@ from typing import Any
 
 import pytest
 import serial
-
-import sim
 from rotorlink.protocol import (
     CATALOGUE_HASH,
     PROTOCOL_VERSION,
@@ -20,6 +18,8 @@ from rotorlink.protocol import (
     Message,
     StreamDecoder,
 )
+
+import sim
 
 ARM_MAGIC = 0x214D5241
 REBOOT_MAGIC = 0x544F4F42

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 import statistics
 
@@ -28,7 +29,7 @@ def test_still_board_imu_reads_one_g_over_the_pty(emulator_factory, link_factory
         rate = statistics.fmean(m.gyro[axis] * GYRO_SCALE for m in imu)
         assert abs(rate) < 0.01  # bias <= noise.gyro_bias 0.003 rad/s
     ts = [m.t_us for m in imu]
-    steps = [b - a for a, b in zip(ts, ts[1:], strict=False) if b > a]
+    steps = [b - a for a, b in itertools.pairwise(ts) if b > a]
     assert statistics.median(steps) == 1000  # 1 kHz data-ready
 
 

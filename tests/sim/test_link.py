@@ -1,0 +1,176 @@
+"""The link endpoints: determinism, reconnecting clients, one TCP client
+at a time, CAN over python-can, the scripted pilot's takeover."""
+
+from __future__ import annotations
+
+import hashlib
+import socket
+import subprocess
+import sys
+import time
+import uuid
+
+import can
+import pytest
+from conftest import Link
+from rotorlink.protocol import CATALOGUE_HASH, PROTOCOL_VERSION, Encoder, StreamDecoder
+
+import sim
+
+
+def _record(tmp_path, seed: int, rig: str = "stand", seconds: float = 3.0) -> bytes:
+    out = tmp_path / f"rec-{seed}-{uuid.uuid4().hex}.bin"
+    argv = [sys.executable, "-m", "sim", "--no-build", "--rig", rig, "--seed", str(seed),
+            "--speed", "max", "--duration", str(seconds), "--no-pty", "--record", str(out)]
+    res = subprocess.run(argv, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.startswith("rotorlink-sim: pty=none tcp=socket://127.0.0.1:")
+    return out.read_bytes()
+
+
+def test_one_seed_gives_a_bit_identical_telemetry_stream(tmp_path):
+    sim.lib.build()
+    a = _record(tmp_path, 7)
+    b = _record(tmp_path, 7)
+    c = _record(tmp_path, 8)
+    assert len(a) > 80_000  # 3 s of IMU at 1 kHz alone is 78 kB
+    assert hashlib.sha256(a).hexdigest() == hashlib.sha256(b).hexdigest()
+    assert a != c
+    msgs = StreamDecoder().feed(a)
+    assert all(hasattr(m, "name") for m in msgs)  # no decode errors in a clean run
+
+
+def test_one_seed_is_identical_through_a_tcp_client(emulator_factory):
+    streams = []
+    for _ in range(2):
+        emu = emulator_factory(rig="still", seed=9, extra_args=["--wait-client", "--no-pty"])
+        s = socket.create_connection(emu.control and ("127.0.0.1", int(emu.url.rsplit(":", 1)[1])))
+        data = bytearray()
+        dec = StreamDecoder()
+        done = False
+        while not done:
+            chunk = s.recv(65536)
+            assert chunk
+            for m in dec.feed(chunk):
+                if getattr(m, "name", "") == "STATUS" and m.uptime_ms >= 2000:
+                    done = True
+            data += chunk
+        s.close()
+        end = data.index(b"\0", len(data) - 300 if len(data) > 300 else 0)
+        streams.append(bytes(data[:end]))
+        emu.stop()
+    n = min(len(streams[0]), len(streams[1]))
+    assert n > 50_000 and streams[0][:n] == streams[1][:n]
+
+
+def test_a_client_reconnects_and_the_emulator_keeps_running(emulator_factory, link_factory):
+    emu = emulator_factory(rig="still", seed=2)
+    ln = link_factory(emu.url)
+    first = ln.wait_for("STATUS")
+    ln.close()
+    time.sleep(0.3)
+    assert emu.alive()
+    ln2 = link_factory(emu.url)
+    later = ln2.wait_for("STATUS", lambda m: m.uptime_ms > first.uptime_ms)
+    assert later.reset_cause == 0  # the board did not restart
+    assert ln2.hello().session_open == 1
+    assert emu.stats()["tcp_connects"] == 2
+
+
+def test_a_second_tcp_client_is_refused_while_the_first_is_connected(emulator_factory,
+                                                                      link_factory):
+    emu = emulator_factory(rig="still", seed=2)
+    ln = link_factory(emu.url)
+    ln.wait_for("STATUS")
+    host, port = emu.url.removeprefix("socket://").rsplit(":", 1)
+    s = socket.create_connection((host, int(port)))
+    s.settimeout(5)
+    assert s.recv(100) == b""  # closed at once
+    s.close()
+    assert emu.stats()["tcp_refused"] == 1
+    ln.wait_for("STATUS")  # the first client is still served
+
+
+def test_pty_client_reopens(emulator_factory, link_factory):
+    emu = emulator_factory(rig="still", seed=2)
+    assert emu.pty is not None
+    ln = link_factory(emu.pty)
+    assert ln.hello().session_open == 1
+    ln.close()
+    ln2 = link_factory(emu.pty)
+    assert ln2.hello().session_open == 1
+
+
+def _can_frames(data: bytes) -> list[bytes]:
+    return [data[i:i + 8] for i in range(0, len(data), 8)]
+
+
+def test_link_over_can_udp_multicast(emulator_factory):
+    group = f"239.74.163.{10 + uuid.uuid4().int % 200}"
+    emu = emulator_factory(rig="still", seed=3, extra_args=["--can", f"udp_multicast:{group}"])
+    assert emu.can == {"interface": "udp_multicast", "channel": group}
+    bus = can.Bus(interface="udp_multicast", channel=group, receive_own_messages=False)
+    try:
+        enc = Encoder()
+        wire = b"\0" + enc.encode("HELLO_REQ", proto_version=PROTOCOL_VERSION,
+                                  catalogue_hash=CATALOGUE_HASH)
+        for chunk in _can_frames(wire):
+            bus.send(can.Message(arbitration_id=0x7A0, data=chunk, is_extended_id=False))
+        dec = StreamDecoder()
+        deadline = time.monotonic() + 15
+        hello = None
+        while time.monotonic() < deadline and hello is None:
+            msg = bus.recv(timeout=0.2)
+            if msg is None or msg.arbitration_id != 0x7A1:
+                continue
+            assert 1 <= msg.dlc <= 8
+            for m in dec.feed(bytes(msg.data)):
+                if getattr(m, "name", "") == "HELLO" and m.session_open == 1:
+                    hello = m
+        assert hello is not None and hello.catalogue_hash == CATALOGUE_HASH
+    finally:
+        bus.shutdown()
+
+
+def test_scripted_pilot_takes_over(emulator_factory, link_factory):
+    emu = emulator_factory(rig="still", seed=4)
+    ln = link_factory(emu.url)
+    ln.hello()
+    ack = ln.command("CONFIG_RC", protocol=1, takeover_channel=4, takeover_threshold_us=1700,
+                     passthrough=(0, 1, 2, 3, 0xFF, 0xFF, 0xFF, 0xFF))
+    assert ack.name == "ACK", ack
+    emu.pilot(channels=[1500, 1600, 1100, 1400], takeover=True)
+    rc = ln.wait_for("RC_INPUT", lambda m: m.takeover == 1)
+    assert abs(rc.channels[1] - 1600) <= 2 and abs(rc.channels[4] - 2000) <= 2
+    st = ln.wait_for("STATUS", lambda m: m.flags & 4)
+    assert st.output_source == 4  # PILOT
+    emu.pilot(takeover=False)
+    ln.wait_for("RC_INPUT", lambda m: m.takeover == 0)
+
+
+def test_control_channel_rejects_bad_requests(emulator_factory):
+    emu = emulator_factory(rig="still", seed=4)
+    with pytest.raises(sim.SimError, match="unknown command"):
+        emu.request("fly_to_the_moon")
+    with pytest.raises(sim.SimError, match="unknown fault kind 'melt'"):
+        emu.fault("melt")
+    with pytest.raises(sim.SimError, match=r"corrupt\.rate: must be within 0\.\.1"):
+        emu.fault("corrupt", rate=3)
+    with pytest.raises(sim.SimError, match="pilot: channels"):
+        emu.pilot(channels=[5000])
+    assert emu.alive()
+
+
+def test_link_over_pty_uses_pyserial_unchanged(emulator_factory):
+    emu = emulator_factory(rig="still", seed=5)
+    import serial
+
+    port = serial.Serial(emu.pty, 921600, timeout=2)
+    try:
+        data = port.read(4000)
+        assert len(data) == 4000
+        msgs = [m for m in StreamDecoder().feed(data) if hasattr(m, "name")]
+        assert len(msgs) > 50
+    finally:
+        port.close()
+    assert Link  # the helper is importable for other suites
