@@ -186,12 +186,13 @@ class Encoder:
         return encode_frame(message, seq, **fields)
 
 
-# Decoder table, indexed by id: (frame length or -1 for a tail message, class, unpack, spec).
-_Entry = tuple[int, type[Message], Any, MessageSpec]
+# Decoder table, indexed by id: (frame length or -1 for a tail message, class, unpack,
+# spec, iter_unpack).
+_Entry = tuple[int, type[Message], Any, MessageSpec, Any]
 _TABLE: list[_Entry | None] = [None] * 256
 for _spec in MESSAGES.values():
     _TABLE[_spec.msg_id] = ((-1 if _spec.max_tail else _spec.frame_size), BY_ID[_spec.msg_id],
-                            _spec.frame_struct.unpack, _spec)
+                            _spec.frame_struct.unpack, _spec, _spec.frame_struct.iter_unpack)
 del _spec
 
 
@@ -201,8 +202,9 @@ _first = itemgetter(0)
 _second = itemgetter(1)
 
 
-def _decode_all(parts: list[bytes]) -> list[bytes] | None:
-    """Every part COBS-decoded, if every one is a frame of 6..246 bytes with a good CRC.
+def _decode_all(parts: list[bytes]) -> tuple[list[bytes], set[int]] | None:
+    """Every part COBS-decoded, if every one is a frame of 6..246 bytes with a good CRC,
+    and the set of their lengths.
 
     The common case of a healthy link, checked with C-level loops only; None
     sends the caller down the frame-by-frame path, which judges each one.
@@ -213,10 +215,10 @@ def _decode_all(parts: list[bytes]) -> list[bytes] | None:
         return None
     if list(map(zlib.crc32, raws, repeat(CRC_INIT, len(raws)))).count(CRC_RESIDUE) != len(raws):
         return None
-    lens = list(map(len, raws))
+    lens = set(map(len, raws))
     if min(lens) < MIN_FRAME or max(lens) > MAX_COLLECTED - 1:
         return None
-    return raws
+    return raws, lens
 
 
 def _judge_bad_crc(raw: bytes, data: bytes) -> DecodeError:
@@ -300,9 +302,9 @@ class StreamDecoder:
         if not parts:
             return out
         if len(parts) >= _BULK_MIN:
-            raws = _decode_all(parts)
-            if raws is not None:
-                self._deliver_valid(raws, parts, out)
+            bulk = _decode_all(parts)
+            if bulk is not None:
+                self._deliver_valid(bulk[0], bulk[1], parts, out)
                 self.frames_ok += len(out) - (self._errors() - errors_before)
                 return out
         append = out.append
@@ -349,12 +351,20 @@ class StreamDecoder:
         self.seq_gaps += gaps
         return out
 
-    def _deliver_valid(self, raws: list[bytes], parts: list[bytes],
+    def _deliver_valid(self, raws: list[bytes], lens: set[int], parts: list[bytes],
                        out: list[Message | DecodeError]) -> None:
         """Deliver frames whose COBS, CRC and length (6..246) all checked out."""
         k = len(raws)
-        seqs = bytes(map(_first, raws))
-        ids = bytes(map(_second, raws))
+        joined = b""
+        n = 0
+        if len(lens) == 1:       # one length: seq and id columns are strided slices
+            n = next(iter(lens))
+            joined = b"".join(raws)
+            seqs = joined[0::n]
+            ids = joined[1::n]
+        else:
+            seqs = bytes(map(_first, raws))
+            ids = bytes(map(_second, raws))
         exp = self._expected
         s0 = seqs[0]
         gaps = (s0 - exp) & 0xFF if exp >= 0 else 0
@@ -364,8 +374,8 @@ class StreamDecoder:
         self.seq_gaps += gaps
         mid = ids[0]
         ent = _TABLE[mid]
-        if ent is not None and ids.count(mid) == k and set(map(len, raws)) == {ent[0]}:
-            out.extend(map(ent[1], map(ent[2], raws)))     # one message type, one length
+        if ent is not None and n == ent[0] and ids.count(mid) == k:
+            out.extend(map(ent[1], ent[4](joined)))     # one message type, one length
             return
         append = out.append
         table = _TABLE
