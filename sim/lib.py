@@ -161,7 +161,7 @@ class Engine:
             n = self._lib.sim_link_tx(self._tx_buf, len(self._tx_buf))
             if n == 0:
                 return bytes(out)
-            out += bytes(self._tx_buf[:n])
+            out += ctypes.string_at(self._tx_buf, n)
             if n < len(self._tx_buf):
                 return bytes(out)
 

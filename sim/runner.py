@@ -138,6 +138,8 @@ class Emulator:
         self.wall0 = time.monotonic()
         self.board0 = 0
         self.stalls = 0
+        self.rom_bytes_in = 0
+        self.rom_bytes_out = 0
 
     # ---- start line ---------------------------------------------------------
     def start_line(self) -> str:
@@ -212,6 +214,8 @@ class Emulator:
             self.rom_flash.data[: len(img)] = img
             self.rom = RomBootloader(self.rom_flash)
         out = self.rom.feed(data)
+        self.rom_bytes_in += len(data)
+        self.rom_bytes_out += len(out)
         self._board_bytes(bytes(out))
         if getattr(self.rom, "go_requested", None) is not None:
             self.eng.flash_load(bytes(self.rom_flash.data))
@@ -320,6 +324,8 @@ class Emulator:
         s["tcp_refused"] = self.tcp.refused
         s["pty_flushed"] = self.pty.flushed if self.pty else 0
         s["pacing_stalls"] = self.stalls
+        s["rom_bytes_in"] = self.rom_bytes_in
+        s["rom_bytes_out"] = self.rom_bytes_out
         s["board_time_us"] = self.eng.time_us()
         s["wall_s"] = time.monotonic() - self.wall0
         return s
@@ -387,7 +393,9 @@ class Emulator:
     def run(self) -> None:
         opts = self.opts
         end_us = None if opts.duration_s is None else int(opts.duration_s * 1e6)
-        chunk_max = 5000 if opts.speed is None else 1000
+        # board time per engine call: 20 ms at full speed (the pacing below shortens it
+        # while a host is talking), 1 ms when keeping to the wall clock
+        chunk_max = 20000 if opts.speed is None else 1000
         lead_us = int(opts.pace_lead_ms * 1000)
         self.wall0 = time.monotonic()
         self.board0 = self.eng.time_us()

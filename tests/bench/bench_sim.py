@@ -1,0 +1,97 @@
+"""Benchmarks of the board emulator (issue 4).
+
+1. Speed: simulated seconds per wall second with the firmware in the loop
+   (core + drivers + host port + device models + physics), the IMU at its
+   default 1 kHz ODR, for the stand and coaxial rigs: the C run loop alone
+   (in this process, through ctypes), and the whole emulator process
+   (`python -m sim --speed max`, its Python loop and link output included).
+   Goal: >= 100x real time (ArduPilot's autotest runs SITL at 100x; PX4 SITL
+   reaches 6-10x).
+2. Determinism: two runs with one seed give the same telemetry bytes
+   (SHA-256 compared); a different seed gives different bytes.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from sim.lib import Engine, build
+
+GOAL = 100.0
+BOARD_S = 30.0
+
+
+def engine_speed(eng: Engine, rig: str, seconds: float) -> tuple[float, float, int]:
+    """(per wall second, per CPU second, telemetry bytes)."""
+    eng.start(rig, 1)
+    eng.run(100_000)  # boot and configure the sensors first
+    eng.link_tx()
+    t0, c0 = time.perf_counter(), time.process_time()
+    out = 0
+    n = int(seconds * 1000)
+    for _ in range(n):  # 1 ms chunks, draining the link each ms, as the runner does in real time
+        eng.run(1000)
+        out += len(eng.link_tx())
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return seconds / wall, seconds / cpu, out
+
+
+def _child_cpu() -> float:
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
+
+
+def process_speed(rig: str, seconds: float, record: Path) -> tuple[float, float]:
+    argv = [sys.executable, "-m", "sim", "--no-build", "--rig", rig, "--speed", "max", "--no-pty",
+            "--duration", str(seconds), "--record", str(record)]
+    t0, c0 = time.perf_counter(), _child_cpu()
+    res = subprocess.run(argv, capture_output=True, text=True, timeout=600)
+    wall, cpu = time.perf_counter() - t0, _child_cpu() - c0
+    if res.returncode != 0:
+        raise SystemExit(f"bench-sim: emulator failed: {res.stderr}")
+    return seconds / wall, seconds / cpu
+
+
+def digest(rig: str, seed: int, seconds: float, tmp: Path) -> str:
+    out = tmp / f"det-{rig}-{seed}-{time.monotonic_ns()}.bin"
+    argv = [sys.executable, "-m", "sim", "--no-build", "--rig", rig, "--seed", str(seed),
+            "--speed", "max", "--no-pty", "--duration", str(seconds), "--record", str(out)]
+    subprocess.run(argv, capture_output=True, check=True, timeout=600)
+    return hashlib.sha256(out.read_bytes()).hexdigest()
+
+
+def main() -> int:
+    build(strict=True)
+    eng = Engine(build_first=False)
+    with tempfile.TemporaryDirectory(prefix="bench-sim-") as d:
+        tmp = Path(d)
+        for rig in ("stand", "coaxial"):
+            x, xc, nbytes = engine_speed(eng, rig, BOARD_S)
+            print(f"bench-sim: {rig:8s} C run loop, firmware in the loop, IMU 1 kHz: "
+                  f"{x:6.0f}x real time per wall s, {xc:6.0f}x per CPU s "
+                  f"({nbytes / BOARD_S / 1000:.1f} kB/s of telemetry) = {x / GOAL:.2f} / "
+                  f"{xc / GOAL:.2f} x goal ({GOAL:.0f}x)")
+            px, pc = process_speed(rig, BOARD_S, tmp / f"{rig}.bin")
+            print(f"bench-sim: {rig:8s} whole process (python -m sim --speed max): "
+                  f"{px:6.0f}x per wall s, {pc:6.0f}x per CPU s = {px / GOAL:.2f} / "
+                  f"{pc / GOAL:.2f} x goal; vs PX4 SITL ~10x: {px / 10:.1f}x")
+        print(f"bench-sim: load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs "
+              "(wall figures fall with the machine's load; CPU figures do not)")
+        a = digest("stand", 7, 5.0, tmp)
+        b = digest("stand", 7, 5.0, tmp)
+        c = digest("stand", 8, 5.0, tmp)
+        verdict = "identical" if a == b else "DIFFERENT"
+        print(f"bench-sim: determinism, stand rig, seed 7, 5 s twice: {a[:16]} / {b[:16]} -> "
+              f"{verdict}; seed 8: {c[:16]} ({'differs' if c != a else 'SAME'})")
+        return 0 if a == b and c != a else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
