@@ -58,6 +58,25 @@ def rotorlink_imu_stream(s: dict[str, np.ndarray]) -> tuple[bytes, float]:
     return b"".join(frames), zeros / len(frames)
 
 
+def rotorlink_mixed_stream(s: dict[str, np.ndarray]) -> tuple[bytes, int]:
+    """The IMU samples at 1 kHz interleaved with every other telemetry stream at its
+    catalogue rate (STATUS 10 Hz, GPS 10 Hz, RANGE 20 Hz, RPM 50 Hz, ...)."""
+    enc = Encoder()
+    others = {name: spec for name, spec in MESSAGES.items()
+              if spec.direction == "board_to_host" and spec.rate_hz and name != "IMU"}
+    zero = {name: {f.name: ([0] * f.count if f.is_array else 0) for f in spec.fields}
+            for name, spec in others.items()}
+    frames = []
+    for i in range(len(s["t_us"])):
+        frames.append(enc.encode("IMU", t_us=int(s["t_us"][i]), accel=s["accel"][i].tolist(),
+                                 gyro=s["gyro"][i].tolist(), temp=int(s["temp"][i])))
+        for name, spec in others.items():
+            assert spec.rate_hz is not None
+            if i % int(1000 // spec.rate_hz) == 0:
+                frames.append(enc.encode(name, **zero[name]))
+    return b"".join(frames), len(frames)
+
+
 def rotorlink_batch_stream(s: dict[str, np.ndarray]) -> bytes:
     enc = Encoder()
     out = []
@@ -131,6 +150,7 @@ def main(argv: list[str] | None = None) -> int:
     n = args.samples
     s = samples(n)
     rl, zero_share = rotorlink_imu_stream(s)
+    mixed, n_mixed = rotorlink_mixed_stream(s)
     rlb = rotorlink_batch_stream(s)
     hi, sc = mavlink_streams(s)
     rl_parts, hi_parts, sc_parts = chunks(rl), chunks(hi), chunks(sc)
@@ -138,9 +158,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"protocol benchmarks: {n} IMU samples, {zero_share:.0%} of IMU frames hold 0x00 "
           "before COBS, medians of", args.repeat, "runs")
     t_rl, c_rl = timed(stream_rotorlink(rl_parts), args.repeat)
+    t_mx, c_mx = timed(stream_rotorlink(chunks(mixed)), args.repeat)
     t_hi, c_hi = timed(stream_mavlink(hi_parts), args.repeat)
     t_sc, c_sc = timed(stream_mavlink(sc_parts), args.repeat)
-    if not c_rl == c_hi == c_sc == n:
+    if not c_rl == c_hi == c_sc == n or c_mx != n_mixed:
         print(f"decoded counts differ: {c_rl} {c_hi} {c_sc} (expected {n})", file=sys.stderr)
         return 1
     r_rl, r_hi, r_sc = n / t_rl, n / t_hi, n / t_sc
@@ -150,6 +171,10 @@ def main(argv: list[str] | None = None) -> int:
           f"ratio {r_rl / r_hi:5.1f}x (goal >= 10x)")
     print(f"  pymavlink parse_buffer SCALED    {r_sc / 1e6:6.2f} M frames/s   "
           f"ratio {r_rl / r_sc:5.1f}x (goal >= 10x)")
+    r_mx = n_mixed / t_mx
+    print(f"  rotorlink, IMU + all telemetry   {r_mx / 1e6:6.2f} M frames/s   "
+          f"({n_mixed - n} other frames mixed in; {r_mx / r_hi:5.1f}x HIGHRES, "
+          f"{r_mx / r_sc:5.1f}x SCALED)")
 
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "imu.rlog"        # reads of 4 KiB (a busy serial port)
