@@ -33,6 +33,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--record", metavar="FILE", help="also write every board-to-host byte here")
     p.add_argument("--no-build", action="store_true",
                    help="use the library as built, do not run make first")
+    p.add_argument("--list-params", action="store_true",
+                   help="print every parameter (name, default, range, meaning) and exit")
     p.add_argument("--wait-client", action="store_true",
                    help="hold board time at 0 until the first TCP link client connects")
 
@@ -76,10 +78,23 @@ def options_from_args(args: argparse.Namespace) -> object:
                    wait_client=args.wait_client, build=not args.no_build)
 
 
+def list_params(build_first: bool = True) -> str:
+    """The parameter table as text: name, default, range and meaning."""
+    from sim.lib import Engine
+
+    eng = Engine(build_first=build_first)
+    rows = [f"{p.name:36s} {p.default:<12g} {p.lo:g}..{p.hi:g}  {p.doc}"
+            for p in eng.params.values()]
+    return "\n".join(rows)
+
+
 def run(args: argparse.Namespace) -> int:
     """Handler of `rotorlink sim` (errors propagate as SimError)."""
     from sim.runner import serve
 
+    if args.list_params:
+        print(list_params(not args.no_build))
+        return 0
     opts = options_from_args(args)
     return serve(opts)  # type: ignore[arg-type]
 
