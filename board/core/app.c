@@ -9,7 +9,9 @@
  *      again if the stage changed (only changed channels reach the PWM
  *      driver);
  *   3. drivers polled (bounded work each), health bits updated, a required
- *      sensor lost while armed triggers the failsafe stage;
+ *      sensor lost while armed triggers the failsafe stage; the link is
+ *      drained again (same per-pass budget) so a frame that arrived during
+ *      the drivers' work does not wait for the next pass;
  *   4. outputs decided again if step 3 changed what they depend on
  *      (takeover, fresh pilot channels, a sensor fault);
  *   5. telemetry: each stream due or each fresh sample sent, or dropped and
@@ -442,6 +444,13 @@ static void link_frame(link_id from, const proto_rx_event *ev, uint64_t t_us)
     cmd_on_frame(from, ev, t_us);
 }
 
+/* Serves the link between slow drivers (within the pass's budget). */
+static size_t between_taken;
+static void serve_link(void)
+{
+    between_taken += link_poll(link_frame);
+}
+
 void app_init(void)
 {
     uint64_t now = hal_time_us64();
@@ -494,6 +503,7 @@ void app_poll(void)
     uint64_t t0 = hal_time_us64();
 
     uint32_t tx0 = link_tx_frames();
+    link_pass_begin();
     size_t taken = link_poll(link_frame);
 
     /* The outputs are decided again whenever what they depend on changed:
@@ -506,8 +516,14 @@ void app_poll(void)
 
     uint64_t last_can = link_last_valid_us(LINK_CAN);
     bool can_ok = link_active(LINK_CAN) && now - last_can <= 1000000u;
-    uint32_t fresh = health_poll((uint32_t)now, can_ok);
+    /* The drivers may take a while (an HX711 read bit-bangs for about
+     * 50 us): the link is drained after each slow driver and again after
+     * all of them, so a SET_OUTPUTS that arrived meanwhile reaches the
+     * timers in this pass (within what is left of the pass's budget). */
+    between_taken = 0;
+    uint32_t fresh = health_poll((uint32_t)now, can_ok, serve_link);
     health_events();
+    taken += between_taken + link_poll(link_frame);
 
     now = hal_time_us64();
     stage_events(arm_update(now));

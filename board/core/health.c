@@ -77,7 +77,7 @@ drv_health health_verdict(unsigned bit)
     }
 }
 
-uint32_t health_poll(uint32_t now_us, bool can_healthy)
+uint32_t health_poll(uint32_t now_us, bool can_healthy, void (*between)(void))
 {
     health_sensors *d = &health_dev;
     uint32_t fresh = 0;
@@ -92,8 +92,11 @@ uint32_t health_poll(uint32_t now_us, bool can_healthy)
             fresh |= HEALTH_RPM | HEALTH_NEW_RPM(i);
     }
     for (unsigned i = 0; i < HEALTH_LOADCELLS; i++) {
-        if (hx711_poll(&d->hx[i], now_us))
+        if (hx711_poll(&d->hx[i], now_us)) {
             fresh |= HEALTH_LOADCELL | HEALTH_NEW_LC(i);
+            if (between)
+                between();
+        }
     }
     if (power_poll(&d->power, now_us))
         fresh |= HEALTH_POWER;

@@ -57,8 +57,11 @@ typedef struct {
 extern health_sensors health_dev;
 
 void health_init(uint32_t now_us);
-/* Polls every driver once; returns the new-sample bits. */
-uint32_t health_poll(uint32_t now_us, bool can_healthy);
+/* Polls every driver once; returns the new-sample bits. `between` (may be
+ * NULL) runs after each driver whose poll can take tens of microseconds
+ * (an HX711 read bit-bangs for about 50 us), so the caller can serve the
+ * link in between. */
+uint32_t health_poll(uint32_t now_us, bool can_healthy, void (*between)(void));
 
 uint16_t health_present(void);
 uint16_t health_healthy(void);

@@ -21,6 +21,8 @@ static struct {
     uint32_t tx_dropped;
     uint32_t can_tx_frames;
     uint32_t tx_frames;
+    size_t rx_left;   /* USART bytes this pass may still take */
+    unsigned can_left; /* CAN frames this pass may still take */
 } s;
 
 void link_init(void)
@@ -37,6 +39,7 @@ void link_init(void)
     s.tx_dropped = 0;
     s.can_tx_frames = 0;
     s.tx_frames = 0;
+    link_pass_begin();
     const hal_stream *h = hal_stream_host();
     s.uart_tx_cap = h->tx_free(h);
 }
@@ -70,15 +73,23 @@ static void feed(link_id id, const uint8_t *p, size_t n, link_frame_cb cb)
     }
 }
 
+void link_pass_begin(void)
+{
+    s.rx_left = CFG_LINK_RX_BUDGET;
+    s.can_left = CFG_LINK_CAN_RX_BUDGET;
+}
+
 size_t link_poll(link_frame_cb cb)
 {
     const hal_stream *h = hal_stream_host();
-    size_t n = h->read(h, s.rxbuf, sizeof s.rxbuf);
+    size_t n = s.rx_left ? h->read(h, s.rxbuf, s.rx_left) : 0;
+    s.rx_left -= n;
     size_t taken = n;
     feed(LINK_UART, s.rxbuf, n, cb);
 
     hal_can_frame f;
-    for (unsigned i = 0; i < CFG_LINK_CAN_RX_BUDGET && hal_can_recv(&f); i++) {
+    while (s.can_left > 0 && hal_can_recv(&f)) {
+        s.can_left--;
         if (f.id != PROTO_CAN_ID_HOST_TO_BOARD || f.len > 8)
             continue;
         taken += f.len;

@@ -4,7 +4,7 @@
  * 0x7A1 board to host; SPEC.md section 5), each with its own proto-c
  * decoder and its own board-to-host sequence number.
  *
- * Receiving is bounded per link_poll(): at most CFG_LINK_RX_BUDGET bytes
+ * Receiving is bounded per main-loop pass: at most CFG_LINK_RX_BUDGET bytes
  * from the USART and CFG_LINK_CAN_RX_BUDGET CAN frames, so a flood of
  * frames cannot starve the loop (the rest waits in the rings; what does
  * not fit there is counted by the port as rx overruns).
@@ -49,7 +49,11 @@ typedef struct {
 } link_counters;
 
 void link_init(void);
-/* Drains both links within their budgets; returns the bytes taken. */
+/* Starts a pass: the budgets (CFG_LINK_RX_BUDGET bytes, CFG_LINK_CAN_RX_BUDGET
+ * frames) are for the whole pass, however often link_poll() runs in it. */
+void link_pass_begin(void);
+/* Drains both links within what is left of the pass's budgets; returns the
+ * bytes taken. */
 size_t link_poll(link_frame_cb cb);
 /* Sends one message on a link. Returns false (and counts tx_dropped) if it
  * did not fit. The sequence number advances either way, so the host counts

@@ -25,9 +25,13 @@ static uint32_t counts[256];
 static proto_status_t last_status;
 static bool hrx_ready;
 
+void (*bm_irq_hook)(void);
+
 static int imu_xfer(void *ctx, const uint8_t *tx, uint8_t *rx, size_t n)
 {
     (void)ctx;
+    if (bm_irq_hook)
+        bm_irq_hook();
     uint8_t reg = tx[0] & 0x7Fu;
     rx[0] = 0;
     if (tx[0] & 0x80u) {
@@ -55,6 +59,8 @@ static int hx_index(hal_pin pin)
 static void hx_sck(void *ctx, hal_pin pin, bool high, uint64_t t_us)
 {
     (void)ctx;
+    if (bm_irq_hook)
+        bm_irq_hook();
     int i = hx_index(pin);
     if (high) {
         if (m.hx_pulse[i] < 25)
@@ -69,6 +75,8 @@ static void hx_sck(void *ctx, hal_pin pin, bool high, uint64_t t_us)
 static bool hx_dout(void *ctx, hal_pin pin, uint64_t t_us)
 {
     (void)ctx;
+    if (bm_irq_hook)
+        bm_irq_hook();
     int i = hx_index(pin);
     uint8_t p = m.hx_pulse[i];
     if (p == 0)

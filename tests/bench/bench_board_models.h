@@ -10,6 +10,11 @@
 #include <stddef.h>
 #include <stdint.h>
 
+/* Called from inside every device-model callback (SPI transfer, HX711
+ * pins), that is from inside app_poll: a benchmark can play an interrupt
+ * that puts bytes into a ring at a given moment of a pass. NULL: none. */
+extern void (*bm_irq_hook)(void);
+
 /* Attaches the models to the host port (after hp_power_on). */
 void bm_attach(void);
 /* Emits every event due up to board time now (call before each pass). */
