@@ -1538,7 +1538,8 @@ class TARE(Message):
 
 
 class REBOOT(Message):
-    """Refused while armed. The ACK is sent before the reset.
+    """Refused while armed. Accepted without a session (id and layout frozen, like HELLO). The ACK
+    is sent before the reset.
 
     (id 0x2d, host_to_board, reply ACK; payload 5 bytes)
     """
