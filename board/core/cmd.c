@@ -76,8 +76,8 @@ static void on_set_outputs(const proto_set_outputs_t *m, uint64_t t_us)
     if (arm_note_set_outputs(t_us) & ARM_EV_RECOVERED)
         core_text(PROTO_SEVERITY_NOTICE, "link restored: host drives the outputs");
     out_command(m->mask, m->pulse_us, arm_is_armed(), health_takeover());
-    /* Apply at once: the new compare values are written in this pass,
-     * before the drivers run (the SET_OUTPUTS latency path). */
+    /* Apply at once: the new compare values are written while the frame
+     * is dispatched (the SET_OUTPUTS latency path). */
     core_outputs_update(t_us);
 }
 
