@@ -262,6 +262,17 @@ def test_generated_messages_module_is_current() -> None:
     assert r.returncode == 0, r.stderr
 
 
+def test_generated_messages_hold_no_doc_text() -> None:
+    """A doc-string edit in the catalogue must not make messages.py stale."""
+    from rotorlink.protocol import codegen
+
+    text = codegen.render()
+    docs = [m.doc for m in MESSAGES.values() if m.doc]
+    docs += [f.doc for m in MESSAGES.values() for f in m.fields if len(f.doc) > 12]
+    assert docs and not [d for d in docs if d in text]
+    assert f"{CATALOGUE_HASH:#010x}" in text
+
+
 def test_messages_are_immutable_and_picklable() -> None:
     import pickle
 

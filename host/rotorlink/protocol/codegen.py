@@ -4,7 +4,10 @@
     python -m rotorlink.protocol.codegen --check   exit 1 if messages.py is stale
 
 The classes are generated (not built at import time) so that type checkers and
-editors see every field with its type, unit and doc string.
+editors see every field with its type, unit and scaling. The catalogue's doc
+strings stay out of the file on purpose (``MESSAGES[name].doc`` and
+``FieldSpec.doc`` have them), so editing a doc string never makes it stale:
+only what changes the catalogue hash does.
 """
 
 from __future__ import annotations
@@ -62,7 +65,7 @@ def _fdoc(f: FieldSpec) -> str:
     if f.enum:
         bits.append(f"enum {f.enum}")
     head = "; ".join(bits)
-    return head + (f". {f.doc}" if f.doc else "")
+    return head
 
 
 def _docstring(text: str, indent: str) -> list[str]:
@@ -91,7 +94,7 @@ def _signature(head: str, params: list[str], tail: str, indent: str) -> list[str
 
 
 def _class(spec: MessageSpec) -> str:
-    doc = spec.doc or f"The {spec.name} message."
+    doc = f"The {spec.name} message (its documentation: ``MESSAGES[{spec.name!r}].doc``)."
     meta = f"id {spec.msg_id:#04x}, {spec.direction}"
     if spec.reply:
         meta += f", reply {spec.reply}"

@@ -50,8 +50,7 @@ __all__ = [
 
 
 class HELLO_REQ(Message):
-    """Opens a session. The board answers HELLO; the session opens only if version and catalogue
-    hash match, otherwise every later command gets NACK NO_SESSION.
+    """The HELLO_REQ message (its documentation: ``MESSAGES['HELLO_REQ'].doc``).
 
     (id 0x01, host_to_board, reply HELLO; payload 5 bytes)
     """
@@ -78,7 +77,7 @@ class HELLO_REQ(Message):
 
 
 class HELLO(Message):
-    """The board's identity, sent in reply to HELLO_REQ and once at boot.
+    """The HELLO message (its documentation: ``MESSAGES['HELLO'].doc``).
 
     (id 0x02, board_to_host; payload 26 bytes)
     """
@@ -100,7 +99,7 @@ class HELLO(Message):
 
     @property
     def session_open(self) -> int:
-        """u8. 1 if the HELLO_REQ it answers matched"""
+        """u8"""
         return self[4]
 
     @property
@@ -120,7 +119,7 @@ class HELLO(Message):
 
     @property
     def build_id(self) -> int:
-        """u32. first 4 bytes of the image's CRC or git hash, set by the build"""
+        """u32"""
         return self[8]
 
     @property
@@ -140,7 +139,7 @@ class HELLO(Message):
 
     @property
     def capabilities(self) -> int:
-        """u32. bits: sensor_bit and capability_bit"""
+        """u32"""
         return self[12]
 
     @property
@@ -193,7 +192,7 @@ class HELLO(Message):
 
 
 class ACK(Message):
-    """A command was accepted and applied.
+    """The ACK message (its documentation: ``MESSAGES['ACK'].doc``).
 
     (id 0x03, board_to_host; payload 2 bytes)
     """
@@ -210,7 +209,7 @@ class ACK(Message):
 
     @property
     def seq_(self) -> int:
-        """u8. sequence number of the command frame"""
+        """u8"""
         return self[3]
 
     @classmethod
@@ -220,7 +219,7 @@ class ACK(Message):
 
 
 class NACK(Message):
-    """A command (or a frame the board could not use) was refused.
+    """The NACK message (its documentation: ``MESSAGES['NACK'].doc``).
 
     (id 0x04, board_to_host; payload 4 bytes)
     """
@@ -247,7 +246,7 @@ class NACK(Message):
 
     @property
     def detail(self) -> int:
-        """u8. refuse_reason for REFUSED_SAFETY, else the offending field index or 0"""
+        """u8"""
         return self[5]
 
     @classmethod
@@ -266,7 +265,7 @@ class NACK(Message):
 
 
 class TEXT(Message):
-    """A human-readable event from the board.
+    """The TEXT message (its documentation: ``MESSAGES['TEXT'].doc``).
 
     (id 0x05, board_to_host; payload 1 + up to 200 bytes)
     """
@@ -283,7 +282,7 @@ class TEXT(Message):
 
     @property
     def text(self) -> bytes:
-        """bytes[<=200]. UTF-8, not terminated"""
+        """bytes[<=200]"""
         return self[3]
 
     @classmethod
@@ -293,7 +292,7 @@ class TEXT(Message):
 
 
 class TIMESYNC_REQ(Message):
-    """The TIMESYNC_REQ message.
+    """The TIMESYNC_REQ message (its documentation: ``MESSAGES['TIMESYNC_REQ'].doc``).
 
     (id 0x06, host_to_board, reply TIMESYNC; payload 8 bytes)
     """
@@ -305,7 +304,7 @@ class TIMESYNC_REQ(Message):
 
     @property
     def host_time_ns(self) -> int:
-        """u64. host clock when sent; echoed back"""
+        """u64"""
         return self[2]
 
     @classmethod
@@ -315,7 +314,7 @@ class TIMESYNC_REQ(Message):
 
 
 class TIMESYNC(Message):
-    """Reply to TIMESYNC_REQ: board time when the request's last byte was received.
+    """The TIMESYNC message (its documentation: ``MESSAGES['TIMESYNC'].doc``).
 
     (id 0x07, board_to_host; payload 16 bytes)
     """
@@ -342,7 +341,7 @@ class TIMESYNC(Message):
 
 
 class STATUS(Message):
-    """The STATUS message.
+    """The STATUS message (its documentation: ``MESSAGES['STATUS'].doc``).
 
     (id 0x10, board_to_host, 10 Hz; payload 49 bytes)
     """
@@ -379,17 +378,17 @@ class STATUS(Message):
 
     @property
     def sensors_present(self) -> int:
-        """u16. sensor_bit mask: detected at start"""
+        """u16"""
         return self[7]
 
     @property
     def sensors_healthy(self) -> int:
-        """u16. sensor_bit mask: fresh and valid data now"""
+        """u16"""
         return self[8]
 
     @property
     def frames_ok(self) -> int:
-        """u32. frames received and decoded"""
+        """u32"""
         return self[9]
 
     @property
@@ -399,32 +398,32 @@ class STATUS(Message):
 
     @property
     def seq_gaps(self) -> int:
-        """u16. host frames lost, from sequence numbers"""
+        """u16"""
         return self[11]
 
     @property
     def decode_errors(self) -> int:
-        """u16. COBS, short, oversize, unknown id, bad length"""
+        """u16"""
         return self[12]
 
     @property
     def rx_overruns(self) -> int:
-        """u16. bytes lost because the receive ring was full"""
+        """u16"""
         return self[13]
 
     @property
     def tx_dropped(self) -> int:
-        """u16. telemetry frames not sent because the transmit ring was full"""
+        """u16"""
         return self[14]
 
     @property
     def outputs_clamped(self) -> int:
-        """u16. SET_OUTPUTS values clamped to a channel's range"""
+        """u16"""
         return self[15]
 
     @property
     def outputs_rejected(self) -> int:
-        """u16. SET_OUTPUTS ignored (disarmed motors, pilot takeover, no session)"""
+        """u16"""
         return self[16]
 
     @property
@@ -434,12 +433,12 @@ class STATUS(Message):
 
     @property
     def loop_max_us(self) -> int:
-        """u16; us. longest main-loop pass since the last STATUS"""
+        """u16; us"""
         return self[18]
 
     @property
     def load_permille(self) -> int:
-        """u16; %; value = raw * 0.1. share of time the main loop was busy"""
+        """u16; %; value = raw * 0.1"""
         return self[19]
 
     @property
@@ -454,7 +453,7 @@ class STATUS(Message):
 
     @property
     def gps_errors(self) -> int:
-        """u16. UBX/NMEA checksum and format errors"""
+        """u16"""
         return self[22]
 
     @property
@@ -474,7 +473,7 @@ class STATUS(Message):
 
     @property
     def flags(self) -> int:
-        """u8. bit0 image valid, bit1 session open, bit2 pilot takeover, bit3 watchdog armed"""
+        """u8"""
         return self[26]
 
     @classmethod
@@ -541,7 +540,7 @@ class STATUS(Message):
 
 
 class IMU(Message):
-    """One IMU sample (ICM-42688-P at +-16 g and +-2000 dps), timestamped at data-ready.
+    """The IMU message (its documentation: ``MESSAGES['IMU'].doc``).
 
     (id 0x11, board_to_host, 1000 Hz; payload 18 bytes)
     """
@@ -553,24 +552,22 @@ class IMU(Message):
 
     @property
     def t_us(self) -> int:
-        """u32; us. board time at data-ready, wraps every 71.6 min"""
+        """u32; us"""
         return self[2]
 
     @property
     def accel(self) -> tuple[int, ...]:
-        """i16[3]; m/s^2; value = raw * 0.0047884033203125. x y z; 9.80665/2048"""
+        """i16[3]; m/s^2; value = raw * 0.0047884033203125"""
         return self[3:6]
 
     @property
     def gyro(self) -> tuple[int, ...]:
-        """i16[3]; rad/s; value = raw * 0.0010642251536550997. x y z; (pi/180)/16.4"""
+        """i16[3]; rad/s; value = raw * 0.0010642251536550997"""
         return self[6:9]
 
     @property
     def temp(self) -> int:
-        """i16; degC; value = raw * 0.007548309178743961 + 25.0. raw/132.48 + 25 (ICM-42688-P
-        datasheet 14.1)
-        """
+        """i16; degC; value = raw * 0.007548309178743961 + 25.0"""
         return self[9]
 
     @classmethod
@@ -589,8 +586,7 @@ class IMU(Message):
 
 
 class IMU_BATCH(Message):
-    """Eight consecutive IMU samples; sample k was taken at t0_us + k*dt_us. Used above 1 kHz
-    output data rate.
+    """The IMU_BATCH message (its documentation: ``MESSAGES['IMU_BATCH'].doc``).
 
     (id 0x12, board_to_host; payload 104 bytes)
     """
@@ -617,12 +613,12 @@ class IMU_BATCH(Message):
 
     @property
     def accel(self) -> tuple[int, ...]:
-        """i16[24]; m/s^2; value = raw * 0.0047884033203125. 8 samples of x y z"""
+        """i16[24]; m/s^2; value = raw * 0.0047884033203125"""
         return self[5:29]
 
     @property
     def gyro(self) -> tuple[int, ...]:
-        """i16[24]; rad/s; value = raw * 0.0010642251536550997. 8 samples of x y z"""
+        """i16[24]; rad/s; value = raw * 0.0010642251536550997"""
         return self[29:53]
 
     @classmethod
@@ -642,7 +638,7 @@ class IMU_BATCH(Message):
 
 
 class GPS(Message):
-    """A u-blox NAV-PVT solution (or the NMEA fallback's subset).
+    """The GPS message (its documentation: ``MESSAGES['GPS'].doc``).
 
     (id 0x13, board_to_host, 10 Hz; payload 62 bytes)
     """
@@ -654,7 +650,7 @@ class GPS(Message):
 
     @property
     def t_us(self) -> int:
-        """u32; us. board time the message's last byte arrived"""
+        """u32; us"""
         return self[2]
 
     @property
@@ -694,7 +690,7 @@ class GPS(Message):
 
     @property
     def valid(self) -> int:
-        """u8. NAV-PVT valid flags"""
+        """u8"""
         return self[10]
 
     @property
@@ -704,7 +700,7 @@ class GPS(Message):
 
     @property
     def flags(self) -> int:
-        """u8. NAV-PVT flags (bit0 gnssFixOK)"""
+        """u8"""
         return self[12]
 
     @property
@@ -729,12 +725,12 @@ class GPS(Message):
 
     @property
     def height(self) -> int:
-        """i32; m; value = raw * 0.001. above ellipsoid"""
+        """i32; m; value = raw * 0.001"""
         return self[17]
 
     @property
     def hmsl(self) -> int:
-        """i32; m; value = raw * 0.001. above mean sea level"""
+        """i32; m; value = raw * 0.001"""
         return self[18]
 
     @property
@@ -834,7 +830,7 @@ class GPS(Message):
 
 
 class RANGE(Message):
-    """Sonar rangefinder.
+    """The RANGE message (its documentation: ``MESSAGES['RANGE'].doc``).
 
     (id 0x14, board_to_host, 20 Hz; payload 8 bytes)
     """
@@ -880,7 +876,7 @@ class RANGE(Message):
 
 
 class RPM(Message):
-    """The RPM message.
+    """The RPM message (its documentation: ``MESSAGES['RPM'].doc``).
 
     (id 0x15, board_to_host, 50 Hz; payload 13 bytes)
     """
@@ -902,7 +898,7 @@ class RPM(Message):
 
     @property
     def stale(self) -> int:
-        """u8. bit per channel: no pulse within the timeout (rpm reads 0)"""
+        """u8"""
         return self[5]
 
     @classmethod
@@ -912,7 +908,7 @@ class RPM(Message):
 
 
 class LOADCELL(Message):
-    """HX711 load cells: channel 0 thrust, channel 1 torque on a stand.
+    """The LOADCELL message (its documentation: ``MESSAGES['LOADCELL'].doc``).
 
     (id 0x16, board_to_host, 80 Hz; payload 21 bytes)
     """
@@ -929,17 +925,17 @@ class LOADCELL(Message):
 
     @property
     def raw(self) -> tuple[int, ...]:
-        """i32[2]. 24-bit two's complement counts, sign-extended"""
+        """i32[2]"""
         return self[3:5]
 
     @property
     def value(self) -> tuple[float, ...]:
-        """f32[2]. (raw - tare offset) * scale, in the unit the scale gives (N, N*m)"""
+        """f32[2]"""
         return self[5:7]
 
     @property
     def status(self) -> int:
-        """u8. bit per channel: 1 = fresh sample; bit 4+ch: tared"""
+        """u8"""
         return self[7]
 
     @classmethod
@@ -958,7 +954,7 @@ class LOADCELL(Message):
 
 
 class POWER(Message):
-    """The POWER message.
+    """The POWER message (its documentation: ``MESSAGES['POWER'].doc``).
 
     (id 0x17, board_to_host, 10 Hz; payload 12 bytes)
     """
@@ -1004,7 +1000,7 @@ class POWER(Message):
 
 
 class OUTPUTS(Message):
-    """The pulse widths actually being driven, read back from the timers.
+    """The OUTPUTS message (its documentation: ``MESSAGES['OUTPUTS'].doc``).
 
     (id 0x18, board_to_host, 50 Hz; payload 23 bytes)
     """
@@ -1036,7 +1032,7 @@ class OUTPUTS(Message):
 
     @property
     def clamped_mask(self) -> int:
-        """u8. channels whose last host command was clamped"""
+        """u8"""
         return self[13]
 
     @classmethod
@@ -1063,7 +1059,7 @@ class OUTPUTS(Message):
 
 
 class RC_INPUT(Message):
-    """The RC_INPUT message.
+    """The RC_INPUT message (its documentation: ``MESSAGES['RC_INPUT'].doc``).
 
     (id 0x19, board_to_host, 50 Hz; payload 40 bytes)
     """
@@ -1100,7 +1096,7 @@ class RC_INPUT(Message):
 
     @property
     def takeover(self) -> int:
-        """u8. 1 while the pilot's switch hands the outputs to the pilot"""
+        """u8"""
         return self[22]
 
     @classmethod
@@ -1129,8 +1125,7 @@ class RC_INPUT(Message):
 
 
 class SET_OUTPUTS(Message):
-    """The high-rate output stream: unacknowledged, counted (STATUS.outputs_clamped/rejected).
-    Resets the link-loss timer.
+    """The SET_OUTPUTS message (its documentation: ``MESSAGES['SET_OUTPUTS'].doc``).
 
     (id 0x20, host_to_board, reply none; payload 17 bytes)
     """
@@ -1142,7 +1137,7 @@ class SET_OUTPUTS(Message):
 
     @property
     def mask(self) -> int:
-        """u8. channels to set; others keep their value"""
+        """u8"""
         return self[2]
 
     @property
@@ -1157,8 +1152,7 @@ class SET_OUTPUTS(Message):
 
 
 class ARM(Message):
-    """Accepted only with an open session, a live link, every motor at its disarmed value and the
-    required sensors healthy.
+    """The ARM message (its documentation: ``MESSAGES['ARM'].doc``).
 
     (id 0x21, host_to_board, reply ACK; payload 4 bytes)
     """
@@ -1170,7 +1164,7 @@ class ARM(Message):
 
     @property
     def magic(self) -> int:
-        """u32. protocol.arm_magic"""
+        """u32"""
         return self[2]
 
     @classmethod
@@ -1180,7 +1174,7 @@ class ARM(Message):
 
 
 class DISARM(Message):
-    """Always accepted, even without a session.
+    """The DISARM message (its documentation: ``MESSAGES['DISARM'].doc``).
 
     (id 0x22, host_to_board, reply ACK; payload 0 bytes)
     """
@@ -1197,8 +1191,7 @@ class DISARM(Message):
 
 
 class CONFIG_OUTPUTS(Message):
-    """One channel's configuration. Refused while armed. Needs min <= neutral, failsafe, disarmed
-    <= max, within 500..2500 us.
+    """The CONFIG_OUTPUTS message (its documentation: ``MESSAGES['CONFIG_OUTPUTS'].doc``).
 
     (id 0x23, host_to_board, reply ACK; payload 13 bytes)
     """
@@ -1278,7 +1271,7 @@ class CONFIG_OUTPUTS(Message):
 
 
 class CONFIG_OUTPUT_RATE(Message):
-    """PWM frame rate of a rate group (servo 50-333 Hz, ESC up to 490 Hz). Refused while armed.
+    """The CONFIG_OUTPUT_RATE message (its documentation: ``MESSAGES['CONFIG_OUTPUT_RATE'].doc``).
 
     (id 0x24, host_to_board, reply ACK; payload 3 bytes)
     """
@@ -1305,7 +1298,7 @@ class CONFIG_OUTPUT_RATE(Message):
 
 
 class CONFIG_STREAMS(Message):
-    """Rate of one telemetry stream, by its message id; 0 turns it off.
+    """The CONFIG_STREAMS message (its documentation: ``MESSAGES['CONFIG_STREAMS'].doc``).
 
     (id 0x25, host_to_board, reply ACK; payload 3 bytes)
     """
@@ -1332,8 +1325,7 @@ class CONFIG_STREAMS(Message):
 
 
 class CONFIG_FAILSAFE(Message):
-    """Link-loss stages: hold the last values for hold_ms, then failsafe values and disarm by
-    failsafe_ms.
+    """The CONFIG_FAILSAFE message (its documentation: ``MESSAGES['CONFIG_FAILSAFE'].doc``).
 
     (id 0x26, host_to_board, reply ACK; payload 4 bytes)
     """
@@ -1360,7 +1352,7 @@ class CONFIG_FAILSAFE(Message):
 
 
 class CONFIG_RC(Message):
-    """RC receiver and safety-pilot takeover.
+    """The CONFIG_RC message (its documentation: ``MESSAGES['CONFIG_RC'].doc``).
 
     (id 0x27, host_to_board, reply ACK; payload 12 bytes)
     """
@@ -1377,7 +1369,7 @@ class CONFIG_RC(Message):
 
     @property
     def takeover_channel(self) -> int:
-        """u8. 0xFF: no takeover switch"""
+        """u8"""
         return self[3]
 
     @property
@@ -1387,7 +1379,7 @@ class CONFIG_RC(Message):
 
     @property
     def passthrough(self) -> tuple[int, ...]:
-        """u8[8]. RC channel driving each output under takeover, 0xFF: its neutral"""
+        """u8[8]"""
         return self[5:13]
 
     @classmethod
@@ -1412,7 +1404,7 @@ class CONFIG_RC(Message):
 
 
 class CONFIG_LOADCELL(Message):
-    """The CONFIG_LOADCELL message.
+    """The CONFIG_LOADCELL message (its documentation: ``MESSAGES['CONFIG_LOADCELL'].doc``).
 
     (id 0x28, host_to_board, reply ACK; payload 5 bytes)
     """
@@ -1429,7 +1421,7 @@ class CONFIG_LOADCELL(Message):
 
     @property
     def scale(self) -> float:
-        """f32. units per count"""
+        """f32"""
         return self[3]
 
     @classmethod
@@ -1439,7 +1431,7 @@ class CONFIG_LOADCELL(Message):
 
 
 class CONFIG_RPM(Message):
-    """The CONFIG_RPM message.
+    """The CONFIG_RPM message (its documentation: ``MESSAGES['CONFIG_RPM'].doc``).
 
     (id 0x29, host_to_board, reply ACK; payload 2 bytes)
     """
@@ -1466,7 +1458,7 @@ class CONFIG_RPM(Message):
 
 
 class CONFIG_ARMING(Message):
-    """Sensors that must be healthy for ARM (sensor_bit mask; default IMU).
+    """The CONFIG_ARMING message (its documentation: ``MESSAGES['CONFIG_ARMING'].doc``).
 
     (id 0x2a, host_to_board, reply ACK; payload 2 bytes)
     """
@@ -1488,7 +1480,7 @@ class CONFIG_ARMING(Message):
 
 
 class CONFIG_IMU(Message):
-    """IMU output data rate; above 1000 Hz the board sends IMU_BATCH instead of IMU.
+    """The CONFIG_IMU message (its documentation: ``MESSAGES['CONFIG_IMU'].doc``).
 
     (id 0x2b, host_to_board, reply ACK; payload 2 bytes)
     """
@@ -1510,8 +1502,7 @@ class CONFIG_IMU(Message):
 
 
 class TARE(Message):
-    """Average the next `samples` readings of each masked load cell into its tare offset. Refused
-    while armed.
+    """The TARE message (its documentation: ``MESSAGES['TARE'].doc``).
 
     (id 0x2c, host_to_board, reply ACK; payload 2 bytes)
     """
@@ -1538,8 +1529,7 @@ class TARE(Message):
 
 
 class REBOOT(Message):
-    """Refused while armed. Accepted without a session (id and layout frozen, like HELLO). The ACK
-    is sent before the reset.
+    """The REBOOT message (its documentation: ``MESSAGES['REBOOT'].doc``).
 
     (id 0x2d, host_to_board, reply ACK; payload 5 bytes)
     """
@@ -1556,7 +1546,7 @@ class REBOOT(Message):
 
     @property
     def magic(self) -> int:
-        """u32. protocol.reboot_magic"""
+        """u32"""
         return self[3]
 
     @classmethod
