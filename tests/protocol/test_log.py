@@ -7,12 +7,15 @@ import signal
 import struct
 import subprocess
 import sys
+import tempfile
 import textwrap
 import time
 import zlib
 from pathlib import Path
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from rotorlink.protocol import (
     CATALOGUE_HASH,
     CatalogueMismatch,
@@ -266,3 +269,28 @@ def test_bad_times_and_sizes_are_refused(tmp_path: Path) -> None:
         LogWriter(tmp_path / "c.rlog", clock=7)
     with pytest.raises(LogFormatError, match="max_delay_s"):
         LogWriter(tmp_path / "e.rlog", max_delay_s=-1)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 2**40), st.binary(min_size=1, max_size=300)),
+                min_size=1, max_size=30),
+       st.integers(1, 2000), st.lists(st.tuples(st.integers(0, 10**6), st.integers(0, 255)),
+                                      max_size=4))
+def test_damaged_logs_read_as_a_prefix(recs: list[tuple[int, bytes]], max_block: int,
+                                       damage: list[tuple[int, int]]) -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "f.rlog"
+        with LogWriter(path, max_delay_s=3600, max_block=max_block) as w:
+            for t, d in recs:
+                w.write(d, t_ns=t)
+        buf = bytearray(path.read_bytes())
+        for pos, val in damage:
+            buf[HEADER_SIZE + pos % (len(buf) - HEADER_SIZE)] = val
+        path.write_bytes(bytes(buf))
+        r = LogReader(path)
+        got = [(x.t_ns, x.data) for x in r]
+        assert got == recs[:len(got)]
+        if bytes(buf) == path.read_bytes() and not damage:
+            assert got == recs and r.ignored_bytes == 0
+        cap = decode_log(path)
+        assert cap.counters["frames_ok"] >= 0
