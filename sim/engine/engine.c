@@ -16,7 +16,7 @@
 #include "app.h"
 #include "hal.h"
 #include "host_port.h"
-#include "../models/hx711.h"
+#include "../models/hx711_chip.h"
 #include "../models/icm42688.h"
 #include "../models/maxsonar.h"
 #include "../models/rc_rx.h"

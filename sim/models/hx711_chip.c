@@ -1,4 +1,4 @@
-#include "hx711.h"
+#include "hx711_chip.h"
 
 #include <math.h>
 #include <string.h>
