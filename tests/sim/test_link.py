@@ -174,3 +174,50 @@ def test_link_over_pty_uses_pyserial_unchanged(emulator_factory):
     finally:
         port.close()
     assert Link  # the helper is importable for other suites
+
+
+def test_reboot_to_bootloader_hands_the_link_to_the_rom(emulator_factory, link_factory):
+    emu = emulator_factory(rig="still", seed=6)
+    ln = link_factory(emu.url)
+    ln.hello()
+    ack = ln.command("REBOOT", mode=1, magic=0x544F4F42)  # BOOTLOADER, protocol.reboot_magic
+    assert ack.name == "ACK", ack
+    deadline = time.monotonic() + 10
+    while emu.truth()["mode"] != "bootloader":
+        assert time.monotonic() < deadline
+        time.sleep(0.01)
+    ln.port.read(65536)
+    ln.port.write(b"\x7f")  # AN3155 sync
+    reply = b""
+    while not reply and time.monotonic() < deadline:
+        reply = ln.port.read(1)
+    assert reply == b"\x79"  # ACK
+    assert emu.stats()["bootloader_entries"] == 1 and emu.stats()["rom_bytes_in"] == 1
+
+
+def test_fast_mode_paces_on_an_active_host(emulator_factory, link_factory):
+    """At --speed max a host streaming SET_OUTPUTS stays within the pacing
+    lead, so however slow the host, the board never sees link loss."""
+    emu = emulator_factory(rig="still", seed=7, extra_args=["--pace-lead-ms", "20"])
+    ln = link_factory(emu.url)
+    ln.hello()
+    for _ in range(20):
+        ln.outputs([1000, 1000, 1500, 1500, 1500, 1500, 1500, 1500])
+        ln.messages(0.005)
+    assert ln.command("ARM", magic=0x214D5241).name == "ACK"
+    for i in range(200):
+        ln.outputs([1000, 1000, 1500, 1500, 1500, 1500, 1500, 1500])
+        ln.messages(0.002 if i % 10 else 0.03)  # a host with hiccups of 30 ms wall
+    st = ln.wait_for("STATUS")
+    assert st.arm_state == 1 and st.failsafe_events == 0
+    assert emu.stats()["pacing_stalls"] > 0
+
+
+def test_imu_above_1khz_arrives_as_batches(emulator_factory, link_factory):
+    emu = emulator_factory(rig="still", seed=8)
+    ln = link_factory(emu.url)
+    ln.hello()
+    assert ln.command("CONFIG_IMU", odr_hz=2000).name == "ACK"
+    b = ln.wait_for("IMU_BATCH", lambda m: m.dt_us == 500)
+    z = b.accel[2::3]
+    assert len(z) == 8 and all(abs(v * 9.80665 / 2048 + 9.80665) < 0.3 for v in z)
