@@ -17,6 +17,7 @@ import hashlib
 import json
 import pprint
 import re
+import subprocess
 import sys
 import tomllib
 from pathlib import Path
@@ -742,6 +743,15 @@ def main(argv: list[str] | None = None) -> int:
         for p in stale:
             print(f"stale generated file: {p} (run: python protocol/gen.py)", file=sys.stderr)
         return 1
+    if not args.check and root == ROOT and args.catalogue == CATALOGUE:
+        # The typed Python classes and the golden vectors are written by their
+        # own generators, which import the package and so must run after
+        # _catalogue.py is current: one command regenerates everything.
+        for cmd in ([sys.executable, "-m", "rotorlink.protocol.codegen"],
+                    [sys.executable, str(ROOT / "protocol" / "make_vectors.py")]):
+            if subprocess.run(cmd, cwd=ROOT, check=False).returncode != 0:
+                print(f"protocol/gen.py: {' '.join(cmd[1:])} failed", file=sys.stderr)
+                return 1
     return 0
 
 
