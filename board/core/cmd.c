@@ -334,7 +334,10 @@ void cmd_on_frame(link_id from, const proto_rx_event *ev, uint64_t t_us)
     default:
         break;
     }
-    if (!core.session_open) {
+    /* REBOOT needs no session (SPEC.md 3.3): a host of any catalogue must be
+     * able to reach the ROM bootloader to replace this firmware. Its magic
+     * and the armed check in run_command() still apply. */
+    if (!core.session_open && ev->id != PROTO_ID_REBOOT) {
         reply_nack(from, ev->id, ev->seq, PROTO_NACK_NO_SESSION, 0);
         return;
     }

@@ -437,7 +437,7 @@ static void test_handshake(void)
     CHECK(text_seen(want, from));
     snprintf(want, sizeof want, "0x%08x", PROTO_CATALOGUE_HASH);
     CHECK(text_seen(want, from));
-    /* no session: commands refused, except DISARM and TIMESYNC_REQ */
+    /* no session: commands refused, except DISARM, TIMESYNC_REQ and REBOOT */
     proto_msg_t m;
     m.config_failsafe.hold_ms = 50;
     m.config_failsafe.failsafe_ms = 200;
@@ -895,6 +895,19 @@ static void test_reboot(void)
     boot();
     open_session();
     m.reboot.mode = PROTO_REBOOT_MODE_BOOTLOADER;
+    CHECK_ACK(command(PROTO_ID_REBOOT, &m));
+    run_ms(3);
+    CHECK_EQ(last_run, HP_RUN_BOOTLOADER);
+
+    /* without a session (a host of another catalogue): still reachable,
+     * still guarded by its magic */
+    boot();
+    hello(PROTO_VERSION, PROTO_CATALOGUE_HASH ^ 1u);
+    CHECK(last_id(PROTO_ID_HELLO)->m.hello.session_open == 0);
+    m.reboot.mode = PROTO_REBOOT_MODE_BOOTLOADER;
+    m.reboot.magic = PROTO_REBOOT_MAGIC ^ 1u;
+    CHECK_NACK(command(PROTO_ID_REBOOT, &m), PROTO_NACK_BAD_MAGIC, 1);
+    m.reboot.magic = PROTO_REBOOT_MAGIC;
     CHECK_ACK(command(PROTO_ID_REBOOT, &m));
     run_ms(3);
     CHECK_EQ(last_run, HP_RUN_BOOTLOADER);

@@ -162,7 +162,7 @@ static void uart_progress(hp_uart *u)
     uint64_t cost = bits * 1000000u; /* bit-microseconds per character at 1 baud */
     u->credit += el * u->baud;
     while (u->tx.count > 0 && u->credit >= cost) {
-        uint8_t b;
+        uint8_t b = 0;
         (void)ring_get(&u->tx, &b, 1);
         if (ring_put(&u->line, &b, 1) == 0) {
             u->line_lost++;
