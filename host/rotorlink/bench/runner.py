@@ -1,0 +1,641 @@
+"""The bench runner: runs a validated `Profile` on a `rotorlink.Board`.
+
+Everything is timed by the board's own timestamps: each LOADCELL sample
+(80 Hz, the HX711's rate) is one bench sample; it advances the schedule,
+feeds the steady-state detector, is checked against every limit and written
+to the CSV, and answers with one SET_OUTPUTS (so the stream never stops while
+armed, and the board's link-loss failsafe backs the host up). There is no
+wall-clock sleep: a run on the emulator at any speed is the same run. The
+only wall-clock figure is the link watchdog (`link_timeout_s` without a
+sample: the link is lost).
+
+Order of a run: configure outputs (ESCs as MOTOR with the profile's max
+throttle as the channel's max, so the board clamps too), RPM, streams ->
+the confirmation -> a zero-throttle bracket disarmed (load-cell zero and the
+reference voltage) -> ARM -> each segment followed by a zero bracket (drift
+correction) -> DISARM. On a limit breach, a stalled or silent RPM sensor
+while commanded, a lost link, Ctrl-C or any error: throttle to zero at once,
+DISARM, record the spin-down for `tail_s`, write the summary, raise
+`RunAborted` (its `.result` holds the paths and the figures).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime as _dt
+import json
+import math
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from rotorlink.bench.calibration import (
+    Calibration,
+    next_sample,
+    quiet_streams,
+    timesync_keepalive,
+)
+from rotorlink.bench.errors import BenchError, RunAborted
+from rotorlink.bench.profile import Profile, Rotor, Segment, Settle
+from rotorlink.bench.record import Row, RunWriter
+from rotorlink.errors import RotorlinkError
+
+STREAMS = {"LOADCELL": 80, "RPM": 200, "POWER": 50, "OUTPUTS": 200, "STATUS": 10}
+"""Telemetry rates a run sets (Hz). LOADCELL at the HX711's 80 Hz is the sample clock."""
+
+
+@dataclass
+class Progress:
+    """What a progress display shows, updated every sample."""
+
+    label: str
+    t_board_s: float
+    time_left_s: float
+    throttle: dict[str, float]
+    thrust: float
+    torque: float
+    rpm: dict[str, float]
+    voltage: float
+    current: float
+    margins: dict[str, float]
+    """limit name -> remaining fraction of the limit (1 = idle, 0 = at the limit)."""
+    rows: int
+
+
+@dataclass
+class RunResult:
+    csv_path: Path
+    summary_path: Path
+    rows: int
+    settle: list[dict[str, Any]]
+    summary: dict[str, Any]
+    aborted: dict[str, Any] | None = None
+
+
+@dataclass
+class _State:
+    rpm: list[float] = field(default_factory=lambda: [0.0, 0.0])
+    rpm_stale: int = 3
+    rpm_t: float = -1.0
+    voltage: float = math.nan
+    current: float = 0.0
+    outputs: tuple[int, ...] = ()
+    outputs_t: float = -1.0
+    armed: bool = False
+
+
+class _Abort(Exception):
+    def __init__(self, reason: str, detail: str, extra: dict[str, Any] | None = None) -> None:
+        super().__init__(detail)
+        self.reason = reason
+        self.detail = detail
+        self.extra = extra or {}
+
+
+def _iso() -> str:
+    return _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%S.%fZ")
+
+
+class _Schedule:
+    """The profile as tasks, advanced by board time: zero brackets around
+    the segments; inside a step or grid, settle then sample per point."""
+
+    def __init__(self, profile: Profile) -> None:
+        self.profile = profile
+        self.tasks: list[tuple[str, Segment | None, int]] = []
+        if profile.run.zero_s > 0:
+            self.tasks.append(("zero", None, -1))
+        for i, s in enumerate(profile.segments):
+            self.tasks.append(("seg", s, i))
+            if profile.run.zero_s > 0:
+                self.tasks.append(("zero", None, -1))
+        self.k = 0
+        self.t0: float | None = None
+        self.point = 0
+        self.phase = ""
+        self.phase_t0 = 0.0
+        self.window: deque[tuple[float, float, tuple[float, ...]]] = deque()
+        self.settle_log: list[dict[str, Any]] = []
+        self.settled = False
+        self.profile_settle = profile.settle
+
+    @property
+    def done(self) -> bool:
+        return self.k >= len(self.tasks)
+
+    def current(self) -> tuple[str, Segment | None, int]:
+        return self.tasks[self.k]
+
+    def next_task(self, t: float) -> None:
+        self.k += 1
+        self.t0 = t
+        self.point = 0
+        self.phase = ""
+        self.window.clear()
+
+    def time_left(self, t: float) -> float:
+        left = 0.0
+        for j in range(self.k, len(self.tasks)):
+            kind, seg, _ = self.tasks[j]
+            d = self.profile.run.zero_s + 0.5 if kind == "zero" else seg.board_seconds()  # type: ignore[union-attr]
+            if j == self.k and self.t0 is not None:
+                d = max(0.0, d - (t - self.t0))
+            left += d
+        return left
+
+    def command(self, t: float, thrust: float, rpm: dict[str, float]
+                ) -> tuple[dict[str, float], dict[str, float], int, int, str] | None:
+        """Throttle (%) and pitch per rotor for a sample at board time `t`,
+        with segment id, step id and phase; None when the profile is done."""
+        while not self.done:
+            kind, seg, si = self.current()
+            if self.t0 is None:
+                self.t0 = t
+            el = t - self.t0
+            if kind == "zero":
+                # spin down until the thrust is steady, then measure the zero
+                if self.phase == "":
+                    self.phase, self.phase_t0 = "spindown", t
+                    self.window.clear()
+                if self.phase == "spindown":
+                    self.window.append((t, thrust, ()))
+                    st = self.profile_settle
+                    if self._steady(st, t) or t - self.phase_t0 >= st.timeout_s:
+                        self.phase, self.phase_t0 = "zero", t
+                    else:
+                        return {}, {}, si, 0, "spindown"
+                if t - self.phase_t0 < self.profile.run.zero_s:
+                    return {}, {}, si, 0, "zero"
+                self.next_task(t)
+                continue
+            assert seg is not None
+            if seg.kind in ("step", "grid"):
+                out = self._point(seg, si, t, thrust, rpm)
+                if out is not None:
+                    return out
+                self.next_task(t)
+                continue
+            if seg.kind == "ramp":
+                total = seg.duration_s * (2 if seg.up_and_down else 1)
+                if el >= total:
+                    self.next_task(t)
+                    continue
+                a, b = seg.ramp_from, seg.ramp_to
+                if el < seg.duration_s:
+                    v, ph, step = a + (b - a) * el / seg.duration_s, "ramp_up", 0
+                else:
+                    v, ph, step = b + (a - b) * (el - seg.duration_s) / seg.duration_s, \
+                        "ramp_down", 1
+                return {r: v for r in seg.rotors}, dict(seg.pitch), si, step, ph
+            if el >= seg.duration_s:
+                self.next_task(t)
+                continue
+            return {r: seg.hold_throttle for r in seg.rotors}, dict(seg.pitch), si, 0, "hold"
+        return None
+
+    def _point(self, seg: Segment, si: int, t: float, thrust: float, rpm: dict[str, float]
+               ) -> tuple[dict[str, float], dict[str, float], int, int, str] | None:
+        while self.point < len(seg.points):
+            pt = seg.points[self.point]
+            if self.phase == "":
+                self.phase, self.phase_t0 = "settle", t
+                self.window.clear()
+                self.settled = False
+            if self.phase == "settle":
+                active = tuple(rpm.get(r, 0.0) for r in pt.throttle)
+                self.window.append((t, thrust, active))
+                st = seg.settle
+                if self._steady(st, t) or t - self.phase_t0 >= st.timeout_s:
+                    ok = self._steady(st, t)
+                    self.settle_log.append({
+                        "segment": si, "step": self.point, "throttle": dict(pt.throttle),
+                        "pitch": dict(pt.pitch), "settled": ok,
+                        "settle_s": round(t - self.phase_t0, 6) if ok else None,
+                        "timeout_s": st.timeout_s})
+                    self.settled = ok
+                    self.phase, self.phase_t0 = "sample", t
+                else:
+                    return dict(pt.throttle), dict(pt.pitch), si, self.point, "settle"
+            if self.phase == "sample":
+                if t - self.phase_t0 < seg.sample_s:
+                    return dict(pt.throttle), dict(pt.pitch), si, self.point, "sample"
+                self.point += 1
+                self.phase = ""
+        return None
+
+    def _steady(self, st: Settle, t: float) -> bool:
+        w = self.window
+        while w and w[0][0] < t - st.window_s:
+            w.popleft()
+        if not w or t - self.phase_t0 < st.window_s or len(w) < 6:
+            return False
+        mid = t - st.window_s / 2
+        first = [x for x in w if x[0] < mid]
+        second = [x for x in w if x[0] >= mid]
+        if len(first) < 3 or len(second) < 3:
+            return False
+
+        def mean(vals: list[float]) -> float:
+            return sum(vals) / len(vals)
+
+        a, b = mean([x[1] for x in first]), mean([x[1] for x in second])
+        if abs(b - a) > max(st.tolerance * abs(b), st.thrust_abs_n):
+            return False
+        for i in range(len(w[0][2])):
+            a, b = mean([x[2][i] for x in first]), mean([x[2][i] for x in second])
+            if abs(b - a) > max(st.tolerance * abs(b), st.rpm_abs):
+                return False
+        return True
+
+
+def configure_board(board: Any, profile: Profile) -> None:
+    """Outputs, RPM inputs and streams for the profile (refused while armed)."""
+    quiet_streams(board)
+    max_pct = profile.limits.max_throttle_pct
+    groups: set[int] = set()
+    for r in profile.stand.rotors:
+        board.configure_output(r.esc_channel, "MOTOR", r.esc_min_us, r.esc_us(max_pct),
+                               r.esc_min_us, r.esc_min_us, r.esc_min_us)
+        groups.add(r.esc_channel // 4)
+        if r.pitch_channel is not None:
+            lo = r.servo_neutral_us - r.servo_half_range_us
+            hi = r.servo_neutral_us + r.servo_half_range_us
+            n = r.servo_neutral_us
+            board.configure_output(r.pitch_channel, "SERVO", lo, hi, n, n, n)
+            groups.add(r.pitch_channel // 4)
+        board.configure_rpm(r.rpm_channel, r.pulses_per_rev)
+    for g in sorted(groups):
+        board.configure_output_rate(g, profile.stand.pwm_rate_hz)
+    board.configure_arming(["LOADCELL"])
+    for name, hz in STREAMS.items():
+        board.configure_stream(name, hz)
+
+
+def _pulses(profile: Profile, throttle: dict[str, float], pitch: dict[str, float]
+            ) -> dict[int, int]:
+    out: dict[int, int] = {}
+    for r in profile.stand.rotors:
+        out[r.esc_channel] = r.esc_us(throttle.get(r.name, 0.0))
+        if r.pitch_channel is not None:
+            out[r.pitch_channel] = r.servo_us(pitch.get(r.name, 0.0))
+    return out
+
+
+def _zero_pulses(profile: Profile) -> dict[int, int]:
+    return _pulses(profile, {}, {})
+
+
+def run_profile(
+    board: Any,
+    profile: Profile,
+    csv_path: str | Path,
+    *,
+    calibration: Calibration | None,
+    confirm: bool | Callable[[str], bool] = False,
+    progress: Callable[[Progress], None] | None = None,
+    rcbenchmark: bool = False,
+    link_timeout_s: float = 1.0,
+    tail_s: float = 0.25,
+) -> RunResult:
+    """Run `profile` on `board`, streaming every sample to `csv_path` and a
+    summary next to it (`.json`). `calibration=None` records raw counts.
+    `confirm` True (`--yes`) or a callable asked with a description of what
+    will spin; anything else and nothing moves. Raises RunAborted (with
+    `.result`) if the run stops early, BenchError if it never started."""
+    raw = calibration is None
+    if calibration is not None:
+        calibration.require((0, 1))
+    csv_path = Path(csv_path)
+    summary_path = csv_path.with_suffix(".json")
+    rotors = profile.stand.rotors
+    names = [r.name for r in rotors]
+    scales = (1.0, 1.0) if raw else (calibration.cells[0].scale, calibration.cells[1].scale)  # type: ignore[union-attr]
+    offsets = [0.0, 0.0] if raw else [calibration.cells[0].offset_counts,  # type: ignore[union-attr]
+                                      calibration.cells[1].offset_counts]  # type: ignore[union-attr]
+
+    configure_board(board, profile)
+    what = (f"{profile.name}: {len(profile.segments)} segment(s) on rotors "
+            f"{', '.join(names)} up to {profile.max_throttle() or profile.limits.max_throttle_pct:g}"
+            f" % throttle, about {profile.board_seconds():.0f} s")
+    ok = confirm if isinstance(confirm, bool) else bool(confirm(what))
+    if not ok:
+        raise BenchError(f"not confirmed, nothing moved ({what}); pass --yes to confirm "
+                         "that the stand is clear and the propeller is secured")
+
+    meta = {
+        "profile": profile.name, "source": profile.source, "raw": raw,
+        "stand": {"name": profile.stand.name, "pwm_rate_hz": profile.stand.pwm_rate_hz,
+                  "rotors": [vars(r) for r in rotors]},
+        "limits": vars(profile.limits),
+        "calibration": None if raw else {
+            "path": str(calibration.path),  # type: ignore[union-attr]
+            "scale": list(scales), "tare_offset_counts": list(offsets)},
+        "board": None if board.info is None else {
+            "firmware": board.info.firmware, "platform": board.info.platform,
+            "serial": board.info.board_serial},
+        "started": _iso(),
+    }
+    writer = RunWriter(csv_path, names, meta, rcbenchmark)
+    sched = _Schedule(profile)
+    st = _State()
+    lim = profile.limits
+    brackets: list[dict[str, Any]] = []
+    zero_acc: list[tuple[int, int, float]] = []
+    v_ref: float | None = None
+    cmd_on: dict[str, float | None] = {r.name: None for r in rotors}
+    last_rpm_ok: dict[str, float] = {r.name: -math.inf for r in rotors}
+    aborted: dict[str, Any] | None = None
+    t_first: float | None = None
+    t_last = 0.0
+    host0 = time.time()
+    throttle: dict[str, float] = {}
+    pitch: dict[str, float] = {}
+    seg_id, step_id, phase = -1, 0, "zero"
+
+    sub = board.subscribe(["LOADCELL", "RPM", "POWER", "OUTPUTS"], maxlen=100000)
+
+    sent = {"t": -math.inf, "pulses": _zero_pulses(profile)}
+
+    def send(pulses: dict[int, int], t: float, force: bool = False) -> None:
+        """SET_OUTPUTS when the command changed or 20 ms of board time passed."""
+        if force or pulses != sent["pulses"] or t - sent["t"] >= 0.02:
+            board.set_outputs(pulses)
+            sent["t"], sent["pulses"] = t, pulses
+
+    tsync = timesync_keepalive(board)
+
+    def keepalive() -> None:
+        if st.armed:
+            board.set_outputs(sent["pulses"])
+        else:
+            tsync()
+
+    def stop_motors() -> None:
+        with contextlib.suppress(RotorlinkError, OSError):
+            board.set_outputs(_zero_pulses(profile))
+            sent["pulses"] = _zero_pulses(profile)
+        with contextlib.suppress(RotorlinkError, OSError):
+            board.disarm(timeout=0.5)
+        st.armed = False
+
+    def row(t: float, t_host: float, raw_c: tuple[int, int], thrust: float, torque: float,
+            settled: bool) -> None:
+        writer.write(Row(
+            t, t_host, seg_id, step_id, phase,
+            [throttle.get(n, 0.0) for n in names],
+            [r.esc_us(throttle.get(r.name, 0.0)) for r in rotors],
+            [pitch.get(n, 0.0) for n in names],
+            [r.servo_us(pitch.get(r.name, 0.0)) if r.pitch_channel is not None else 0
+             for r in rotors],
+            [st.rpm[r.rpm_channel] for r in rotors],
+            thrust, torque, raw_c[0], raw_c[1],
+            st.voltage if math.isfinite(st.voltage) else 0.0, st.current, settled))
+
+    def check_limits(t: float, thrust: float, torque: float) -> None:
+        checks: list[tuple[str, float, float, str]] = [
+            ("thrust_n", abs(thrust), lim.thrust_n, "N"),
+            ("torque_nm", abs(torque), lim.torque_nm, "N*m"),
+            ("current_a", st.current, lim.current_a, "A"),
+            ("power_w", st.voltage * st.current if math.isfinite(st.voltage) else 0.0,
+             lim.power_w, "W"),
+        ]
+        for r in rotors:
+            checks.append(("rpm", st.rpm[r.rpm_channel], lim.rpm, f"rpm ({r.name})"))
+        if v_ref is not None and math.isfinite(st.voltage):
+            checks.append(("voltage_sag_v", v_ref - st.voltage, lim.voltage_sag_v,
+                           f"V below {v_ref:.3f} V"))
+        for name, value, limit, unit in checks:
+            if raw and name in ("thrust_n", "torque_nm"):
+                continue
+            if value > limit:
+                raise _Abort("limit", f"limit {name} exceeded: {value:.4g} {unit} > "
+                             f"{limit:g} at board time {t:.4f} s",
+                             {"limit": name, "value": value, "threshold": limit})
+
+    def check_stall(t: float) -> None:
+        for r in rotors:
+            on = cmd_on[r.name]
+            if on is None:
+                continue
+            quiet_since = max(on, last_rpm_ok[r.name])
+            if t - quiet_since >= profile.run.stall_s:
+                raise _Abort("stall", f"rotor {r.name}: RPM sensor {r.rpm_channel} silent for "
+                             f"{t - quiet_since:.3f} s while commanded "
+                             f"{throttle.get(r.name, 0.0):.1f} % (motor stalled or sensor "
+                             f"lost) at board time {t:.4f} s",
+                             {"rotor": r.name, "silent_s": t - quiet_since})
+
+    try:
+        try:
+            done_zero0 = profile.run.zero_s <= 0
+            t_zero0: float | None = None
+            while True:
+                s = next_sample(board, sub, keepalive, link_timeout_s)
+                if s is None:
+                    board.check()
+                    raise _Abort("link", f"no sample from the board for {link_timeout_s:g} s "
+                                 "(link lost)")
+                name = s.name
+                if s.t_board_us is None:
+                    continue
+                t = s.t_board_us / 1e6
+                if name == "RPM":
+                    st.rpm = list(s.msg.field("rpm"))
+                    st.rpm_stale = s.msg.field("stale")
+                    st.rpm_t = t
+                    for r in rotors:
+                        if not st.rpm_stale >> r.rpm_channel & 1 and st.rpm[r.rpm_channel] > 0:
+                            last_rpm_ok[r.name] = t
+                    continue
+                if name == "POWER":
+                    st.voltage = s.msg.scaled("voltage")
+                    st.current = s.msg.scaled("current")
+                    continue
+                if name == "OUTPUTS":
+                    st.outputs = tuple(s.msg.field("pulse_us"))
+                    st.outputs_t = t
+                    continue
+                if name != "LOADCELL":
+                    continue
+                raw_c = tuple(int(x) for x in s.msg.field("raw"))
+                thrust = scales[0] * (raw_c[0] - offsets[0])
+                torque = scales[1] * (raw_c[1] - offsets[1])
+                t_host = s.t_host_ns / 1e9 - host0
+                if t_first is None:
+                    t_first = t
+                t_last = t
+                if not done_zero0:
+                    # bracket 0, disarmed: zero and the reference voltage
+                    if t_zero0 is None:
+                        t_zero0 = t
+                    phase, seg_id = "zero", -1
+                    zero_acc.append((raw_c[0], raw_c[1], st.voltage))
+                    row(t, t_host, raw_c, thrust, torque, False)
+                    send(_zero_pulses(profile), t)
+                    if t - t_zero0 >= profile.run.zero_s:
+                        offsets, v_ref = _close_bracket(zero_acc, brackets, t, raw, offsets)
+                        zero_acc = []
+                        done_zero0 = True
+                        sched.k = 1  # bracket 0 done
+                        sched.t0 = None
+                        send(_zero_pulses(profile), t, force=True)
+                        board.arm()
+                        st.armed = True
+                    continue
+                if not st.armed:
+                    if v_ref is None and math.isfinite(st.voltage):
+                        v_ref = st.voltage
+                    send(_zero_pulses(profile), t, force=True)
+                    board.arm()
+                    st.armed = True
+                    continue
+                rpm_by = {r.name: st.rpm[r.rpm_channel] for r in rotors}
+                prev_phase = phase
+                cmd = sched.command(t, thrust, rpm_by)
+                if cmd is None:
+                    break
+                throttle, pitch, seg_id, step_id, phase = cmd
+                if prev_phase == "zero" and phase != "zero" and zero_acc:
+                    offsets, v_ref0 = _close_bracket(zero_acc, brackets, t, raw, offsets)
+                    v_ref = v_ref if v_ref is not None else v_ref0
+                    zero_acc = []
+                    thrust = scales[0] * (raw_c[0] - offsets[0])
+                    torque = scales[1] * (raw_c[1] - offsets[1])
+                if phase == "zero":
+                    zero_acc.append((raw_c[0], raw_c[1], st.voltage))
+                for r in rotors:
+                    on = throttle.get(r.name, 0.0) >= profile.run.stall_throttle_pct
+                    if not on:
+                        cmd_on[r.name] = None
+                    elif cmd_on[r.name] is None:
+                        cmd_on[r.name] = t
+                check_limits(t, thrust, torque)
+                check_stall(t)
+                row(t, t_host, raw_c, thrust, torque, phase == "sample" and sched.settled)
+                send(_pulses(profile, throttle, pitch), t)
+                if progress is not None:
+                    progress(Progress(
+                        _label(profile, seg_id, step_id, phase), t - (t_first or t),
+                        sched.time_left(t), dict(throttle), thrust, torque, rpm_by,
+                        st.voltage, st.current,
+                        _margins(lim, thrust, torque, st, rpm_by, v_ref, raw), writer.rows))
+            if zero_acc:
+                offsets, _ = _close_bracket(zero_acc, brackets, t_last, raw, offsets)
+            stop_motors()
+        except KeyboardInterrupt as exc:
+            raise _Abort("interrupt", "interrupted (Ctrl-C)") from exc
+        except RotorlinkError as exc:
+            lost = "lost" in str(exc).lower() or "closed" in str(exc).lower()
+            raise _Abort("link" if lost else "error", f"{type(exc).__name__}: {exc}") from exc
+    except _Abort as ab:
+        t_breach = t_last
+        stop_motors()
+        phase = "abort"
+        throttle, pitch = {}, {}
+        aborted = {"reason": ab.reason, "detail": ab.detail, "t_board_s": t_breach, **ab.extra}
+        if ab.reason != "link":
+            aborted.update(_tail(board, sub, profile, writer, row, st, scales, offsets, t_breach,
+                                 tail_s, host0, link_timeout_s))
+    except BaseException:
+        stop_motors()
+        raise
+    finally:
+        sub.close()
+        writer.close()
+        if st.armed:
+            stop_motors()
+
+    summary = {
+        "format": "rotorlink-bench-summary", "version": 1, **meta, "finished": _iso(),
+        "csv": str(csv_path), "rows": writer.rows,
+        "board_seconds": (t_last - t_first) if t_first is not None else 0.0,
+        "settle": sched.settle_log, "brackets": brackets, "aborted": aborted,
+        "board_counters": board.board_counters,
+    }
+    summary_path.write_text(json.dumps(summary, indent=2, default=str) + "\n", encoding="utf-8")
+    result = RunResult(csv_path, summary_path, writer.rows, sched.settle_log, summary, aborted)
+    if aborted is not None:
+        err = RunAborted(aborted["reason"], aborted["detail"], str(csv_path))
+        err.result = result  # type: ignore[attr-defined]
+        raise err
+    return result
+
+
+def _close_bracket(acc: list[tuple[int, int, float]], brackets: list[dict[str, Any]], t: float,
+                   raw: bool, offsets: list[float]) -> tuple[list[float], float | None]:
+    n = len(acc)
+    o0 = sum(a[0] for a in acc) / n
+    o1 = sum(a[1] for a in acc) / n
+    vs = [a[2] for a in acc if math.isfinite(a[2])]
+    v = sum(vs) / len(vs) if vs else None
+    brackets.append({"t_board_s": t, "offset_counts": [o0, o1], "voltage": v, "samples": n})
+    return [o0, o1], v
+
+
+def _tail(board: Any, sub: Any, profile: Profile, writer: RunWriter, row: Any, st: _State,
+          scales: tuple[float, float], offsets: list[float], t_breach: float, tail_s: float,
+          host0: float, link_timeout_s: float) -> dict[str, Any]:
+    """Record the spin-down after an abort; find when OUTPUTS showed every
+    ESC at its disarmed value."""
+    out: dict[str, Any] = {"t_motors_zero_s": None}
+    escs = [(r.esc_channel, r.esc_min_us) for r in profile.stand.rotors]
+    with contextlib.suppress(RotorlinkError):
+        while True:
+            s = next_sample(board, sub, timesync_keepalive(board), link_timeout_s)
+            if s is None:
+                break
+            if s.t_board_us is None:
+                continue
+            t = s.t_board_us / 1e6
+            if s.name == "OUTPUTS":
+                pulses = s.msg.field("pulse_us")
+                if out["t_motors_zero_s"] is None and t >= t_breach and all(
+                        pulses[ch] <= lo for ch, lo in escs):
+                    out["t_motors_zero_s"] = t
+                    out["motors_zero_after_s"] = t - t_breach
+            elif s.name == "RPM":
+                st.rpm = list(s.msg.field("rpm"))
+            elif s.name == "POWER":
+                st.voltage = s.msg.scaled("voltage")
+                st.current = s.msg.scaled("current")
+            elif s.name == "LOADCELL":
+                raw_c = tuple(int(x) for x in s.msg.field("raw"))
+                row(t, s.t_host_ns / 1e9 - host0, raw_c, scales[0] * (raw_c[0] - offsets[0]),
+                    scales[1] * (raw_c[1] - offsets[1]), False)
+            if t - t_breach >= tail_s and out["t_motors_zero_s"] is not None:
+                break
+            if t - t_breach >= 10 * tail_s:
+                break
+    return out
+
+
+def _label(profile: Profile, seg: int, step: int, phase: str) -> str:
+    if seg < 0 or seg >= len(profile.segments):
+        return f"zero bracket ({phase})"
+    s = profile.segments[seg]
+    if s.kind in ("step", "grid"):
+        return f"segment {seg + 1}/{len(profile.segments)} {s.kind} point {step + 1}/" \
+               f"{len(s.points)} {phase}"
+    return f"segment {seg + 1}/{len(profile.segments)} {s.kind} {phase}"
+
+
+def _margins(lim: Any, thrust: float, torque: float, st: _State, rpm: dict[str, float],
+             v_ref: float | None, raw: bool) -> dict[str, float]:
+    m: dict[str, float] = {}
+    if not raw:
+        m["thrust"] = 1 - abs(thrust) / lim.thrust_n
+        m["torque"] = 1 - abs(torque) / lim.torque_nm
+    m["current"] = 1 - st.current / lim.current_a
+    if math.isfinite(st.voltage):
+        m["power"] = 1 - st.voltage * st.current / lim.power_w
+        if v_ref is not None:
+            m["sag"] = 1 - (v_ref - st.voltage) / lim.voltage_sag_v
+    m["rpm"] = 1 - max(rpm.values(), default=0.0) / lim.rpm
+    return m
+
+
+def rotor_by_name(profile: Profile, name: str) -> Rotor:
+    return profile.stand.rotor(name)
