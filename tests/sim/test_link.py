@@ -221,3 +221,40 @@ def test_imu_above_1khz_arrives_as_batches(emulator_factory, link_factory):
     b = ln.wait_for("IMU_BATCH", lambda m: m.dt_us == 500)
     z = b.accel[2::3]
     assert len(z) == 8 and all(abs(v * 9.80665 / 2048 + 9.80665) < 0.3 for v in z)
+
+
+def test_link_over_can_virtual_in_process():
+    """python-can's `virtual` bus joins buses of one process: the emulator
+    runs in a thread of this test (the library is loaded once per process)."""
+    import threading
+
+    from sim.runner import Emulator, Options
+
+    sim.lib.build()
+    channel = f"rotorlink-test-{uuid.uuid4().hex[:8]}"
+    emu = Emulator(Options(rig="still", speed=None, pty=False, can=f"virtual:{channel}",
+                           duration_s=20.0, build=False))
+    bus = can.Bus(interface="virtual", channel=channel)
+    th = threading.Thread(target=emu.run, daemon=True)
+    th.start()
+    try:
+        wire = b"\0" + Encoder().encode("HELLO_REQ", proto_version=PROTOCOL_VERSION,
+                                        catalogue_hash=CATALOGUE_HASH)
+        for chunk in _can_frames(wire):
+            bus.send(can.Message(arbitration_id=0x7A0, data=chunk, is_extended_id=False))
+        dec = StreamDecoder()
+        hello = None
+        deadline = time.monotonic() + 15
+        while hello is None and time.monotonic() < deadline:
+            msg = bus.recv(timeout=0.2)
+            if msg is None or msg.arbitration_id != 0x7A1:
+                continue
+            for m in dec.feed(bytes(msg.data)):
+                if getattr(m, "name", "") == "HELLO" and m.session_open == 1:
+                    hello = m
+        assert hello is not None
+    finally:
+        emu.stop()
+        th.join(timeout=10)
+        emu.close()
+        bus.shutdown()
