@@ -269,7 +269,7 @@ void out_apply(const uint16_t pulse_us[OUT_CHANNELS])
     for (uint8_t ch = 0; ch < OUT_CHANNELS; ch++) {
         if (!s.written_valid || s.written[ch] != pulse_us[ch]) {
             if (pulse_us[ch] == 0)
-                hal_pwm_write(ch, 0); /* disabled channel: held low, no pulses */
+                pwm_stop(&s.pwm, ch); /* disabled channel: held low, no pulses */
             else
                 (void)pwm_write(&s.pwm, ch, pulse_us[ch]);
             s.written[ch] = pulse_us[ch];
