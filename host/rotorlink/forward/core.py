@@ -1,0 +1,468 @@
+"""The forwarder: board telemetry to N UDP destinations, and (only when
+turned on) authenticated commands back.
+
+Forwarding runs inside the Board's reader thread, right where the bytes
+arrive: no queue, no extra thread, no waiting. Raw: the complete frames of
+each chunk read from the link go out as one datagram (split at frame
+boundaries to stay under MAX_DATAGRAM). MAVLink: each board message is
+translated and packed once, then the same bytes go to every destination
+that wants that stream now. A send never blocks: a full socket buffer
+drops the datagram, an ICMP unreachable is counted, both per destination.
+
+Inbound datagrams (a ground station's HEARTBEAT, a viewer's nothing) are
+read by one small thread. Without `allow_commands` every one is dropped
+and counted. With it, each must be authenticated (`rotorlink.forward.auth`)
+and only SET_OUTPUTS, DISARM and (with `allow_arm`) ARM reach the board.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import selectors
+import threading
+import time
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from rotorlink.board import ARM_MAGIC as _ARM_MAGIC
+from rotorlink.board import Board, Sample, enum_name
+from rotorlink.forward.auth import DEFAULT_WINDOW_S, MavlinkVerifier, RawVerifier
+from rotorlink.forward.dest import (
+    MAX_DATAGRAM,
+    Destination,
+    DestinationSpec,
+    open_destinations,
+    parse_destination,
+    parse_rates,
+)
+from rotorlink.forward.errors import BadDestination
+from rotorlink.forward.mavlink import STREAMS as MAVLINK_STREAMS
+from rotorlink.forward.mavlink import MavlinkTranslator
+from rotorlink.protocol.catalogue import MESSAGES, MESSAGES_BY_ID
+from rotorlink.protocol.codec import DecodeError, StreamDecoder
+
+FORMATS = ("raw", "mavlink")
+RAW_STREAMS = tuple(MESSAGES)
+COMMANDS = ("SET_OUTPUTS", "DISARM")
+"""What an authenticated sender may command; ARM needs allow_arm as well."""
+MAX_PARTIAL = 4 * 248
+"""Bytes kept of an unterminated frame (more is garbage: a frame is <= 248)."""
+
+
+def streams_of(fmt: str) -> tuple[str, ...]:
+    """The stream names rate limits may use for a format."""
+    if fmt == "raw":
+        return RAW_STREAMS
+    if fmt == "mavlink":
+        return MAVLINK_STREAMS
+    raise BadDestination(f"format {fmt!r} is not one of {', '.join(FORMATS)}")
+
+
+def frame_id(frame: bytes) -> int:
+    """The message id of an encoded frame (the second decoded byte), or -1."""
+    out: list[int] = []
+    i, n = 0, len(frame)
+    while i < n and len(out) < 2:
+        code = frame[i]
+        if code == 0:
+            return -1
+        i += 1
+        end = i + code - 1
+        while i < end and i < n and len(out) < 2:
+            out.append(frame[i])
+            i += 1
+        if code < 0xFF and len(out) < 2:
+            out.append(0)
+    return out[1] if len(out) == 2 else -1
+
+
+@dataclass
+class InboundCounters:
+    datagrams: int = 0
+    ignored: int = 0
+    """Datagrams dropped because commands are off (a GCS's HEARTBEATs)."""
+    malformed: int = 0
+    unknown_messages: int = 0
+    refused: int = 0
+    """Authenticated but not allowed (ARM without allow_arm, other commands)."""
+    forwarded: int = 0
+    by_name: dict[str, int] = field(default_factory=dict)
+
+
+@dataclass
+class ForwarderStats:
+    format: str
+    frames: int
+    messages: int
+    board_resets: int
+    partial_dropped: int
+    translate_errors: int
+    destinations: dict[str, dict[str, int]]
+    inbound: dict[str, Any]
+    auth: dict[str, int]
+
+
+class Forwarder:
+    """Sends one board's telemetry to `destinations` (see module docstring)."""
+
+    def __init__(
+        self,
+        destinations: Sequence[DestinationSpec | str],
+        fmt: str = "raw",
+        *,
+        rates: Mapping[str, float] | Iterable[str] = (),
+        bind: tuple[str, int] | None = None,
+        system_id: int = 1,
+        imu: str = "SCALED_IMU",
+        allow_commands: bool = False,
+        key: bytes | None = None,
+        allow_arm: bool = False,
+        window_s: float = DEFAULT_WINDOW_S,
+        sndbuf: int | None = None,
+        on_event: Callable[[str], None] | None = None,
+        record_latency: bool = False,
+    ) -> None:
+        names = streams_of(fmt)
+        specs = [d if isinstance(d, DestinationSpec) else parse_destination(d, names)
+                 for d in destinations]
+        for spec in specs:
+            bad = set(spec.rates) - set(names)
+            if bad:
+                raise BadDestination(f"destination {spec}: no {fmt} stream named {sorted(bad)}")
+        if isinstance(rates, Mapping):
+            default_rates = {k.upper(): float(v) for k, v in rates.items()}
+            parse_rates([f"{k}={v}" for k, v in default_rates.items()], names, "--rate")
+        else:
+            default_rates = parse_rates(rates, names, "--rate")
+        if allow_commands and key is None:
+            raise BadDestination("commands from the network need a key (--key FILE)")
+        if allow_arm and not allow_commands:
+            raise BadDestination("--allow-arm needs --allow-commands")
+        self.format = fmt
+        self.allow_commands = allow_commands
+        self.allow_arm = allow_arm
+        self.on_event = on_event or (lambda _text: None)
+        self.destinations: list[Destination] = open_destinations(specs, bind, sndbuf)
+        for d in self.destinations:
+            d.set_rates(default_rates)
+        self._limited = any(d.limits for d in self.destinations)
+        self._board: Board | None = None
+        self._detach: list[Callable[[], None]] = []
+        self._partial = b""
+        self.frames = 0
+        self.messages = 0
+        self.board_resets = 0
+        self.partial_dropped = 0
+        self.translate_errors = 0
+        self.latency_ns: list[int] | None = [] if record_latency else None
+        self.translator = MavlinkTranslator(system_id=system_id, imu=imu) if fmt == "mavlink" \
+            else None
+        self.inbound = InboundCounters()
+        self.raw_verifier = RawVerifier(key, window_s) if key is not None else None
+        self.mav_verifier = MavlinkVerifier(key, window_s) if key is not None else None
+        self._mav_in = mavlink.MAVLink(None)
+        self._mav_in.robust_parsing = True
+        self._reply = mavlink.MAVLink(None, srcSystem=system_id,
+                                      srcComponent=mavlink.MAV_COMP_ID_AUTOPILOT1)
+        self.system_id = system_id
+        self.reset_seen = threading.Event()
+        self._stop = threading.Event()
+        self._selector = selectors.DefaultSelector()
+        for d in self.destinations:
+            self._selector.register(d.sock, selectors.EVENT_READ, d)
+        self._inbound_thread = threading.Thread(
+            target=self._inbound_loop, name="rotorlink-forward-in", daemon=True)
+        self._inbound_thread.start()
+
+    # ---------------------------------------------------------- attaching
+
+    def attach(self, board: Board) -> Forwarder:
+        """Start forwarding `board`'s telemetry (detaching from any previous board)."""
+        self.detach()
+        self._board = board
+        self._partial = b""
+        if self.format == "raw":
+            self._detach.append(board.add_tap(self._on_chunk, frames=False))
+        else:
+            sub = board.subscribe("*", callback=self._on_sample)
+            self._detach.append(sub.close)
+        hello = board.subscribe("HELLO", callback=self._on_hello)
+        self._detach.append(hello.close)
+        return self
+
+    def detach(self) -> None:
+        for undo in self._detach:
+            with contextlib.suppress(Exception):
+                undo()
+        self._detach = []
+        self._board = None
+
+    def close(self) -> None:
+        self.detach()
+        self._stop.set()
+        self._inbound_thread.join(timeout=2.0)
+        self._selector.close()
+        for d in self.destinations:
+            d.close()
+
+    def __enter__(self) -> Forwarder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ---------------------------------------------------------- outbound
+
+    def _on_chunk(self, data: bytes, t_host_ns: int) -> None:
+        buf = self._partial + data if self._partial else data
+        cut = buf.rfind(b"\x00") + 1
+        if cut == 0:
+            self._partial = buf
+            if len(buf) > MAX_PARTIAL:
+                self.partial_dropped += len(buf)
+                self._partial = b""
+            return
+        self._partial = buf[cut:]
+        out = buf[:cut]
+        self.frames += out.count(b"\x00")
+        if self._limited:
+            self._send_limited(out)
+        elif len(out) <= MAX_DATAGRAM:
+            for d in self.destinations:
+                d.send(out)
+        else:
+            for part in _split_frames(out):
+                for d in self.destinations:
+                    d.send(part)
+        if self.latency_ns is not None:
+            self.latency_ns.append(time.time_ns() - t_host_ns)
+
+    def _send_limited(self, out: bytes) -> None:
+        now = time.monotonic_ns()
+        frames = [f + b"\x00" for f in out.split(b"\x00")[:-1] if f]
+        names = []
+        for f in frames:
+            spec = MESSAGES_BY_ID.get(frame_id(f))
+            names.append(spec.name if spec is not None else "")
+        for d in self.destinations:
+            keep = [f for f, n in zip(frames, names, strict=True) if d.allow(n, now)]
+            if keep:
+                for part in _split_frames(b"".join(keep)):
+                    d.send(part)
+
+    def _on_sample(self, sample: Sample) -> None:
+        tr = self.translator
+        assert tr is not None
+        now = time.monotonic_ns()
+        dests = self.destinations
+
+        def want(name: str) -> bool:
+            for d in dests:
+                lim = d.limits.get(name)
+                if lim is None or now >= lim.next_ns:
+                    return True
+            return False
+
+        try:
+            packed = tr.translate(sample, want, now)
+        except Exception as exc:  # a bad value must not stop the board's reader
+            self.translate_errors += 1
+            if self.translate_errors == 1:
+                self.on_event(f"cannot translate {sample.msg.name} to MAVLink: {exc!r}")
+            return
+        if not packed:
+            return
+        self.messages += len(packed)
+        for name, data in packed:
+            for d in dests:
+                if d.allow(name, now):
+                    d.send(data)
+        if self.latency_ns is not None:
+            self.latency_ns.append(time.time_ns() - sample.t_host_ns)
+
+    def _on_hello(self, sample: Sample) -> None:
+        if self._board is None or self._board.info is None:
+            return
+        self.board_resets += 1
+        if self.translator is not None:
+            self.translator.reset()
+        cause = sample.msg.field("reset_cause")
+        self.on_event(f"board reset (reset cause {enum_name('reset_cause', cause)})")
+        self.reset_seen.set()
+
+    # ---------------------------------------------------------- inbound
+
+    def _inbound_loop(self) -> None:
+        sel = self._selector
+        while not self._stop.is_set():
+            try:
+                events = sel.select(timeout=0.2)
+            except (OSError, ValueError):
+                return
+            for key, _ in events:
+                dest: Destination = key.data
+                while True:
+                    try:
+                        data = dest.sock.recv(65535)
+                    except (BlockingIOError, InterruptedError):
+                        break
+                    except ConnectionRefusedError:
+                        dest.counters.unreachable += 1
+                        continue
+                    except OSError:
+                        break
+                    self.handle_datagram(data, dest)
+
+    def handle_datagram(self, data: bytes, dest: Destination | None = None) -> None:
+        """One datagram from the network (public for tests and other listeners)."""
+        inb = self.inbound
+        inb.datagrams += 1
+        if not self.allow_commands:
+            inb.ignored += 1
+            return
+        if self.format == "raw":
+            self._raw_command(data)
+        else:
+            self._mavlink_command(data, dest)
+
+    def _raw_command(self, data: bytes) -> None:
+        assert self.raw_verifier is not None
+        frames = self.raw_verifier.verify(data)
+        if frames is None:
+            return
+        inb = self.inbound
+        events = StreamDecoder().feed(frames)
+        if not events or not frames.endswith(b"\x00"):
+            inb.malformed += 1
+        for ev in events:
+            if isinstance(ev, DecodeError):
+                if ev.kind == "UNKNOWN_ID":
+                    inb.unknown_messages += 1
+                else:
+                    inb.malformed += 1
+                continue
+            self._command(ev.name, ev.to_dict())
+
+    def _command(self, name: str, fields: dict[str, Any]) -> bool:
+        inb = self.inbound
+        allowed = name in COMMANDS or (name == "ARM" and self.allow_arm)
+        board = self._board
+        if not allowed or board is None:
+            inb.refused += 1
+            return False
+        try:
+            board.send(name, **fields)
+        except Exception:
+            inb.refused += 1
+            return False
+        inb.forwarded += 1
+        inb.by_name[name] = inb.by_name.get(name, 0) + 1
+        return True
+
+    def _mavlink_command(self, data: bytes, dest: Destination | None) -> None:
+        assert self.mav_verifier is not None
+        inb = self.inbound
+        try:
+            msgs = self._mav_in.parse_buffer(data) or []
+        except Exception:
+            inb.malformed += 1
+            return
+        if not msgs:
+            inb.malformed += 1
+            return
+        for m in msgs:
+            if m.get_type() == "BAD_DATA":
+                if "unknown MAVLink message" in str(getattr(m, "reason", "")):
+                    inb.unknown_messages += 1
+                else:
+                    inb.malformed += 1
+                continue
+            if not self.mav_verifier.verify(bytes(m.get_msgbuf())):
+                continue
+            self._mavlink_message(m, dest)
+
+    def _mavlink_message(self, m: Any, dest: Destination | None) -> None:
+        inb = self.inbound
+        kind = m.get_type()
+        if kind == "HEARTBEAT":
+            return
+        if kind != "COMMAND_LONG" or m.target_system not in (0, self.system_id):
+            inb.unknown_messages += 1
+            return
+        ok = False
+        if m.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            if m.param1 == 1.0:
+                ok = self._command("ARM", {"magic": _ARM_MAGIC})
+            elif m.param1 == 0.0:
+                ok = self._command("DISARM", {})
+            else:
+                inb.refused += 1
+        elif m.command == mavlink.MAV_CMD_DO_SET_SERVO:
+            servo = int(m.param1)
+            if 1 <= servo <= 8 and 0.0 <= m.param2 <= 0xFFFF:
+                pulses = [0] * 8
+                pulses[servo - 1] = int(m.param2)
+                ok = self._command("SET_OUTPUTS", {"mask": 1 << (servo - 1), "pulse_us": pulses})
+            else:
+                inb.refused += 1
+        else:
+            inb.unknown_messages += 1
+            return
+        if dest is not None:
+            result = mavlink.MAV_RESULT_ACCEPTED if ok else mavlink.MAV_RESULT_DENIED
+            dest.send(bytes(self._reply.command_ack_encode(m.command, result).pack(self._reply)))
+
+    # ---------------------------------------------------------- counters
+
+    def stats(self) -> ForwarderStats:
+        auth: dict[str, int] = {}
+        for v in (self.raw_verifier, self.mav_verifier):
+            if v is not None:
+                for k, n in asdict(v.counters).items():
+                    auth[k] = auth.get(k, 0) + n
+        return ForwarderStats(
+            format=self.format,
+            frames=self.frames,
+            messages=self.messages,
+            board_resets=self.board_resets,
+            partial_dropped=self.partial_dropped,
+            translate_errors=self.translate_errors,
+            destinations={str(d.spec): asdict(d.counters) for d in self.destinations},
+            inbound=asdict(self.inbound),
+            auth=auth,
+        )
+
+
+def _split_frames(out: bytes) -> list[bytes]:
+    """Whole frames packed into datagrams of at most MAX_DATAGRAM bytes."""
+    if len(out) <= MAX_DATAGRAM:
+        return [out]
+    parts: list[bytes] = []
+    start = 0
+    n = len(out)
+    while start < n:
+        end = min(start + MAX_DATAGRAM, n)
+        if end < n:
+            cut = out.rfind(b"\x00", start, end) + 1
+            end = cut if cut > start else out.find(b"\x00", end) + 1 or n
+        parts.append(out[start:end])
+        start = end
+    return parts
+
+
+
+def attach(board: Board, destinations: Sequence[DestinationSpec | str] | str,
+           fmt: str = "raw", **options: Any) -> Forwarder:
+    """Forward `board`'s telemetry to `destinations` ("HOST:PORT" or a list of
+    them); `options` as for Forwarder. Close the returned Forwarder when done
+    (it is a context manager)."""
+    dests = [destinations] if isinstance(destinations, str) else list(destinations)
+    fwd = Forwarder(dests, fmt, **options)
+    try:
+        return fwd.attach(board)
+    except BaseException:
+        fwd.close()
+        raise

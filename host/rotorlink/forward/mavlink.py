@@ -1,0 +1,300 @@
+"""Board telemetry as MAVLink 2 (pymavlink's `common` dialect).
+
+`MavlinkTranslator.translate(sample)` turns one board message into the
+MAVLink messages it feeds, each packed once (`(name, bytes)` pairs), so
+the forwarder sends the same bytes to every destination:
+
+| board message | MAVLink |
+|---|---|
+| STATUS (+ POWER) | HEARTBEAT (MAV_TYPE_COAXIAL, 1 Hz), SYS_STATUS |
+| IMU, IMU_BATCH | SCALED_IMU or HIGHRES_IMU, ATTITUDE (Mahony estimate) |
+| GPS | GPS_RAW_INT, GLOBAL_POSITION_INT |
+| RANGE | DISTANCE_SENSOR (ultrasound, facing down) |
+| OUTPUTS | SERVO_OUTPUT_RAW |
+| RC_INPUT | RC_CHANNELS |
+| LOADCELL, RPM | NAMED_VALUE_FLOAT thrust, torque, rpm0, rpm1 |
+| TEXT | STATUSTEXT |
+
+Units follow the MAVLink message definitions (common.xml): mG and
+mrad/s for SCALED_IMU, cdegC, mV, cA, cm, cm/s, cdeg, degE7, mm.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from rotorlink.board import Sample
+from rotorlink.forward.attitude import Mahony
+from rotorlink.protocol.catalogue import ENUMS, message_spec
+
+G = 9.80665
+UINT16_MAX = 0xFFFF
+HEARTBEAT_PERIOD_NS = 1_000_000_000
+"""MAVLink microservice "Heartbeat": 1 Hz."""
+
+SONAR_MIN_CM = 20
+SONAR_MAX_CM = 765
+"""MaxBotix MB1240 range, 20 to 765 cm (MB1240 datasheet, "Range")."""
+
+_IMU = message_spec("IMU")
+_ACC_SCALE = _IMU.by_name["accel"].scale
+_GYRO_SCALE = _IMU.by_name["gyro"].scale
+_TEMP_SCALE = _IMU.by_name["temp"].scale
+_TEMP_OFFSET = _IMU.by_name["temp"].offset
+_ACC_MG = _ACC_SCALE / G * 1000.0
+_GYRO_MRAD = _GYRO_SCALE * 1000.0
+
+_SENSOR = ENUMS["sensor_bit"]
+_SENSOR_TO_MAV = {
+    "IMU": mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL,
+    "GPS": mavlink.MAV_SYS_STATUS_SENSOR_GPS,
+    "RANGE": mavlink.MAV_SYS_STATUS_SENSOR_LASER_POSITION,
+    "RC": mavlink.MAV_SYS_STATUS_SENSOR_RC_RECEIVER,
+    "POWER": mavlink.MAV_SYS_STATUS_SENSOR_BATTERY,
+    "RPM": mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS,
+}
+_FIX = ENUMS["fix_type"]
+_FIX_TO_MAV = {
+    _FIX["NO_FIX"]: mavlink.GPS_FIX_TYPE_NO_FIX,
+    _FIX["DEAD_RECKONING"]: mavlink.GPS_FIX_TYPE_NO_FIX,
+    _FIX["FIX_2D"]: mavlink.GPS_FIX_TYPE_2D_FIX,
+    _FIX["FIX_3D"]: mavlink.GPS_FIX_TYPE_3D_FIX,
+    _FIX["GNSS_DR"]: mavlink.GPS_FIX_TYPE_3D_FIX,
+    _FIX["TIME_ONLY"]: mavlink.GPS_FIX_TYPE_NO_FIX,
+}
+_RANGE_OK = ENUMS["range_status"]["OK"]
+_RC_NONE = ENUMS["rc_signal"]["NONE"]
+_ARMED = ENUMS["arm_state"]["ARMED"]
+_FAILSAFE_NONE = ENUMS["failsafe_state"]["NONE"]
+
+IMU_FORMATS = ("SCALED_IMU", "HIGHRES_IMU")
+STREAMS = (
+    "HEARTBEAT", "SYS_STATUS", "SCALED_IMU", "HIGHRES_IMU", "ATTITUDE", "GPS_RAW_INT",
+    "GLOBAL_POSITION_INT", "DISTANCE_SENSOR", "SERVO_OUTPUT_RAW", "RC_CHANNELS",
+    "NAMED_VALUE_FLOAT", "STATUSTEXT",
+)
+"""The MAVLink messages the forwarder emits (names for rate limits)."""
+
+
+def _sensor_mask(bits: int) -> int:
+    mask = 0
+    for name, mav in _SENSOR_TO_MAV.items():
+        if bits >> _SENSOR[name] & 1:
+            mask |= mav
+    return mask
+
+
+def _clamp16(v: float) -> int:
+    i = round(v)
+    return -32768 if i < -32768 else 32767 if i > 32767 else i
+
+
+Packed = list[tuple[str, bytes]]
+
+
+class MavlinkTranslator:
+    """Board samples in, packed MAVLink 2 messages out (see module docstring).
+
+    `want(name) -> bool` is asked before a message is built, so a stream no
+    destination takes right now costs nothing (the attitude filter still runs
+    on every IMU sample)."""
+
+    def __init__(self, system_id: int = 1, component_id: int = mavlink.MAV_COMP_ID_AUTOPILOT1,
+                 imu: str = "SCALED_IMU") -> None:
+        if imu not in IMU_FORMATS:
+            raise ValueError(f"imu must be one of {IMU_FORMATS}, got {imu!r}")
+        self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self.imu = imu
+        self.attitude = Mahony()
+        self._battery: tuple[int, int] | None = None
+        self._last_heartbeat_ns = -HEARTBEAT_PERIOD_NS
+        self._home_hmsl_mm: int | None = None
+        self._yaw_cdeg = UINT16_MAX
+        self._now_ns = 0
+        self._handlers: dict[str, Callable[[Sample, Callable[[str], bool], Packed], None]] = {
+            "STATUS": self._status,
+            "POWER": self._power,
+            "IMU": self._imu,
+            "IMU_BATCH": self._imu_batch,
+            "GPS": self._gps,
+            "RANGE": self._range,
+            "OUTPUTS": self._outputs,
+            "RC_INPUT": self._rc,
+            "LOADCELL": self._loadcell,
+            "RPM": self._rpm,
+            "TEXT": self._text,
+        }
+
+    def reset(self) -> None:
+        """The board reset: its clock and the estimate start again."""
+        self.attitude.reset()
+        self._home_hmsl_mm = None
+
+    def translate(self, sample: Sample, want: Callable[[str], bool], now_ns: int) -> Packed:
+        out: Packed = []
+        handler = self._handlers.get(sample.msg.name)
+        if handler is not None:
+            self._now_ns = now_ns
+            handler(sample, want, out)
+        return out
+
+    def _pack(self, out: Packed, name: str, msg: mavlink.MAVLink_message) -> None:
+        out.append((name, bytes(msg.pack(self.mav))))
+
+    @staticmethod
+    def _ms(sample: Sample) -> int:
+        t = sample.t_board_us or 0
+        return (t // 1000) & 0xFFFFFFFF
+
+    # -------------------------------------------------------------- handlers
+
+    def _status(self, s: Sample, want: Callable[[str], bool], out: Packed) -> None:
+        m: Any = s.msg
+        armed = m.field("arm_state") == _ARMED
+        if self._now_ns - self._last_heartbeat_ns >= HEARTBEAT_PERIOD_NS * 0.95:
+            self._last_heartbeat_ns = self._now_ns
+            if want("HEARTBEAT"):
+                base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+                if armed:
+                    base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+                if m.field("failsafe") != _FAILSAFE_NONE:
+                    state = mavlink.MAV_STATE_CRITICAL
+                else:
+                    state = mavlink.MAV_STATE_ACTIVE if armed else mavlink.MAV_STATE_STANDBY
+                self._pack(out, "HEARTBEAT", self.mav.heartbeat_encode(
+                    mavlink.MAV_TYPE_COAXIAL, mavlink.MAV_AUTOPILOT_GENERIC, base,
+                    m.field("output_source"), state))
+        if want("SYS_STATUS"):
+            present = _sensor_mask(m.field("sensors_present"))
+            healthy = _sensor_mask(m.field("sensors_healthy"))
+            if self._battery is not None:
+                mv, ca = self._battery
+            else:
+                mv, ca = m.field("battery_mv") or UINT16_MAX, -1
+            errors = (m.field("crc_errors") + m.field("decode_errors")) & 0xFFFF
+            self._pack(out, "SYS_STATUS", self.mav.sys_status_encode(
+                present, present, healthy, min(m.field("load_permille"), 1000), mv, ca, -1,
+                0, errors, m.field("imu_errors"), m.field("gps_errors"),
+                m.field("range_errors"), m.field("rc_errors")))
+
+    def _power(self, s: Sample, want: Callable[[str], bool], out: Packed) -> None:
+        m: Any = s.msg
+        cur = m.field("current")  # 0.01 A: the cA SYS_STATUS wants
+        self._battery = (min(m.field("voltage"), UINT16_MAX - 1), cur)
+
+    def _imu(self, s: Sample, want: Callable[[str], bool], out: Packed) -> None:
+        m: Any = s.msg
+        ax, ay, az = m.accel
+        gx, gy, gz = m.gyro
+        self._imu_one(self._ms(s), s.t_board_us or 0, ax, ay, az, gx, gy, gz, m.temp, want, out)
+
+    def _imu_batch(self, s: Sample, want: Callable[[str], bool], out: Packed) -> None:
+        m: Any = s.msg
+        t0 = s.t_board_us or 0
+        dt = m.dt_us
+        acc, gyr = m.accel, m.gyro
+        for k in range(8):
+            t = t0 + k * dt
+            i = 3 * k
+            self._imu_one((t // 1000) & 0xFFFFFFFF, t, acc[i], acc[i + 1], acc[i + 2],
+                          gyr[i], gyr[i + 1], gyr[i + 2], m.temp, want, out)
+
+    def _imu_one(self, t_ms: int, t_us: int, ax: int, ay: int, az: int, gx: int, gy: int,
+                 gz: int, temp: int, want: Callable[[str], bool], out: Packed) -> None:
+        imu = self.imu
+        if want(imu):
+            if imu == "SCALED_IMU":
+                self._pack(out, imu, self.mav.scaled_imu_encode(
+                    t_ms, _clamp16(ax * _ACC_MG), _clamp16(ay * _ACC_MG), _clamp16(az * _ACC_MG),
+                    _clamp16(gx * _GYRO_MRAD), _clamp16(gy * _GYRO_MRAD),
+                    _clamp16(gz * _GYRO_MRAD), 0, 0, 0,
+                    _clamp16((temp * _TEMP_SCALE + _TEMP_OFFSET) * 100.0)))
+            else:
+                self._pack(out, imu, self.mav.highres_imu_encode(
+                    t_us, ax * _ACC_SCALE, ay * _ACC_SCALE, az * _ACC_SCALE,
+                    gx * _GYRO_SCALE, gy * _GYRO_SCALE, gz * _GYRO_SCALE, 0.0, 0.0, 0.0,
+                    0.0, 0.0, 0.0, temp * _TEMP_SCALE + _TEMP_OFFSET,
+                    0b111111 | 0x1000))
+        att = self.attitude
+        fgx, fgy, fgz = gx * _GYRO_SCALE, gy * _GYRO_SCALE, gz * _GYRO_SCALE
+        att.update(t_us, ax * _ACC_SCALE, ay * _ACC_SCALE, az * _ACC_SCALE, fgx, fgy, fgz)
+        if want("ATTITUDE"):
+            roll, pitch, yaw = att.euler()
+            p, q, r = att.rates(fgx, fgy, fgz)
+            self._yaw_cdeg = int(math.degrees(yaw) * 100.0) % 36000
+            self._pack(out, "ATTITUDE", self.mav.attitude_encode(t_ms, roll, pitch, yaw, p, q, r))
+
+    def _gps(self, s: Sample, want: Callable[[str], bool], out: Packed) -> None:
+        m: Any = s.msg
+        fix = _FIX_TO_MAV.get(m.field("fix_type"), mavlink.GPS_FIX_TYPE_NO_FIX)
+        vn, ve, vd = m.vel_n, m.vel_e, m.vel_d
+        speed_mm = math.hypot(vn, ve)
+        cog = int(math.degrees(math.atan2(ve, vn)) * 100.0) % 36000 if speed_mm > 0 else UINT16_MAX
+        if want("GPS_RAW_INT"):
+            self._pack(out, "GPS_RAW_INT", self.mav.gps_raw_int_encode(
+                s.t_board_us or 0, fix, m.lat, m.lon, m.hmsl, min(m.pdop, UINT16_MAX - 1),
+                UINT16_MAX, min(int(speed_mm / 10.0), UINT16_MAX - 1), cog, m.num_sv,
+                m.height, min(m.h_acc, 0xFFFFFFFF), m.v_acc, m.s_acc, 0, 0))
+        if fix >= mavlink.GPS_FIX_TYPE_3D_FIX and self._home_hmsl_mm is None:
+            self._home_hmsl_mm = m.hmsl
+        if want("GLOBAL_POSITION_INT"):
+            rel = m.hmsl - self._home_hmsl_mm if self._home_hmsl_mm is not None else 0
+            self._pack(out, "GLOBAL_POSITION_INT", self.mav.global_position_int_encode(
+                self._ms(s), m.lat, m.lon, m.hmsl, rel, _clamp16(vn / 10.0),
+                _clamp16(ve / 10.0), _clamp16(vd / 10.0), self._yaw_cdeg))
+
+    def _range(self, s: Sample, want: Callable[[str], bool], out: Packed) -> None:
+        if not want("DISTANCE_SENSOR"):
+            return
+        m: Any = s.msg
+        if m.field("status") == _RANGE_OK:
+            cm = min(round(m.distance / 10.0), UINT16_MAX - 1)
+        else:
+            cm = SONAR_MAX_CM + 1  # MAVLink: max_distance + 1 means out of range
+        self._pack(out, "DISTANCE_SENSOR", self.mav.distance_sensor_encode(
+            self._ms(s), SONAR_MIN_CM, SONAR_MAX_CM, cm,
+            mavlink.MAV_DISTANCE_SENSOR_ULTRASOUND, 0, mavlink.MAV_SENSOR_ROTATION_PITCH_270,
+            255, 0.0, 0.0, (0.0, 0.0, 0.0, 0.0), min(m.quality, 100)))
+
+    def _outputs(self, s: Sample, want: Callable[[str], bool], out: Packed) -> None:
+        if want("SERVO_OUTPUT_RAW"):
+            p = s.msg.field("pulse_us")
+            self._pack(out, "SERVO_OUTPUT_RAW", self.mav.servo_output_raw_encode(
+                (s.t_board_us or 0) & 0xFFFFFFFF, 0, *p))
+
+    def _rc(self, s: Sample, want: Callable[[str], bool], out: Packed) -> None:
+        if want("RC_CHANNELS"):
+            m: Any = s.msg
+            count = min(m.field("count"), 16)
+            ch = [m.channels[i] if i < count else UINT16_MAX for i in range(16)]
+            rssi = 0 if m.signal == _RC_NONE else 255
+            self._pack(out, "RC_CHANNELS", self.mav.rc_channels_encode(
+                self._ms(s), count, *ch, UINT16_MAX, UINT16_MAX, rssi))
+
+    def _loadcell(self, s: Sample, want: Callable[[str], bool], out: Packed) -> None:
+        if want("NAMED_VALUE_FLOAT"):
+            v = s.msg.field("value")
+            t = self._ms(s)
+            self._pack(out, "NAMED_VALUE_FLOAT",
+                       self.mav.named_value_float_encode(t, b"thrust", v[0]))
+            self._pack(out, "NAMED_VALUE_FLOAT",
+                       self.mav.named_value_float_encode(t, b"torque", v[1]))
+
+    def _rpm(self, s: Sample, want: Callable[[str], bool], out: Packed) -> None:
+        if want("NAMED_VALUE_FLOAT"):
+            r = s.msg.field("rpm")
+            t = self._ms(s)
+            enc = self.mav.named_value_float_encode
+            self._pack(out, "NAMED_VALUE_FLOAT", enc(t, b"rpm0", r[0]))
+            self._pack(out, "NAMED_VALUE_FLOAT", enc(t, b"rpm1", r[1]))
+
+    def _text(self, s: Sample, want: Callable[[str], bool], out: Packed) -> None:
+        if want("STATUSTEXT"):
+            m: Any = s.msg
+            text = bytes(m.text)[:50]
+            sev = min(max(m.severity, 0), 7)  # syslog numbering, as MAV_SEVERITY
+            self._pack(out, "STATUSTEXT", self.mav.statustext_encode(sev, text, 0, 0))
