@@ -16,7 +16,7 @@ import pytest
 import rotorlink.board as rb
 from flash_helpers import OnlyFirst, SlowProxy, double_flip
 from rotorlink.errors import RotorlinkError
-from rotorlink.flash import BoardArmedError, PostFlashError, VerifyError
+from rotorlink.flash import BoardArmedError, NoSyncError, PostFlashError, VerifyError
 from rotorlink.flash.flasher import flash_image
 from rotorlink.flash.image import check_image, load_image
 
@@ -162,3 +162,16 @@ def test_corruption_the_checksum_misses_is_caught(emu: EmulatorProcess, firmware
     result = flash_image(elf, emu.url)  # a clean line: the same command completes
     assert result.board is not None and result.board.image_state == "VALID"
     assert result.board.fw_version == (7, 1, 0)
+
+
+def test_enter_modes_against_running_firmware(emu: EmulatorProcess, firmware) -> None:
+    elf = firmware(version=(8, 0, 0), fill=4000)
+    with pytest.raises(NoSyncError, match=r"not a ROM bootloader's answer \(is the firmware"):
+        flash_image(elf, emu.url, enter="bootloader", timeout=0.3)  # telemetry is no ROM
+    assert hello(emu.url).fw_version != (8, 0, 0)  # untouched, still running
+    result = flash_image(elf, emu.url, enter="reboot", go=False)
+    assert result.entered == "reboot" and result.board is None
+    assert emu.truth()["mode"] == "bootloader"  # written, not started
+    done = flash_image(elf, emu.url, enter="bootloader")
+    assert done.entered == "synced"
+    assert done.board is not None and done.board.fw_version == (8, 0, 0)

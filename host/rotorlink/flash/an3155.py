@@ -102,6 +102,7 @@ class Bootloader:
         self.commands: bytes = b""
         self.nacks = 0
         self.resyncs = 0
+        self.foreign = False  # set by probe(): the line carries something else
 
     # ------------------------------------------------------------ bytes
 
@@ -152,26 +153,38 @@ class Bootloader:
 
     # ------------------------------------------------------------ sync
 
+    def _listen(self, window: float, limit: int) -> bytes:
+        """Everything that arrives within ``window`` s, stopping early past ``limit`` bytes."""
+        deadline = time.monotonic() + window
+        got = bytearray()
+        while time.monotonic() < deadline and len(got) <= limit:
+            got += self.port.read(512)
+        return bytes(got)
+
     def probe(self, timeout: float = 0.3) -> str | None:
         """Quick check: "fresh" (autobaud ACK), "synced" (already talking), or None.
 
         Sends 0x7F; an ACK is a fresh autobaud, a NACK a ROM that took it as a
         bad command. No answer: a second 0x7F completes the command the first
         one started, and its NACK shows a synced ROM (what stm32flash does).
+        The ROM answers with exactly one byte and is then silent; anything
+        else on the line (a running firmware's telemetry, which may well
+        contain 0x79 or 0x1F) is no ROM: ``self.foreign`` is set and None
+        returned.
         """
+        self.foreign = False
         self.port.reset_input_buffer()
         for _ in range(2):
             self._write(bytes([SYNC]))
-            try:
-                b = self._read(1, timeout, "sync")[0]
-            except BootloaderError:
+            got = self._listen(timeout, 1)
+            if not got:
                 continue
-            time.sleep(0.02)
-            self.port.reset_input_buffer()
-            if b == ACK:
+            if len(got) == 1 and got[0] == ACK:
                 return "fresh"
-            if b == NACK:
+            if len(got) == 1 and got[0] == NACK:
                 return "synced"
+            self.foreign = True
+            return None
         return None
 
     def sync(self, timeout: float = 0.3) -> str:
@@ -185,19 +198,23 @@ class Bootloader:
         state = self.probe(timeout)
         if state is not None:
             return state
-        self._write(bytes([SYNC]) * (BLOCK + 2))
-        self.port.flush()
-        time.sleep(timeout)
-        answered = False
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if self.port.read(512):
-                answered = True
-                deadline = time.monotonic() + 0.1
-        if answered:
-            state = self.probe(timeout)
-            if state is not None:
-                return "recovered"
+        if not self.foreign:
+            self._write(bytes([SYNC]) * (BLOCK + 2))
+            self.port.flush()
+            # a ROM answers the burst with ACK/NACK bytes only, at most one per 2 bytes
+            got = self._listen(2 * timeout, BLOCK)
+            if got and set(got) <= {ACK, NACK}:
+                time.sleep(0.05)
+                state = self.probe(timeout)
+                if state is not None:
+                    return "recovered"
+            elif got:
+                self.foreign = True
+        if self.foreign:
+            raise NoSyncError(
+                "the port carries data that is not a ROM bootloader's answer (is the "
+                "firmware running? then use --enter auto or reboot); " + ENTER_ADVICE
+            )
         raise NoSyncError(ENTER_ADVICE)
 
     def resync(self) -> None:
