@@ -309,3 +309,19 @@ def _fit_scale(c: Cell, last: Reading | None = None) -> None:
                                / (len(xs) - 1))
     elif last is not None:
         c.residual = abs(c.scale) * last.sem
+
+
+def set_scale(path: str | Path, channel: int, scale: float, source: str) -> Calibration:
+    """Store a scale known without a mass (the load cell's certificate, or
+    the emulated cell's documented model), keeping the tare. `source` says
+    where it came from; the residual stays unknown (None)."""
+    if not (math.isfinite(scale) and scale != 0.0):
+        raise CalibrationError(f"scale must be finite and non-zero, got {scale}")
+    cal = load_calibration(path, missing_ok=True)
+    c = cal.cell(channel)
+    c.scale = scale
+    c.points = []
+    c.residual = None
+    c.date = f"{_now()} ({source})"
+    cal.save()
+    return cal

@@ -32,10 +32,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy import stats
+
 from rotorlink.bench.calibration import G0
 from rotorlink.bench.errors import NotABenchRun
 from rotorlink.bench.record import RunData, read_run
-from scipy import stats
 
 R_AIR = 287.05
 """Specific gas constant of dry air, J/(kg K)."""
