@@ -10,9 +10,9 @@ Library first (the CLI only calls these)::
 Entering the bootloader (``enter=``):
 
 * ``"auto"`` (default): a ROM that already answers the sync is used as it
-  is (recovery after an interrupted flash); otherwise the running firmware
-  gets REBOOT to bootloader over the protocol; if nothing answers that, a
-  ROM stuck inside an interrupted command is brought back by a resync;
+  is (recovery after an interrupted flash); a silent line is resynced (a ROM
+  stuck inside an interrupted command); a line carrying telemetry is a
+  running firmware, which gets REBOOT to bootloader over the protocol;
 * ``"reboot"``: only the protocol's REBOOT (refused while armed);
 * ``"lines"``: the adapter's DTR drives BOOT0 and RTS drives NRST (asserted
   = BOOT0 high / NRST low; ``invert_lines`` for the opposite wiring);
@@ -272,15 +272,24 @@ def enter_bootloader(
             state = rom.probe()
             if state is not None:
                 return port, rom, state
+            if not rom.foreign:
+                # silence: our firmware always streams STATUS, so this is most likely a
+                # ROM inside an interrupted command; bring it back before any protocol
+                # bytes reach it
+                try:
+                    return port, rom, rom.sync()
+                except NoSyncError:
+                    pass
             port.close()
             try:
                 reboot_to_bootloader(url, protocol_baudrate, timeout)
             except (BoardArmedError, OtherCatalogueError):
                 raise
-            except EnterBootloaderError:
-                port = open_bootloader_port(url, baudrate)
-                rom = Bootloader(port, retries=retries, timeout=timeout)
-                return port, rom, rom.sync()  # a ROM stuck mid-command, or NoSyncError
+            except EnterBootloaderError as exc:
+                raise NoSyncError(
+                    f"neither a ROM bootloader nor rotorlink firmware answers on {url} "
+                    f"({exc.__cause__ or exc}); " + ENTER_ADVICE
+                ) from exc
             time.sleep(0.2)
             port = open_bootloader_port(url, baudrate)
             rom = Bootloader(port, retries=retries, timeout=timeout)
