@@ -284,7 +284,7 @@ def test_stm32flash_reads_what_rotorlink_wrote(rom: PtyBootloader, firmware, tmp
     assert back.read_bytes() == img.contiguous()
 
 
-def test_pty_port_opens_without_parity_only_on_ptys(rom: PtyBootloader, tmp_path) -> None:
+def test_bootloader_port_on_a_pty_and_a_missing_device(rom: PtyBootloader, tmp_path) -> None:
     port = open_bootloader_port(rom.pty)
     assert port.parity in (serial.PARITY_EVEN, serial.PARITY_NONE)
     port.close()
@@ -303,6 +303,7 @@ def test_rotorlink_flash_cli_end_to_end(rom: PtyBootloader, firmware) -> None:
     assert run.returncode == 0, run.stderr
     assert "firmware 6.1.0" in run.stdout and "sectors 0" in run.stdout
     assert "write" in run.stderr and "verify" in run.stderr  # the rich progress bars
+    assert "erasing 1 sector(s)" in run.stderr
     assert flash_content(rom, img.span) == img.contiguous()
 
 

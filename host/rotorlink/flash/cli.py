@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
@@ -81,12 +82,15 @@ def _progress(enabled: bool) -> Iterator[Callable[[str, int, int], None] | None]
     with Progress(*columns, console=Console(stderr=True), transient=False) as bar:
         tasks: dict[str, TaskID] = {}
 
+        erase_t0 = [0.0]
+
         def update(phase: str, done: int, total: int) -> None:
-            if phase == "erase":
-                if phase not in tasks:
-                    tasks[phase] = bar.add_task("erase", total=None)
-                if done == total:
-                    bar.update(tasks[phase], total=1, completed=1)
+            if phase == "erase":  # sectors, not bytes: a line before and after
+                if done == 0:
+                    erase_t0[0] = time.monotonic()
+                    bar.console.print(f"erasing {total} sector(s) ...")
+                else:
+                    bar.console.print(f"erased in {time.monotonic() - erase_t0[0]:.1f} s")
                 return
             if phase not in tasks:
                 tasks[phase] = bar.add_task(phase, total=total)
