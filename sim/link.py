@@ -128,16 +128,28 @@ class TcpLink:
             conn, _ = self.server.accept()
         except BlockingIOError:
             return False
-        if self.client is not None:
+        if self.client is not None and not self._client_gone():
             self.refused += 1
             conn.close()
             return False
+        self.drop()
         conn.setblocking(False)
         conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self.client = conn
         self.pending.clear()
         self.connects += 1
         return True
+
+    def _client_gone(self) -> bool:
+        """True if the current client has closed (EOF is all that is left)."""
+        assert self.client is not None
+        try:
+            peek = self.client.recv(1, socket.MSG_PEEK | socket.MSG_DONTWAIT)
+        except BlockingIOError:
+            return False
+        except OSError:
+            return True
+        return peek == b""
 
     def read(self) -> bytes:
         if self.client is None:
