@@ -1,43 +1,60 @@
-"""`python -m rotorlink.demo` (what `make demo` runs): start the emulator's
-thrust-stand rig, show what the board reports, then a few seconds of the
-live streams. Everything goes through the public API: `sim.launch`,
-`rotorlink.connect`, `rotorlink.info.board_report`, `rotorlink.monitor`."""
+"""`python -m rotorlink.demo` (what `make demo` runs): a thrust-stand step
+test on the emulator, then the fitted coefficients and where the CSV,
+summary and plots went.
+
+Thin on purpose: the bench engineer's `rotorlink.bench.run_demo` starts the
+emulator's stand rig, tares, runs the shipped `step` profile (25 % to 50 %
+throttle in 5 % steps) through a `rotorlink.Board` and fits it. This module
+only picks the output directory and prints the result."""
 
 from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
+from typing import Any
 
 from rich.console import Console
 
-from rotorlink.board import connect
 from rotorlink.errors import RotorlinkError
-from rotorlink.info import board_report, format_report
-from rotorlink.monitor import monitor
+
+DEFAULT_OUT = Path("build") / "demo"
 
 
-def run_demo(rig: str = "stand", seconds: float = 3.0, console: Console | None = None) -> int:
-    import sim
+def format_summary(result: dict[str, Any]) -> str:
+    """The fitted coefficients with 95 % intervals, and where the run is
+    (run_demo has printed every path as it wrote them)."""
+    return "\n".join([
+        f"k_T = {result['k_T']:.4g} N s^2 (95 % CI {_ci(result['k_T_ci95'])})",
+        f"k_Q = {result['k_Q']:.4g} N m s^2 (95 % CI {_ci(result['k_Q_ci95'])})",
+        f"run in {Path(result['csv']).parent}: CSV, summary, fit, plots",
+    ])
 
-    console = console or Console()
-    with sim.launch(rig=rig, seed=1, speed="real") as emu:
-        console.print(f"emulator ({rig} rig) on {emu.url} and {emu.pty}")
-        with connect(emu.url) as board:
-            console.print(format_report(board_report(board)))
-            monitor(board, seconds, console, live=console.is_terminal)
-    return 0
+
+def _ci(ci: Any) -> str:
+    lo, hi = ci
+    return f"{lo:.4g} .. {hi:.4g}"
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m rotorlink.demo", description=__doc__)
-    p.add_argument("--rig", default="stand", choices=("still", "stand", "coaxial"))
-    p.add_argument("--seconds", type=float, default=3.0)
+    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output directory")
+    p.add_argument("--seed", type=int, default=1, help="emulator seed")
     args = p.parse_args(argv)
+    console = Console()
     try:
-        return run_demo(args.rig, args.seconds)
+        from rotorlink.bench import run_demo
+
+        result = run_demo(out_dir=args.out, seed=args.seed, console=console)
     except RotorlinkError as exc:
         print(f"rotorlink demo: error: {exc}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:
+        print("rotorlink demo: interrupted", file=sys.stderr)
+        return 130
+    console.rule("demo result")
+    console.print(format_summary(result))
+    return 0
 
 
 if __name__ == "__main__":
