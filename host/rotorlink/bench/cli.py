@@ -28,7 +28,8 @@ def _floats(text: str) -> list[float]:
     try:
         return [float(x) for x in text.split(",") if x.strip()]
     except ValueError:
-        raise argparse.ArgumentTypeError(f"not a comma-separated list of numbers: {text!r}")
+        raise argparse.ArgumentTypeError(
+            f"not a comma-separated list of numbers: {text!r}") from None
 
 
 def _conn(p: argparse.ArgumentParser) -> None:
@@ -60,7 +61,7 @@ def _shortcut_opts(p: argparse.ArgumentParser) -> None:
                    help="override a limit, e.g. thrust_n=5 or max_throttle_pct=60")
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(subparsers: argparse._SubParsersAction) -> None:
     bench = subparsers.add_parser("bench", help="thrust/torque stand tests, calibration, fits",
                                   description=__doc__,
                                   formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -117,10 +117,10 @@ class RotorFit:
     k_T: Coef
     k_Q: Coef
     spin: int
-    k_T_offset: Coef
-    offset_T: Coef
-    k_Q_offset: Coef
-    offset_Q: Coef
+    k_T_offset: Coef | None = None
+    offset_T: Coef | None = None
+    k_Q_offset: Coef | None = None
+    offset_Q: Coef | None = None
     k_T_pitch: float | None = None
     k_Q_pitch: float | None = None
     omega_max: float | None = None
@@ -144,8 +144,8 @@ class FitResult:
     rotors: dict[str, RotorFit]
     thrust_fit: LinFit
     torque_fit: LinFit
-    thrust_fit_offset: LinFit
-    torque_fit_offset: LinFit
+    thrust_fit_offset: LinFit | None
+    torque_fit_offset: LinFit | None
     points: list[dict[str, Any]]
     rho: float
     hysteresis: dict[str, Any] | None
@@ -160,8 +160,10 @@ class FitResult:
             "air_density": self.rho,
             "rotors": {k: v.to_dict() for k, v in self.rotors.items()},
             "thrust_fit": self.thrust_fit.to_dict(), "torque_fit": self.torque_fit.to_dict(),
-            "thrust_fit_offset": self.thrust_fit_offset.to_dict(),
-            "torque_fit_offset": self.torque_fit_offset.to_dict(),
+            "thrust_fit_offset": None if self.thrust_fit_offset is None
+            else self.thrust_fit_offset.to_dict(),
+            "torque_fit_offset": None if self.torque_fit_offset is None
+            else self.torque_fit_offset.to_dict(),
             "points": self.points, "hysteresis": self.hysteresis,
             "torque_balance": self.torque_balance,
             "plots": [str(p) for p in self.plots],
@@ -371,8 +373,9 @@ def fit_run(csv_path: str | Path, *, temperature_c: float = 15.0, pressure_pa: f
     covQ = wQ @ np.diag(zq.var) @ wQ.T if zq.var.size else None
     fT = ols(cols, yT, False, covT)
     fQ = ols(cols, yQ, False, covQ)
-    fT1 = ols({k: v for k, v in cols.items() if k.startswith("k:")}, yT, True)
-    fQ1 = ols({k: v for k, v in cols.items() if k.startswith("k:")}, yQ, True)
+    base_cols = {k: v for k, v in cols.items() if k.startswith("k:")}
+    fT1 = ols(base_cols, yT, True) if len(pts) > len(base_cols) + 1 else None
+    fQ1 = ols(base_cols, yQ, True) if len(pts) > len(base_cols) + 1 else None
     meta_rotors = {r["name"]: r for r in run.meta.get("stand", {}).get("rotors", [])}
     tau = _tau(run, active)
     v0 = _v_noload(run)
@@ -382,11 +385,14 @@ def fit_run(csv_path: str | Path, *, temperature_c: float = 15.0, pressure_pa: f
         gq = fQ.coef[f"k:{r}"]
         spin = 1 if gq.value >= 0 else -1
         kq = Coef(abs(gq.value), tuple(sorted((spin * gq.ci95[0], spin * gq.ci95[1]))), gq.se)  # type: ignore[arg-type]
-        kq1 = fQ1.coef[f"k:{r}"]
-        rf = RotorFit(r, kt, kq, spin, fT1.coef[f"k:{r}"], fT1.coef["offset"],
-                      Coef(abs(kq1.value), tuple(sorted((spin * kq1.ci95[0],  # type: ignore[arg-type]
-                                                         spin * kq1.ci95[1]))), kq1.se),
-                      fQ1.coef["offset"])
+        rf = RotorFit(r, kt, kq, spin)
+        if fT1 is not None and fQ1 is not None:
+            kq1 = fQ1.coef[f"k:{r}"]
+            rf.k_T_offset, rf.offset_T = fT1.coef[f"k:{r}"], fT1.coef["offset"]
+            rf.k_Q_offset = Coef(abs(kq1.value), (min(spin * kq1.ci95[0], spin * kq1.ci95[1]),
+                                                  max(spin * kq1.ci95[0], spin * kq1.ci95[1])),
+                                 kq1.se)
+            rf.offset_Q = fQ1.coef["offset"]
         if f"kp:{r}" in fT.coef:
             rf.k_T_pitch = fT.coef[f"kp:{r}"].value / kt.value
         if f"kp:{r}" in fQ.coef:
@@ -554,8 +560,10 @@ def format_fit(r: FitResult) -> str:
                      f"{rf.k_T.ci95[1]:.6g}]")
         lines.append(f"    k_Q = {rf.k_Q.value:.6g} N*m*s^2  95% CI [{rf.k_Q.ci95[0]:.6g}, "
                      f"{rf.k_Q.ci95[1]:.6g}]")
-        lines.append(f"    with offset: k_T = {rf.k_T_offset.value:.6g} (+ {rf.offset_T.value:.3g}"
-                     f" N), k_Q = {rf.k_Q_offset.value:.6g} (+ {rf.offset_Q.value:.3g} N*m)")
+        if rf.k_T_offset and rf.offset_T and rf.k_Q_offset and rf.offset_Q:
+            lines.append(f"    with offset: k_T = {rf.k_T_offset.value:.6g} (+ "
+                         f"{rf.offset_T.value:.3g} N), k_Q = {rf.k_Q_offset.value:.6g} (+ "
+                         f"{rf.offset_Q.value:.3g} N*m)")
         if rf.k_T_pitch is not None:
             lines.append(f"    pitch: k_T_pitch = {rf.k_T_pitch:.4g}, k_Q_pitch = "
                          f"{rf.k_Q_pitch if rf.k_Q_pitch is not None else float('nan'):.4g}")
@@ -573,8 +581,9 @@ def format_fit(r: FitResult) -> str:
         lines.append(f"  best overall efficiency {best['overall_g_per_W']:.3g} g/W at "
                      f"{best['thrust']:.3g} N (motor+ESC {best['motor_efficiency'] * 100:.1f} %)")
     if r.hysteresis:
-        lines.append(f"  ramp hysteresis: up - down thrust max {r.hysteresis['max_abs_thrust_diff']:.4g}"
-                     f" N, mean {r.hysteresis['mean_thrust_diff']:.4g} N")
+        h = r.hysteresis
+        lines.append(f"  ramp hysteresis: up - down thrust max {h['max_abs_thrust_diff']:.4g}"
+                     f" N, mean {h['mean_thrust_diff']:.4g} N")
     if r.torque_balance and "omega_ratio_lower_over_upper" in r.torque_balance:
         lines.append(f"  torque balance at Omega_lower/Omega_upper = "
                      f"{r.torque_balance['omega_ratio_lower_over_upper']:.4f}")

@@ -216,7 +216,9 @@ def _read_native(p: Path, lines: list[str]) -> RunData:
             continue
         if len(row) != len(header):
             raise NotABenchRun(f"{p}:{no}: {len(row)} fields, the header has {len(header)}")
-        g = lambda c: _num(row[idx[c]], p, no, c)  # noqa: E731
+        def g(c: str, row: list[str] = row, no: int = no) -> float:
+            return _num(row[idx[c]], p, no, c)
+
         cols["t"].append(g("t_board (s)"))
         cols["t_host"].append(g("t_host (s)"))
         cols["segment"].append(int(g("segment")))
@@ -262,7 +264,9 @@ def _read_rcb(p: Path, lines: list[str]) -> RunData:
             continue
         if len(row) != len(header):
             raise NotABenchRun(f"{p}:{no}: {len(row)} fields, the header has {len(header)}")
-        g = lambda c: _num(row[idx[c]], p, no, c)  # noqa: E731
+        def g(c: str, row: list[str] = row, no: int = no) -> float:
+            return _num(row[idx[c]], p, no, c)
+
         cols["t"].append(g("Time (s)"))
         cols["t_host"].append(float("nan"))
         cols["segment"].append(int(g("Segment")))

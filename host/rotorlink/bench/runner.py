@@ -312,14 +312,20 @@ def run_profile(
     summary_path = csv_path.with_suffix(".json")
     rotors = profile.stand.rotors
     names = [r.name for r in rotors]
-    scales = (1.0, 1.0) if raw else (calibration.cells[0].scale, calibration.cells[1].scale)  # type: ignore[union-attr]
-    offsets = [0.0, 0.0] if raw else [calibration.cells[0].offset_counts,  # type: ignore[union-attr]
-                                      calibration.cells[1].offset_counts]  # type: ignore[union-attr]
+    scales: tuple[float, float] = (1.0, 1.0)
+    offsets: list[float] = [0.0, 0.0]
+    if calibration is not None:
+        c0, c1 = calibration.cells[0], calibration.cells[1]
+        assert c0.scale is not None and c1.scale is not None
+        assert c0.offset_counts is not None and c1.offset_counts is not None
+        scales = (c0.scale, c1.scale)
+        offsets = [c0.offset_counts, c1.offset_counts]
 
     configure_board(board, profile)
+    top = profile.max_throttle() or profile.limits.max_throttle_pct
     what = (f"{profile.name}: {len(profile.segments)} segment(s) on rotors "
-            f"{', '.join(names)} up to {profile.max_throttle() or profile.limits.max_throttle_pct:g}"
-            f" % throttle, about {profile.board_seconds():.0f} s")
+            f"{', '.join(names)} up to {top:g} % throttle, about "
+            f"{profile.board_seconds():.0f} s")
     ok = confirm if isinstance(confirm, bool) else bool(confirm(what))
     if not ok:
         raise BenchError(f"not confirmed, nothing moved ({what}); pass --yes to confirm "
@@ -330,8 +336,8 @@ def run_profile(
         "stand": {"name": profile.stand.name, "pwm_rate_hz": profile.stand.pwm_rate_hz,
                   "rotors": [vars(r) for r in rotors]},
         "limits": vars(profile.limits),
-        "calibration": None if raw else {
-            "path": str(calibration.path),  # type: ignore[union-attr]
+        "calibration": None if calibration is None else {
+            "path": str(calibration.path),
             "scale": list(scales), "tare_offset_counts": list(offsets)},
         "board": None if board.info is None else {
             "firmware": board.info.firmware, "platform": board.info.platform,
@@ -357,26 +363,30 @@ def run_profile(
 
     sub = board.subscribe(["LOADCELL", "RPM", "POWER", "OUTPUTS"], maxlen=100000)
 
-    sent = {"t": -math.inf, "pulses": _zero_pulses(profile)}
+    sent_t = [-math.inf]
+    sent: dict[int, int] = _zero_pulses(profile)
 
     def send(pulses: dict[int, int], t: float, force: bool = False) -> None:
         """SET_OUTPUTS when the command changed or 20 ms of board time passed."""
-        if force or pulses != sent["pulses"] or t - sent["t"] >= 0.02:
+        if force or pulses != sent or t - sent_t[0] >= 0.02:
             board.set_outputs(pulses)
-            sent["t"], sent["pulses"] = t, pulses
+            sent_t[0] = t
+            sent.clear()
+            sent.update(pulses)
 
     tsync = timesync_keepalive(board)
 
     def keepalive() -> None:
         if st.armed:
-            board.set_outputs(sent["pulses"])
+            board.set_outputs(dict(sent))
         else:
             tsync()
 
     def stop_motors() -> None:
         with contextlib.suppress(RotorlinkError, OSError):
             board.set_outputs(_zero_pulses(profile))
-            sent["pulses"] = _zero_pulses(profile)
+            sent.clear()
+            sent.update(_zero_pulses(profile))
         with contextlib.suppress(RotorlinkError, OSError):
             board.disarm(timeout=0.5)
         st.armed = False
@@ -460,7 +470,7 @@ def run_profile(
                     continue
                 if name != "LOADCELL":
                     continue
-                raw_c = tuple(int(x) for x in s.msg.field("raw"))
+                raw_c = (int(s.msg.field("raw")[0]), int(s.msg.field("raw")[1]))
                 thrust = scales[0] * (raw_c[0] - offsets[0])
                 torque = scales[1] * (raw_c[1] - offsets[1])
                 t_host = s.t_host_ns / 1e9 - host0
@@ -602,7 +612,7 @@ def _tail(board: Any, sub: Any, profile: Profile, writer: RunWriter, row: Any, s
                 st.voltage = s.msg.scaled("voltage")
                 st.current = s.msg.scaled("current")
             elif s.name == "LOADCELL":
-                raw_c = tuple(int(x) for x in s.msg.field("raw"))
+                raw_c = (int(s.msg.field("raw")[0]), int(s.msg.field("raw")[1]))
                 row(t, s.t_host_ns / 1e9 - host0, raw_c, scales[0] * (raw_c[0] - offsets[0]),
                     scales[1] * (raw_c[1] - offsets[1]), False)
             if t - t_breach >= tail_s and out["t_motors_zero_s"] is not None:

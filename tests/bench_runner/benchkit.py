@@ -1,0 +1,98 @@
+"""Helpers of the bench-runner tests: the emulator's `stand` rig as a real
+subprocess (`sim.launch`), a Board session on its TCP link, calibrated load
+cells, and profiles built from dicts.
+
+The emulator runs at 20x real time with the host pacing its clock
+(`--pace-lead-ms 5`: board time runs at most 5 ms ahead of the host's last
+frame), so a 10 s profile takes about a second and the runner's reaction
+time in board time stays under one 12.5 ms sample period."""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+from rotorlink.bench.calibration import Calibration, set_scale, tare
+from rotorlink.bench.profile import Profile, profile_from_dict
+from rotorlink.board import Board, connect
+from rotorlink.errors import BoardError
+
+import sim
+
+SPEED = 20
+LEAD = ("--pace-lead-ms", "5", "--no-pty")
+THRUST_SCALE = 42000.0  # counts per N of the emulated thrust cell (set below)
+TORQUE_SCALE = 1.0e6  # counts per N*m
+ONE_ROTOR = {"rotor.lower.present": 0, "loadcell.thrust.scale": THRUST_SCALE,
+             "loadcell.torque.scale": TORQUE_SCALE}
+TRUTH = {"upper": {"k_T": 2.26e-5, "k_Q": 9.97e-7, "spin": 1, "k_T_pitch": 0.5},
+         "lower": {"k_T": 3.15e-5, "k_Q": 8.97e-7, "spin": -1, "k_T_pitch": 0.5}}
+"""The stand rig's default rotors (sim/engine/params.h, sim/README.md)."""
+
+BASE: dict[str, Any] = {
+    "name": "test",
+    "stand": {"name": "emulated stand", "pwm_rate_hz": 333, "rotor": [
+        {"name": "upper", "esc_channel": 0, "pitch_channel": 2, "rpm_channel": 0,
+         "pulses_per_rev": 2, "prop_diameter_m": 0.34}]},
+    "limits": {"thrust_n": 8.0, "torque_nm": 0.4, "current_a": 20.0, "power_w": 200.0,
+               "rpm": 6000.0, "voltage_sag_v": 1.5, "max_throttle_pct": 80.0},
+    "settle": {"window_s": 0.2, "timeout_s": 2.0},
+    "run": {"zero_s": 0.3},
+    "segment": [{"kind": "step", "levels": [30, 40, 50, 60], "sample_s": 0.5}],
+}
+LOWER = {"name": "lower", "esc_channel": 1, "pitch_channel": 3, "rpm_channel": 1,
+         "pulses_per_rev": 2, "prop_diameter_m": 0.34}
+
+
+def make_profile(segments: list[dict[str, Any]] | None = None, coaxial: bool = False,
+                 **tables: dict[str, Any]) -> Profile:
+    d = copy.deepcopy(BASE)
+    if segments is not None:
+        d["segment"] = segments
+    if coaxial:
+        d["stand"]["rotor"].append(dict(LOWER))
+    for k, v in tables.items():
+        d[k] = {**d.get(k, {}), **v}
+    return profile_from_dict(d, "test profile")
+
+
+def connect_to(emu: sim.EmulatorProcess) -> Board:
+    """A session on the emulator. Under a loaded machine the emulator's
+    first telemetry burst can delay the handshake's TIMESYNC past the
+    timeout (reported to host/sim); a second attempt then succeeds."""
+    for attempt in range(3):
+        try:
+            return connect(emu.url, timeout=5.0)
+        except BoardError:
+            if attempt == 2:
+                raise
+    raise AssertionError("unreachable")
+
+
+@contextlib.contextmanager
+def stand(seed: int = 1, coaxial: bool = False, faults: tuple[str, ...] = (),
+          params: dict[str, Any] | None = None) -> Iterator[tuple[sim.EmulatorProcess, Board]]:
+    p = dict(ONE_ROTOR)
+    if coaxial:
+        del p["rotor.lower.present"]
+    p.update(params or {})
+    with sim.launch(rig="stand", seed=seed, speed=SPEED, params=p, faults=faults,
+                    extra_args=LEAD) as emu:
+        board = connect_to(emu)
+        try:
+            yield emu, board
+        finally:
+            board.close()
+
+
+def calibrate_from_model(board: Board, path: Path) -> Calibration:
+    """Tare on the emulator, and the emulated cells' scale as set above (the
+    emulator cannot hang a known mass on a cell yet: docs/requests/bench.md)."""
+    tare(board, path, seconds=0.5)
+    set_scale(path, 0, 1 / THRUST_SCALE, "emulated cell's scale")
+    return set_scale(path, 1, 1 / TORQUE_SCALE, "emulated cell's scale")
+
+
