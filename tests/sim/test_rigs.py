@@ -115,3 +115,36 @@ def test_coaxial_sits_takes_off_and_lands(emulator_factory, link_factory):
         if emu.truth()["on_ground"]:
             break
     assert emu.truth()["on_ground"]
+
+
+def test_stand_battery_sags_under_load(emulator_factory, link_factory):
+    emu = emulator_factory(rig="stand", seed=8)
+    ln = link_factory(emu.url)
+    idle = ln.wait_for("POWER", lambda m: m.voltage > 0)  # before arming: a quiet host
+    _arm_stand(ln)                                         # would reach the failsafe
+    power = []
+    for _ in range(300):
+        ln.outputs([1900, 1900, 1500, 1500, 1500, 1500, 1500, 1500])
+        power += [m for m in ln.messages(0.005) if m.name == "POWER"]
+    t = emu.truth()
+    loaded = power[-1]
+    # V = V_oc - I R (battery.r_internal 0.05 ohm); the ADC sees it through the divider
+    assert loaded.current * 0.01 > idle.current * 0.01 + 5.0
+    assert loaded.voltage < idle.voltage - 200  # mV
+    assert t["rotors"][0]["throttle"] == 0.9
+    assert abs(loaded.voltage * 1e-3 - t["battery_v"]) < 0.1  # steady: 1.5 s at tau 50 ms
+    assert abs(loaded.current * 0.01 - t["current_a"]) < 0.5
+
+
+def test_ppm_receiver(emulator_factory, link_factory):
+    emu = emulator_factory(rig="still", seed=9, params={"rc": {"protocol": "ppm"}})
+    ln = link_factory(emu.url)
+    ln.hello()
+    ack = ln.command("CONFIG_RC", protocol=2, takeover_channel=0xFF, takeover_threshold_us=1700,
+                     passthrough=(0xFF,) * 8)
+    assert ack.name == "ACK", ack
+    emu.pilot(channels=[1100, 1200, 1300, 1400, 1500, 1600, 1700, 1800])
+    rc = ln.wait_for("RC_INPUT", lambda m: m.protocol == 2 and m.signal == 1
+                     and abs(m.channels[7] - 1800) <= 2)
+    assert rc.to_dict()["count"] == 8
+    assert all(abs(rc.channels[i] - (1100 + 100 * i)) <= 2 for i in range(8))
