@@ -74,8 +74,8 @@ def frame_id(frame: bytes) -> int:
         while i < end and i < n and len(out) < 2:
             out.append(frame[i])
             i += 1
-        if code < 0xFF and len(out) < 2:
-            out.append(0)
+        if code < 0xFF and len(out) < 2 and i < n and frame[i] != 0:
+            out.append(0)  # the zero a code byte < 0xFF stands for, unless at the end
     return out[1] if len(out) == 2 else -1
 
 
@@ -152,6 +152,7 @@ class Forwarder:
         self._board: Board | None = None
         self._detach: list[Callable[[], None]] = []
         self._partial = b""
+        self._align = False
         self.frames = 0
         self.messages = 0
         self.board_resets = 0
@@ -184,6 +185,9 @@ class Forwarder:
         self.detach()
         self._board = board
         self._partial = b""
+        # a byte stream opened mid-frame: what comes before its first
+        # delimiter is the tail of a frame sent before we listened
+        self._align = not board.transport.aligned
         if self.format == "raw":
             self._detach.append(board.add_tap(self._on_chunk, frames=False))
         else:
@@ -217,6 +221,14 @@ class Forwarder:
     # ---------------------------------------------------------- outbound
 
     def _on_chunk(self, data: bytes, t_host_ns: int) -> None:
+        if self._align:
+            start = data.find(b"\x00")
+            if start < 0:
+                self.partial_dropped += len(data)
+                return
+            self.partial_dropped += start
+            self._align = False
+            data = data[start + 1 :]
         buf = self._partial + data if self._partial else data
         cut = buf.rfind(b"\x00") + 1
         if cut == 0:
@@ -284,7 +296,9 @@ class Forwarder:
             self.latency_ns.append(time.time_ns() - sample.t_host_ns)
 
     def _on_hello(self, sample: Sample) -> None:
-        if self._board is None or self._board.info is None:
+        # a HELLO with the session closed, after ours was open, is the one a
+        # board sends at boot; the reply to our HELLO_REQ has session_open = 1
+        if self._board is None or self._board.info is None or sample.msg.field("session_open"):
             return
         self.board_resets += 1
         if self.translator is not None:
@@ -413,7 +427,9 @@ class Forwarder:
             return
         if dest is not None:
             result = mavlink.MAV_RESULT_ACCEPTED if ok else mavlink.MAV_RESULT_DENIED
-            dest.send(bytes(self._reply.command_ack_encode(m.command, result).pack(self._reply)))
+            reply = self._reply
+            dest.send(bytes(reply.command_ack_encode(m.command, result).pack(reply)))
+            reply.seq = (reply.seq + 1) & 0xFF
 
     # ---------------------------------------------------------- counters
 

@@ -121,8 +121,12 @@ class RateLimiter:
 @dataclass
 class DestinationCounters:
     datagrams: int = 0
+    """Datagrams that left."""
     bytes: int = 0
+    not_sent: int = 0
+    """Sends that failed, for any of the reasons below."""
     unreachable: int = 0
+    """ICMP unreachable reports (on a send or on the receive side)."""
     dropped_full: int = 0
     send_errors: int = 0
     rate_limited: int = 0
@@ -178,6 +182,7 @@ class Destination:
         try:
             self.sock.send(data)
         except OSError as exc:
+            c.not_sent += 1
             if exc.errno in _DOWN_ERRNOS:
                 c.unreachable += 1
             elif exc.errno in _DROP_ERRNOS:

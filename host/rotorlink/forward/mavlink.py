@@ -143,7 +143,9 @@ class MavlinkTranslator:
         return out
 
     def _pack(self, out: Packed, name: str, msg: mavlink.MAVLink_message) -> None:
-        out.append((name, bytes(msg.pack(self.mav))))
+        mav = self.mav
+        out.append((name, bytes(msg.pack(mav))))
+        mav.seq = (mav.seq + 1) & 0xFF  # pymavlink advances it only in send()
 
     @staticmethod
     def _ms(sample: Sample) -> int:
