@@ -373,7 +373,12 @@ static void link_tx_pump(uint64_t now)
         m = resample_8n1(buf, n, E.f[SIM_F_BAUD].a, rs, sizeof rs);
         p = rs;
     }
+    bool clean = !E.f[SIM_F_LINK_DROP].on && !E.f[SIM_F_CORRUPT].on && !E.f[SIM_F_LATENCY].on;
     for (size_t i = 0; i < m; i++) {
+        if (clean) { /* fast path: no fault touches the bytes */
+            tq_push(&E.host_out, p[i], (t0 + (uint64_t)(i + 1u) * bn + 999u) / 1000u);
+            continue;
+        }
         uint8_t o[2];
         size_t k = link_fault_byte(p[i], DIR_TX, o);
         uint64_t t = (t0 + (uint64_t)(i + 1u) * bn + 999u) / 1000u + link_latency_us();

@@ -35,9 +35,9 @@ def engine_speed(eng: Engine, rig: str, seconds: float) -> tuple[float, float, i
     eng.link_tx()
     t0, c0 = time.perf_counter(), time.process_time()
     out = 0
-    n = int(seconds * 1000)
-    for _ in range(n):  # 1 ms chunks, draining the link each ms, as the runner does in real time
-        eng.run(1000)
+    n = int(seconds * 50)
+    for _ in range(n):  # 20 ms chunks, draining the link after each, as the runner at --speed max
+        eng.run(20_000)
         out += len(eng.link_tx())
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     return seconds / wall, seconds / cpu, out
