@@ -17,6 +17,8 @@ from pathlib import Path
 import pytest
 import serial
 from flash_helpers import OnlyFirst, double_flip, objcopy
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from rotorlink.flash import (
     ChipMismatchError,
     EnterBootloaderError,
@@ -442,3 +444,35 @@ def test_stm32flash_protection_and_erase_commands(rom: PtyBootloader, tmp_path: 
     assert o.returncode == 0, o.stdout + o.stderr
     assert bytes(rom.flash.data) == b"\xff" * (1 << 20)
     assert rom.rom.resets >= 3
+
+
+def test_recovers_a_rom_stuck_reading_an_erase_list(rom: PtyBootloader, firmware) -> None:
+    port = open_bootloader_port(rom.pty)
+    port.write(b"\x7f\x44\xbb")  # EXTENDED ERASE accepted, its sector list never sent
+    port.flush()
+    time.sleep(0.1)
+    assert port.read(8) == b"\x79\x79"
+    port.close()
+    elf = firmware(version=(1, 0, 10), fill=3000)
+    img = load_image(elf)
+    result = flash_image(elf, rom.pty, enter="bootloader", confirm=False)
+    assert result.entered == "recovered"
+    assert flash_content(rom, img.span) == img.contiguous()
+
+
+@settings(
+    max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(garbage=st.binary(max_size=300))
+def test_sync_comes_back_from_any_garbage(rom: PtyBootloader, garbage: bytes) -> None:
+    """Whatever state stray bytes leave the ROM in, sync() finds its prompt."""
+    port = open_bootloader_port(rom.pty)
+    try:
+        port.write(b"\x7f" + garbage)
+        port.flush()
+        time.sleep(0.02)
+        client = Bootloader(port, timeout=0.5)
+        client.sync(timeout=0.05, deep=True)
+        assert client.get_id() == 0x413
+    finally:
+        port.close()

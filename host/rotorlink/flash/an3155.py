@@ -38,6 +38,10 @@ CMD_EXTENDED_ERASE = 0x44
 
 F405_PRODUCT_ID = 0x0413  # AN2606 table "Bootloader device-dependent parameters"
 BLOCK = 256  # the largest READ/WRITE MEMORY block (AN3155 3.4, 3.6)
+#: Resync: 0x7F bytes sent at most (an EXTENDED ERASE sector list counted from
+#: 0x7F7F is 65280 bytes and its checksum), in chunks between listens.
+RECOVERY_BYTES = 65536
+RECOVERY_CHUNK = 4096
 
 #: Sector erase time, worst case for any parallelism (DS8626, "Flash memory
 #: programming": 128 KiB sector up to 4 s at x8); used as the ACK timeout.
@@ -187,29 +191,41 @@ class Bootloader:
             return None
         return None
 
-    def sync(self, timeout: float = 0.3) -> str:
+    def sync(self, timeout: float = 0.3, deep: bool = False) -> str:
         """Bring the ROM to its command prompt from any state; NoSyncError if absent.
 
         Beyond :meth:`probe`, a ROM stuck inside an interrupted WRITE MEMORY
         waits for up to 258 more bytes: a burst of 0x7F completes that command
         (NACKed for its checksum, or written over flash the new image's erase
-        clears), after which the prompt answers again.
+        clears), after which the prompt answers again. ``deep`` (the user says
+        the board is in its bootloader) goes on with up to 64 KiB of 0x7F, for
+        a ROM stuck reading an EXTENDED ERASE sector list (seconds at 115200,
+        so not for a line that may hold no ROM at all).
         """
         state = self.probe(timeout)
         if state is not None:
             return state
         if not self.foreign:
-            self._write(bytes([SYNC]) * (BLOCK + 2))
-            self.port.flush()
-            # a ROM answers the burst with ACK/NACK bytes only, at most one per 2 bytes
-            got = self._listen(2 * timeout, BLOCK)
-            if got and set(got) <= {ACK, NACK}:
-                time.sleep(0.05)
-                state = self.probe(timeout)
-                if state is not None:
-                    return "recovered"
-            elif got:
-                self.foreign = True
+            # A ROM inside WRITE MEMORY needs up to 258 more bytes; one inside an
+            # EXTENDED ERASE list counted from 0x7F7F needs up to 65283. Send
+            # 0x7F until something answers, the short burst first.
+            more = RECOVERY_BYTES // RECOVERY_CHUNK if deep else 0
+            for chunk in [BLOCK + 2] + [RECOVERY_CHUNK] * more:
+                self._write(bytes([SYNC]) * chunk)
+                self.port.flush()
+                # a ROM answers only with ACK/NACK bytes, at most one per 2 bytes sent
+                got = self._listen(2 * timeout, BLOCK)
+                if not got:
+                    continue
+                if set(got) <= {ACK, NACK}:
+                    time.sleep(0.05)
+                    self._listen(timeout, RECOVERY_CHUNK)  # the rest of the answers
+                    state = self.probe(timeout)
+                    if state is not None:
+                        return "recovered"
+                else:
+                    self.foreign = True
+                break
         if self.foreign:
             raise NoSyncError(
                 "the port carries data that is not a ROM bootloader's answer (is the "

@@ -307,7 +307,7 @@ def enter_bootloader(
             pulse_lines(port, invert_lines)
             rom.sync()
             return port, rom, "lines"
-        return port, rom, rom.sync()
+        return port, rom, rom.sync(deep=True)
     except BaseException:
         port.close()
         raise
