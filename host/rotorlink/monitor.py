@@ -25,6 +25,10 @@ from rotorlink.protocol.message import Message
 
 REFRESH_HZ = 4.0
 ONCE_SECONDS = 1.0
+STALE_PERIODS = 5
+"""A stream whose last sample is older than this many of its periods ..."""
+STALE_MIN_MS = 500.0
+"""... and than this is shown as stale."""
 
 
 def format_value(msg: Message, name: str) -> str:
@@ -63,6 +67,8 @@ class StreamState:
     count: int = 0
     last: Sample | None = None
     rate_hz: float = 0.0
+    first_ns: int = 0
+    """Host receive time of the first sample."""
     _mark_count: int = 0
     _mark_time: float = field(default_factory=time.monotonic)
 
@@ -79,7 +85,7 @@ class StreamStats:
         with self._lock:
             st = self.streams.get(sample.name)
             if st is None:
-                st = self.streams[sample.name] = StreamState()
+                st = self.streams[sample.name] = StreamState(first_ns=sample.t_host_ns)
             st.count += 1
             st.last = sample
 
@@ -92,10 +98,18 @@ class StreamStats:
                     st.rate_hz = (st.count - st._mark_count) / dt
                     st._mark_count, st._mark_time = st.count, now
 
+    def average_rates(self) -> None:
+        """Rates over everything seen: (count - 1) / (last - first receive time)."""
+        with self._lock:
+            for st in self.streams.values():
+                span = (st.last.t_host_ns - st.first_ns) / 1e9 if st.last else 0.0
+                st.rate_hz = (st.count - 1) / span if span > 0 else 0.0
+
     def snapshot(self) -> dict[str, StreamState]:
         with self._lock:
             return {
-                k: StreamState(v.count, v.last, v.rate_hz) for k, v in sorted(self.streams.items())
+                k: StreamState(v.count, v.last, v.rate_hz, v.first_ns)
+                for k, v in sorted(self.streams.items())
             }
 
 
@@ -111,8 +125,13 @@ def render(board: Board, stats: StreamStats) -> Group:
     for name, st in stats.snapshot().items():
         assert st.last is not None
         age = (now_ns - st.last.t_host_ns) / 1e6
+        stale = st.rate_hz > 0 and age > max(STALE_MIN_MS, STALE_PERIODS * 1000 / st.rate_hz)
         streams.add_row(
-            name, f"{st.rate_hz:.1f}", str(st.count), f"{age:.0f}", format_message(st.last.msg)
+            name,
+            f"{st.rate_hz:.1f}",
+            str(st.count),
+            f"[red]{age:.0f} stale[/]" if stale else f"{age:.0f}",
+            format_message(st.last.msg),
         )
     health = Table(title="board", expand=True, show_header=False)
     health.add_column("what")
@@ -179,15 +198,13 @@ def monitor(
                     stats.update_rates()
                     lv.update(render(board, stats))
         else:
-            start = time.monotonic()
-            while deadline is None or time.monotonic() < deadline:
-                time.sleep(0.05)
-                board.check()
-                if time.monotonic() - start >= 0.5:
-                    stats.update_rates(min_window=0.5)
-                    start = time.monotonic()
-            stats.update_rates(min_window=0.0)
-            console.print(render(board, stats))
+            try:
+                while deadline is None or time.monotonic() < deadline:
+                    time.sleep(0.05)
+                    board.check()
+            finally:
+                stats.average_rates()
+                console.print(render(board, stats))
     finally:
         sub.close()
     return stats

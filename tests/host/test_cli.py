@@ -148,6 +148,9 @@ def test_monitor_once_shows_every_stream(still: Any) -> None:
     assert "m/s^2" in out and "rad/s" in out
     assert "host link" in out and "board link" in out
     assert "IMU ok" in out
+    imu_row = next(ln for ln in out.splitlines() if ln.startswith("│ IMU "))
+    rate = float(imu_row.split("│")[2])
+    assert 500 < rate < 1500  # the 1 kHz default stream
 
 
 def test_log_then_decode_csv_and_npz(still: Any, tmp_path: Path) -> None:
@@ -330,3 +333,23 @@ def test_live_monitor_on_a_terminal(still: Any) -> None:
     text = out.decode("utf-8", "replace")
     assert "\x1b[" in text  # drawn live with terminal escapes
     assert "rotorlink monitor" in text and "IMU" in text and "STATUS" in text
+
+
+def test_info_with_sim_starts_its_own_emulator() -> None:
+    r = run_cli(["info", "--sim", "still", "--json"])
+    assert r.returncode == 0, r.stderr
+    rep = json.loads(r.stdout)
+    assert rep["platform"] == "HOST_EMULATOR" and rep["url"].startswith("socket://127.0.0.1:")
+
+
+def test_output_rate_groups(still: Any) -> None:
+    # a group with a servo channel (both, by default) runs at 50-333 Hz
+    r = run_cli(["outputs", still.url, "--rate", "0:300", "--rate", "1:50"])
+    assert r.returncode == 0, r.stderr
+    assert "rate group 0: 300 Hz: ACK" in r.stdout and "rate group 1: 50 Hz: ACK" in r.stdout
+    line = one_error_line(run_cli(["outputs", still.url, "--rate", "1:400"]))
+    assert "NACK OUT_OF_RANGE" in line
+    line = one_error_line(run_cli(["outputs", still.url, "--rate", "0:5000"]))
+    assert "board refused CONFIG_OUTPUT_RATE" in line and "NACK OUT_OF_RANGE" in line
+    line = one_error_line(run_cli(["outputs", still.url, "--rate", "fast"]))
+    assert "--rate 'fast': expected GROUP:HZ" in line
