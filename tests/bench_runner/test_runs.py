@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import json
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -93,7 +94,8 @@ def test_grid_profile_pitch_scaling(tmp_path: Path) -> None:
     assert rel(r.k_T.value, TRUTH["upper"]["k_T"]) < 0.01, format_fit(fit)
     assert r.k_T_pitch is not None and abs(r.k_T_pitch - 0.5) < 0.02
     assert r.k_Q_pitch is not None and abs(r.k_Q_pitch - 0.5) < 0.02
-    assert "k_T_pitch = 0.5" in fit.params_path.read_text()  # type: ignore[union-attr]
+    written = tomllib.loads(fit.params_path.read_text())  # type: ignore[union-attr]
+    assert written["rotor"]["upper"]["k_T_pitch"] == pytest.approx(r.k_T_pitch, rel=1e-5)
 
 
 def test_coaxial_each_rotor_and_torque_balance(tmp_path: Path) -> None:

@@ -41,10 +41,16 @@ from rotorlink.bench.calibration import (
 from rotorlink.bench.errors import BenchError, RunAborted
 from rotorlink.bench.profile import Profile, Rotor, Segment, Settle
 from rotorlink.bench.record import Row, RunWriter
+from rotorlink.board import enum_name
 from rotorlink.errors import RotorlinkError
 
 STREAMS = {"LOADCELL": 80, "RPM": 200, "POWER": 50, "OUTPUTS": 200, "STATUS": 10}
 """Telemetry rates a run sets (Hz). LOADCELL at the HX711's 80 Hz is the sample clock."""
+
+
+GAP_S = 0.1
+"""Board seconds without a LOADCELL sample while armed that count as a lost
+link (the board's own hold stage starts at 100 ms)."""
 
 
 @dataclass
@@ -356,6 +362,7 @@ def run_profile(
     aborted: dict[str, Any] | None = None
     t_first: float | None = None
     t_last = 0.0
+    t_armed = math.inf
     host0 = time.time()
     throttle: dict[str, float] = {}
     pitch: dict[str, float] = {}
@@ -467,6 +474,11 @@ def run_profile(
                 if name == "OUTPUTS":
                     st.outputs = tuple(s.msg.field("pulse_us"))
                     st.outputs_t = t
+                    if st.armed and t > t_armed + 0.05 and not s.msg.field("armed"):
+                        src = enum_name("output_source", s.msg.field("source"))
+                        raise _Abort("link" if src in ("HOLD", "FAILSAFE") else "board",
+                                     f"the board disarmed on its own at board time {t:.4f} s "
+                                     f"(outputs driven by {src})")
                     continue
                 if name != "LOADCELL":
                     continue
@@ -476,6 +488,9 @@ def run_profile(
                 t_host = s.t_host_ns / 1e9 - host0
                 if t_first is None:
                     t_first = t
+                if st.armed and t - t_last > GAP_S:
+                    raise _Abort("link", f"{t - t_last:.3f} s of board time without a sample "
+                                 f"(link dropped) before board time {t:.4f} s")
                 t_last = t
                 if not done_zero0:
                     # bracket 0, disarmed: zero and the reference voltage
@@ -493,14 +508,14 @@ def run_profile(
                         sched.t0 = None
                         send(_zero_pulses(profile), t, force=True)
                         board.arm()
-                        st.armed = True
+                        st.armed, t_armed = True, t
                     continue
                 if not st.armed:
                     if v_ref is None and math.isfinite(st.voltage):
                         v_ref = st.voltage
                     send(_zero_pulses(profile), t, force=True)
                     board.arm()
-                    st.armed = True
+                    st.armed, t_armed = True, t
                     continue
                 rpm_by = {r.name: st.rpm[r.rpm_channel] for r in rotors}
                 prev_phase = phase
@@ -522,9 +537,11 @@ def run_profile(
                         cmd_on[r.name] = None
                     elif cmd_on[r.name] is None:
                         cmd_on[r.name] = t
-                check_limits(t, thrust, torque)
-                check_stall(t)
-                row(t, t_host, raw_c, thrust, torque, phase == "sample" and sched.settled)
+                try:
+                    check_limits(t, thrust, torque)
+                    check_stall(t)
+                finally:  # the breaching sample is kept too
+                    row(t, t_host, raw_c, thrust, torque, phase == "sample" and sched.settled)
                 send(_pulses(profile, throttle, pitch), t)
                 if progress is not None:
                     progress(Progress(

@@ -1,0 +1,204 @@
+"""Every abort path on the emulator: each limit, a stalled motor (silent RPM
+while commanded), a lost link, Ctrl-C; and the bad inputs that must move
+nothing. After an abort the motor is at zero (emulator truth and the
+board's OUTPUTS) within one sample period of the breach, and every sample
+up to it is in the CSV."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+from benchkit import LEAD, ONE_ROTOR, SPEED, calibrate_from_model, connect_to, make_profile, stand
+from rotorlink.bench.calibration import calibrate, load_calibration, set_scale, tare
+from rotorlink.bench.errors import BenchError, CalibrationError, RunAborted
+from rotorlink.bench.record import read_run
+from rotorlink.bench.runner import Progress, run_profile
+
+import sim
+
+SAMPLE_PERIOD_S = 1 / 80  # one LOADCELL sample
+HIGH = {"thrust_n": 50.0, "torque_nm": 5.0, "current_a": 100.0, "power_w": 2000.0,
+        "rpm": 50000.0, "voltage_sag_v": 10.0, "max_throttle_pct": 80.0}
+RAMP = [{"kind": "ramp", "from": 20, "to": 75, "duration_s": 3.0}]
+LIMITS = {  # each breached part way up the ramp (70 %: about 1.7 N, 0.077 N*m, 2.7 A)
+    "thrust_n": 1.0, "torque_nm": 0.04, "current_a": 1.5, "power_w": 15.0, "rpm": 2000.0,
+    "voltage_sag_v": 0.06,
+}
+
+
+def assert_motor_stopped(emu: sim.EmulatorProcess) -> None:
+    truth = emu.truth()
+    assert truth["rotors"][0]["throttle"] == 0.0
+    assert truth["outputs"][0] == 1000
+
+
+def test_each_limit_aborts_within_one_sample_with_the_motor_at_zero(tmp_path: Path) -> None:
+    with stand(seed=11) as (emu, board):
+        cal = calibrate_from_model(board, tmp_path / "cal.json")
+        for name, value in LIMITS.items():
+            prof = make_profile(RAMP, limits={**HIGH, name: value})
+            csv_path = tmp_path / f"{name}.csv"
+            with pytest.raises(RunAborted) as exc:
+                run_profile(board, prof, csv_path, calibration=cal, confirm=True)
+            err = exc.value
+            assert err.reason == "limit"
+            assert f"limit {name} exceeded" in str(err) and "disarmed" in str(err)
+            ab = err.result.aborted  # type: ignore[attr-defined]
+            assert ab["limit"] == name and ab["value"] > value
+            assert ab["motors_zero_after_s"] is not None
+            assert 0 <= ab["motors_zero_after_s"] <= SAMPLE_PERIOD_S, (name, ab)
+            assert_motor_stopped(emu)
+            run = read_run(csv_path)
+            phases = run.columns["phase"]
+            assert "ramp_up" in phases and phases[-1] == "abort"
+            # the breaching sample is the last ramp row, and it is over the limit
+            last = max(i for i, p in enumerate(phases) if p == "ramp_up")
+            assert run.columns["t"][last] == pytest.approx(ab["t_board_s"])
+            summary = json.loads(csv_path.with_suffix(".json").read_text())
+            assert summary["aborted"]["limit"] == name
+            assert summary["rows"] == len(run)
+
+
+def test_stalled_motor_rpm_silent_while_commanded_aborts(tmp_path: Path) -> None:
+    prof = make_profile([{"kind": "hold", "throttle": 50, "duration_s": 6.0}])
+    with stand(seed=12) as (emu, board):
+        cal = calibrate_from_model(board, tmp_path / "cal.json")
+        injected: dict[str, Any] = {}
+
+        def progress(p: Progress) -> None:
+            if not injected and p.t_board_s > 1.5 and p.rpm["upper"] > 1000:
+                injected["t"] = p.t_board_s
+                emu.fault("esc_failure", rotor=0)
+
+        with pytest.raises(RunAborted) as exc:
+            run_profile(board, prof, tmp_path / "stall.csv", calibration=cal, confirm=True,
+                        progress=progress)
+        assert exc.value.reason == "stall"
+        assert "rotor upper: RPM sensor 0 silent" in str(exc.value)
+        assert_motor_stopped(emu)
+        ab = exc.value.result.aborted  # type: ignore[attr-defined]
+        assert ab["motors_zero_after_s"] <= SAMPLE_PERIOD_S
+    run = read_run(tmp_path / "stall.csv")
+    assert run.columns["phase"].count("hold") > 100
+
+
+def test_lost_link_aborts_and_the_board_failsafe_stops_the_motor(tmp_path: Path) -> None:
+    prof = make_profile([{"kind": "hold", "throttle": 45, "duration_s": 8.0}])
+    with stand(seed=13) as (emu, board):
+        cal = calibrate_from_model(board, tmp_path / "cal.json")
+        dropped: dict[str, Any] = {}
+
+        def progress(p: Progress) -> None:
+            if not dropped and p.t_board_s > 1.5:
+                dropped.update(emu.fault("link_drop", duration_ms=3000))
+
+        with pytest.raises(RunAborted) as exc:
+            run_profile(board, prof, tmp_path / "link.csv", calibration=cal, confirm=True,
+                        progress=progress, link_timeout_s=1.0)
+        assert exc.value.reason == "link"
+        end_us = dropped["board_time_us"] + 3_000_000
+        deadline = time.monotonic() + 30
+        while emu.board_time() < end_us + 100_000 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert_motor_stopped(emu)
+        assert emu.truth()["rotors"][0]["omega"] < 1.0
+    rows = read_run(tmp_path / "link.csv")
+    assert rows.columns["phase"].count("hold") > 50
+    summary = json.loads((tmp_path / "link.json").read_text())
+    assert summary["aborted"]["reason"] == "link"
+
+
+def test_ctrl_c_in_the_cli_stops_the_motor_and_keeps_the_samples(tmp_path: Path) -> None:
+    cal = tmp_path / "cal.json"
+    csv_path = tmp_path / "hold.csv"
+    with sim.launch(rig="stand", seed=14, speed=SPEED, params=ONE_ROTOR,
+                    extra_args=LEAD) as emu:
+        with connect_to(emu) as board:
+            calibrate_from_model(board, cal)
+        cmd = [sys.executable, "-m", "rotorlink.cli", "bench", "hold", emu.url,
+               "--throttle", "40", "--duration", "120", "--yes", "--calibration", str(cal),
+               "-o", str(csv_path), "--timeout", "5"]
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            deadline = time.monotonic() + 60
+            while time.monotonic() < deadline:
+                if csv_path.exists() and csv_path.read_text().count(",hold,") > 80:
+                    break
+                time.sleep(0.1)
+            assert emu.truth()["rotors"][0]["throttle"] == pytest.approx(0.4)
+            os.kill(proc.pid, signal.SIGINT)
+            out, err = proc.communicate(timeout=60)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+        assert proc.returncode == 1, err
+        assert "run aborted (interrupt): interrupted (Ctrl-C)" in err
+        assert_motor_stopped(emu)
+    run = read_run(csv_path)
+    assert run.columns["phase"].count("hold") > 80 and run.columns["phase"][-1] == "abort"
+    assert json.loads(csv_path.with_suffix(".json").read_text())["aborted"]["reason"] == \
+        "interrupt"
+
+
+def test_bad_inputs_move_nothing(tmp_path: Path) -> None:
+    prof = make_profile()
+    with stand(seed=15) as (emu, board):
+        # a load cell not calibrated: only the thrust cell has a scale
+        p = tmp_path / "half.json"
+        tare(board, p, seconds=0.3)
+        set_scale(p, 0, 1 / 42000, "test")
+        with pytest.raises(CalibrationError) as exc:
+            run_profile(board, prof, tmp_path / "x.csv", calibration=load_calibration(p),
+                        confirm=True)
+        assert "load cell 1 (torque) is not calibrated" in str(exc.value)
+        assert "--raw" in str(exc.value)
+        with pytest.raises(CalibrationError, match="no calibration file"):
+            load_calibration(tmp_path / "none.json")
+        # not confirmed
+        cal = calibrate_from_model(board, tmp_path / "cal.json")
+        with pytest.raises(BenchError, match="not confirmed, nothing moved"):
+            run_profile(board, prof, tmp_path / "y.csv", calibration=cal,
+                        confirm=lambda what: False)
+        # an unknown load-cell channel, a torque calibration without its arm
+        with pytest.raises(CalibrationError, match="channel 5 does not exist"):
+            calibrate(board, 0.5, 5, tmp_path / "cal.json")
+        with pytest.raises(CalibrationError, match="needs --arm"):
+            calibrate(board, 0.5, 1, tmp_path / "cal.json")
+        with pytest.raises(CalibrationError, match="positive mass"):
+            calibrate(board, -1.0, 0, tmp_path / "cal.json")
+        # no mass placed: the cell does not move, the calibration is refused
+        with pytest.raises(CalibrationError, match="is the mass on the cell"):
+            calibrate(board, 0.5, 0, tmp_path / "cal.json", seconds=0.3,
+                      ready=lambda msg: None)
+        status = board.status
+        assert status is not None and status.field("arm_state") == 0
+        assert not (tmp_path / "x.csv").exists() and not (tmp_path / "y.csv").exists()
+        truth = emu.truth()
+        assert truth["rotors"][0]["throttle"] == 0.0 and truth["rotors"][0]["omega"] == 0.0
+
+
+def test_calibrate_with_a_known_mass(tmp_path: Path) -> None:
+    """Needs the emulator's `load` control command (docs/requests/bench.md)."""
+    with stand(seed=16) as (emu, board):
+        try:
+            emu.request("load", thrust_n=0.0, torque_nm=0.0)
+        except sim.SimError as exc:
+            pytest.skip(f"the emulator cannot hang a mass on a load cell yet: {exc}")
+        p = tmp_path / "cal.json"
+        tare(board, p, seconds=0.5)
+        cal = calibrate(board, 0.2, 0, p, seconds=0.5,
+                        ready=lambda msg: emu.request("load", thrust_n=0.2 * 9.80665))
+        emu.request("load", thrust_n=0.0)
+        cal = calibrate(board, 0.05, 1, p, arm_m=0.1, seconds=0.5,
+                        ready=lambda msg: emu.request("load", torque_nm=0.05 * 9.80665 * 0.1))
+        assert cal.cells[0].scale == pytest.approx(1 / 42000, rel=0.005)
+        assert cal.cells[1].scale == pytest.approx(1 / 1e6, rel=0.01)
+        assert cal.cells[0].residual is not None and cal.cells[0].date
