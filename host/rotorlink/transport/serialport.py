@@ -132,9 +132,12 @@ def _open_error(port: str, is_device: bool, exc: BaseException) -> TransportErro
     text = str(exc)
     if code is None and isinstance(exc.__context__, OSError):
         code = exc.__context__.errno
-    if code in (errno.EACCES, errno.EPERM) or "Permission denied" in text:
+    # POSIX sets errno; pyserial on Windows only names the WinError in the text
+    if code in (errno.EACCES, errno.EPERM) or "Permission denied" in text \
+            or "PermissionError" in text:
         return PortPermissionDenied(_permission_advice(port))
-    if code == errno.ENOENT or (is_device and not os.path.exists(port) and os.name == "posix"):
+    if code == errno.ENOENT or "FileNotFoundError" in text \
+            or (is_device and not os.path.exists(port) and os.name == "posix"):
         present = existing_ports()
         listing = ", ".join(present) if present else "none"
         return NoSuchPort(f"no such port: {port} (serial ports present: {listing})")
