@@ -14,6 +14,7 @@ from rotorlink.errors import (
     NoSuchPort,
     NotASerialPort,
     PortBusy,
+    PortPermissionDenied,
     TransportClosed,
     UnknownScheme,
 )
@@ -287,3 +288,25 @@ def test_write_is_thread_safe_on_a_stream() -> None:
     finally:
         os.close(master)
         os.close(slave)
+
+
+@pytest.mark.parametrize(
+    ("text", "cls", "match"),
+    [
+        ("could not open port 'COM3': FileNotFoundError(2, 'The system cannot find the file "
+         "specified.', None, 2)", NoSuchPort, "no such port: COM3"),
+        ("could not open port 'COM3': PermissionError(13, 'Access is denied.', None, 5)",
+         PortPermissionDenied, "permission denied opening COM3"),
+    ],
+)
+def test_windows_open_errors_as_pyserial_words_them(
+    text: str, cls: type[Exception], match: str
+) -> None:
+    """pyserial on Windows raises SerialException with the WinError only in
+    its text (no errno): the same exceptions must come out."""
+    import serial
+    from rotorlink.transport.serialport import _open_error
+
+    err = _open_error("COM3", True, serial.SerialException(text))
+    assert isinstance(err, cls)
+    assert match in str(err)
