@@ -164,8 +164,6 @@ class Forwarder:
         self.inbound = InboundCounters()
         self.raw_verifier = RawVerifier(key, window_s) if key is not None else None
         self.mav_verifier = MavlinkVerifier(key, window_s) if key is not None else None
-        self._mav_in = mavlink.MAVLink(None)
-        self._mav_in.robust_parsing = True
         self._reply = mavlink.MAVLink(None, srcSystem=system_id,
                                       srcComponent=mavlink.MAV_COMP_ID_AUTOPILOT1)
         self.system_id = system_id
@@ -379,20 +377,22 @@ class Forwarder:
     def _mavlink_command(self, data: bytes, dest: Destination | None) -> None:
         assert self.mav_verifier is not None
         inb = self.inbound
+        parser = mavlink.MAVLink(None)  # a datagram is parsed on its own: no carried state
+        parser.robust_parsing = True
         try:
-            msgs = self._mav_in.parse_buffer(data) or []
+            msgs = parser.parse_buffer(data) or []
         except Exception:
             inb.malformed += 1
             return
-        if not msgs:
-            inb.malformed += 1
-            return
+        if parser.buf_len() or not msgs:
+            inb.malformed += 1  # junk, or a message cut short at the end
         for m in msgs:
-            if m.get_type() == "BAD_DATA":
-                if "unknown MAVLink message" in str(getattr(m, "reason", "")):
-                    inb.unknown_messages += 1
-                else:
-                    inb.malformed += 1
+            kind = m.get_type()
+            if kind == "BAD_DATA":
+                inb.malformed += 1
+                continue
+            if kind.startswith("UNKNOWN_"):  # an id the common dialect does not define
+                inb.unknown_messages += 1
                 continue
             if not self.mav_verifier.verify(bytes(m.get_msgbuf())):
                 continue
