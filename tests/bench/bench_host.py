@@ -9,7 +9,7 @@
    on the stand rig: host CPU share (process CPU time / wall time) of the
    Board client receiving every sample through a subscription, and the drops
    (host sequence gaps, decode errors, queue drops, board tx_dropped), whose
-   goal is zero.
+   goal is zero; then again with the IMU at 4 kHz, sent as IMU_BATCH.
 """
 
 from __future__ import annotations
@@ -92,11 +92,14 @@ def command_round_trip(rounds: int) -> list[float]:
         return times
 
 
-def intake(seconds: float) -> None:
+def intake(seconds: float, imu_odr: int | None = None) -> None:
+    label = "intake" if imu_odr is None else f"intake, IMU at {imu_odr} Hz as IMU_BATCH"
     with sim.launch(rig="stand", seed=1, speed="real") as emu, rotorlink.connect(emu.pty) as b:
         for name, hz in (("IMU", 1000), ("LOADCELL", 80), ("RANGE", 20), ("GPS", 10),
                          ("STATUS", 10)):
             b.configure_stream(name, hz)
+        if imu_odr is not None:
+            b.configure_imu(imu_odr)
         time.sleep(0.5)
         sub = b.subscribe("*", maxlen=1_000_000)
         sub.drain()
@@ -123,10 +126,12 @@ def intake(seconds: float) -> None:
     tx_drop = (st1.tx_dropped - st0.tx_dropped) & 0xFFFF
     drops = gaps + errors + qdrops + tx_drop
     rates = ", ".join(f"{n} {v / wall:.0f}/s" for n, v in sorted(by_name.items()))
-    print(f"intake: {received / wall:.0f} samples/s over {wall:.1f} s ({rates})")
-    print(f"intake: host CPU {100 * cpu / wall:.1f} % of one core "
-          f"({cpu / max(received, 1) * 1e6:.1f} us per sample)")
-    print(f"intake: drops {drops} (seq gaps {gaps}, decode errors {errors}, queue drops "
+    imu_per_s = (by_name.get("IMU", 0) + 8 * by_name.get("IMU_BATCH", 0)) / wall
+    print(f"{label}: {received / wall:.0f} messages/s ({imu_per_s:.0f} IMU samples/s) over "
+          f"{wall:.1f} s ({rates})")
+    print(f"{label}: host CPU {100 * cpu / wall:.1f} % of one core "
+          f"({cpu / max(received, 1) * 1e6:.1f} us per message)")
+    print(f"{label}: drops {drops} (seq gaps {gaps}, decode errors {errors}, queue drops "
           f"{qdrops}, board tx_dropped {tx_drop}); goal 0: {'met' if drops == 0 else 'MISSED'}")
 
 
@@ -141,6 +146,7 @@ def main() -> int:
           f"{cmd_med * 1e6:.0f} us, p99 {cmd_p99 * 1e6:.0f} us; ratio to raw pty: median "
           f"{cmd_med / raw_med:.1f}x, p99 {cmd_p99 / raw_p99:.1f}x")
     intake(INTAKE_SECONDS)
+    intake(INTAKE_SECONDS, imu_odr=4000)
     return 0
 
 
