@@ -55,7 +55,7 @@ test-c: bootstrap $(C_TESTS)
 test-py: bootstrap
 	@$(PY) -m pytest -q tests
 
-test: bootstrap check-generated lint test-c test-py
+test: bootstrap check-generated test-c test-py lint
 
 demo: bootstrap
 	@$(PY) -m rotorlink.demo
