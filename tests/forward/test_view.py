@@ -1,0 +1,79 @@
+"""`rotorlink view`: raw and MAVLink streams from the emulator, rendered
+headless to a PNG that must have content in every panel."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from fwd_helpers import free_udp_port, run_cli, start_cli
+from rotorlink.protocol import Encoder
+from rotorlink.view import ViewState, parse_listen
+
+
+def png_has_content(path: Path) -> None:
+    import matplotlib.image
+
+    img = matplotlib.image.imread(str(path))
+    assert img.shape[0] >= 600 and img.shape[1] >= 900
+    gray = img[..., :3].mean(axis=2)
+    # plenty of non-white pixels (lines, text), and many distinct colours (the traces)
+    assert (gray < 0.9).mean() > 0.02
+    colours = np.unique((img[..., :3] * 255).astype(np.uint8).reshape(-1, 3), axis=0)
+    assert len(colours) > 200
+
+
+@pytest.mark.parametrize("fmt", ["raw", "mavlink"])
+def test_view_renders_forwarded_stream(coaxial: Any, tmp_path: Path, fmt: str) -> None:
+    port = free_udp_port()
+    png = tmp_path / f"view-{fmt}.png"
+    viewer = start_cli(["view", "--listen", f"127.0.0.1:{port}", "--png", str(png),
+                        "--duration", "4"])
+    try:
+        time.sleep(0.8)
+        r = run_cli(["forward", coaxial.url, "--to", f"127.0.0.1:{port}", "--format", fmt,
+                     "--duration", "2.5"])
+        assert r.returncode == 0, r.stderr
+        _, err = viewer.communicate(timeout=30)
+    finally:
+        viewer.kill()
+    assert viewer.returncode == 0, err
+    assert f"listening on 127.0.0.1:{port}" in err
+    line = next(ln for ln in err.splitlines() if "datagrams" in ln)
+    n_datagrams = int(line.split("view: ")[1].split()[0])
+    lost = int(line.split("messages, ")[1].split()[0])
+    assert n_datagrams > 1000 and lost == 0, line
+    assert png.exists()
+    png_has_content(png)
+
+
+def test_view_state_counts_loss_and_errors() -> None:
+    st = ViewState()
+    enc = Encoder()
+    frames = [enc.encode("IMU", t_us=1000 * i, accel=(0, 0, -2048), gyro=(0, 0, 0), temp=0)
+              for i in range(10)]
+    for i, f in enumerate(frames):
+        if i != 4:  # one datagram lost
+            st.feed(f, i * 0.001, "a")
+    st.feed(b"\x05garbage\x00", 0.02, "a")
+    st.feed(b"\xfd\x03junk", 0.03, "b")
+    series, link, _ = st.snapshot()
+    assert link.messages == 9 and link.lost == 1
+    assert link.errors >= 1
+    assert link.formats == {"raw", "mavlink"}
+    assert abs(series["az"][-1][1] + 9.80665) < 1e-9
+    assert abs(series["roll"][-1][1]) < 1e-6
+
+
+def test_view_bad_arguments(tmp_path: Path) -> None:
+    r = run_cli(["view", "--listen", "127.0.0.1:notaport"])
+    assert r.returncode == 1 and "is not a number" in r.stderr
+    r = run_cli(["view", "--listen", "5000", "--png", str(tmp_path / "x.png")])
+    assert r.returncode == 1 and "--png needs --duration" in r.stderr
+    r = run_cli(["view", "--listen", "203.0.113.9:5000", "--png", "x.png", "--duration", "1"])
+    assert r.returncode == 1 and "cannot listen on 203.0.113.9:5000" in r.stderr
+    assert parse_listen("7000") == ("0.0.0.0", 7000)
+    assert parse_listen("[::1]:7000") == ("::1", 7000)
