@@ -6,7 +6,7 @@ from __future__ import annotations
 import time
 
 import pytest
-from conftest import ARM_MAGIC, Link
+from simlink import ARM_MAGIC, Link
 
 IMU, GPS, RANGE, LOADCELL, RC = 1 << 0, 1 << 1, 1 << 2, 1 << 4, 1 << 6
 DISARMED = [1000, 1000, 1500, 1500, 1500, 1500, 1500, 1500]

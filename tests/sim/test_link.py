@@ -12,8 +12,8 @@ import uuid
 
 import can
 import pytest
-from conftest import Link
 from rotorlink.protocol import CATALOGUE_HASH, PROTOCOL_VERSION, Encoder, StreamDecoder
+from simlink import Link
 
 import sim
 

@@ -6,7 +6,7 @@ import itertools
 import math
 import statistics
 
-from conftest import ARM_MAGIC, Link
+from simlink import ARM_MAGIC, Link
 
 G = 9.80665
 ACCEL_SCALE = 9.80665 / 2048
