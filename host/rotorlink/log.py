@@ -1,9 +1,9 @@
 """`rotorlink log URL -o FILE`: record the received byte stream, with host
 receive times, into a rotorlink log (`rotorlink.protocol.log.LogWriter`).
 
-Every chunk read from the transport becomes one record, written and flushed
-as it arrives (nothing is buffered in the process), from before the
-handshake on, so the log decodes from its first byte. On Ctrl-C or a failed
+Received bytes are written and flushed as each frame completes (one record
+per read that ends frames, stamped with that read's receive time), from
+before the handshake on, so the log decodes from its first byte. On Ctrl-C or a failed
 write (a full disk) recording stops, the message says why, and the file is
 valid up to its last whole record."""
 
@@ -37,16 +37,43 @@ class LogSummary:
     """"duration", "interrupt" or "error"."""
 
 
+MAX_HELD = 4096
+"""Bytes without a delimiter held before they are written anyway (garbage)."""
+
+
 class _Recorder:
-    """The tap: one LogWriter record per chunk, in the reader thread."""
+    """The tap, in the reader thread: received bytes go to the log up to and
+    including the last 0x00 of each read, as one record stamped with that
+    read's receive time. So every frame keeps the exact time its last byte
+    arrived (what decode_log reports), while a link that trickles a frame
+    in many small reads (a paced UART) costs one record per burst of frames,
+    not one per read. A frame still incomplete when recording stops was
+    never received whole, and is the only thing not written."""
 
     def __init__(self, writer: LogWriter) -> None:
         self.writer = writer
         self.lock = threading.Lock()
+        self._held = b""
+        self._held_t = 0
 
     def __call__(self, data: bytes, t_ns: int) -> None:
         with self.lock:
-            self.writer.write(data, t_ns)
+            buf = self._held + data if self._held else data
+            cut = buf.rfind(0) + 1
+            if cut:
+                self.writer.write(buf[:cut], t_ns)
+                buf = buf[cut:]
+            elif len(buf) >= MAX_HELD:
+                self.writer.write(buf, t_ns)
+                buf = b""
+            self._held, self._held_t = buf, t_ns
+
+    def flush(self) -> None:
+        """Write what is held (the unfinished frame's bytes so far)."""
+        with self.lock:
+            if self._held:
+                self.writer.write(self._held, self._held_t)
+                self._held = b""
 
 
 def record(
@@ -80,6 +107,7 @@ def record(
             writer.close()  # the error in flight says what failed first
         raise
     remove()
+    rec.flush()
     with rec.lock:
         writer.close()
     c = board.counters
