@@ -3,6 +3,7 @@ against the independent stm32flash tool."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import select
 import shutil
@@ -203,6 +204,17 @@ def test_nack_is_retried_then_bounded(firmware) -> None:
 
 def test_no_bootloader_answer_names_the_three_ways(firmware) -> None:
     master, slave = os.openpty()
+    tty.setraw(slave)
+    stop = threading.Event()
+
+    def wire_to_nowhere() -> None:  # a line with nothing attached: bytes vanish
+        while not stop.is_set():
+            if select.select([master], [], [], 0.05)[0]:
+                with contextlib.suppress(OSError):
+                    os.read(master, 65536)
+
+    sink = threading.Thread(target=wire_to_nowhere, daemon=True)
+    sink.start()
     try:
         path = os.ttyname(slave)
         for enter in ("bootloader", "auto"):
@@ -212,6 +224,20 @@ def test_no_bootloader_answer_names_the_three_ways(firmware) -> None:
             assert "REBOOT to bootloader" in text
             assert "BOOT0" in text and "--enter lines" in text
             assert "press reset" in text and "8E1" in text
+    finally:
+        stop.set()
+        sink.join(2)
+        os.close(master)
+        os.close(slave)
+
+
+def test_a_port_that_takes_no_bytes(firmware) -> None:
+    master, slave = os.openpty()  # nobody reads the master: writes stall, like CTS held
+    try:
+        with pytest.raises(NoSyncError, match=r"takes no bytes"):
+            flash_image(
+                firmware(fill=1000), os.ttyname(slave), enter="bootloader", confirm=False
+            )
     finally:
         os.close(master)
         os.close(slave)

@@ -22,6 +22,8 @@ import time
 from collections.abc import Callable
 from typing import Protocol
 
+import serial
+
 from rotorlink.flash.errors import BootloaderError, ChipMismatchError, NackError, NoSyncError
 
 ACK = 0x79
@@ -107,6 +109,7 @@ class Bootloader:
         self.nacks = 0
         self.resyncs = 0
         self.foreign = False  # set by probe(): the line carries something else
+        self.stalled = False  # set by probe(): writes to the port time out
 
     # ------------------------------------------------------------ bytes
 
@@ -124,7 +127,13 @@ class Bootloader:
         return bytes(buf)
 
     def _write(self, data: bytes) -> None:
-        self.port.write(data)
+        try:
+            self.port.write(data)
+        except (serial.SerialTimeoutException, serial.SerialException, OSError) as exc:
+            raise BootloaderError(
+                f"cannot send to the bootloader port ({exc}): nothing takes the bytes "
+                f"(hardware flow control on the adapter? the wrong port?)"
+            ) from exc
 
     def _expect_ack(self, what: str, timeout: float | None = None) -> None:
         b = self._read(1, self.timeout if timeout is None else timeout, what)[0]
@@ -177,9 +186,14 @@ class Bootloader:
         returned.
         """
         self.foreign = False
+        self.stalled = False
         self.port.reset_input_buffer()
         for _ in range(2):
-            self._write(bytes([SYNC]))
+            try:
+                self._write(bytes([SYNC]))
+            except BootloaderError:
+                self.stalled = True  # the port takes no bytes: nothing can answer
+                return None
             got = self._listen(timeout, 1)
             if not got:
                 continue
@@ -205,14 +219,20 @@ class Bootloader:
         state = self.probe(timeout)
         if state is not None:
             return state
+        if self.stalled:
+            raise NoSyncError("the port takes no bytes (flow control?); " + ENTER_ADVICE)
         if not self.foreign:
             # A ROM inside WRITE MEMORY needs up to 258 more bytes; one inside an
             # EXTENDED ERASE list counted from 0x7F7F needs up to 65283. Send
             # 0x7F until something answers, the short burst first.
             more = RECOVERY_BYTES // RECOVERY_CHUNK if deep else 0
             for chunk in [BLOCK + 2] + [RECOVERY_CHUNK] * more:
-                self._write(bytes([SYNC]) * chunk)
-                self.port.flush()
+                try:
+                    self._write(bytes([SYNC]) * chunk)
+                    self.port.flush()
+                except BootloaderError:
+                    self.stalled = True  # the line does not drain: nobody is listening
+                    break
                 # a ROM answers only with ACK/NACK bytes, at most one per 2 bytes sent
                 got = self._listen(2 * timeout, BLOCK)
                 if not got:
@@ -226,6 +246,8 @@ class Bootloader:
                 else:
                     self.foreign = True
                 break
+        if self.stalled:
+            raise NoSyncError("the port takes no bytes (flow control?); " + ENTER_ADVICE)
         if self.foreign:
             raise NoSyncError(
                 "the port carries data that is not a ROM bootloader's answer (is the "
