@@ -172,6 +172,11 @@ class EmulatorProcess:
         self.request("pilot", channels=None if channels is None else list(channels),
                      takeover=takeover, failsafe=failsafe)
 
+    def load(self, thrust_n: float = 0.0, torque_nm: float = 0.0) -> None:
+        """Puts a known external load on the stand's cells (a calibration
+        mass: thrust_n = m g; on a lever: torque_nm = m g r); 0, 0 removes it."""
+        self.request("load", thrust_n=thrust_n, torque_nm=torque_nm)
+
     def set_speed(self, speed: float | str) -> None:
         self.request("speed", speed=speed)
 

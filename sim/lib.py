@@ -65,6 +65,7 @@ def _declare(lib: ctypes.CDLL) -> None:
         "sim_fault": (None, [c.c_int, c.c_int, c.c_double, c.c_double, c.c_double, c.c_double]),
         "sim_clear_faults": (None, []),
         "sim_pilot": (None, [c.POINTER(c.c_uint16), c.c_int, c.c_int]),
+        "sim_external_load": (None, [c.c_double, c.c_double]),
         "sim_reset": (None, [c.c_int]),
         "sim_flash_load": (c.c_int, [c.c_char_p, c.c_size_t]),
         "sim_flash": (u8p, []),
@@ -186,6 +187,9 @@ class Engine:
     def pilot(self, channels: list[int], failsafe: bool = False) -> None:
         arr = (ctypes.c_uint16 * len(channels))(*channels)
         self._lib.sim_pilot(arr, len(channels), 1 if failsafe else 0)
+
+    def external_load(self, thrust_n: float, torque_nm: float) -> None:
+        self._lib.sim_external_load(thrust_n, torque_nm)
 
     # flash
     def flash_load(self, image: bytes) -> None:

@@ -365,6 +365,15 @@ class Emulator:
                 channels[tch] = 2000 if tko else 1000
             self.eng.pilot(channels, bool(req.get("failsafe", False)))
             return None
+        if cmd == "load":
+            if self.opts.rig != "stand":
+                raise ControlError(f"load: only the stand rig has load cells (rig {self.opts.rig})")
+            thrust, torque = req.get("thrust_n", 0.0), req.get("torque_nm", 0.0)
+            for name, v in (("thrust_n", thrust), ("torque_nm", torque)):
+                if isinstance(v, bool) or not isinstance(v, int | float) or abs(v) > 1000:
+                    raise ControlError(f"load: {name} must be a number within -1000..1000")
+            self.eng.external_load(float(thrust), float(torque))
+            return None
         if cmd == "speed":
             v = req.get("speed")
             self.set_speed(None if v == "max" else float(v))
@@ -373,7 +382,7 @@ class Emulator:
             self.running = False
             return None
         raise ControlError(f"unknown command {cmd!r} (truth, board_time, stats, fault, "
-                           "clear_faults, pilot, speed, stop)")
+                           "clear_faults, pilot, load, speed, stop)")
 
     def set_speed(self, speed: float | None) -> None:
         if speed is not None and not speed > 0:

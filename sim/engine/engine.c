@@ -744,6 +744,12 @@ SIM_API void sim_pilot(const uint16_t *channels_us, int n, int failsafe)
     E.rc.failsafe = failsafe != 0;
 }
 
+SIM_API void sim_external_load(double thrust_n, double torque_nm)
+{
+    g_world.ext_load[0] = thrust_n;
+    g_world.ext_load[1] = torque_nm;
+}
+
 /* ---- truth and stats ------------------------------------------------------------ */
 
 #define TRUTH_FIELDS(X) \

@@ -206,8 +206,8 @@ void physics_step(sim_world *w, const sim_params *p, sim_rig rig, double dt)
         /* the stand holds the board level: gravity only */
         w->f_body[0] = w->f_body[1] = 0.0;
         w->f_body[2] = -SIM_G;
-        w->load[0] = w->rotor[0].thrust + w->rotor[1].thrust;
-        w->load[1] = w->rotor[0].torque + w->rotor[1].torque;
+        w->load[0] = w->rotor[0].thrust + w->rotor[1].thrust + w->ext_load[0];
+        w->load[1] = w->rotor[0].torque + w->rotor[1].torque + w->ext_load[1];
         break;
     case SIM_RIG_COAXIAL:
         rotors_step(w, p, dt, false);

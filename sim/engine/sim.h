@@ -42,6 +42,7 @@ typedef struct {
     double v_batt, i_batt, consumed_mah;
     double pulse_us[8];       /* PWM the timers drive (0 = no pulses) */
     double delta_lat, delta_lon; /* cyclic angles, rad */
+    double ext_load[2];       /* a calibration mass / lever on the cells: N, N m */
 } sim_world;
 
 extern sim_params g_par;

@@ -64,6 +64,9 @@ SIM_API int sim_can_tx(uint32_t *id, uint8_t *data, uint8_t *len);
 SIM_API void sim_fault(int kind, int on, double a, double b, double c, double d);
 SIM_API void sim_clear_faults(void);
 SIM_API void sim_pilot(const uint16_t *channels_us, int n, int failsafe);
+/* An external load on the stand's cells (a calibration mass: N along the
+ * thrust axis; a mass on a lever: N m), added to what the rotors produce. */
+SIM_API void sim_external_load(double thrust_n, double torque_nm);
 
 /* Resets the board (firmware): cause is hal_reset_cause. */
 SIM_API void sim_reset(int cause);

@@ -148,3 +148,21 @@ def test_ppm_receiver(emulator_factory, link_factory):
                      and abs(m.channels[7] - 1800) <= 2)
     assert rc.to_dict()["count"] == 8
     assert all(abs(rc.channels[i] - (1100 + 100 * i)) <= 2 for i in range(8))
+
+
+def test_calibration_mass_on_the_stand(emulator_factory, link_factory):
+    emu = emulator_factory(rig="stand", seed=10)
+    ln = link_factory(emu.url)
+    ln.hello()
+    assert ln.command("CONFIG_LOADCELL", channel=0, scale=1.0 / LC_SCALE).name == "ACK"
+    assert ln.command("TARE", mask=1, samples=16).name == "ACK"
+    ln.wait_for("LOADCELL", lambda m: m.status & 0x10)  # tared
+    emu.load(thrust_n=0.5 * G)
+    t = emu.board_time()
+    vals = []
+    while len(vals) < 20:
+        m = ln.wait_for("LOADCELL", lambda m: m.t_us > t and m.status & 1)
+        vals.append(m.value[0])
+    assert abs(statistics.fmean(vals) - 0.5 * G) < 0.01
+    assert emu.truth()["loadcell"][0] == 0.5 * G
+    emu.load()
