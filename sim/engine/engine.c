@@ -452,6 +452,9 @@ SIM_API int sim_start(int rig, uint64_t seed)
     E.icm.absent = g_par.s_imu < 0.5;
     ublox_init(&E.gps, seed, g_par.n_gpsh, g_par.n_gpsv, g_par.n_gpsvel);
     E.gps.silent = g_par.s_gps < 0.5;
+    E.gps.power_on_baud = (uint32_t)g_par.gps_baud;
+    E.gps.nmea_only = g_par.gps_nmea_only > 0.5;
+    ublox_power_on(&E.gps, 0);
     maxsonar_init(&E.sonar, seed, g_par.n_sonar, g_par.s_sonar > 0.5);
     hx711m_init(&E.hx[0], seed, 0, loadcells_present(), g_par.lc0_noise);
     hx711m_init(&E.hx[1], seed, 1, loadcells_present(), g_par.lc1_noise);

@@ -67,6 +67,8 @@
     X("noise.gps_vel", n_gpsvel, 0.05, 0, 10, "m/s rms") \
     X("noise.sonar", n_sonar, 0.005, 0, 1, "m rms") \
     X("noise.vibration", n_vib, 0.0, 0, 100, "m/s^2 rms accel per (1000 rad/s)^2 of rotor speed") \
+    X("gps.baud", gps_baud, 38400, 4800, 921600, "receiver power-on baud (M10 default 38400)") \
+    X("gps.nmea_only", gps_nmea_only, 0, 0, 1, "1: an NMEA-only receiver that ignores UBX configuration") \
     X("rc.protocol", rc_proto, 1, 0, 2, "0 none, 1 S.BUS, 2 PPM") \
     X("rc.takeover_channel", rc_tko, 4, 0, 15, "receiver channel of the pilot's switch") \
     X("sensors.imu", s_imu, 1, 0, 1, "1 fitted") \

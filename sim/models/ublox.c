@@ -60,6 +60,7 @@ void ublox_init(ublox_model *m, uint64_t seed, double sigma_h, double sigma_v, d
     m->sigma_vel = sigma_vel;
     m->tau_s = 30.0;
     m->geoid_sep_m = 9.5;
+    m->power_on_baud = M10_POWER_ON_BAUD;
     m->err_n = sigma_h * sim_rng_normal(&m->rng);
     m->err_e = sigma_h * sim_rng_normal(&m->rng);
     m->err_d = sigma_v * sim_rng_normal(&m->rng);
@@ -68,7 +69,7 @@ void ublox_init(ublox_model *m, uint64_t seed, double sigma_h, double sigma_v, d
 
 void ublox_power_on(ublox_model *m, uint64_t now_us)
 {
-    m->baud = M10_POWER_ON_BAUD;
+    m->baud = m->power_on_baud;
     m->pending_baud = 0;
     uart_wire_init(&m->out, m->baud, 10);
     m->out_ubx = true;
@@ -191,7 +192,7 @@ static void handle_frame(ublox_model *m, uint64_t now_us)
         m->rx_bad_checksum++;
         return; /* the receiver ignores a frame with a bad checksum */
     }
-    if (cls != UBX_CFG) {
+    if (cls != UBX_CFG || m->nmea_only) {
         return;
     }
     bool ok = apply_cfg(m, id, m->rx + 6, len);

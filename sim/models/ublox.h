@@ -54,6 +54,9 @@ typedef struct {
     bool no_fix;                 /* gps_loss mode=nofix: messages with fixType 0 */
     double glitch_n, glitch_e;   /* gps_glitch: position jump, m */
     bool bad_checksum;           /* gps_glitch bad_checksum=1 */
+    /* configuration of the part */
+    uint32_t power_on_baud;
+    bool nmea_only;              /* ignores UBX input, never outputs UBX */
     /* counters */
     uint32_t cfg_acked, cfg_naked, rx_bad_checksum, pvt_sent, nmea_sent;
 } ublox_model;

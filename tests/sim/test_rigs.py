@@ -166,3 +166,11 @@ def test_calibration_mass_on_the_stand(emulator_factory, link_factory):
     assert abs(statistics.fmean(vals) - 0.5 * G) < 0.01
     assert emu.truth()["loadcell"][0] == 0.5 * G
     emu.load()
+
+
+def test_nmea_only_receiver_feeds_the_fallback(emulator_factory, link_factory):
+    emu = emulator_factory(rig="still", seed=11, params={"gps": {"baud": 115200, "nmea_only": 1}})
+    ln = link_factory(emu.url)
+    gps = ln.wait_for("GPS", lambda m: m.source == 1, timeout=20)  # NMEA
+    assert abs(gps.lat * 1e-7 - 31.2164742) < 5e-5 and abs(gps.lon * 1e-7 - 121.5475685) < 5e-5
+    assert emu.stats()["gps_pvt_sent"] == 0 and emu.stats()["gps_nmea_sent"] > 0
