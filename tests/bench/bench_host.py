@@ -3,7 +3,9 @@
 1. Command round trip: CONFIG_FAILSAFE (a SET answered by ACK) through the
    Board client to the emulator on a pty, median and p99, against the raw
    pty round trip (32 bytes to an echo process and back) measured in the
-   same run; the ratio is the cost of the client + emulator.
+   same run; the ratio is the cost of the client + emulator. Measured with
+   the default telemetry flowing and again with every stream off, since an
+   ACK queues behind telemetry on a 921600-baud link.
 2. Telemetry intake at full stream rates (IMU 1 kHz, load cells 80 Hz,
    sonar 20 Hz, GPS and STATUS 10 Hz, and the rig's other default streams)
    on the stand rig: host CPU share (process CPU time / wall time) of the
@@ -22,6 +24,7 @@ import sys
 import time
 
 import rotorlink
+from rotorlink.protocol.catalogue import MESSAGES
 
 import sim
 
@@ -80,16 +83,28 @@ def raw_pty_round_trip(rounds: int) -> list[float]:
     return times
 
 
-def command_round_trip(rounds: int) -> list[float]:
+def _round_trips(b: rotorlink.Board, rounds: int) -> list[float]:
+    times = []
+    for i in range(rounds + WARMUP):
+        t0 = time.perf_counter()
+        b.configure_failsafe(100, 300)
+        dt = time.perf_counter() - t0
+        if i >= WARMUP:
+            times.append(dt)
+    return times
+
+
+def command_round_trip(rounds: int) -> tuple[list[float], list[float]]:
+    """Round trips with the default telemetry flowing, then with every
+    stream off (the ACK then never queues behind telemetry on the link)."""
     with sim.launch(rig="still", seed=1, speed="real") as emu, rotorlink.connect(emu.pty) as b:
-        times = []
-        for i in range(rounds + WARMUP):
-            t0 = time.perf_counter()
-            b.configure_failsafe(100, 300)
-            dt = time.perf_counter() - t0
-            if i >= WARMUP:
-                times.append(dt)
-        return times
+        busy = _round_trips(b, rounds)
+        for name, spec in MESSAGES.items():
+            if spec.rate_hz:
+                b.configure_stream(name, 0)
+        time.sleep(0.3)
+        quiet = _round_trips(b, rounds)
+        return busy, quiet
 
 
 def intake(seconds: float, imu_odr: int | None = None) -> None:
@@ -137,14 +152,15 @@ def intake(seconds: float, imu_odr: int | None = None) -> None:
 
 def main() -> int:
     raw = raw_pty_round_trip(ROUNDS)
-    cmd = command_round_trip(ROUNDS)
+    busy, quiet = command_round_trip(ROUNDS)
     raw_med, raw_p99 = statistics.median(raw), percentile(raw, 99)
-    cmd_med, cmd_p99 = statistics.median(cmd), percentile(cmd, 99)
     print(f"raw pty round trip ({RAW_BYTES} B, echo process): median {raw_med * 1e6:.0f} us, "
           f"p99 {raw_p99 * 1e6:.0f} us")
-    print(f"CONFIG_FAILSAFE + ACK via Board to the emulator on a pty: median "
-          f"{cmd_med * 1e6:.0f} us, p99 {cmd_p99 * 1e6:.0f} us; ratio to raw pty: median "
-          f"{cmd_med / raw_med:.1f}x, p99 {cmd_p99 / raw_p99:.1f}x")
+    for label, cmd in (("telemetry on", busy), ("telemetry off", quiet)):
+        cmd_med, cmd_p99 = statistics.median(cmd), percentile(cmd, 99)
+        print(f"CONFIG_FAILSAFE + ACK via Board to the emulator on a pty ({label}): median "
+              f"{cmd_med * 1e6:.0f} us, p99 {cmd_p99 * 1e6:.0f} us; ratio to raw pty: median "
+              f"{cmd_med / raw_med:.1f}x, p99 {cmd_p99 / raw_p99:.1f}x")
     intake(INTAKE_SECONDS)
     intake(INTAKE_SECONDS, imu_odr=4000)
     return 0
