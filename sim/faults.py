@@ -175,17 +175,17 @@ def load_scenario(path: str | Path) -> list[Fault]:
     # line of each [[fault]] header, in order
     headers = [no for no, line in enumerate(text.splitlines(), start=1)
                if line.strip().startswith("[[fault]]")]
-    out = []
+    out: list[Fault] = []
     for i, entry in enumerate(entries):
         line = headers[i] if i < len(headers) else None
         where = f"{p}:{line}" if line else f"{p}: fault #{i + 1}"
-        e = dict(entry)
-        kind = e.pop("kind", None)
+        fields = dict(entry)
+        kind = fields.pop("kind", None)
         if kind is None:
             raise ScenarioError(f"{where}: [[fault]] #{i + 1} has no 'kind'")
-        at = e.pop("at_ms", None)
+        at = fields.pop("at_ms", None)
         if at is None:
             raise ScenarioError(f"{where}: [[fault]] #{i + 1} ({kind}) has no 'at_ms'")
-        dur = e.pop("duration_ms", None)
-        out.append(make_fault(kind, e, at, dur, where=where))
+        dur = fields.pop("duration_ms", None)
+        out.append(make_fault(kind, fields, at, dur, where=where))
     return out

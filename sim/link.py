@@ -229,7 +229,7 @@ class CanLink:
         self.spec = f"{iface}:{channel}"
 
     def recv_all(self) -> list[bytes]:
-        out = []
+        out: list[bytes] = []
         while True:
             msg = self.bus.recv(timeout=0)
             if msg is None:

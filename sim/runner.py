@@ -376,6 +376,8 @@ class Emulator:
             return None
         if cmd == "speed":
             v = req.get("speed")
+            if v != "max" and (isinstance(v, bool) or not isinstance(v, int | float | str)):
+                raise ControlError(f"speed: expected a number or 'max', got {v!r}")
             self.set_speed(None if v == "max" else float(v))
             return None
         if cmd == "stop":

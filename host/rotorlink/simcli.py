@@ -11,7 +11,7 @@ def _handler(args: argparse.Namespace) -> int:
     return run(args)
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(subparsers: argparse._SubParsersAction) -> None:
     """Adds the `sim` subcommand."""
     from sim.cli import add_arguments
 
