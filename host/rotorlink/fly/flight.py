@@ -1,0 +1,629 @@
+"""The closed loop through the board: `fly(url, mission, ...)`.
+
+One control step per `period_ms` of *board* time. A step waits until the
+board's IMU stream has reached the step's time, feeds every sample stamped
+up to the step's cutoff to the estimator in board-time order, asks guidance
+for the reference and the controller for a Command, mixes it and sends one
+SET_OUTPUTS. Everything that decides the flight comes from board timestamps,
+so a run is a function of the board's data.
+
+Lockstep (`lockstep=True`, for the emulator at `--speed max`): the emulator
+runs at most `--pace-lead-ms` of board time past the arrival of the host's
+last frame (sim/README.md). With the lead set to `lockstep_lead_ms(period)`
+(the period less the SET_OUTPUTS frame's time on the 921600 baud link) each
+frame lets the emulator run exactly one period and stop, and the host sends
+the next frame only once it has that period's data: every frame reaches the
+board at a board time fixed by the data alone, and the same seed gives the
+same flight, bit for bit (`FlightResult.flight_sha256`).
+
+Faults end the run safely and are logged (`events.jsonl`): GPS lost (no 3D
+fix for `gps_timeout_s`) -> level attitude and a blind descent until the
+sonar sees the ground, then a sonar landing; link lost (no telemetry for
+`link_timeout_s` wall) -> DISARM attempted, the board's own failsafe does
+the rest; the board reporting HOLD/FAILSAFE or disarming on its own -> logged
+with its board times, commands stop; the controller raising -> commands stop
+(as if it hung) and the host watches the board's failsafe take over (hold,
+then failsafe values and disarm), logs those times, then DISARMs.
+
+Outputs in `log_dir`: `flight.csv` (one row per step: board time, phase,
+estimate, reference, commands, pulses; deterministic), `timing.csv` (wall
+clock per step), `truth.csv` (when a `truth` callable is given, e.g. the
+emulator's), `events.jsonl`, `summary.json`, `board.rlog` (every byte the
+board sent, `rotorlink decode` reads it) and the plots (rotorlink.fly.plots).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import gc
+import hashlib
+import itertools
+import json
+import math
+import statistics
+import time
+import traceback
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from rotorlink.board import Board, Sample, connect, enum_name
+from rotorlink.errors import RotorlinkError
+from rotorlink.fly.control import Command, Controller, PidController, Reference
+from rotorlink.fly.errors import FlightAborted, FlyError
+from rotorlink.fly.estimator import Estimator, EstimatorConfig, State
+from rotorlink.fly.guidance import Guidance, GuidanceConfig
+from rotorlink.fly.mission import Mission
+from rotorlink.fly.mixer import Mixer, load_mixer
+from rotorlink.protocol.log import LogWriter
+
+LINK_BAUD = 921600
+BYTE_NS = 10_000_000_000 // LINK_BAUD
+"""Link byte time in ns as the emulator counts it (10 bits per byte, truncated)."""
+SET_OUTPUTS_WIRE = 25
+"""Wire bytes of one SET_OUTPUTS frame (2 + 17 + 4, COBS +1, delimiter)."""
+
+
+def frame_time_us(nbytes: int) -> int:
+    """Board microseconds until the last of `nbytes` host bytes has arrived."""
+    return -(-nbytes * BYTE_NS // 1000)
+
+
+def lockstep_lead_ms(period_ms: float = 20.0) -> str:
+    """The emulator's `--pace-lead-ms` for lockstep at `period_ms`."""
+    lead_us = round(period_ms * 1000) - frame_time_us(SET_OUTPUTS_WIRE)
+    return f"{lead_us / 1000 + 0.0005:.4f}"
+
+
+@dataclass
+class FlyConfig:
+    period_ms: float = 20.0
+    lockstep: bool = False
+    start_at_s: float | None = None
+    """Board time to start the mission at (reproducible runs); None: now."""
+    preflight_s: float = 1.0
+    """Seconds of still data averaged before arming (gyro bias, level, GPS origin)."""
+    max_home_offset_m: float = 15.0
+    hold_ms: int = 100
+    failsafe_ms: int = 300
+    gps_timeout_s: float = 1.0
+    link_timeout_s: float = 0.5
+    max_flight_s: float = 600.0
+    arming_sensors: tuple[str, ...] = ("IMU", "GPS")
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
+    guidance: GuidanceConfig = field(default_factory=GuidanceConfig)
+
+
+@dataclass
+class FlightResult:
+    ok: bool
+    outcome: str
+    log_dir: str
+    steps: int
+    flight_sha256: str
+    events: list[dict[str, Any]]
+    timing: dict[str, Any]
+    plots: list[str]
+
+
+LOG_FILES = ("flight.csv", "timing.csv", "truth.csv", "events.jsonl", "summary.json",
+             "board.rlog", "track.png", "height.png", "attitude.png")
+CSV_COLS = (
+    "t_us", "phase", "leg", "north", "east", "down", "vn", "ve", "vd", "roll", "pitch", "yaw",
+    "ref_north", "ref_east", "ref_down", "ref_yaw", "ref_roll", "ref_pitch",
+    "u_lat", "u_lon", "u_thr", "u_ped", "pwm0", "pwm1", "pwm2", "pwm3", "gps_ok", "sonar_ok",
+    "age_imu_us", "age_gps_us", "age_range_us",
+)
+
+
+class _Run:
+    def __init__(self, board: Board, mission: Mission, controller: Controller, mixer: Mixer,
+                 cfg: FlyConfig, log_dir: Path,
+                 truth: Callable[[], dict[str, Any]] | None) -> None:
+        self.b = board
+        self.m = mission
+        self.ctl = controller
+        self.mix = mixer
+        self.cfg = cfg
+        self.dir = log_dir
+        self.truth = truth
+        self.frame = mission.frame
+        self.est = Estimator(cfg.estimator)
+        self.gd = Guidance(mission, cfg.guidance)
+        self.events: list[dict[str, Any]] = []
+        self.rows: list[str] = []
+        self.timing_rows: list[str] = []
+        self.truth_rows: list[str] = []
+        self.pending: list[Sample] = []
+        self.newest_imu = -1
+        self.last = {"IMU": -1, "GPS": -1, "RANGE": -1}
+        self.gps_h0: float | None = None
+        self.armed = False
+        self.outputs_source = "DISARMED"
+        self.failsafe_seen: dict[str, int] = {}
+        self.last_cmd_t: int | None = None
+        self.t_armed: int | None = None
+        self.period_us = round(cfg.period_ms * 1000)
+        self.sub = board.subscribe(["IMU", "GPS", "RANGE", "OUTPUTS", "STATUS", "TEXT"],
+                                   maxlen=200_000)
+        self.pre: list[tuple[int, str, tuple[float, ...]]] = []
+        self.wall_send: list[int] = []
+        self.compute_ns: list[int] = []
+        self.ages: dict[str, list[int]] = {"IMU": [], "GPS": [], "RANGE": []}
+        self.stall_us: int | None = None
+        self.lapses = 0
+        self.last_pulses: dict[int, int] | None = None
+        self.truth_every = 5
+        self.bytes_out = 0
+
+    # ----------------------------------------------------------- helpers
+    def event(self, t_us: int, kind: str, text: str, **extra: Any) -> None:
+        self.events.append({"t_us": t_us, "kind": kind, "text": text, **extra})
+
+    def _pull(self, wait_until: int, timeout_s: float) -> bool:
+        """Queue samples until an IMU sample stamped >= wait_until arrived."""
+        deadline = time.monotonic() + timeout_s
+        while self.newest_imu < wait_until:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return False
+            s = self.sub.get(timeout=min(left, 0.05))
+            if s is None:
+                continue
+            self._queue(s)
+        for s in self.sub.drain():
+            self._queue(s)
+        return True
+
+    def _queue(self, s: Sample) -> None:
+        if s.name == "TEXT":
+            text = bytes(s.msg.field("text")).decode("utf-8", "replace")
+            self.event(self.newest_imu, "board_text", text)
+            return
+        if s.name == "STATUS":
+            return
+        if s.name == "IMU" and s.t_board_us is not None:
+            self.newest_imu = max(self.newest_imu, s.t_board_us)
+        self.pending.append(s)
+
+    def _send(self, pulses: dict[int, int] | None) -> None:
+        """One frame: SET_OUTPUTS, or a TIMESYNC_REQ keep-alive (commands stopped)."""
+        before = self.b.transport.bytes_out
+        if pulses is None:
+            self.b.send("TIMESYNC_REQ", host_time_ns=time.time_ns())
+        else:
+            self.b.set_outputs(pulses)
+        self._note_frames(self.b.transport.bytes_out - before)
+
+    def _note_frames(self, nbytes: int) -> None:
+        if self.stall_us is not None:
+            self.stall_us += frame_time_us(nbytes) + self._lead_us()
+        self.wall_send.append(time.monotonic_ns())
+
+    def _lead_us(self) -> int:
+        return self.period_us - frame_time_us(SET_OUTPUTS_WIRE)
+
+    def _command(self, fn: Callable[[], None]) -> None:
+        before = self.b.transport.bytes_out
+        fn()
+        if self.stall_us is not None:
+            self.stall_us += frame_time_us(self.b.transport.bytes_out - before) + self._lead_us()
+
+    # ----------------------------------------------------------- sample feed
+    def _feed(self, cutoff: int) -> None:
+        ready = sorted((s for s in self.pending if (s.t_board_us or 0) <= cutoff),
+                       key=lambda s: (s.t_board_us or 0, s.msg.msg_id))
+        self.pending = [s for s in self.pending if (s.t_board_us or 0) > cutoff]
+        for s in ready:
+            t = s.t_board_us or 0
+            name = s.name
+            m = s.msg
+            if name == "IMU":
+                acc = tuple(m.scaled("accel"))
+                gyr = tuple(m.scaled("gyro"))
+                self.last["IMU"] = t
+                if self.gps_h0 is None or not self.armed:
+                    self.pre.append((t, "IMU", (*acc, *gyr)))
+                self.est.imu(t, acc, gyr)  # type: ignore[arg-type]
+            elif name == "GPS":
+                fix = m.field("fix_type") >= 3 and m.field("flags") & 1
+                if fix:
+                    self.last["GPS"] = t
+                    lat, lon = m.scaled("lat"), m.scaled("lon")
+                    h = m.scaled("height")
+                    n, e, _ = self.frame.to_ned(lat, lon)
+                    vel = (m.scaled("vel_n"), m.scaled("vel_e"), m.scaled("vel_d"))
+                    if not self.armed:
+                        self.pre.append((t, "GPS", (n, e, h)))
+                    if self.gps_h0 is not None:
+                        self.est.gps(t, (n, e, -(h - self.gps_h0)), vel)
+                elif self.gps_h0 is not None:
+                    self.est.gps(t, None, None)
+            elif name == "RANGE":
+                ok = m.field("status") == 0
+                if ok:
+                    self.last["RANGE"] = t
+                self.est.sonar(t, m.scaled("distance") if ok else None)
+            elif name == "OUTPUTS":
+                self._outputs(t, m)
+
+    def _outputs(self, t: int, m: Any) -> None:
+        src = enum_name("output_source", m.field("source"))
+        armed = bool(m.field("armed"))
+        if self.t_armed is None or t <= self.t_armed + 25_000:
+            self.outputs_source = src
+            return
+        if src != self.outputs_source:
+            self.event(t, "board_outputs", f"board output source {self.outputs_source} -> {src}"
+                       + (f", {(t - self.last_cmd_t) / 1000:.0f} ms after the last command was "
+                          "sent" if self.last_cmd_t is not None else ""),
+                       source=src, pulses=list(m.field("pulse_us")), armed=armed)
+            if src in ("HOLD", "FAILSAFE") and src not in self.failsafe_seen:
+                self.failsafe_seen[src] = t
+            self.outputs_source = src
+        if self.armed and not armed and "disarmed" not in self.failsafe_seen:
+            self.failsafe_seen["disarmed"] = t
+
+    # ----------------------------------------------------------- phases
+    def setup(self) -> None:
+        b, cfg = self.b, self.cfg
+        b.configure_failsafe(cfg.hold_ms, cfg.failsafe_ms)
+        for ch in self.mix.channels:
+            b.configure_output(ch.channel, ch.kind.upper(), ch.min_us, ch.max_us, ch.neutral_us,
+                               ch.failsafe_us, ch.disarmed_us)
+        b.configure_output_rate(0, self.mix.output_rate_hz)
+        for name, hz in (("IMU", 1000), ("GPS", 10), ("RANGE", 20), ("OUTPUTS", 50),
+                         ("STATUS", 10), ("RPM", 0), ("LOADCELL", 0), ("RC_INPUT", 0),
+                         ("POWER", 0)):
+            b.configure_stream(name, hz)
+        b.configure_arming(cfg.arming_sensors)
+
+    def sync(self, pulses: dict[int, int] | None = None) -> int:
+        """Start the step clock with one SET_OUTPUTS (`pulses`, default the
+        disarmed values); returns the first step's board time."""
+        self._send(pulses if pulses is not None else self.mix.disarmed())
+        if not self._pull(0, 2.0):
+            raise FlightAborted("link_lost", "no IMU data from the board (is the IMU stream on?)")
+        if self.cfg.lockstep:
+            # the emulator stops one lead after our frame: wait for that, take its data
+            t0 = self.newest_imu
+            self._pull(t0 + 10_000, 1.0)
+            quiet_from = time.monotonic()
+            last = self.newest_imu
+            while time.monotonic() - quiet_from < 0.05:
+                s = self.sub.get(timeout=0.01)
+                if s is not None:
+                    self._queue(s)
+                if self.newest_imu != last:
+                    last = self.newest_imu
+                    quiet_from = time.monotonic()
+            self.stall_us = self.newest_imu
+            return self.stall_us
+        return self.newest_imu + self.period_us
+
+    def run(self) -> FlightResult:
+        cfg = self.cfg
+        self.setup()
+        t_step = self.sync()
+        lock = cfg.lockstep
+        start_at = None if cfg.start_at_s is None else int(cfg.start_at_s * 1e6)
+        if start_at is not None and t_step > start_at:
+            self.event(t_step, "late_start", f"board time {t_step / 1e6:.3f} s is already past "
+                       f"--start-at {cfg.start_at_s} s: starting now (not reproducible)")
+            start_at = None
+        outcome = "incomplete"
+        stopped_at: int | None = None  # controller stopped (exception)
+        state = State()
+        flying = False
+        t_fly0 = 0
+        dt = self.period_us / 1e6
+        k = 0
+        missed = 0
+        try:
+            while True:
+                if lock:
+                    assert self.stall_us is not None
+                    t_step = self.stall_us
+                    wait_until, cutoff = t_step - 3000, t_step - 4000
+                    timeout = cfg.link_timeout_s
+                else:
+                    wait_until = cutoff = t_step
+                    timeout = cfg.link_timeout_s
+                if not self._pull(wait_until, timeout):
+                    self.event(t_step, "link_lost", f"no telemetry for {timeout:.1f} s (wall) "
+                               f"waiting for board time {wait_until / 1e6:.3f} s; newest sample "
+                               f"{self.newest_imu / 1e6:.3f} s")
+                    outcome = "link_lost"
+                    with contextlib.suppress(RotorlinkError):
+                        self.b.disarm(timeout=0.3)
+                    break
+                if lock and self.newest_imu > t_step + 2000:
+                    # data past the stall we expected: the emulator stopped waiting for
+                    # us (its pacing gives up after 0.25 s wall) and ran free
+                    self.lapses += 1
+                    self.event(t_step, "lockstep_lapse", f"the emulator ran past board time "
+                               f"{t_step / 1e6:.3f} s without waiting for this step (host step "
+                               f"slower than the emulator's pacing wait); re-synchronised at "
+                               f"{self.newest_imu / 1e6:.3f} s: this run is not reproducible")
+                    self.pending = [s for s in self.pending if (s.t_board_us or 0) > t_step]
+                    self.stall_us = None
+                    self.stall_us = self.sync(self.last_pulses)
+                    continue
+                if not lock and self.newest_imu >= t_step + self.period_us:
+                    late = (self.newest_imu - t_step) // self.period_us
+                    missed += late
+                    t_step += late * self.period_us
+                    cutoff = t_step
+                c0 = time.monotonic_ns()
+                self._feed(cutoff)
+                # --- board-side safety reports
+                if flying and stopped_at is None and (
+                        "FAILSAFE" in self.failsafe_seen or "disarmed" in self.failsafe_seen):
+                    what = ", ".join(f"{k2} at {v / 1e6:.3f} s" for k2, v in
+                                     sorted(self.failsafe_seen.items(), key=lambda kv: kv[1]))
+                    self.event(cutoff, "board_failsafe", f"the board took over the outputs: "
+                               f"{what}; commands stopped", **self.failsafe_seen)
+                    outcome = "board_failsafe"
+                    with contextlib.suppress(RotorlinkError):
+                        self.b.disarm(timeout=0.3)
+                    break
+                if stopped_at is not None:
+                    if "disarmed" in self.failsafe_seen or cutoff - stopped_at > 3_000_000:
+                        self.event(cutoff, "controller_stopped_result",
+                                   "after the controller stopped, the board: " + ", ".join(
+                                       f"{k2} {(v - stopped_at) / 1000:.0f} ms after the last "
+                                       "command" for k2, v in sorted(self.failsafe_seen.items(),
+                                                                     key=lambda kv: kv[1])),
+                                   **{f"{k2}_after_ms": (v - stopped_at) / 1000
+                                      for k2, v in self.failsafe_seen.items()})
+                        with contextlib.suppress(RotorlinkError):
+                            self.b.disarm(timeout=0.3)
+                        break
+                    self._send(None)
+                    if lock:
+                        assert self.stall_us is not None
+                    k += 1
+                    if not lock:
+                        t_step += self.period_us
+                    continue
+                state = self.est.state(cutoff)
+                # --- mission phases
+                if not flying:
+                    if start_at is not None and cutoff < start_at:
+                        self._step_idle(cutoff, state)
+                        k += 1
+                        if not lock:
+                            t_step += self.period_us
+                        continue
+                    if not self._preflight_ok(cutoff):
+                        if cutoff > (start_at or 0) + 30_000_000:
+                            raise FlightAborted("no_gps", "no 3D GPS fix within 30 s")
+                        self._step_idle(cutoff, state)
+                        k += 1
+                        if not lock:
+                            t_step += self.period_us
+                        continue
+                    self._level(cutoff)
+                    state = self.est.state(cutoff)
+                    self._command(self.b.arm)
+                    self.armed = True
+                    self.t_armed = max(self.newest_imu, cutoff)
+                    self.event(cutoff, "armed", "armed; spooling up")
+                    self.gd.start(cutoff, state)
+                    flying = True
+                    t_fly0 = cutoff
+                    if lock:
+                        continue  # the ARM frame moved the emulator on: re-sync to it
+                # --- fly
+                if (self.gd.phase.name not in ("land", "done") and self.last["GPS"] >= 0
+                        and cutoff - self.last["GPS"] > cfg.gps_timeout_s * 1e6
+                        and "gps_lost" not in {e["kind"] for e in self.events}):
+                    self.event(cutoff, "gps_lost", f"no 3D GPS fix since "
+                               f"{self.last['GPS'] / 1e6:.3f} s: levelling and landing "
+                               "(blind descent until the sonar sees the ground)")
+                    self.gd.phase.name = "land"
+                    outcome = "gps_lost"
+                ref = self.gd.update(cutoff, state, dt)
+                for t_ev, kind, text in self.gd.events:
+                    self.event(t_ev, kind, text)
+                self.gd.events.clear()
+                if self.gd.phase.name == "done":
+                    if outcome == "incomplete":
+                        outcome = "completed"
+                    self._send({ch: self.mix.disarmed()[ch] for ch in self.mix.motors}
+                               | self._servo_neutral())
+                    self._command(self.b.disarm)
+                    self.armed = False
+                    self.event(cutoff, "disarmed", "motors stopped and disarmed")
+                    break
+                if outcome == "gps_lost" and not state.sonar_ok:
+                    ref = Reference(state.north, state.east, state.down, 0.0, 0.0,
+                                    cfg.guidance.sink_mps, ref.yaw, "blind")
+                if cutoff - t_fly0 > cfg.max_flight_s * 1e6:
+                    raise FlightAborted("timeout", f"mission not done after {cfg.max_flight_s} s")
+                try:
+                    cmd = self.ctl.update(state, ref, dt)
+                    pulses = self.mix.pulses(_finite(cmd))
+                except Exception as exc:  # a user's controller: any failure stops it
+                    self.event(cutoff, "controller_error", f"controller raised "
+                               f"{type(exc).__name__}: {exc}; commands stopped, watching the "
+                               "board's failsafe", traceback=traceback.format_exc(limit=4))
+                    outcome = "controller_error"
+                    stopped_at = self.last_cmd_t if self.last_cmd_t is not None else cutoff
+                    self._send(None)
+                    continue
+                self.compute_ns.append(time.monotonic_ns() - c0)
+                self._send(pulses)
+                self.last_pulses = pulses
+                self.last_cmd_t = t_step
+                self._record(cutoff, state, ref, cmd, pulses)
+                k += 1
+                if not lock:
+                    t_step += self.period_us
+        except FlightAborted as exc:
+            self.event(t_step, exc.reason, str(exc))
+            outcome = exc.reason
+            with contextlib.suppress(RotorlinkError):
+                self.b.disarm(timeout=0.3)
+        except RotorlinkError as exc:
+            self.event(t_step, "link_lost", f"{type(exc).__name__}: {exc}")
+            outcome = "link_lost"
+        finally:
+            self.sub.close()
+        self.timing = self._timing(missed)
+        return self._finish(outcome)
+
+    def _servo_neutral(self) -> dict[int, int]:
+        return {ch.channel: ch.neutral_us for ch in self.mix.channels if ch.kind == "servo"}
+
+    def _step_idle(self, cutoff: int, state: State) -> None:
+        self._send(self.mix.disarmed())
+
+    def _preflight_ok(self, cutoff: int) -> bool:
+        w0 = cutoff - int(self.cfg.preflight_s * 1e6)
+        self.pre = [p for p in self.pre if p[0] > w0 - 1_000_000]
+        imu = [p for p in self.pre if p[1] == "IMU" and p[0] > w0]
+        gps = [p for p in self.pre if p[1] == "GPS" and p[0] > w0]
+        return len(imu) > 100 and len(gps) >= 3
+
+    def _level(self, cutoff: int) -> None:
+        w0 = cutoff - int(self.cfg.preflight_s * 1e6)
+        imu = [p[2] for p in self.pre if p[1] == "IMU" and p[0] > w0]
+        gps = [p[2] for p in self.pre if p[1] == "GPS" and p[0] > w0]
+        acc = tuple(statistics.fmean(v[i] for v in imu) for i in range(3))
+        gyr = tuple(statistics.fmean(v[i] for v in imu) for i in range(3, 6))
+        n, e, h = (statistics.fmean(v[i] for v in gps) for i in range(3))
+        off = math.hypot(n, e)
+        if off > self.cfg.max_home_offset_m:
+            raise FlightAborted("not_at_home", f"the vehicle is {off:.1f} m from the mission's "
+                                f"home (limit {self.cfg.max_home_offset_m:g} m): wrong mission "
+                                "or GPS not settled")
+        self.gps_h0 = h
+        # on the ground at home: position 0, the GPS offset is its error
+        self.est.level(acc, gyr, (0.0, 0.0, 0.0))  # type: ignore[arg-type]
+        for axis, b0 in zip(self.est.axes, (n, e, 0.0), strict=True):
+            axis.x[2] = b0
+            axis.P[2][2] = 0.05
+        self.event(cutoff, "preflight", f"levelled: gyro bias {[round(g, 5) for g in gyr]} rad/s; "
+                   f"GPS {off:.2f} m from home, origin height {h:.2f} m")
+        self.pre.clear()
+
+    def _record(self, t: int, s: State, ref: Reference, cmd: Command,
+                pulses: dict[int, int]) -> None:
+        ages = {k: (t - v if v >= 0 else -1) for k, v in self.last.items()}
+        if not s.sonar_ok:
+            ages["RANGE"] = -1
+        for k2, v in ages.items():
+            if v >= 0:
+                self.ages[k2].append(v)
+        p = [pulses.get(i, 0) for i in range(4)]
+        self.rows.append(",".join([
+            str(t), self.gd.phase.name, str(self.gd.phase.leg),
+            *(f"{x:.4f}" for x in (s.north, s.east, s.down, s.vn, s.ve, s.vd)),
+            *(f"{x:.5f}" for x in (s.roll, s.pitch, s.yaw)),
+            *(f"{x:.4f}" for x in (ref.north, ref.east, ref.down)),
+            *(f"{x:.5f}" for x in (ref.yaw, *getattr(self.ctl, "attitude_ref", (math.nan,) * 2))),
+            *(f"{x:.5f}" for x in (cmd.u_lat, cmd.u_lon, cmd.u_thr, cmd.u_ped)),
+            *(str(x) for x in p), str(int(s.gps_ok)), str(int(s.sonar_ok)),
+            str(ages["IMU"]), str(ages["GPS"]), str(ages["RANGE"])]))
+        if self.truth is not None and len(self.rows) % self.truth_every == 1:
+            tr = self.truth()
+            pos, att = tr["position"], tr["attitude"]
+            self.truth_rows.append(",".join([str(t), str(tr["t_us"]),
+                                             *(f"{x:.4f}" for x in pos),
+                                             *(f"{x:.5f}" for x in att),
+                                             str(int(tr["on_ground"]))]))
+
+    def _timing(self, missed: int) -> dict[str, Any]:
+        ws = self.wall_send
+        periods = [(b - a) / 1e6 for a, b in itertools.pairwise(ws)]
+        out: dict[str, Any] = {
+            "steps": len(self.rows),
+            "board_period_ms": self.period_us / 1000,
+            "board_rate_hz": 1e6 / self.period_us,
+            "missed_steps": missed,
+            "lockstep": self.cfg.lockstep,
+            "lockstep_lapses": self.lapses,
+        }
+        if periods:
+            ps = sorted(periods)
+            out["wall_period_ms"] = {"mean": statistics.fmean(ps), "std": statistics.pstdev(ps),
+                                     "p50": ps[len(ps) // 2], "p99": ps[int(len(ps) * 0.99)],
+                                     "max": ps[-1]}
+            out["wall_rate_hz"] = 1000 / statistics.fmean(ps)
+        if self.compute_ns:
+            cs = sorted(self.compute_ns)
+            out["compute_us"] = {"p50": cs[len(cs) // 2] / 1000,
+                                 "p99": cs[int(len(cs) * 0.99)] / 1000, "max": cs[-1] / 1000}
+        for k2, v in self.ages.items():
+            if v:
+                sv = sorted(v)
+                out[f"age_{k2.lower()}_ms"] = {"mean": statistics.fmean(sv) / 1000,
+                                               "p99": sv[int(len(sv) * 0.99)] / 1000,
+                                               "max": sv[-1] / 1000}
+        return out
+
+    def _finish(self, outcome: str) -> FlightResult:
+        d = self.dir
+        csv = ",".join(CSV_COLS) + "\n" + "\n".join(self.rows) + "\n"
+        (d / "flight.csv").write_text(csv)
+        digest = hashlib.sha256(csv.encode()).hexdigest()
+        ws = self.wall_send
+        (d / "timing.csv").write_text("wall_send_ns\n" + "\n".join(str(w - ws[0]) for w in ws)
+                                      + "\n" if ws else "wall_send_ns\n")
+        if self.truth_rows:
+            (d / "truth.csv").write_text("t_us,truth_t_us,north,east,down,roll,pitch,yaw,"
+                                         "on_ground\n" + "\n".join(self.truth_rows) + "\n")
+        with open(d / "events.jsonl", "w") as f:
+            for e in self.events:
+                f.write(json.dumps(e) + "\n")
+        from rotorlink.fly.plots import plot_flight
+        plots = plot_flight(d, self.m)
+        result = FlightResult(outcome == "completed", outcome, str(d), len(self.rows), digest,
+                              self.events, self.timing, plots)
+        (d / "summary.json").write_text(json.dumps(asdict(result), indent=1))
+        return result
+
+
+def _finite(cmd: Command) -> Command:
+    vals = (cmd.u_lat, cmd.u_lon, cmd.u_thr, cmd.u_ped)
+    if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in vals):
+        raise FlyError(f"controller returned a non-finite command {cmd}")
+    return Command(*(float(v) for v in vals))
+
+
+def fly(url: str, mission: Mission, log_dir: str | Path, *, controller: Controller | None = None,
+        mixer: Mixer | None = None, config: FlyConfig | None = None,
+        truth: Callable[[], dict[str, Any]] | None = None,
+        overwrite: bool = False) -> FlightResult:
+    """Fly `mission` through the board at `url`; writes the log into `log_dir`
+    (refused if it holds a previous flight, unless `overwrite`)."""
+    cfg = config or FlyConfig()
+    d = Path(log_dir)
+    d.mkdir(parents=True, exist_ok=True)
+    old = [d / n for n in LOG_FILES if (d / n).exists()]
+    if old and not overwrite:
+        raise FlyError(f"{d} already holds a flight log ({old[0].name}); choose another "
+                       "directory or overwrite it (--force)")
+    for p in old:
+        p.unlink()
+    board = connect(url, sync_interval=1e9, link_timeout=max(2.0, cfg.link_timeout_s * 4))
+    writer = LogWriter(d / "board.rlog")
+    # a full collection of the sample objects can stall the loop for longer than
+    # the emulator's pacing waits (0.25 s wall): collect before, not during
+    gc.collect()
+    gc.freeze()
+    gc_was = gc.isenabled()
+    gc.disable()
+    try:
+        board.add_tap(lambda data, t_ns: writer.write(data, t_ns), frames=False)
+        run = _Run(board, mission, controller or PidController(), mixer or load_mixer(), cfg, d,
+                   truth)
+        return run.run()
+    finally:
+        if gc_was:
+            gc.enable()
+        gc.unfreeze()
+        board.close()
+        writer.close()
