@@ -38,6 +38,12 @@ class BoardSuite:
     """Every transport runs these."""
 
     transport: ClassVar[str]
+    moves_outputs: ClassVar[bool] = True
+    """False on real hardware: tests that arm or drive outputs are skipped."""
+
+    def _may_move_outputs(self) -> None:
+        if not self.moves_outputs:
+            pytest.skip("would arm a real board and move its outputs")
 
     @pytest.fixture
     def url(self, still: Any) -> Iterator[str]:
@@ -92,6 +98,7 @@ class BoardSuite:
             board.configure_stream("IMU", 1000)
 
     def test_acks_and_named_nacks(self, board: Board) -> None:
+        self._may_move_outputs()
         board.configure_output(*MOTOR)
         board.configure_failsafe(100, 300)
         with pytest.raises(OutOfRange) as err:
@@ -101,6 +108,7 @@ class BoardSuite:
             board.command("ARM", magic=0x12345678)
 
     def test_arm_then_link_loss_failsafe(self, board: Board) -> None:
+        self._may_move_outputs()
         board.configure_output(*MOTOR)
         board.configure_failsafe(100, 300)
         board.set_outputs({0: 1000})
@@ -114,6 +122,7 @@ class BoardSuite:
         assert st.failsafe_events >= 1
 
     def test_disarmed_on_exit(self, url: str) -> None:
+        self._may_move_outputs()
         with rotorlink.connect(url, timeout=2.0) as b:
             b.configure_output(*MOTOR)
             b.set_outputs({0: 1000})
@@ -134,6 +143,7 @@ class BoardSuite:
         assert board.status is not None and board.status.crc_errors == 0
 
     def test_refused_arm_without_outputs_names_reason(self, board: Board) -> None:
+        self._may_move_outputs()
         board.configure_output(*MOTOR)
         board.set_outputs({0: 1500})  # motor not at its disarmed value
         with pytest.raises(CommandRefused) as err:
@@ -197,3 +207,19 @@ class TestCanUdpMulticast(BoardSuite):
     def url(self, can_emu: Any) -> Iterator[str]:
         assert can_emu.can == {"interface": "udp_multicast", "channel": can_emu.can["channel"]}
         yield f"can://udp_multicast/{can_emu.can['channel']}"
+
+
+@pytest.mark.hardware
+class TestHardware(BoardSuite):
+    """A real board, opted in with `--hardware URL` (never required). Only
+    the tests that leave the outputs alone run."""
+
+    transport = "hardware"
+    moves_outputs = False
+
+    @pytest.fixture
+    def url(self, request: pytest.FixtureRequest) -> Iterator[str]:
+        url = request.config.getoption("--hardware", default=None)
+        if not url:
+            pytest.skip("no board: pass --hardware URL to run on real hardware")
+        yield url
