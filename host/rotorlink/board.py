@@ -68,6 +68,7 @@ from rotorlink.errors import (
     BoardLost,
     CommandRefused,
     CommandTimeout,
+    InvalidArgument,
     LinkLost,
     NoBoardAnswer,
     RotorlinkError,
@@ -97,6 +98,9 @@ __all__ = [
     "Subscription",
     "connect",
     "enum_name",
+    "enum_value",
+    "fit_clock",
+    "rate_group_of",
 ]
 
 log = logging.getLogger("rotorlink.board")
@@ -135,6 +139,17 @@ def enum_name(enum: str, value: int) -> str:
         if v == value:
             return name
     return f"?({value})"
+
+
+def enum_value(enum: str, name: str) -> int:
+    """The value of member `name` (any case) of catalogue enum `enum`;
+    InvalidArgument naming the members if there is none."""
+    members = ENUMS[enum]
+    value = members.get(name.upper())
+    if value is None:
+        known = ", ".join(sorted(members, key=lambda k: members[k]))
+        raise InvalidArgument(f"{name!r} is not a {enum} (one of {known})")
+    return value
 
 
 def _bits(enum: str, mask: int) -> frozenset[str]:
@@ -235,7 +250,7 @@ def fit_clock(points: Sequence[tuple[int, int, int]]) -> ClockSync:
     delays them asymmetrically. With at least 3 rounds spanning 1 s of board
     time, offset and skew come from a least-squares line through the rest."""
     if not points:
-        raise ValueError("fit_clock needs at least one round trip")
+        raise InvalidArgument("fit_clock needs at least one round trip")
     min_rtt = min(r - s for s, r, _ in points)
     good = [(s + (r - s) // 2, b, r - s) for s, r, b in points if r - s <= 2 * min_rtt + 20_000]
     best_mid, best_b, best_rtt = min(good, key=lambda g: g[2])
@@ -640,7 +655,7 @@ class Board:
         self.check()
         spec = message_spec(name)
         if spec.reply != "ACK":
-            raise ValueError(f"{name} is not acknowledged (reply {spec.reply}); use send()")
+            raise InvalidArgument(f"{name} is not acknowledged (reply {spec.reply}); use send()")
         pending = _Pending(name)
         pending.msg_id = spec.msg_id
         with self._lock:
@@ -689,13 +704,15 @@ class Board:
             mask = 0
             for ch, us in pulses.items():
                 if not 0 <= ch < OUTPUT_CHANNELS:
-                    raise ValueError(f"output channel {ch} not in 0..{OUTPUT_CHANNELS - 1}")
+                    raise InvalidArgument(f"output channel {ch} not in 0..{OUTPUT_CHANNELS - 1}")
                 values[ch] = int(us)
                 mask |= 1 << ch
         else:
             values = [int(v) for v in pulses]
             if len(values) != OUTPUT_CHANNELS:
-                raise ValueError(f"{len(values)} pulse widths given, {OUTPUT_CHANNELS} expected")
+                raise InvalidArgument(
+                    f"{len(values)} pulse widths given, {OUTPUT_CHANNELS} expected"
+                )
             mask = (1 << OUTPUT_CHANNELS) - 1
         return self.send("SET_OUTPUTS", mask=mask, pulse_us=values)
 
@@ -717,7 +734,7 @@ class Board:
         self.command(
             "CONFIG_OUTPUTS",
             channel=channel,
-            kind=ENUMS["output_kind"][kind.upper()],
+            kind=enum_value("output_kind", kind),
             min_us=min_us,
             max_us=max_us,
             neutral_us=neutral_us,
@@ -741,7 +758,7 @@ class Board:
         """CONFIG_ARMING: sensors (sensor_bit names) that must be healthy to arm."""
         mask = 0
         for s in required_sensors:
-            mask |= 1 << ENUMS["sensor_bit"][s.upper()]
+            mask |= 1 << enum_value("sensor_bit", s)
         self.command("CONFIG_ARMING", required_sensors=mask)
 
     def configure_imu(self, odr_hz: int) -> None:
@@ -762,7 +779,7 @@ class Board:
     ) -> None:
         self.command(
             "CONFIG_RC",
-            protocol=ENUMS["rc_protocol"][protocol.upper()],
+            protocol=enum_value("rc_protocol", protocol),
             takeover_channel=takeover_channel,
             takeover_threshold_us=takeover_threshold_us,
             passthrough=list(passthrough),
@@ -779,7 +796,7 @@ class Board:
         After the ACK the client sends nothing more (no background TIMESYNC,
         no DISARM on close: the board boots disarmed, and a ROM bootloader
         would take those bytes for its autobaud)."""
-        self.command("REBOOT", mode=ENUMS["reboot_mode"][mode.upper()], magic=REBOOT_MAGIC)
+        self.command("REBOOT", mode=enum_value("reboot_mode", mode), magic=REBOOT_MAGIC)
         self._quiet = True
 
     # ------------------------------------------------------------ timesync
@@ -788,7 +805,7 @@ class Board:
         """Measure the board clock against the host's with `rounds` round
         trips (the reader adds one every SYNC_INTERVAL s in the background)."""
         if rounds < 1:
-            raise ValueError(f"timesync needs at least one round, not {rounds}")
+            raise InvalidArgument(f"timesync needs at least one round, not {rounds}")
         wait = self.timeout if timeout is None else timeout
         for _ in range(rounds):
             pending = _Pending("TIMESYNC_REQ")

@@ -7,6 +7,7 @@ protocol codec's own errors live in `rotorlink.protocol.errors` (among them
 packages define theirs in their own modules, all deriving from RotorlinkError.
 
     RotorlinkError
+    ├── InvalidArgument              a bad value from the caller (also ValueError)
     ├── TransportError               anything about the link itself
     │   ├── UnknownScheme            a URL whose scheme no transport handles
     │   ├── BadUrl                   a URL that cannot be parsed for its scheme
@@ -28,6 +29,11 @@ from __future__ import annotations
 
 class RotorlinkError(Exception):
     """Root of every error rotorlink raises on purpose."""
+
+
+class InvalidArgument(RotorlinkError, ValueError):
+    """A caller's value the library refuses before anything is sent (a
+    channel out of range, an unknown enum name); also a ValueError."""
 
 
 # ---------------------------------------------------------------- transport

@@ -17,6 +17,7 @@ from rotorlink.errors import (
     BoardLost,
     CommandRefused,
     CommandTimeout,
+    InvalidArgument,
     NoBoardAnswer,
     RefusedSafety,
 )
@@ -141,6 +142,13 @@ def test_bad_values_are_refused_before_sending() -> None:
             b.set_outputs({9: 1500})
         with pytest.raises(ValueError, match="not acknowledged"):
             b.command("SET_OUTPUTS", mask=0, pulse_us=[0] * 8)
+        with pytest.raises(InvalidArgument, match=r"'turbo' is not a output_kind \(one of "
+                                                  r"SERVO, MOTOR, DISABLED\)"):
+            b.configure_output(0, "turbo", 1000, 2000, 1000, 1000, 1000)
+        with pytest.raises(InvalidArgument, match="'LIDAR' is not a sensor_bit"):
+            b.configure_arming(["IMU", "LIDAR"])
+        with pytest.raises(InvalidArgument, match="7 pulse widths given, 8 expected"):
+            b.set_outputs([1500] * 7)
         assert len(peer.received) == before
 
 
