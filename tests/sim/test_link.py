@@ -258,3 +258,32 @@ def test_link_over_can_virtual_in_process():
         th.join(timeout=10)
         emu.close()
         bus.shutdown()
+
+
+def test_hello_reports_the_flashed_images_version(emulator_factory, link_factory, tmp_path):
+    from sim.image import default_image, stamp
+
+    good = tmp_path / "good.bin"
+    good.write_bytes(stamp(default_image()[:0x400], (3, 4, 5), 0xC0FFEE))
+    emu = emulator_factory(rig="still", seed=12, extra_args=["--image", str(good)])
+    h = link_factory(emu.url).hello()
+    assert (h.fw_major, h.fw_minor, h.fw_patch, h.build_id) == (3, 4, 5, 0xC0FFEE)
+    assert h.image_state == 1  # VALID
+
+
+def test_a_corrupt_image_is_reported_and_refuses_to_arm(emulator_factory, link_factory, tmp_path):
+    from sim.image import default_image
+
+    img = bytearray(default_image())
+    img[0x250] ^= 0xFF  # a body byte: breaks the CRC
+    bad = tmp_path / "bad.bin"
+    bad.write_bytes(bytes(img))
+    emu = emulator_factory(rig="still", seed=13, extra_args=["--image", str(bad)])
+    ln = link_factory(emu.url)
+    assert ln.hello().image_state == 0  # INVALID
+    for _ in range(20):
+        ln.outputs([1000, 1000, 1500, 1500, 1500, 1500, 1500, 1500])
+        ln.messages(0.005)
+    nack = ln.command("ARM", magic=0x214D5241)
+    # REFUSED_SAFETY, reason IMAGE_INVALID
+    assert nack.name == "NACK" and nack.error == 5 and nack.detail == 7
