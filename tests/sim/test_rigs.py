@@ -108,6 +108,11 @@ def test_coaxial_sits_takes_off_and_lands(emulator_factory, link_factory):
     # yaw torque: gamma1 Omega1^2 + gamma2 Omega2^2 with the default spins
     r0, r1 = t["rotors"]
     assert r0["torque"] > 0 > r1["torque"]
+    # Newton: level, no cyclic, the specific force is (thrust + drag) / m along body z
+    mass, drag = 0.302, 0.1
+    expected = (-(r0["thrust"] + r1["thrust"]) - drag * t["velocity"][2]) / mass
+    assert abs(t["specific_force"][2] - expected) < 0.05 * abs(expected)
+    assert max(abs(a) for a in t["attitude"][:2]) < 1e-6
     # cut the motors: it falls and lands
     for _ in range(400):
         ln.outputs([1000, 1000, 1500, 1500, 1500, 1500, 1500, 1500])
