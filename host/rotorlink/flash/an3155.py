@@ -226,15 +226,19 @@ class Bootloader:
             # EXTENDED ERASE list counted from 0x7F7F needs up to 65283. Send
             # 0x7F until something answers, the short burst first.
             more = RECOVERY_BYTES // RECOVERY_CHUNK if deep else 0
-            for chunk in [BLOCK + 2] + [RECOVERY_CHUNK] * more:
+            chunks = [BLOCK + 2] + [RECOVERY_CHUNK] * more
+            for i, chunk in enumerate(chunks):
                 try:
                     self._write(bytes([SYNC]) * chunk)
                     self.port.flush()
                 except BootloaderError:
                     self.stalled = True  # the line does not drain: nobody is listening
                     break
-                # a ROM answers only with ACK/NACK bytes, at most one per 2 bytes sent
-                got = self._listen(2 * timeout, BLOCK)
+                # a ROM answers only with ACK/NACK bytes, at most one per 2 bytes sent;
+                # between deep chunks only a glance (more 0x7F after it recovers only
+                # earn NACKs), the full window after the first and the last
+                window = 2 * timeout if i in (0, len(chunks) - 1) else min(timeout, 0.05)
+                got = self._listen(window, BLOCK)
                 if not got:
                     continue
                 if set(got) <= {ACK, NACK}:
