@@ -7,7 +7,7 @@ import argparse
 import sys
 
 from sim.errors import ParamsError, SimError
-from sim.faults import KINDS, load_scenario, parse_spec
+from sim.faults import KINDS, PilotStep, load_pilot, load_scenario, parse_spec
 from sim.lib import RIGS
 
 
@@ -61,8 +61,10 @@ def options_from_args(args: argparse.Namespace) -> object:
         if not speed > 0:
             raise SimError(f"--speed {args.speed!r}: must be > 0")
     faults = [parse_spec(s) for s in args.fault]
+    pilot: list[PilotStep] = []
     if args.scenario:
         faults += load_scenario(args.scenario)
+        pilot = load_pilot(args.scenario)
     values: dict[str, float] = {}
     if args.params:
         eng = Engine(build_first=not args.no_build)
@@ -75,7 +77,7 @@ def options_from_args(args: argparse.Namespace) -> object:
                    tcp_host=args.host, tcp_port=args.tcp_port, control_port=args.control_port,
                    pty=not args.no_pty, can=args.can, pace_lead_ms=args.pace_lead_ms,
                    duration_s=args.duration, image=img, record=args.record,
-                   wait_client=args.wait_client, build=not args.no_build)
+                   wait_client=args.wait_client, build=not args.no_build, pilot=pilot)
 
 
 def list_params(build_first: bool = True) -> str:

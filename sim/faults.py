@@ -154,8 +154,57 @@ def _auto(v: str) -> Any:
         return v
 
 
+@dataclass(frozen=True)
+class PilotStep:
+    """The scripted pilot from board time at_ms on: sticks and switches (us,
+    receiver channels from 0), the takeover switch, the receiver's failsafe."""
+
+    at_ms: float
+    channels: tuple[int, ...] | None = None
+    takeover: bool | None = None
+    failsafe: bool = False
+
+
+def _pilot_step(entry: dict[str, Any], where: str) -> PilotStep:
+    allowed = {"at_ms", "channels", "takeover", "failsafe"}
+    extra = set(entry) - allowed
+    if extra:
+        raise ScenarioError(f"{where}: [[pilot]]: unknown key(s) {', '.join(sorted(extra))} "
+                            f"(allowed: {', '.join(sorted(allowed))})")
+    at = entry.get("at_ms")
+    if isinstance(at, bool) or not isinstance(at, int | float) or at < 0:
+        raise ScenarioError(f"{where}: [[pilot]]: at_ms must be a number >= 0, got {at!r}")
+    ch = entry.get("channels")
+    bad_ch = ch is not None and (not isinstance(ch, list) or not 1 <= len(ch) <= 16 or any(
+        isinstance(v, bool) or not isinstance(v, int) or not 800 <= v <= 2200 for v in ch))
+    if bad_ch:
+        raise ScenarioError(f"{where}: [[pilot]]: channels must be 1..16 integers "
+                            f"in 800..2200 us, got {ch!r}")
+    for key in ("takeover", "failsafe"):
+        v = entry.get(key)
+        if v is not None and not isinstance(v, bool):
+            raise ScenarioError(f"{where}: [[pilot]]: {key} must be true or false, got {v!r}")
+    return PilotStep(float(at), None if ch is None else tuple(ch), entry.get("takeover"),
+                     bool(entry.get("failsafe", False)))
+
+
+def load_pilot(path: str | Path) -> list[PilotStep]:
+    """The ``[[pilot]]`` steps of a scenario file (checked by load_scenario too)."""
+    p = Path(path)
+    data = tomllib.loads(p.read_text(encoding="utf-8"))
+    text = p.read_text(encoding="utf-8")
+    headers = [no for no, line in enumerate(text.splitlines(), start=1)
+               if line.strip().startswith("[[pilot]]")]
+    steps = data.get("pilot", [])
+    if not isinstance(steps, list):
+        raise ScenarioError(f"{p}: 'pilot' must be an array of tables ([[pilot]])")
+    return [_pilot_step(dict(e), f"{p}:{headers[i]}" if i < len(headers) else str(p))
+            for i, e in enumerate(steps)]
+
+
 def load_scenario(path: str | Path) -> list[Fault]:
-    """A TOML schedule: ``[[fault]]`` tables with kind, at_ms, duration_ms and parameters."""
+    """A TOML schedule: ``[[fault]]`` tables with kind, at_ms, duration_ms and
+    parameters, and ``[[pilot]]`` steps (read with load_pilot)."""
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
@@ -165,10 +214,11 @@ def load_scenario(path: str | Path) -> list[Fault]:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError(f"{p}: not valid TOML: {e}") from e
-    extra = set(data) - {"fault"}
+    extra = set(data) - {"fault", "pilot"}
     if extra:
         raise ScenarioError(f"{p}: unknown table(s) {', '.join(sorted(extra))}: "
-                            "a scenario holds only [[fault]] entries")
+                            "a scenario holds [[fault]] and [[pilot]] entries")
+    load_pilot(p)  # checked here too, so every error shows at start
     entries = data.get("fault", [])
     if not isinstance(entries, list):
         raise ScenarioError(f"{p}: 'fault' must be an array of tables ([[fault]])")

@@ -17,7 +17,7 @@ from typing import Any, TextIO
 
 from sim import image as image_mod
 from sim.errors import ControlError, LinkError, ParamsError, SimError
-from sim.faults import KINDS, ONE_SHOT, Fault, make_fault
+from sim.faults import KINDS, ONE_SHOT, Fault, PilotStep, make_fault
 from sim.lib import MODE_BOOTLOADER, RIGS, Engine
 from sim.link import CanLink, PtyLink, TcpLink
 
@@ -45,6 +45,7 @@ class Options:
     record: str | None = None
     wait_client: bool = False
     build: bool = True  # run `make sim-lib` first
+    pilot: list[PilotStep] = field(default_factory=list)  # scripted pilot steps
 
 
 def structure_truth(flat: dict[str, float], rig: str, active: list[str]) -> dict[str, Any]:
@@ -134,6 +135,10 @@ class Emulator:
         self.active: dict[str, Fault] = {}
         for f in opts.faults:
             self.add_fault(f)
+        self.pilot_steps = sorted(opts.pilot, key=lambda s: s.at_ms)
+        self.pilot_us = [1500] * 16
+        self.pilot_us[2] = 1000  # throttle low
+        self.pilot_us[int(self.eng.get_param("rc.takeover_channel"))] = 1000
         self.record = open(opts.record, "wb") if opts.record else None  # noqa: SIM115
         self.wall0 = time.monotonic()
         self.board0 = 0
@@ -158,7 +163,23 @@ class Emulator:
             self.schedule.append((start + int(f.duration_ms * 1000), False, f))
         self.schedule.sort(key=lambda e: (e[0], not e[1]))
 
+    def set_pilot(self, channels: list[int] | None, takeover: bool | None,
+                  failsafe: bool) -> None:
+        """The scripted pilot's sticks (us), takeover switch and receiver failsafe."""
+        if channels is not None:
+            if not 1 <= len(channels) <= 16 or any(not 800 <= v <= 2200 for v in channels):
+                raise ControlError("pilot: channels must be 1..16 pulse widths in 800..2200 us")
+            self.pilot_us[: len(channels)] = channels
+        if takeover is not None:
+            tch = int(self.eng.get_param("rc.takeover_channel"))
+            self.pilot_us[tch] = 2000 if takeover else 1000
+        self.eng.pilot(self.pilot_us, failsafe)
+
     def _apply_due(self, now: int) -> None:
+        while self.pilot_steps and self.pilot_steps[0].at_ms * 1000 <= now:
+            st = self.pilot_steps.pop(0)
+            self.set_pilot(None if st.channels is None else list(st.channels), st.takeover,
+                           st.failsafe)
         while self.schedule and self.schedule[0][0] <= now:
             _, on, f = self.schedule.pop(0)
             slot, a, b, c, d = f.args()
@@ -355,15 +376,9 @@ class Emulator:
             return None
         if cmd == "pilot":
             ch = req.get("channels")
-            channels = [1500] * 16 if ch is None else [int(v) for v in ch]
-            if not 1 <= len(channels) <= 16 or any(not 800 <= v <= 2200 for v in channels):
-                raise ControlError("pilot: channels must be 1..16 pulse widths in 800..2200 us")
             tko = req.get("takeover")
-            if tko is not None:
-                tch = int(self.eng.get_param("rc.takeover_channel"))
-                channels += [1500] * (16 - len(channels))
-                channels[tch] = 2000 if tko else 1000
-            self.eng.pilot(channels, bool(req.get("failsafe", False)))
+            self.set_pilot(None if ch is None else [int(v) for v in ch],
+                           None if tko is None else bool(tko), bool(req.get("failsafe", False)))
             return None
         if cmd == "load":
             if self.opts.rig != "stand":
@@ -423,6 +438,8 @@ class Emulator:
             chunk = chunk_max
             if self.schedule:
                 chunk = max(1, min(chunk, self.schedule[0][0] - now))
+            if self.pilot_steps:
+                chunk = max(1, min(chunk, int(self.pilot_steps[0].at_ms * 1000) - now))
             if end_us is not None:
                 chunk = min(chunk, end_us - now)
             # back-pressure: a reader that is behind holds the board (fast modes)

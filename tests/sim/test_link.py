@@ -287,3 +287,30 @@ def test_a_corrupt_image_is_reported_and_refuses_to_arm(emulator_factory, link_f
     nack = ln.command("ARM", magic=0x214D5241)
     # REFUSED_SAFETY, reason IMAGE_INVALID
     assert nack.name == "NACK" and nack.error == 5 and nack.detail == 7
+
+
+def test_scenario_scripts_the_pilot(emulator_factory, link_factory, tmp_path):
+    sc = tmp_path / "pilot.toml"
+    sc.write_text("[[pilot]]\nat_ms = 1000\nchannels = [1500, 1500, 1300, 1500]\n\n"
+                  "[[pilot]]\nat_ms = 2000\ntakeover = true\n")
+    emu = emulator_factory(rig="still", seed=14, extra_args=["--scenario", str(sc)])
+    ln = link_factory(emu.url)
+    early = ln.wait_for("RC_INPUT", lambda m: m.signal == 1)
+    assert early.t_us < 1_000_000 and abs(early.channels[2] - 1000) <= 2
+    stick = ln.wait_for("RC_INPUT", lambda m: abs(m.channels[2] - 1300) <= 2)
+    assert 1_000_000 <= stick.t_us < 1_100_000
+    switch = ln.wait_for("RC_INPUT", lambda m: m.channels[4] > 1900)
+    assert 2_000_000 <= switch.t_us < 2_100_000 and abs(switch.channels[2] - 1300) <= 2
+
+
+def test_bad_pilot_steps_are_refused(tmp_path):
+    from sim.errors import ScenarioError
+    from sim.faults import load_scenario
+
+    sc = tmp_path / "p.toml"
+    sc.write_text("[[pilot]]\nat_ms = 5\nchannels = [3000]\n")
+    with pytest.raises(ScenarioError, match=r"p\.toml:1: \[\[pilot\]\]: channels must be"):
+        load_scenario(sc)
+    sc.write_text("[[pilot]]\nat_ms = 5\nsticks = [1500]\n")
+    with pytest.raises(ScenarioError, match=r"unknown key\(s\) sticks"):
+        load_scenario(sc)
