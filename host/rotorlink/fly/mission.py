@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from pymavlink import mavwp
+
 from rotorlink.fly.errors import MissionError
 from rotorlink.fly.geo import LocalFrame
 
