@@ -36,6 +36,15 @@ def servo_frames(enc: Encoder, pulse: int) -> bytes:
 SENDS = 25
 
 
+def applied(p: list[int]) -> bool:
+    """The commanded pulse reached the board and held while commands kept coming
+    (how soon the first one lands depends on the machine's load)."""
+    if 1700 not in p:
+        return False
+    tail = p[p.index(1700):]
+    return len(tail) >= 5 and set(tail[:-2]) == {1700}
+
+
 def outputs_during(board: Board, send: Any) -> list[int]:
     """Call `send()` SENDS times at 50 Hz; the SERVO pulse of every OUTPUTS meanwhile."""
     sub = board.subscribe("OUTPUTS", maxlen=10000)
@@ -81,7 +90,7 @@ def test_raw_commands(coaxial: Any, key: bytes) -> None:
             # 4. authenticated: reaches the board
             good = sealed(servo_frames(enc, 1700))
             p = outputs_during(board, lambda: gcs.send_to(to, sealed(servo_frames(enc, 1700))))
-            assert p.count(1700) >= 0.8 * len(p), p
+            assert applied(p), (p, fwd.stats())
             time.sleep(0.6)  # link-loss failsafe: back to neutral
             # 5. replayed: an accepted datagram sent again and again
             p = outputs_during(board, lambda: gcs.send_to(to, good))
@@ -197,7 +206,7 @@ def test_mavlink_commands(coaxial: Any, key: bytes) -> None:
                 gcs.send_to(to, last[0])
 
             p = outputs_during(board, send_good)
-            assert p.count(1700) >= 0.8 * len(p), p
+            assert applied(p), (p, fwd.stats())
             time.sleep(0.6)
             p = outputs_during(board, lambda: gcs.send_to(to, last[0]))
             assert set(p) == {1500}

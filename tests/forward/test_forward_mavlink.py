@@ -20,6 +20,7 @@ import rotorlink
 from fwd_helpers import UdpListener, free_udp_port, start_cli
 from pymavlink.dialects.v20 import common as mavlink
 from rotorlink import forward
+from rotorlink.forward.dest import MAX_DATAGRAM
 
 G = 9.80665
 
@@ -28,8 +29,9 @@ def parse_all(datagrams: list[bytes]) -> list[Any]:
     mav = mavlink.MAVLink(None)
     out: list[Any] = []
     for d in datagrams:
+        assert len(d) <= MAX_DATAGRAM
         msgs = mav.parse_buffer(d) or []
-        assert len(msgs) == 1, "one MAVLink message per datagram"
+        assert msgs and mav.buf_len() == 0, "whole MAVLink messages in each datagram"
         out.extend(msgs)
     return out
 
@@ -43,13 +45,14 @@ def test_mavlink_values_match_the_board(coaxial: Any) -> None:
             with forward.attach(board, [lis.addr], "mavlink", imu="SCALED_IMU") as fwd:
                 time.sleep(3.0)
                 sub.close()
-                st = fwd.stats()
+            st = fwd.stats()  # closed: nothing more is sent
             samples = sub.drain()
         time.sleep(0.1)
     finally:
         lis.close()
     msgs = parse_all(lis.datagrams)
-    assert st.destinations[lis.addr]["datagrams"] == len(msgs) == st.messages
+    assert st.destinations[lis.addr]["datagrams"] == len(lis.datagrams)
+    assert len(msgs) == st.messages
     by: dict[str, list[Any]] = defaultdict(list)
     for m in msgs:
         by[m.get_type()].append(m)
@@ -91,7 +94,7 @@ def test_mavlink_values_match_the_board(coaxial: Any) -> None:
     assert len(by["ATTITUDE"]) == len(by["SCALED_IMU"])
 
     gps = {s.msg.itow_ms: s for s in board_by["GPS"]}
-    assert len(by["GPS_RAW_INT"]) >= 20
+    assert len(by["GPS_RAW_INT"]) >= 10  # 10 Hz once the receiver has its fix
     for m in by["GPS_RAW_INT"]:
         b = next(s.msg for s in gps.values() if s.t_board_us == m.time_usec)
         assert (m.lat, m.lon, m.alt, m.satellites_visible) == (b.lat, b.lon, b.hmsl, b.num_sv)

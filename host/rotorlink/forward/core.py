@@ -4,9 +4,10 @@ turned on) authenticated commands back.
 Forwarding runs inside the Board's reader thread, right where the bytes
 arrive: no queue, no extra thread, no waiting. Raw: the complete frames of
 each chunk read from the link go out as one datagram (split at frame
-boundaries to stay under MAX_DATAGRAM). MAVLink: each board message is
-translated and packed once, then the same bytes go to every destination
-that wants that stream now. A send never blocks: a full socket buffer
+boundaries to stay under MAX_DATAGRAM). MAVLink: the forwarder decodes the
+chunk's frames itself (so it knows where the chunk ends), translates and
+packs each message once, and sends each destination the messages it wants
+now, batched into as few datagrams as fit. A send never blocks: a full socket buffer
 drops the datagram, an ICMP unreachable is counted, both per destination.
 
 Inbound datagrams (a ground station's HEARTBEAT, a viewer's nothing) are
@@ -100,6 +101,7 @@ class ForwarderStats:
     board_resets: int
     partial_dropped: int
     translate_errors: int
+    decode_errors: int
     destinations: dict[str, dict[str, int]]
     inbound: dict[str, Any]
     auth: dict[str, int]
@@ -158,6 +160,10 @@ class Forwarder:
         self.board_resets = 0
         self.partial_dropped = 0
         self.translate_errors = 0
+        self.decode_errors = 0
+        self._decoder = StreamDecoder()
+        self._synced = False
+        self._unwrap = _Unwrap(None)
         self.latency_ns: list[int] | None = [] if record_latency else None
         self.translator = MavlinkTranslator(system_id=system_id, imu=imu) if fmt == "mavlink" \
             else None
@@ -189,8 +195,13 @@ class Forwarder:
         if self.format == "raw":
             self._detach.append(board.add_tap(self._on_chunk, frames=False))
         else:
-            sub = board.subscribe("*", callback=self._on_sample)
-            self._detach.append(sub.close)
+            self._decoder = StreamDecoder()
+            self._synced = board.transport.aligned
+            anchor = None
+            if board.clock is not None:
+                anchor = board.clock.to_board_us(time.time_ns())
+            self._unwrap = _Unwrap(anchor)
+            self._detach.append(board.add_tap(self._on_chunk_mavlink, frames=False))
         hello = board.subscribe("HELLO", callback=self._on_hello)
         self._detach.append(hello.close)
         return self
@@ -263,35 +274,51 @@ class Forwarder:
                 for part in _split_frames(b"".join(keep)):
                     d.send(part)
 
-    def _on_sample(self, sample: Sample) -> None:
+    def _on_chunk_mavlink(self, data: bytes, t_host_ns: int) -> None:
+        events = self._decoder.feed(data)
+        if not events:
+            return
         tr = self.translator
         assert tr is not None
         now = time.monotonic_ns()
         dests = self.destinations
+        batches: list[list[bytes]] = [[] for _ in dests]
 
         def want(name: str) -> bool:
             for d in dests:
                 lim = d.limits.get(name)
-                if lim is None or now >= lim.next_ns:
+                if lim is None or lim.ready(now):
                     return True
             return False
 
-        try:
-            packed = tr.translate(sample, want, now)
-        except Exception as exc:  # a bad value must not stop the board's reader
-            self.translate_errors += 1
-            if self.translate_errors == 1:
-                self.on_event(f"cannot translate {sample.msg.name} to MAVLink: {exc!r}")
-            return
-        if not packed:
-            return
-        self.messages += len(packed)
-        for name, data in packed:
-            for d in dests:
-                if d.allow(name, now):
-                    d.send(data)
+        unwrap = self._unwrap
+        for ev in events:
+            if isinstance(ev, DecodeError):
+                if self._synced:
+                    self.decode_errors += 1
+                continue
+            self._synced = True
+            self.frames += 1
+            tf = _TIME_FIELD.get(ev.name)
+            t_board = unwrap(ev.field(tf)) if tf is not None else None
+            try:
+                packed = tr.translate(Sample(ev, t_board, t_host_ns), want, now)
+            except Exception as exc:  # a bad value must not stop the board's reader
+                self.translate_errors += 1
+                if self.translate_errors == 1:
+                    self.on_event(f"cannot translate {ev.name} to MAVLink: {exc!r}")
+                continue
+            self.messages += len(packed)
+            for name, msg in packed:
+                for i, d in enumerate(dests):
+                    if d.allow(name, now):
+                        batches[i].append(msg)
+        for d, batch in zip(dests, batches, strict=True):
+            if batch:
+                for part in _pack_datagrams(batch):
+                    d.send(part)
         if self.latency_ns is not None:
-            self.latency_ns.append(time.time_ns() - sample.t_host_ns)
+            self.latency_ns.append(time.time_ns() - t_host_ns)
 
     def _on_hello(self, sample: Sample) -> None:
         # a HELLO with the session closed, after ours was open, is the one a
@@ -301,6 +328,7 @@ class Forwarder:
         self.board_resets += 1
         if self.translator is not None:
             self.translator.reset()
+            self._unwrap = _Unwrap(None)  # the board's clock starts again
         cause = sample.msg.field("reset_cause")
         self.on_event(f"board reset (reset cause {enum_name('reset_cause', cause)})")
         self.reset_seen.set()
@@ -446,10 +474,55 @@ class Forwarder:
             board_resets=self.board_resets,
             partial_dropped=self.partial_dropped,
             translate_errors=self.translate_errors,
+            decode_errors=self.decode_errors,
             destinations={str(d.spec): asdict(d.counters) for d in self.destinations},
             inbound=asdict(self.inbound),
             auth=auth,
         )
+
+
+def _pack_datagrams(msgs: list[bytes]) -> list[bytes]:
+    """Whole MAVLink messages packed into datagrams of at most MAX_DATAGRAM bytes."""
+    if len(msgs) == 1:
+        return msgs
+    parts: list[bytes] = []
+    cur: list[bytes] = []
+    size = 0
+    for m in msgs:
+        if size + len(m) > MAX_DATAGRAM and cur:
+            parts.append(b"".join(cur))
+            cur, size = [], 0
+        cur.append(m)
+        size += len(m)
+    if cur:
+        parts.append(b"".join(cur))
+    return parts
+
+
+class _Unwrap:
+    """32-bit board microseconds to 64-bit, from an anchor (the board clock
+    from TIMESYNC when the Board has one, else the first sample)."""
+
+    __slots__ = ("last",)
+
+    def __init__(self, anchor: int | None) -> None:
+        self.last = anchor
+
+    def __call__(self, t32: int) -> int:
+        last = self.last
+        if last is None:
+            self.last = t32
+            return t32
+        d = (t32 - last) & 0xFFFFFFFF
+        if d >= 1 << 31:
+            d -= 1 << 32
+        self.last = last + d
+        return last + d
+
+
+_TIME_FIELD = {
+    spec.name: f for spec in MESSAGES.values() for f in ("t_us", "t0_us") if f in spec.by_name
+}
 
 
 def _split_frames(out: bytes) -> list[bytes]:

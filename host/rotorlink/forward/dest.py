@@ -108,6 +108,10 @@ class RateLimiter:
         self.interval_ns = int(1e9 / hz) if hz > 0 else -1
         self.next_ns = 0
 
+    def ready(self, now_ns: int) -> bool:
+        """Would `allow(now_ns)` pass (without taking the slot)?"""
+        return self.interval_ns >= 0 and now_ns >= self.next_ns
+
     def allow(self, now_ns: int) -> bool:
         if self.interval_ns < 0:
             return False
