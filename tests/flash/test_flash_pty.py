@@ -400,6 +400,7 @@ class OldFirmware:
         tty.setraw(self.slave)
         self.pty = os.ttyname(self.slave)
         self.hello_reqs = 0
+        self.reboots: list[tuple[int, int]] = []
         self.other_frames = 0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
@@ -424,6 +425,8 @@ class OldFirmware:
                         board_serial=7, platform=0, capabilities=0, image_state=1,
                         reset_cause=0,
                     ))
+                elif getattr(item, "name", None) == "REBOOT":
+                    self.reboots.append((item.mode, item.magic))
                 elif getattr(item, "name", None) is not None:
                     self.other_frames += 1
 
@@ -434,15 +437,18 @@ class OldFirmware:
         os.close(self.slave)
 
 
-def test_firmware_of_another_catalogue_needs_boot0(firmware) -> None:
+def test_firmware_of_another_catalogue_gets_the_frozen_reboot(firmware) -> None:
+    """REBOOT needs no session (SPEC.md 3.3): it is sent in its frozen layout;
+    firmware that still does not reboot leaves BOOT0 as the way in."""
     old = OldFirmware()
     try:
         with pytest.raises(OtherCatalogueError) as info:
             flash_image(firmware(fill=1000), old.pty, timeout=0.5)
         text = str(info.value)
-        assert "0xdeadbeef" in text.lower() and "BOOT0" in text and "--enter lines" in text
+        assert "another protocol catalogue" in text and "BOOT0" in text and "--enter lines" in text
         assert old.hello_reqs >= 1
-        assert old.other_frames == 0  # no REBOOT (nor anything else) was sent
+        assert old.reboots == [(1, 0x544F4F42)]  # BOOTLOADER with the magic, once
+        assert old.other_frames == 0  # nothing else was sent
     finally:
         old.close()
 

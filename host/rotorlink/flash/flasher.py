@@ -56,6 +56,8 @@ from rotorlink.flash.image import (
     check_image,
     load_image,
 )
+from rotorlink.protocol import Encoder
+from rotorlink.protocol._catalogue import CATALOGUE
 from rotorlink.protocol.errors import CatalogueMismatch
 
 log = logging.getLogger("rotorlink.flash")
@@ -198,11 +200,11 @@ def reboot_to_bootloader(
     try:
         board = connect(url, baudrate=baudrate, timeout=timeout)
     except CatalogueMismatch as exc:
-        raise OtherCatalogueError(
-            f"the board runs firmware of another protocol catalogue ({exc}); without a "
-            f"session it refuses REBOOT, so enter its bootloader with BOOT0: `--enter lines` "
-            f"if DTR/RTS are wired, or hold BOOT0 high, press reset and use `--enter bootloader`"
-        ) from exc
+        # REBOOT needs no session and its id and layout are frozen (SPEC.md
+        # 3.3), so firmware of any catalogue understands this one frame.
+        log.warning("%s; sending the frozen REBOOT to bootloader without a session", exc)
+        send_frozen_reboot(url, baudrate)
+        return None
     except RotorlinkError as exc:
         raise EnterBootloaderError(
             f"no rotorlink firmware answers on {url} ({exc}); " + ENTER_ADVICE
@@ -224,6 +226,39 @@ def reboot_to_bootloader(
         # No DISARM on the way out: those bytes would go to the ROM's autobaud.
         board.close(disarm=False)
     return info
+
+
+def send_frozen_reboot(url: str, baudrate: int = PROTOCOL_BAUD) -> None:
+    """Send REBOOT(BOOTLOADER) as a bare frame, for firmware we cannot open a session with."""
+    frame = b"\x00" + Encoder().encode(
+        "REBOOT",
+        mode=CATALOGUE["enum"]["reboot_mode"]["BOOTLOADER"],
+        magic=CATALOGUE["protocol"]["reboot_magic"],
+    )
+    try:
+        if "://" in url:
+            port = serial.serial_for_url(url, baudrate=baudrate, timeout=0.5)
+        else:
+            port = serial.Serial(url, baudrate=baudrate, timeout=0.5, exclusive=True)
+    except (serial.SerialException, OSError, ValueError) as exc:
+        raise EnterBootloaderError(f"cannot open {url} to send REBOOT: {exc}") from exc
+    try:
+        port.write(frame)
+        port.flush()
+        time.sleep(0.05)  # the board ACKs (in its own catalogue) and resets
+    except (serial.SerialException, OSError) as exc:
+        raise EnterBootloaderError(f"cannot send REBOOT on {url}: {exc}") from exc
+    finally:
+        port.close()
+
+
+def _other_catalogue_no_rom(url: str) -> OtherCatalogueError:
+    return OtherCatalogueError(
+        f"the board on {url} runs firmware of another protocol catalogue; the frozen REBOOT "
+        f"to bootloader was sent without a session but no ROM bootloader answered, so enter "
+        f"it with BOOT0: `--enter lines` if DTR/RTS are wired, or hold BOOT0 high, press "
+        f"reset and use `--enter bootloader`"
+    )
 
 
 def pulse_lines(port: serial.SerialBase, invert: bool = False) -> None:
@@ -282,7 +317,7 @@ def enter_bootloader(
                     pass
             port.close()
             try:
-                reboot_to_bootloader(url, protocol_baudrate, timeout)
+                info = reboot_to_bootloader(url, protocol_baudrate, timeout)
             except (BoardArmedError, OtherCatalogueError):
                 raise
             except EnterBootloaderError as exc:
@@ -290,19 +325,11 @@ def enter_bootloader(
                     f"neither a ROM bootloader nor rotorlink firmware answers on {url} "
                     f"({exc.__cause__ or exc}); " + ENTER_ADVICE
                 ) from exc
-            time.sleep(0.2)
-            port = open_bootloader_port(url, baudrate)
-            rom = Bootloader(port, retries=retries, timeout=timeout)
-            rom.sync()
-            return port, rom, "reboot"
+            return _sync_after_reboot(url, info, baudrate, retries, timeout)
         if enter == "reboot":
             port.close()
-            reboot_to_bootloader(url, protocol_baudrate, timeout)
-            time.sleep(0.2)
-            port = open_bootloader_port(url, baudrate)
-            rom = Bootloader(port, retries=retries, timeout=timeout)
-            rom.sync()
-            return port, rom, "reboot"
+            info = reboot_to_bootloader(url, protocol_baudrate, timeout)
+            return _sync_after_reboot(url, info, baudrate, retries, timeout)
         if enter == "lines":
             pulse_lines(port, invert_lines)
             rom.sync()
@@ -311,6 +338,25 @@ def enter_bootloader(
     except BaseException:
         port.close()
         raise
+
+
+def _sync_after_reboot(
+    url: str, info: BoardInfo | None, baudrate: int, retries: int, timeout: float
+) -> tuple[serial.SerialBase, Bootloader, str]:
+    time.sleep(0.2)
+    port = open_bootloader_port(url, baudrate)
+    try:
+        rom = Bootloader(port, retries=retries, timeout=timeout)
+        try:
+            rom.sync()
+        except NoSyncError as exc:
+            if info is None:  # firmware of another catalogue that did not reboot
+                raise _other_catalogue_no_rom(url) from exc
+            raise
+    except BaseException:
+        port.close()
+        raise
+    return port, rom, "reboot"
 
 
 def write_and_verify(
