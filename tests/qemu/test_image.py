@@ -75,6 +75,10 @@ def test_size_report_checks_the_budget(image: bytes) -> None:
 
 def test_link_fails_when_malloc_is_pulled_in(tmp_path: Path, image: bytes) -> None:
     assert image  # the port objects exist
+    # the self-test object too (built with the self-test image, not the product)
+    proc = subprocess.run(["make", "-C", str(ROOT), "--no-print-directory", "fw-selftest"],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     src = tmp_path / "heap.c"
     src.write_text("#include <stdlib.h>\nvoid *use_heap(void) { return malloc(10); }\n"
                    "void *_sbrk(int n) { (void)n; return 0; }\n")

@@ -432,7 +432,13 @@ def test_port_selftest_echo_and_time_base() -> None:
         (w0, b0), (w1, b1) = lines[1], lines[-1]
         ratio = (b1 - b0) / 1e6 / (w1 - w0)
         assert 0.3 < ratio < 2.0, ratio
-        steps = {b - a for (_, a), (_, b) in itertools.pairwise(lines)}
-        assert all(99_000 <= s <= 200_000 for s in steps), steps
+        # Each line is printed on the first loop pass at or after its 100 ms
+        # slot, so one line may come late (QEMU descheduled by a loaded
+        # host) and the next on time: single steps vary, the mean does not.
+        stamps = [b for _, b in lines]
+        steps = [b - a for a, b in itertools.pairwise(stamps)]
+        assert all(s > 0 for s in steps), steps
+        mean = (stamps[-1] - stamps[0]) / len(steps)
+        assert 95_000 <= mean <= 105_000, (mean, steps)
     finally:
         q.close()
