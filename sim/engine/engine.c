@@ -432,6 +432,8 @@ SIM_API void sim_reset(int cause)
 
 /* ---- start -------------------------------------------------------------------- */
 
+static double g_rpm_total[2]; /* accumulated rotor angle, rad, for the tachometer edges */
+
 static bool loadcells_present(void)
 {
     return g_par.s_lc < 0 ? g_rig == SIM_RIG_STAND : g_par.s_lc > 0.5;
@@ -465,6 +467,7 @@ SIM_API int sim_start(int rig, uint64_t seed)
     sim_rng_seed(&E.link_rng, seed, 0x11Bu);
     sim_rng_seed(&E.vib_rng, seed, 0x71Bu);
     attach_models();
+    g_rpm_total[0] = g_rpm_total[1] = 0.0;
     E.rpm_next_angle[0] = SIM_PI / g_par.up_ppr;
     E.rpm_next_angle[1] = SIM_PI / g_par.lo_ppr;
     E.started = true;
@@ -478,8 +481,6 @@ SIM_API uint8_t *sim_flash(void) { return hp_flash(); }
 SIM_API size_t sim_flash_size(void) { return HP_FLASH_SIZE; }
 
 /* ---- the loop -------------------------------------------------------------- */
-
-static double g_rpm_total[2];
 
 static void rpm_edges(int i, double a0, double a1, uint64_t t0_us, double dt_us)
 {
