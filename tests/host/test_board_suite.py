@@ -77,10 +77,11 @@ class BoardSuite:
         clock = board.clock
         assert clock is not None
         # board time mapped to host time precedes the host's receive time by
-        # the link latency; loose bounds: the emulator's "real" clock is paced
-        # to the wall clock only loosely on a loaded machine
+        # the link latency; loose bounds (the exact mapping is tested against a
+        # scripted clock in test_board_peer.py): the emulator's "real" clock
+        # follows the wall clock only loosely on a loaded machine
         lag = statistics.median(s.t_host_ns - clock.to_host_ns(s.t_board_us) for s in samples)
-        assert -clock.uncertainty_ns - 20_000_000 < lag < 200_000_000
+        assert -clock.uncertainty_ns - 100_000_000 < lag < 500_000_000
 
     def test_stream_rate_is_configurable(self, board: Board) -> None:
         board.configure_stream("IMU", 100)

@@ -258,7 +258,12 @@ def test_board_disappearing_mid_monitor() -> None:
             stderr=subprocess.PIPE,
             text=True,
         )
-        time.sleep(2.0)
+        # kill it once the monitor's session is up: HELLO_REQ and 8 TIMESYNC_REQ in
+        deadline = time.monotonic() + 20
+        while emu.stats()["link_bytes_in"] < 142:
+            assert time.monotonic() < deadline and proc.poll() is None, "monitor never connected"
+            time.sleep(0.05)
+        time.sleep(0.3)
         os.kill(emu.pid, signal.SIGKILL)
         out, err = proc.communicate(timeout=20)
     assert proc.returncode == 1, (out, err)
