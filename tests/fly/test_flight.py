@@ -108,9 +108,10 @@ def test_link_drop_board_failsafe_within_its_timeout(tmp_path: Path) -> None:
     assert result.outcome == "board_failsafe"
     ev = next(e for e in result.events if e["kind"] == "board_failsafe")
     # the board holds for hold_ms (100), then failsafe values and disarm by failsafe_ms
-    # (300) after the last frame it got; OUTPUTS reports at 50 Hz (20 ms)
-    assert 100_000 <= ev["HOLD"] - drop_ms * 1000 <= 100_000 + 20_000 + 1000
-    assert 300_000 <= ev["FAILSAFE"] - drop_ms * 1000 <= 300_000 + 20_000 + 1000
+    # (300) after the last frame it got (one 20 ms step before the drop at the most);
+    # OUTPUTS reports at 50 Hz (20 ms)
+    assert 80_000 <= ev["HOLD"] - drop_ms * 1000 <= 100_000 + 20_000 + 1000
+    assert 280_000 <= ev["FAILSAFE"] - drop_ms * 1000 <= 300_000 + 20_000 + 1000
     assert ev["disarmed"] == ev["FAILSAFE"]
     assert final["outputs"][0] == final["outputs"][1] == 1000
     assert all(r["throttle"] == 0.0 for r in final["rotors"])

@@ -149,9 +149,18 @@ class Estimator:
         self.sonar_ok = False
 
     # ---------------------------------------------------------------- set-up
-    def level(self, accel_mean: tuple[float, float, float], gyro_mean: tuple[float, float, float],
-              ned: tuple[float, float, float]) -> None:
-        """Initialise at rest: gyro bias, roll/pitch from gravity, position."""
+    def level(self, t_us: int, accel_mean: tuple[float, float, float],
+              gyro_mean: tuple[float, float, float], ned: tuple[float, float, float]) -> None:
+        """Initialise at rest at board time `t_us`: gyro bias, roll/pitch from
+        gravity, position; everything fed before is forgotten, so the estimate
+        depends only on what comes after (and on these means)."""
+        c = self.cfg
+        self.axes = [_Axis(c.gps_h_sigma, c.gps_tau_s), _Axis(c.gps_h_sigma, c.gps_tau_s),
+                     _Axis(c.gps_v_sigma, c.gps_tau_s)]
+        self.acc_sum = [0.0, 0.0, 0.0]
+        self.acc_n = 0
+        self.t_pred = t_us
+        self.rates = (0.0, 0.0, 0.0)
         self.gyro_bias = list(gyro_mean)
         ax, ay, az = accel_mean
         roll = math.atan2(-ay, -az)

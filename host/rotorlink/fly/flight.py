@@ -89,6 +89,8 @@ class FlyConfig:
     failsafe_ms: int = 300
     gps_timeout_s: float = 1.0
     link_timeout_s: float = 0.5
+    command_timeout_s: float = 3.0
+    """ACK wait of the set-up commands (generous: a loaded host or emulator)"""
     max_flight_s: float = 600.0
     arming_sensors: tuple[str, ...] = ("IMU", "GPS")
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
@@ -326,11 +328,29 @@ class _Run:
                     assert self.stall_us is not None
                     t_step = self.stall_us
                     wait_until, cutoff = t_step - 3000, t_step - 4000
-                    timeout = cfg.link_timeout_s
+                    timeout = max(cfg.link_timeout_s, 1.0)
                 else:
                     wait_until = cutoff = t_step
                     timeout = cfg.link_timeout_s
-                if not self._pull(wait_until, timeout):
+                got = self._pull(wait_until, timeout)
+                lapse = None
+                if lock and not got and self.newest_imu > t_step - self.period_us:
+                    lapse = "stopped short of"
+                elif lock and got and self.newest_imu > t_step + 2000:
+                    lapse = "ran past"
+                if lapse is not None:
+                    # the emulator's pacing gave up waiting for us (0.25 s wall) and ran
+                    # free for a while: its stall is no longer where we expect it
+                    self.lapses += 1
+                    self.event(t_step, "lockstep_lapse", f"the emulator {lapse} board time "
+                               f"{t_step / 1e6:.3f} s (newest sample {self.newest_imu / 1e6:.3f} "
+                               "s): its pacing stopped waiting for the host; re-synchronising, "
+                               "this run is not reproducible")
+                    self.pending = [s for s in self.pending if (s.t_board_us or 0) > cutoff]
+                    self.stall_us = None
+                    self.stall_us = self.sync(self.last_pulses)
+                    continue
+                if not got:
                     self.event(t_step, "link_lost", f"no telemetry for {timeout:.1f} s (wall) "
                                f"waiting for board time {wait_until / 1e6:.3f} s; newest sample "
                                f"{self.newest_imu / 1e6:.3f} s")
@@ -338,18 +358,6 @@ class _Run:
                     with contextlib.suppress(RotorlinkError):
                         self.b.disarm(timeout=0.3)
                     break
-                if lock and self.newest_imu > t_step + 2000:
-                    # data past the stall we expected: the emulator stopped waiting for
-                    # us (its pacing gives up after 0.25 s wall) and ran free
-                    self.lapses += 1
-                    self.event(t_step, "lockstep_lapse", f"the emulator ran past board time "
-                               f"{t_step / 1e6:.3f} s without waiting for this step (host step "
-                               f"slower than the emulator's pacing wait); re-synchronised at "
-                               f"{self.newest_imu / 1e6:.3f} s: this run is not reproducible")
-                    self.pending = [s for s in self.pending if (s.t_board_us or 0) > t_step]
-                    self.stall_us = None
-                    self.stall_us = self.sync(self.last_pulses)
-                    continue
                 if not lock and self.newest_imu >= t_step + self.period_us:
                     late = (self.newest_imu - t_step) // self.period_us
                     missed += late
@@ -423,6 +431,8 @@ class _Run:
                                f"{self.last['GPS'] / 1e6:.3f} s: levelling and landing "
                                "(blind descent until the sonar sees the ground)")
                     self.gd.phase.name = "land"
+                    self.est.gps_ok = False
+                    state.gps_ok = False
                     outcome = "gps_lost"
                 ref = self.gd.update(cutoff, state, dt)
                 for t_ev, kind, text in self.gd.events:
@@ -501,7 +511,7 @@ class _Run:
                                 "or GPS not settled")
         self.gps_h0 = h
         # on the ground at home: position 0, the GPS offset is its error
-        self.est.level(acc, gyr, (0.0, 0.0, 0.0))  # type: ignore[arg-type]
+        self.est.level(cutoff, acc, gyr, (0.0, 0.0, 0.0))  # type: ignore[arg-type]
         for axis, b0 in zip(self.est.axes, (n, e, 0.0), strict=True):
             axis.x[2] = b0
             axis.P[2][2] = 0.05
@@ -608,7 +618,8 @@ def fly(url: str, mission: Mission, log_dir: str | Path, *, controller: Controll
                        "directory or overwrite it (--force)")
     for p in old:
         p.unlink()
-    board = connect(url, sync_interval=1e9, link_timeout=max(2.0, cfg.link_timeout_s * 4))
+    board = connect(url, timeout=cfg.command_timeout_s, sync_interval=1e9,
+                    link_timeout=max(2.0, cfg.link_timeout_s * 4))
     writer = LogWriter(d / "board.rlog")
     # a full collection of the sample objects can stall the loop for longer than
     # the emulator's pacing waits (0.25 s wall): collect before, not during
