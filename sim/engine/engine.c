@@ -619,10 +619,20 @@ SIM_API int sim_run(uint64_t n_us)
     uint64_t end = hp_time_now() + n_us;
     uint64_t tick = (uint64_t)g_par.tick_us;
     uint64_t phys = (uint64_t)g_par.phys_us;
-    while (hp_time_now() < end) {
+    /* Passes run on a fixed grid of board time (multiples of tick_us), whatever
+     * the caller's chunks and however far hal_delay_us moved the clock inside
+     * a pass, so a run is the same for a seed however it is cut into calls. */
+    for (;;) {
         uint64_t now = hp_time_now();
-        uint64_t step = now + tick > end ? end - now : tick;
-        uint32_t ev = hp_time_advance(step);
+        uint64_t next = (now / tick + 1u) * tick;
+        if (next > end) {
+            if (now < end) {
+                (void)hp_time_advance(end - now); /* an expiry is acted on at the next pass */
+            }
+            break;
+        }
+        (void)hp_time_advance(next - now);
+        uint32_t ev = hp_events();
         now = hp_time_now();
         while (E.phys_t_us + phys <= now) {
             physics_tick(E.phys_t_us);
