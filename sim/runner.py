@@ -436,6 +436,8 @@ class Emulator:
                 continue
             self._apply_due(now)
             chunk = chunk_max
+            if opts.speed is None and not self._linked():
+                chunk = 50_000  # nobody on the link: longer calls, same bytes (fixed pass grid)
             if self.schedule:
                 chunk = max(1, min(chunk, self.schedule[0][0] - now))
             if self.pilot_steps:

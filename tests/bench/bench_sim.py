@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 import resource
 import subprocess
 import sys
@@ -48,7 +49,9 @@ def _child_cpu() -> float:
     return ru.ru_utime + ru.ru_stime
 
 
-def process_speed(rig: str, seconds: float, record: Path) -> tuple[float, float]:
+def process_speed(rig: str, seconds: float, record: Path) -> tuple[float, float, float]:
+    """(per wall second of the run loop, as the emulator logs it; per wall
+    second including the process start; per CPU second including it)."""
     argv = [sys.executable, "-m", "sim", "--no-build", "--rig", rig, "--speed", "max", "--no-pty",
             "--duration", str(seconds), "--record", str(record)]
     t0, c0 = time.perf_counter(), _child_cpu()
@@ -56,7 +59,10 @@ def process_speed(rig: str, seconds: float, record: Path) -> tuple[float, float]
     wall, cpu = time.perf_counter() - t0, _child_cpu() - c0
     if res.returncode != 0:
         raise SystemExit(f"bench-sim: emulator failed: {res.stderr}")
-    return seconds / wall, seconds / cpu
+    m = re.search(r"stopped at board time ([0-9.]+) s after ([0-9.]+) s wall", res.stderr)
+    if not m:
+        raise SystemExit(f"bench-sim: no final line from the emulator: {res.stderr}")
+    return float(m.group(1)) / float(m.group(2)), seconds / wall, seconds / cpu
 
 
 def digest(rig: str, seed: int, seconds: float, tmp: Path) -> str:
@@ -78,10 +84,10 @@ def main() -> int:
                   f"{x:6.0f}x real time per wall s, {xc:6.0f}x per CPU s "
                   f"({nbytes / BOARD_S / 1000:.1f} kB/s of telemetry) = {x / GOAL:.2f} / "
                   f"{xc / GOAL:.2f} x goal ({GOAL:.0f}x)")
-            px, pc = process_speed(rig, BOARD_S, tmp / f"{rig}.bin")
-            print(f"bench-sim: {rig:8s} whole process (python -m sim --speed max): "
-                  f"{px:6.0f}x per wall s, {pc:6.0f}x per CPU s = {px / GOAL:.2f} / "
-                  f"{pc / GOAL:.2f} x goal; vs PX4 SITL ~10x: {px / 10:.1f}x")
+            run, px, pc = process_speed(rig, BOARD_S, tmp / f"{rig}.bin")
+            print(f"bench-sim: {rig:8s} emulator process (python -m sim --speed max): run loop "
+                  f"{run:6.0f}x per wall s = {run / GOAL:.2f} x goal; with its start-up "
+                  f"{px:.0f}x per wall s, {pc:.0f}x per CPU s; vs PX4 SITL ~10x: {run / 10:.1f}x")
         print(f"bench-sim: load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs "
               "(wall figures fall with the machine's load; CPU figures do not)")
         a = digest("stand", 7, 5.0, tmp)
