@@ -13,6 +13,7 @@ bridges and emulators that play the board's side."""
 
 from __future__ import annotations
 
+import contextlib
 from typing import TYPE_CHECKING, Any, ClassVar
 from urllib.parse import parse_qsl, urlsplit
 
@@ -83,6 +84,8 @@ class CanTransport(Transport):
         except TypeError as exc:
             raise BadUrl(f"bad option for CAN interface {interface!r} in {url!r}: {exc}") from exc
         self._message = can.Message
+        if interface == "udp_multicast":
+            _grow_receive_buffer(self._bus)
 
     def _accept(self, msg: can.Message | None) -> bytes:
         if (
@@ -123,3 +126,24 @@ class CanTransport(Transport):
         except Exception as exc:  # a backend's own error while releasing
             raise OSError(str(exc)) from exc
 
+
+
+UDP_RCVBUF = 4 << 20
+"""Receive buffer asked for a udp_multicast bus: the default (about 200 KiB
+of kernel memory, some 70 ms of this link's CAN frames) overflows whenever
+the reading process is descheduled that long, and every overflow loses a
+CAN frame, so a protocol frame."""
+
+
+def _grow_receive_buffer(bus: can.BusABC) -> None:
+    """Raise SO_RCVBUF of a udp_multicast bus's socket (through a dup of its
+    public fileno(); the kernel caps it at net.core.rmem_max)."""
+    import socket
+
+    try:
+        fd = bus.fileno()
+        dup = socket.fromfd(fd, socket.AF_INET, socket.SOCK_DGRAM)
+    except (OSError, NotImplementedError):
+        return
+    with dup, contextlib.suppress(OSError):
+        dup.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RCVBUF)
