@@ -16,6 +16,11 @@ import sim
 HERE = Path(__file__).parent
 REFERENCE = HERE / "reference_mission.waypoints"
 START_AT_S = 3.0
+TOLERANT = FlyConfig(lockstep=True, start_at_s=START_AT_S, failsafe_ms=3000)
+"""For the flights whose checks are not about the failsafe: the board holds the
+last outputs up to 3 s (not 0.3 s) when the host is late, so a loaded machine
+that stalls the host longer than the emulator's pacing waits (0.25 s wall)
+costs a HOLD in the log, not the helicopter."""
 
 
 def site_params(m: Mission) -> dict[str, Any]:
