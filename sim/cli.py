@@ -31,6 +31,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds of board time")
     p.add_argument("--image", metavar="FILE", help="firmware image (.bin) to hold in flash")
     p.add_argument("--record", metavar="FILE", help="also write every board-to-host byte here")
+    p.add_argument("--exit-with-parent", action="store_true",
+                   help="stop when the process that started the emulator exits (launch() sets it)")
     p.add_argument("--no-build", action="store_true",
                    help="use the library as built, do not run make first")
     p.add_argument("--list-params", action="store_true",
@@ -77,7 +79,8 @@ def options_from_args(args: argparse.Namespace) -> object:
                    tcp_host=args.host, tcp_port=args.tcp_port, control_port=args.control_port,
                    pty=not args.no_pty, can=args.can, pace_lead_ms=args.pace_lead_ms,
                    duration_s=args.duration, image=img, record=args.record,
-                   wait_client=args.wait_client, build=not args.no_build, pilot=pilot)
+                   wait_client=args.wait_client, build=not args.no_build, pilot=pilot,
+                   exit_with_parent=args.exit_with_parent)
 
 
 def list_params(build_first: bool = True) -> str:

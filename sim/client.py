@@ -244,8 +244,8 @@ def launch(rig: str = "stand", seed: int = 1, speed: str | float = "max",
     if not _built:
         build()  # once per process, here, so children do not race each other's builds
         _built = True
-    argv = [sys.executable, "-m", "sim", "--no-build", "--rig", rig, "--seed", str(seed),
-            "--speed", str(speed)]
+    argv = [sys.executable, "-m", "sim", "--no-build", "--exit-with-parent", "--rig", rig,
+            "--seed", str(seed), "--speed", str(speed)]
     tmp: tempfile.TemporaryDirectory[str] | None = None
     if params is not None:
         if isinstance(params, Mapping):

@@ -46,6 +46,7 @@ class Options:
     wait_client: bool = False
     build: bool = True  # run `make sim-lib` first
     pilot: list[PilotStep] = field(default_factory=list)  # scripted pilot steps
+    exit_with_parent: bool = False  # stop when the parent process is gone
 
 
 def structure_truth(flat: dict[str, float], rig: str, active: list[str]) -> dict[str, Any]:
@@ -425,7 +426,15 @@ class Emulator:
         lead_us = int(opts.pace_lead_ms * 1000)
         self.wall0 = time.monotonic()
         self.board0 = self.eng.time_us()
+        parent = os.getppid()
+        next_parent_check = time.monotonic() + 0.5
         while self.running:
+            if opts.exit_with_parent and time.monotonic() >= next_parent_check:
+                next_parent_check = time.monotonic() + 0.5
+                if os.getppid() != parent:
+                    print("rotorlink-sim: the parent process is gone; stopping", file=self.log,
+                          flush=True)
+                    break
             now = self.eng.time_us()
             if end_us is not None and now >= end_us:
                 break
