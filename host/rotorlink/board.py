@@ -246,13 +246,15 @@ class ClockSync:
 def fit_clock(points: Sequence[tuple[int, int, int]]) -> ClockSync:
     """ClockSync from (host send ns, host receive ns, board us) round trips.
 
-    Rounds slower than twice the fastest (plus 20 us) are dropped: queueing
-    delays them asymmetrically. With at least 3 rounds spanning 1 s of board
-    time, offset and skew come from a least-squares line through the rest."""
+    Rounds slower than both twice the fastest (plus 20 us) and the median
+    are dropped: queueing delays them asymmetrically. With at least 3 rounds
+    spanning 1 s of board time, offset and skew come from a least-squares
+    line through the rest."""
     if not points:
         raise InvalidArgument("fit_clock needs at least one round trip")
-    min_rtt = min(r - s for s, r, _ in points)
-    good = [(s + (r - s) // 2, b, r - s) for s, r, b in points if r - s <= 2 * min_rtt + 20_000]
+    rtts = sorted(r - s for s, r, _ in points)
+    limit = max(2 * rtts[0] + 20_000, rtts[(len(rtts) - 1) // 2])  # at least the better half
+    good = [(s + (r - s) // 2, b, r - s) for s, r, b in points if r - s <= limit]
     best_mid, best_b, best_rtt = min(good, key=lambda g: g[2])
     span = max(g[1] for g in good) - min(g[1] for g in good)
     offset = best_mid - best_b * 1000
