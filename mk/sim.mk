@@ -13,10 +13,9 @@ SIM_C_HDRS    := $(wildcard $(ROOT)/sim/engine/*.h $(ROOT)/sim/models/*.h)
 SIM_FW_SRCS   := $(wildcard $(ROOT)/board/core/*.c $(ROOT)/board/drivers/*.c $(ROOT)/board/port/host/*.c)
 SIM_FW_HDRS   := $(wildcard $(ROOT)/board/core/*.h $(ROOT)/board/drivers/*.h $(ROOT)/board/hal/*.h \
                    $(ROOT)/board/port/host/*.h)
-# -O2 enables GCC's flow-based -Wmaybe-uninitialized, whose false positives
-# (a buffer filled through a callee) would otherwise stop the emulator build
-# on code that builds clean at the tests' -O1: kept as a warning, not an error.
-SIM_CFLAGS    := $(filter-out -O1 -g,$(HOST_CFLAGS)) -O2 -Wno-error=maybe-uninitialized -fPIC \
+# Optimised (-O2) and warnings as errors like every other build, including
+# -O2's flow-based -Wmaybe-uninitialized.
+SIM_CFLAGS    := $(filter-out -O1 -g,$(HOST_CFLAGS)) -O2 -fPIC \
                  -fvisibility=hidden -DCFG_PLATFORM=1
 SIM_INCLUDES  := $(C_INCLUDES) -I$(ROOT)/sim/engine -I$(ROOT)/sim/models
 
