@@ -27,7 +27,11 @@ if [ ! -x .venv/bin/python ]; then
     "$PY" -m venv .venv
 fi
 stamp=.venv/.rotorlink-deps
-want=$(sha256sum pyproject.toml | cut -d' ' -f1)
+# The editable install maps the top-level packages it found when it ran, so a
+# new package (a folder with __init__.py) needs a re-install as much as a
+# changed pyproject.toml does.
+want=$( { cat pyproject.toml; ls -d host/*/__init__.py sim/__init__.py 2>/dev/null; } \
+        | sha256sum | cut -d' ' -f1)
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
     echo "bootstrap: installing Python dependencies into .venv"
     .venv/bin/python -m pip install -q --upgrade pip
