@@ -28,7 +28,7 @@ def site_params(m: Mission) -> dict[str, Any]:
 
 
 def lapsed(result: FlightResult) -> list[str]:
-    return [e["text"] for e in result.events if e["kind"] == "lockstep_lapse"]
+    return [e["text"] for e in result.events if e["kind"] in ("lockstep_lapse", "late_start")]
 
 
 def fly_on_emulator(mission_path: Path, log_dir: Path, *, seed: int = 1,

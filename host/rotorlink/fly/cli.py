@@ -47,7 +47,7 @@ def load_controller(spec: str) -> Controller:
     for meth in ("reset", "update"):
         if not callable(getattr(ctl, meth, None)):
             raise ControllerError(f"controller {spec!r}: {name} has no {meth}() method")
-    return ctl  # type: ignore[no-any-return]
+    return ctl
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -84,7 +84,7 @@ def _run(args: argparse.Namespace) -> int:
     return 0 if result.ok else 1
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "fly", help="fly a QGC WPL 110 mission through the board (closed loop)",
         description="Arm, fly the mission (takeoff, waypoints, RTL, land), disarm; write a log "

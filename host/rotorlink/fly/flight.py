@@ -39,6 +39,7 @@ import gc
 import hashlib
 import itertools
 import json
+import logging
 import math
 import statistics
 import time
@@ -46,10 +47,10 @@ import traceback
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from rotorlink.board import Board, Sample, connect, enum_name
-from rotorlink.errors import RotorlinkError
+from rotorlink.errors import CommandTimeout, NoBoardAnswer, RotorlinkError
 from rotorlink.fly.control import Command, Controller, PidController, Reference
 from rotorlink.fly.errors import FlightAborted, FlyError
 from rotorlink.fly.estimator import Estimator, EstimatorConfig, State
@@ -57,6 +58,8 @@ from rotorlink.fly.guidance import Guidance, GuidanceConfig
 from rotorlink.fly.mission import Mission
 from rotorlink.fly.mixer import Mixer, load_mixer
 from rotorlink.protocol.log import LogWriter
+
+log = logging.getLogger("rotorlink.fly")
 
 LINK_BAUD = 921600
 BYTE_NS = 10_000_000_000 // LINK_BAUD
@@ -92,7 +95,10 @@ class FlyConfig:
     command_timeout_s: float = 3.0
     """ACK wait of the set-up commands (generous: a loaded host or emulator)"""
     max_flight_s: float = 600.0
-    arming_sensors: tuple[str, ...] = ("IMU", "GPS")
+    arming_sensors: tuple[str, ...] = ("IMU",)
+    """CONFIG_ARMING. Not GPS: the board puts a required sensor lost while armed
+    into failsafe (board/core/app.c), which would drop the helicopter on a GPS
+    loss the host can land through; the host checks the GPS fix before ARM."""
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     guidance: GuidanceConfig = field(default_factory=GuidanceConfig)
 
@@ -222,20 +228,20 @@ class _Run:
             name = s.name
             m = s.msg
             if name == "IMU":
-                acc = tuple(m.scaled("accel"))
-                gyr = tuple(m.scaled("gyro"))
+                a = cast(tuple[float, ...], m.scaled("accel"))
+                g = cast(tuple[float, ...], m.scaled("gyro"))
+                acc, gyr = (a[0], a[1], a[2]), (g[0], g[1], g[2])
                 self.last["IMU"] = t
                 if self.gps_h0 is None or not self.armed:
                     self.pre.append((t, "IMU", (*acc, *gyr)))
-                self.est.imu(t, acc, gyr)  # type: ignore[arg-type]
+                self.est.imu(t, acc, gyr)
             elif name == "GPS":
                 fix = m.field("fix_type") >= 3 and m.field("flags") & 1
                 if fix:
                     self.last["GPS"] = t
-                    lat, lon = m.scaled("lat"), m.scaled("lon")
-                    h = m.scaled("height")
+                    lat, lon, h = (_scalar(m, f) for f in ("lat", "lon", "height"))
                     n, e, _ = self.frame.to_ned(lat, lon)
-                    vel = (m.scaled("vel_n"), m.scaled("vel_e"), m.scaled("vel_d"))
+                    vel = (_scalar(m, "vel_n"), _scalar(m, "vel_e"), _scalar(m, "vel_d"))
                     if not self.armed:
                         self.pre.append((t, "GPS", (n, e, h)))
                     if self.gps_h0 is not None:
@@ -246,7 +252,7 @@ class _Run:
                 ok = m.field("status") == 0
                 if ok:
                     self.last["RANGE"] = t
-                self.est.sonar(t, m.scaled("distance") if ok else None)
+                self.est.sonar(t, _scalar(m, "distance") if ok else None)
             elif name == "OUTPUTS":
                 self._outputs(t, m)
 
@@ -511,7 +517,7 @@ class _Run:
                                 "or GPS not settled")
         self.gps_h0 = h
         # on the ground at home: position 0, the GPS offset is its error
-        self.est.level(cutoff, acc, gyr, (0.0, 0.0, 0.0))  # type: ignore[arg-type]
+        self.est.level(cutoff, (acc[0], acc[1], acc[2]), (gyr[0], gyr[1], gyr[2]), (0.0, 0.0, 0.0))
         for axis, b0 in zip(self.est.axes, (n, e, 0.0), strict=True):
             axis.x[2] = b0
             axis.P[2][2] = 0.05
@@ -596,6 +602,25 @@ class _Run:
         return result
 
 
+def _connect(url: str, cfg: FlyConfig, attempts: int = 3) -> Board:
+    """connect(), again on a failed handshake: an emulator at --speed max that
+    ran ahead while the host was slow to answer its HELLO buries the replies
+    under megabytes of telemetry in the socket; a new connection starts clean."""
+    for attempt in range(attempts):
+        try:
+            return connect(url, timeout=cfg.command_timeout_s, sync_interval=1e9,
+                           link_timeout=max(2.0, cfg.link_timeout_s * 4))
+        except (NoBoardAnswer, CommandTimeout) as exc:
+            if attempt == attempts - 1:
+                raise
+            log.warning("handshake with %s failed (%s); connecting again", url, exc)
+    raise AssertionError("unreachable")
+
+
+def _scalar(m: Any, name: str) -> float:
+    return float(cast(float, m.scaled(name)))
+
+
 def _finite(cmd: Command) -> Command:
     vals = (cmd.u_lat, cmd.u_lon, cmd.u_thr, cmd.u_ped)
     if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in vals):
@@ -618,8 +643,7 @@ def fly(url: str, mission: Mission, log_dir: str | Path, *, controller: Controll
                        "directory or overwrite it (--force)")
     for p in old:
         p.unlink()
-    board = connect(url, timeout=cfg.command_timeout_s, sync_interval=1e9,
-                    link_timeout=max(2.0, cfg.link_timeout_s * 4))
+    board = _connect(url, cfg)
     writer = LogWriter(d / "board.rlog")
     # a full collection of the sample objects can stall the loop for longer than
     # the emulator's pacing waits (0.25 s wall): collect before, not during
