@@ -50,8 +50,14 @@ typedef struct {
     uint8_t code; /* GYRO_ODR / ACCEL_ODR field, bank 0 descriptions (GYRO_CONFIG0, ACCEL_CONFIG0) */
 } odr_code;
 
+/* 8 kHz (code 0x03) is left out on purpose: this driver reads one register
+ * burst per data-ready edge, and a main loop that can be held for tens of
+ * microseconds (an HX711 read) or, in the emulator, runs on a 250 us pass
+ * grid would drop every other sample, so IMU_BATCH (8 consecutive samples)
+ * would never fill. 8 kHz needs FIFO reads; until then CONFIG_IMU 8000 is
+ * refused (NACK OUT_OF_RANGE) instead of silently sending nothing. */
 static const odr_code k_odr[] = {
-    {8000, 0x03}, {4000, 0x04}, {2000, 0x05}, {1000, 0x06},
+    {4000, 0x04}, {2000, 0x05}, {1000, 0x06},
     {200, 0x07},  {100, 0x08},  {500, 0x0F},
 };
 

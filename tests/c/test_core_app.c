@@ -541,6 +541,8 @@ static void test_every_nack(void)
     CHECK_NACK(command(PROTO_ID_CONFIG_ARMING, &m), PROTO_NACK_OUT_OF_RANGE, 0);
     m.config_imu.odr_hz = 1234;
     CHECK_NACK(command(PROTO_ID_CONFIG_IMU, &m), PROTO_NACK_OUT_OF_RANGE, 0);
+    m.config_imu.odr_hz = 8000; /* a real ODR, but not served without FIFO reads */
+    CHECK_NACK(command(PROTO_ID_CONFIG_IMU, &m), PROTO_NACK_OUT_OF_RANGE, 0);
     m.tare.mask = 0x04;
     m.tare.samples = 8;
     CHECK_NACK(command(PROTO_ID_TARE, &m), PROTO_NACK_OUT_OF_RANGE, 0);

@@ -282,7 +282,8 @@ static void test_config_readback(void)
 static void test_odr(void)
 {
     CHECK(imu_odr_supported(1000));
-    CHECK(imu_odr_supported(8000));
+    CHECK(imu_odr_supported(4000));
+    CHECK(!imu_odr_supported(8000)); /* needs FIFO reads: refused, not silently empty */
     CHECK(imu_odr_supported(500));
     CHECK(!imu_odr_supported(1234));
     CHECK(!imu_odr_supported(0));
