@@ -15,7 +15,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from rotorlink.bench.calibration import Calibration, set_scale, tare
+from rotorlink.bench.calibration import G0, Calibration, calibrate, tare
 from rotorlink.bench.profile import Profile, profile_from_dict
 from rotorlink.board import Board, connect
 from rotorlink.errors import BoardError
@@ -40,7 +40,10 @@ BASE: dict[str, Any] = {
     "limits": {"thrust_n": 8.0, "torque_nm": 0.4, "current_a": 20.0, "power_w": 200.0,
                "rpm": 6000.0, "voltage_sag_v": 1.5, "max_throttle_pct": 80.0},
     "settle": {"window_s": 0.2, "timeout_s": 2.0},
-    "run": {"zero_s": 0.3},
+    # at 20x a 100 ms hiccup of the host (a loaded machine) is 2 s of board
+    # time once the emulator stops pacing (it does after 0.25 s without a host
+    # frame): the board's failsafe gets 3 s here, 300 ms by default
+    "run": {"zero_s": 0.3, "failsafe_ms": 3000},
     "segment": [{"kind": "step", "levels": [30, 40, 50, 60], "sample_s": 0.5}],
 }
 LOWER = {"name": "lower", "esc_channel": 1, "pitch_channel": 3, "rpm_channel": 1,
@@ -88,11 +91,12 @@ def stand(seed: int = 1, coaxial: bool = False, faults: tuple[str, ...] = (),
             board.close()
 
 
-def calibrate_from_model(board: Board, path: Path) -> Calibration:
-    """Tare on the emulator, and the emulated cells' scale as set above (the
-    emulator cannot hang a known mass on a cell yet: docs/requests/bench.md)."""
+def calibrate_with_masses(emu: sim.EmulatorProcess, board: Board, path: Path) -> Calibration:
+    """Tare, then a 0.2 kg mass on the thrust cell and 0.05 kg on a 0.1 m
+    torque arm, hung on the emulated cells with the emulator's `load`."""
     tare(board, path, seconds=0.5)
-    set_scale(path, 0, 1 / THRUST_SCALE, "emulated cell's scale")
-    return set_scale(path, 1, 1 / TORQUE_SCALE, "emulated cell's scale")
-
-
+    calibrate(board, 0.2, 0, path, seconds=0.5, ready=lambda msg: emu.load(0.2 * G0, 0.0))
+    cal = calibrate(board, 0.05, 1, path, arm_m=0.1, seconds=0.5,
+                    ready=lambda msg: emu.load(0.0, 0.05 * G0 * 0.1))
+    emu.load(0.0, 0.0)
+    return cal

@@ -10,7 +10,7 @@ import tomllib
 from pathlib import Path
 
 import pytest
-from benchkit import TRUTH, calibrate_from_model, make_profile, stand
+from benchkit import TRUTH, calibrate_with_masses, make_profile, stand
 from rotorlink.bench.fit import fit_run, format_fit
 from rotorlink.bench.record import read_run
 from rotorlink.bench.runner import run_profile
@@ -26,7 +26,7 @@ def test_step_profile_fit_within_1_percent_and_params_go_back_into_the_emulator(
         tmp_path: Path) -> None:
     prof = make_profile()
     with stand(seed=3) as (emu, board):
-        cal = calibrate_from_model(board, tmp_path / "cal.json")
+        cal = calibrate_with_masses(emu, board, tmp_path / "cal.json")
         res = run_profile(board, prof, tmp_path / "step.csv", calibration=cal, confirm=True)
         truth = emu.truth()
     assert truth["rotors"][0]["throttle"] == 0.0 and truth["outputs"][0] == 1000
@@ -49,7 +49,8 @@ def test_step_profile_fit_within_1_percent_and_params_go_back_into_the_emulator(
     assert abs(r.offset_T.value) < 0.01
     # aerodynamics from D = 0.34 m at 15 degC, 101325 Pa
     assert fit.rho == pytest.approx(1.2250, abs=1e-4)
-    assert r.C_T == pytest.approx(4 * 3.14159265 ** 2 * r.k_T.value / (1.225 * 0.34 ** 4), rel=1e-3)
+    c_t = 4 * 3.14159265 ** 2 * r.k_T.value / (1.225 * 0.34 ** 4)
+    assert pytest.approx(c_t, rel=1e-3) == r.C_T
     assert r.figure_of_merit is not None and 0 < r.figure_of_merit < 1
     assert r.omega_max is not None and rel(r.omega_max, 400.0) < 0.03
     assert all(p.exists() and p.stat().st_size > 10000 for p in fit.plots)
@@ -67,7 +68,7 @@ def test_ramp_profile_up_and_down_hysteresis(tmp_path: Path) -> None:
     prof = make_profile([{"kind": "ramp", "from": 30, "to": 60, "duration_s": 2.0,
                           "up_and_down": True}])
     with stand(seed=4) as (emu, board):
-        cal = calibrate_from_model(board, tmp_path / "cal.json")
+        cal = calibrate_with_masses(emu, board, tmp_path / "cal.json")
         res = run_profile(board, prof, tmp_path / "ramp.csv", calibration=cal, confirm=True)
     run = read_run(res.csv_path)
     phases = set(run.columns["phase"])
@@ -86,7 +87,7 @@ def test_grid_profile_pitch_scaling(tmp_path: Path) -> None:
     prof = make_profile([{"kind": "grid", "throttle": [40, 60], "pitch": [-0.5, 0.0, 0.5],
                           "sample_s": 0.4}])
     with stand(seed=5) as (emu, board):
-        cal = calibrate_from_model(board, tmp_path / "cal.json")
+        cal = calibrate_with_masses(emu, board, tmp_path / "cal.json")
         res = run_profile(board, prof, tmp_path / "grid.csv", calibration=cal, confirm=True)
     assert len(res.settle) == 6
     fit = fit_run(res.csv_path)
@@ -102,7 +103,7 @@ def test_coaxial_each_rotor_and_torque_balance(tmp_path: Path) -> None:
     prof = make_profile([{"kind": "grid", "throttle": [35, 50, 65], "sample_s": 0.4},
                          {"kind": "step", "levels": [40, 55], "sample_s": 0.4}], coaxial=True)
     with stand(seed=6, coaxial=True) as (emu, board):
-        cal = calibrate_from_model(board, tmp_path / "cal.json")
+        cal = calibrate_with_masses(emu, board, tmp_path / "cal.json")
         res = run_profile(board, prof, tmp_path / "coax.csv", calibration=cal, confirm=True)
     fit = fit_run(res.csv_path)
     for name in ("upper", "lower"):
@@ -124,7 +125,7 @@ def test_coaxial_each_rotor_and_torque_balance(tmp_path: Path) -> None:
 def test_rcbenchmark_columns_open_and_fit(tmp_path: Path) -> None:
     prof = make_profile([{"kind": "step", "levels": [40, 60], "sample_s": 0.4}])
     with stand(seed=7) as (emu, board):
-        cal = calibrate_from_model(board, tmp_path / "cal.json")
+        cal = calibrate_with_masses(emu, board, tmp_path / "cal.json")
         res = run_profile(board, prof, tmp_path / "rcb.csv", calibration=cal, confirm=True,
                           rcbenchmark=True)
     with open(res.csv_path, newline="", encoding="utf-8") as f:

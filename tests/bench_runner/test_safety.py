@@ -16,8 +16,18 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from benchkit import LEAD, ONE_ROTOR, SPEED, calibrate_from_model, connect_to, make_profile, stand
-from rotorlink.bench.calibration import calibrate, load_calibration, set_scale, tare
+from benchkit import (
+    LEAD,
+    ONE_ROTOR,
+    SPEED,
+    THRUST_SCALE,
+    TORQUE_SCALE,
+    calibrate_with_masses,
+    connect_to,
+    make_profile,
+    stand,
+)
+from rotorlink.bench.calibration import G0, calibrate, load_calibration, set_scale, tare
 from rotorlink.bench.errors import BenchError, CalibrationError, RunAborted
 from rotorlink.bench.record import read_run
 from rotorlink.bench.runner import Progress, run_profile
@@ -42,7 +52,7 @@ def assert_motor_stopped(emu: sim.EmulatorProcess) -> None:
 
 def test_each_limit_aborts_within_one_sample_with_the_motor_at_zero(tmp_path: Path) -> None:
     with stand(seed=11) as (emu, board):
-        cal = calibrate_from_model(board, tmp_path / "cal.json")
+        cal = calibrate_with_masses(emu, board, tmp_path / "cal.json")
         for name, value in LIMITS.items():
             prof = make_profile(RAMP, limits={**HIGH, name: value})
             csv_path = tmp_path / f"{name}.csv"
@@ -59,9 +69,10 @@ def test_each_limit_aborts_within_one_sample_with_the_motor_at_zero(tmp_path: Pa
             run = read_run(csv_path)
             phases = run.columns["phase"]
             assert "ramp_up" in phases and phases[-1] == "abort"
-            # the breaching sample is the last ramp row, and it is over the limit
+            # every sample up to the breach is kept: the last ramp row is the
+            # breaching load sample, or (power, RPM) the one just before
             last = max(i for i, p in enumerate(phases) if p == "ramp_up")
-            assert run.columns["t"][last] == pytest.approx(ab["t_board_s"])
+            assert 0 <= ab["t_board_s"] - run.columns["t"][last] <= SAMPLE_PERIOD_S
             summary = json.loads(csv_path.with_suffix(".json").read_text())
             assert summary["aborted"]["limit"] == name
             assert summary["rows"] == len(run)
@@ -70,7 +81,7 @@ def test_each_limit_aborts_within_one_sample_with_the_motor_at_zero(tmp_path: Pa
 def test_stalled_motor_rpm_silent_while_commanded_aborts(tmp_path: Path) -> None:
     prof = make_profile([{"kind": "hold", "throttle": 50, "duration_s": 6.0}])
     with stand(seed=12) as (emu, board):
-        cal = calibrate_from_model(board, tmp_path / "cal.json")
+        cal = calibrate_with_masses(emu, board, tmp_path / "cal.json")
         injected: dict[str, Any] = {}
 
         def progress(p: Progress) -> None:
@@ -93,7 +104,7 @@ def test_stalled_motor_rpm_silent_while_commanded_aborts(tmp_path: Path) -> None
 def test_lost_link_aborts_and_the_board_failsafe_stops_the_motor(tmp_path: Path) -> None:
     prof = make_profile([{"kind": "hold", "throttle": 45, "duration_s": 8.0}])
     with stand(seed=13) as (emu, board):
-        cal = calibrate_from_model(board, tmp_path / "cal.json")
+        cal = calibrate_with_masses(emu, board, tmp_path / "cal.json")
         dropped: dict[str, Any] = {}
 
         def progress(p: Progress) -> None:
@@ -122,7 +133,7 @@ def test_ctrl_c_in_the_cli_stops_the_motor_and_keeps_the_samples(tmp_path: Path)
     with sim.launch(rig="stand", seed=14, speed=SPEED, params=ONE_ROTOR,
                     extra_args=LEAD) as emu:
         with connect_to(emu) as board:
-            calibrate_from_model(board, cal)
+            calibrate_with_masses(emu, board, cal)
         cmd = [sys.executable, "-m", "rotorlink.cli", "bench", "hold", emu.url,
                "--throttle", "40", "--duration", "120", "--yes", "--calibration", str(cal),
                "-o", str(csv_path), "--timeout", "5"]
@@ -135,7 +146,7 @@ def test_ctrl_c_in_the_cli_stops_the_motor_and_keeps_the_samples(tmp_path: Path)
                 time.sleep(0.1)
             assert emu.truth()["rotors"][0]["throttle"] == pytest.approx(0.4)
             os.kill(proc.pid, signal.SIGINT)
-            out, err = proc.communicate(timeout=60)
+            _, err = proc.communicate(timeout=60)
         finally:
             if proc.poll() is None:
                 proc.kill()
@@ -163,7 +174,7 @@ def test_bad_inputs_move_nothing(tmp_path: Path) -> None:
         with pytest.raises(CalibrationError, match="no calibration file"):
             load_calibration(tmp_path / "none.json")
         # not confirmed
-        cal = calibrate_from_model(board, tmp_path / "cal.json")
+        cal = calibrate_with_masses(emu, board, tmp_path / "cal.json")
         with pytest.raises(BenchError, match="not confirmed, nothing moved"):
             run_profile(board, prof, tmp_path / "y.csv", calibration=cal,
                         confirm=lambda what: False)
@@ -186,19 +197,31 @@ def test_bad_inputs_move_nothing(tmp_path: Path) -> None:
 
 
 def test_calibrate_with_a_known_mass(tmp_path: Path) -> None:
-    """Needs the emulator's `load` control command (docs/requests/bench.md)."""
+    """Masses hung on the emulated cells (the emulator's `load`) give back
+    the cells' configured scales, with the residual and the date stored."""
     with stand(seed=16) as (emu, board):
-        try:
-            emu.request("load", thrust_n=0.0, torque_nm=0.0)
-        except sim.SimError as exc:
-            pytest.skip(f"the emulator cannot hang a mass on a load cell yet: {exc}")
         p = tmp_path / "cal.json"
+        with pytest.raises(CalibrationError, match="has no tare"):
+            calibrate(board, 0.2, 0, p, ready=lambda msg: None)
         tare(board, p, seconds=0.5)
-        cal = calibrate(board, 0.2, 0, p, seconds=0.5,
-                        ready=lambda msg: emu.request("load", thrust_n=0.2 * 9.80665))
-        emu.request("load", thrust_n=0.0)
+        seen: list[str] = []
+
+        def hang(thrust: float, torque: float):  # type: ignore[no-untyped-def]
+            def ready(msg: str) -> None:
+                seen.append(msg)
+                emu.load(thrust, torque)
+            return ready
+
+        for m in (0.1, 0.3):
+            cal = calibrate(board, m, 0, p, seconds=0.5, ready=hang(m * G0, 0.0))
         cal = calibrate(board, 0.05, 1, p, arm_m=0.1, seconds=0.5,
-                        ready=lambda msg: emu.request("load", torque_nm=0.05 * 9.80665 * 0.1))
-        assert cal.cells[0].scale == pytest.approx(1 / 42000, rel=0.005)
-        assert cal.cells[1].scale == pytest.approx(1 / 1e6, rel=0.01)
-        assert cal.cells[0].residual is not None and cal.cells[0].date
+                        ready=hang(0.0, 0.05 * G0 * 0.1))
+        emu.load(0.0, 0.0)
+    assert seen[0] == "place 0.1 kg on the thrust cell (0.9807 N)"
+    assert seen[2] == "place 0.05 kg on a 0.1 m arm of the torque cell (0.04903 N*m)"
+    assert cal.cells[0].scale == pytest.approx(1 / THRUST_SCALE, rel=0.002)
+    assert cal.cells[1].scale == pytest.approx(1 / TORQUE_SCALE, rel=0.002)
+    assert len(cal.cells[0].points) == 2 and cal.cells[0].residual is not None
+    assert cal.cells[0].residual < 0.002  # N, RMS of the two-point fit
+    again = load_calibration(p)
+    assert again.cells[1].scale == cal.cells[1].scale and again.cells[1].date

@@ -53,6 +53,13 @@ class Cell:
     date: str | None = None
 
     @property
+    def scale_rel_se(self) -> float:
+        """Relative standard error of the scale (0 when not measured)."""
+        if self.residual is None or not self.points:
+            return 0.0
+        return self.residual / max(abs(load) for _, load in self.points)
+
+    @property
     def quantity(self) -> str:
         return CELLS[self.channel][0]
 
@@ -163,14 +170,19 @@ class Reading:
 
 
 def read_counts(board: Any, channels: Sequence[int], seconds: float = 1.0,
-                timeout: float = 5.0) -> dict[int, Reading]:
+                timeout: float = 5.0, settle_s: float = 0.25) -> dict[int, Reading]:
     """Mean and spread of the raw HX711 counts of `channels` over `seconds`
-    of board time (LOADCELL samples flagged fresh)."""
+    of board time (LOADCELL samples flagged fresh), after `settle_s` of
+    board time for the load (a mass just placed) to come to rest."""
     if seconds <= 0:
         raise CalibrationError(f"measuring time must be > 0 s, got {seconds}")
     vals: dict[int, list[float]] = {ch: [] for ch in channels}
     keepalive = timesync_keepalive(board)
-    with board.subscribe("LOADCELL") as sub:
+    with board.subscribe(["LOADCELL", "TIMESYNC"]) as sub:
+        # a marker round trip: samples before the board answered it may be
+        # older than the load (a backlog on the link), so they do not count
+        marker = time.time_ns()
+        board.send("TIMESYNC_REQ", host_time_ns=marker)
         t0: int | None = None
         deadline = time.monotonic() + timeout + seconds * 10
         while True:
@@ -178,10 +190,12 @@ def read_counts(board: Any, channels: Sequence[int], seconds: float = 1.0,
             if s is None or time.monotonic() > deadline:
                 raise CalibrationError(
                     f"no LOADCELL samples within {timeout:g} s: is a load cell connected?")
-            if s.t_board_us is None:
+            if s.name == "TIMESYNC":
+                if t0 is None and s.msg.field("host_time_ns") == marker:
+                    t0 = int(s.msg.field("board_time_us")) + round(settle_s * 1e6)
                 continue
-            if t0 is None:
-                t0 = s.t_board_us
+            if t0 is None or s.t_board_us is None or s.t_board_us < t0:
+                continue
             status = s.msg.field("status")
             raw = s.msg.field("raw")
             for ch in channels:
@@ -285,6 +299,10 @@ def calibrate(board: Any, mass_kg: float, channel: int = 0, path: str | Path = D
     if ready is not None:
         ready(f"place {mass_kg:g} kg {where} ({load:.4g} {c.unit})")
     r = read_counts(board, [channel], seconds)[channel]
+    if c.noise_counts and r.std > 5 * c.noise_counts:
+        raise CalibrationError(
+            f"load cell {channel} ({c.quantity}) is not steady under the mass: {r.std:.1f} "
+            f"counts rms against {c.noise_counts:.1f} at the tare (still swinging? touching?)")
     delta = r.mean - c.offset_counts
     if abs(delta) < 10 * max(c.noise_counts or 0.0, r.std / math.sqrt(r.n), 1.0):
         raise CalibrationError(

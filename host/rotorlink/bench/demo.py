@@ -4,10 +4,10 @@
     summary = run_demo(out_dir="bench-demo")      # prints as it goes; returns the figures
 
 It starts the emulator's `stand` rig (one rotor, `sim.launch`), tares the
-load cells, takes the emulated cells' documented scale as their
-calibration (the emulator has no way yet to hang a mass on a cell), runs the
-shipped `step` profile (25 % to 50 % in 5 % steps), fits it and compares the
-fit with the emulator's true coefficients.
+load cells, calibrates them with known masses hung on the emulated cells
+(0.2 kg on the thrust cell, 0.05 kg on a 0.1 m torque arm), runs the shipped
+`step` profile (25 % to 50 % in 5 % steps), fits it and compares the fit
+with the emulator's true coefficients.
 """
 
 from __future__ import annotations
@@ -17,13 +17,11 @@ from typing import Any
 
 from rich.console import Console
 
-from rotorlink.bench.calibration import set_scale, tare
+from rotorlink.bench.calibration import G0, calibrate, tare
 from rotorlink.bench.fit import fit_run, format_fit
 from rotorlink.bench.profile import load_profile, shipped_profiles
 from rotorlink.bench.runner import run_profile
 
-LOADCELL_PARAMS = {"loadcell.thrust.scale": 42000.0, "loadcell.torque.scale": 1.0e6}
-"""The emulated HX711 cells (counts per N, per N*m), so their scale is known."""
 TRUTH = {"k_T": 2.26e-5, "k_Q": 9.97e-7}
 """The stand rig's default upper rotor (sim/README.md)."""
 
@@ -38,17 +36,20 @@ def run_demo(out_dir: str | Path = "bench-demo", seed: int = 1, speed: str | flo
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     prof = load_profile(profile or shipped_profiles()["step"])
-    params = {"rotor.lower.present": 0, **LOADCELL_PARAMS}
+    params = {"rotor.lower.present": 0}
     cal_path = out / "calibration.json"
     with sim.launch(rig="stand", seed=seed, speed=speed, params=params,
                     extra_args=("--pace-lead-ms", "5", "--no-pty")) as emu:
         console.print(f"emulated thrust stand on {emu.url}")
         with connect(emu.url, timeout=5.0) as board:
             tare(board, cal_path, seconds=1.0)
-            set_scale(cal_path, 0, 1 / LOADCELL_PARAMS["loadcell.thrust.scale"],
-                      "emulated cell's documented scale")
-            cal = set_scale(cal_path, 1, 1 / LOADCELL_PARAMS["loadcell.torque.scale"],
-                            "emulated cell's documented scale")
+            calibrate(board, 0.2, 0, cal_path, ready=lambda msg: emu.load(0.2 * G0, 0.0))
+            cal = calibrate(board, 0.05, 1, cal_path, arm_m=0.1,
+                            ready=lambda msg: emu.load(0.0, 0.05 * G0 * 0.1))
+            emu.load(0.0, 0.0)
+            for ch, c in sorted(cal.cells.items()):
+                console.print(f"load cell {ch} ({c.quantity}): {c.scale:.5g} {c.unit}/count, "
+                              f"residual {c.residual:.2g} {c.unit}")
             console.print(f"running {prof.name} ({prof.source})")
             result = run_profile(board, prof, out / "step.csv", calibration=cal, confirm=True)
     fit = fit_run(result.csv_path)

@@ -349,6 +349,17 @@ def _torque_balance(rotors: dict[str, RotorFit], pts: list[dict[str, Any]]
 # ----------------------------------------------------------------- the fit
 
 
+def _widen(f: LinFit, rel_se: float) -> None:
+    """Add a load cell's relative scale uncertainty (from its calibration)
+    to every coefficient: all loads, and so every k, scale with it."""
+    if rel_se <= 0:
+        return
+    tq = float(stats.t.ppf(0.975, f.dof))
+    for k, c in f.coef.items():
+        se = math.sqrt(c.se**2 + (c.value * rel_se) ** 2)
+        f.coef[k] = Coef(c.value, (c.value - tq * se, c.value + tq * se), se)
+
+
 def fit_run(csv_path: str | Path, *, temperature_c: float = 15.0, pressure_pa: float = 101325.0,
             diameter_m: float | None = None, out_dir: str | Path | None = None,
             plots: bool = True, params_path: str | Path | None = None) -> FitResult:
@@ -376,6 +387,9 @@ def fit_run(csv_path: str | Path, *, temperature_c: float = 15.0, pressure_pa: f
     base_cols = {k: v for k, v in cols.items() if k.startswith("k:")}
     fT1 = ols(base_cols, yT, True) if len(pts) > len(base_cols) + 1 else None
     fQ1 = ols(base_cols, yQ, True) if len(pts) > len(base_cols) + 1 else None
+    rel = (run.meta.get("calibration") or {}).get("scale_rel_se") or [0.0, 0.0]
+    _widen(fT, float(rel[0]))
+    _widen(fQ, float(rel[1]))
     meta_rotors = {r["name"]: r for r in run.meta.get("stand", {}).get("rotors", [])}
     tau = _tau(run, active)
     v0 = _v_noload(run)

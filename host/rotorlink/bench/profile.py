@@ -36,6 +36,7 @@ seconds. A profile file::
     zero_s = 1.0                   # zero-throttle bracket before, between, after segments
     stall_s = 0.5                  # RPM silent this long while commanded > stall_throttle_pct
     stall_throttle_pct = 5.0
+    failsafe_ms = 300              # the board's own link-loss failsafe (hold: a third)
 
     [[segment]]
     kind = "step"                  # step | ramp | grid | hold
@@ -182,6 +183,8 @@ class Run:
     zero_s: float = 1.0
     stall_s: float = 0.5
     stall_throttle_pct: float = 5.0
+    failsafe_ms: int = 300
+    """The board's link-loss failsafe (CONFIG_FAILSAFE; hold is a third of it)."""
 
 
 @dataclass(frozen=True)
@@ -515,10 +518,11 @@ def profile_from_dict(data: Mapping[str, Any], where: str = "<profile>",
     lim = _limits(c, data)
     settle = _settle(c, c.table(data, "settle", "settle"), "settle", Settle())
     run_t = c.table(data, "run", "run")
-    c.unknown(run_t, ("zero_s", "stall_s", "stall_throttle_pct"), "run")
+    c.unknown(run_t, ("zero_s", "stall_s", "stall_throttle_pct", "failsafe_ms"), "run")
     run = Run(c.number(run_t, "zero_s", "run.zero_s", 1.0, 0.0, 600.0),
               c.number(run_t, "stall_s", "run.stall_s", 0.5, 0.05, 60.0),
-              c.number(run_t, "stall_throttle_pct", "run.stall_throttle_pct", 5.0, 0.0, 100.0))
+              c.number(run_t, "stall_throttle_pct", "run.stall_throttle_pct", 5.0, 0.0, 100.0),
+              c.integer(run_t, "failsafe_ms", "run.failsafe_ms", 300, 30, 10000))
     if run.zero_s and run.zero_s < settle.window_s:
         raise c.error("run.zero_s", f"must be 0 or at least settle.window_s "
                       f"({settle.window_s:g} s), got {run.zero_s:g}")

@@ -44,7 +44,7 @@ from rotorlink.bench.record import Row, RunWriter
 from rotorlink.board import enum_name
 from rotorlink.errors import RotorlinkError
 
-STREAMS = {"LOADCELL": 80, "RPM": 200, "POWER": 50, "OUTPUTS": 200, "STATUS": 10}
+STREAMS = {"LOADCELL": 80, "RPM": 200, "POWER": 100, "OUTPUTS": 400, "STATUS": 10}
 """Telemetry rates a run sets (Hz). LOADCELL at the HX711's 80 Hz is the sample clock."""
 
 
@@ -91,6 +91,8 @@ class _State:
     outputs: tuple[int, ...] = ()
     outputs_t: float = -1.0
     armed: bool = False
+    thrust: float = 0.0
+    torque: float = 0.0
 
 
 class _Abort(Exception):
@@ -276,6 +278,8 @@ def configure_board(board: Any, profile: Profile) -> None:
     for g in sorted(groups):
         board.configure_output_rate(g, profile.stand.pwm_rate_hz)
     board.configure_arming(["LOADCELL"])
+    fs = profile.run.failsafe_ms
+    board.configure_failsafe(max(10, fs // 3), fs)
     for name, hz in STREAMS.items():
         board.configure_stream(name, hz)
 
@@ -344,7 +348,9 @@ def run_profile(
         "limits": vars(profile.limits),
         "calibration": None if calibration is None else {
             "path": str(calibration.path),
-            "scale": list(scales), "tare_offset_counts": list(offsets)},
+            "scale": list(scales), "tare_offset_counts": list(offsets),
+            "scale_rel_se": [calibration.cells[0].scale_rel_se,
+                             calibration.cells[1].scale_rel_se]},
         "board": None if board.info is None else {
             "firmware": board.info.firmware, "platform": board.info.platform,
             "serial": board.info.board_serial},
@@ -430,7 +436,8 @@ def run_profile(
             if value > limit:
                 raise _Abort("limit", f"limit {name} exceeded: {value:.4g} {unit} > "
                              f"{limit:g} at board time {t:.4f} s",
-                             {"limit": name, "value": value, "threshold": limit})
+                             {"limit": name, "value": value, "threshold": limit,
+                              "t_board_s": t})
 
     def check_stall(t: float) -> None:
         for r in rotors:
@@ -466,10 +473,14 @@ def run_profile(
                     for r in rotors:
                         if not st.rpm_stale >> r.rpm_channel & 1 and st.rpm[r.rpm_channel] > 0:
                             last_rpm_ok[r.name] = t
+                    if st.armed:  # checked as it arrives, not at the next load sample
+                        check_limits(t, st.thrust, st.torque)
                     continue
                 if name == "POWER":
                     st.voltage = s.msg.scaled("voltage")
                     st.current = s.msg.scaled("current")
+                    if st.armed:
+                        check_limits(t, st.thrust, st.torque)
                     continue
                 if name == "OUTPUTS":
                     st.outputs = tuple(s.msg.field("pulse_us"))
@@ -485,6 +496,7 @@ def run_profile(
                 raw_c = (int(s.msg.field("raw")[0]), int(s.msg.field("raw")[1]))
                 thrust = scales[0] * (raw_c[0] - offsets[0])
                 torque = scales[1] * (raw_c[1] - offsets[1])
+                st.thrust, st.torque = thrust, torque
                 t_host = s.t_host_ns / 1e9 - host0
                 if t_first is None:
                     t_first = t
@@ -558,7 +570,7 @@ def run_profile(
             lost = "lost" in str(exc).lower() or "closed" in str(exc).lower()
             raise _Abort("link" if lost else "error", f"{type(exc).__name__}: {exc}") from exc
     except _Abort as ab:
-        t_breach = t_last
+        t_breach = float(ab.extra.get("t_board_s", t_last))
         stop_motors()
         phase = "abort"
         throttle, pitch = {}, {}
