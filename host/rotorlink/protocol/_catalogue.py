@@ -457,8 +457,8 @@ CATALOGUE: dict[str, Any] = {'enum': {'arm_state': {'ARMED': 1, 'DISARMED': 0},
               'name': 'CONFIG_ARMING',
               'reply': 'ACK'},
              {'direction': 'host_to_board',
-              'doc': 'IMU output data rate; above 1000 Hz the board sends IMU_BATCH instead of '
-                     'IMU.',
+              'doc': 'IMU output data rate: 100, 200, 500, 1000, 2000 or 4000 Hz (else NACK '
+                     'OUT_OF_RANGE); above 1000 Hz the board sends IMU_BATCH instead of IMU.',
               'fields': [{'name': 'odr_hz', 'type': 'u16', 'unit': 'Hz'}],
               'id': 43,
               'name': 'CONFIG_IMU',
