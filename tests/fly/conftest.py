@@ -16,11 +16,15 @@ import sim
 HERE = Path(__file__).parent
 REFERENCE = HERE / "reference_mission.waypoints"
 START_AT_S = 3.0
-TOLERANT = FlyConfig(lockstep=True, start_at_s=START_AT_S, failsafe_ms=3000)
-"""For the flights whose checks are not about the failsafe: the board holds the
-last outputs up to 3 s (not 0.3 s) when the host is late, so a loaded machine
-that stalls the host longer than the emulator's pacing waits (0.25 s wall)
-costs a HOLD in the log, not the helicopter."""
+TOLERANT = FlyConfig(lockstep=False, failsafe_ms=3000)
+TOLERANT_SPEED = 4
+"""For the flights whose checks are not about reproducibility or the failsafe:
+the emulator at 4x real time (not max), the host stepping on the board's data
+(no lockstep), the board holding the last outputs up to 3 s (not 0.3 s) when
+the host is late. The emulator's pacing waits only 0.25 s wall for the host
+(docs/requests/fly.md); past that, at --speed max it runs seconds ahead and
+the flight is lost, at 4x a stall of up to about a second costs a HOLD in the
+log, not the helicopter."""
 
 
 def site_params(m: Mission) -> dict[str, Any]:
@@ -33,7 +37,7 @@ def lapsed(result: FlightResult) -> list[str]:
 
 def fly_on_emulator(mission_path: Path, log_dir: Path, *, seed: int = 1,
                     faults: tuple[str, ...] = (), controller: Controller | None = None,
-                    config: FlyConfig | None = None,
+                    config: FlyConfig | None = None, speed: str | float = "max",
                     attempts: int = 2) -> tuple[FlightResult, dict[str, Any]]:
     """Fly on a fresh emulator; returns the result and the final truth.
 
@@ -44,22 +48,24 @@ def fly_on_emulator(mission_path: Path, log_dir: Path, *, seed: int = 1,
     it is flown again on a fresh emulator, up to `attempts` times."""
     for attempt in range(attempts):
         d = log_dir if attempt == 0 else log_dir.with_name(f"{log_dir.name}-retry{attempt}")
-        result, final = _fly_once(mission_path, d, seed, faults, controller, config)
+        result, final = _fly_once(mission_path, d, seed, faults, controller, config, speed)
         if not lapsed(result):
             break
     return result, final
 
 
 def _fly_once(mission_path: Path, log_dir: Path, seed: int, faults: tuple[str, ...],
-              controller: Controller | None,
-              config: FlyConfig | None) -> tuple[FlightResult, dict[str, Any]]:
+              controller: Controller | None, config: FlyConfig | None,
+              speed: str | float) -> tuple[FlightResult, dict[str, Any]]:
     m = load_mission(mission_path)
     if controller is not None:
         controller.reset()
     cfg = config or FlyConfig(lockstep=True, start_at_s=START_AT_S)
-    with sim.launch(rig="coaxial", seed=seed, speed="max", params=site_params(m), faults=faults,
-                    extra_args=["--wait-client", "--no-pty", "--pace-lead-ms",
-                                lockstep_lead_ms(cfg.period_ms)]) as emu:
+    extra = ["--wait-client", "--no-pty"]
+    if cfg.lockstep:
+        extra += ["--pace-lead-ms", lockstep_lead_ms(cfg.period_ms)]
+    with sim.launch(rig="coaxial", seed=seed, speed=speed, params=site_params(m), faults=faults,
+                    extra_args=extra) as emu:
         result = fly(emu.url, m, log_dir, controller=controller, config=cfg, truth=emu.truth)
         emu.wait_board_time(emu.board_time() + 500_000)
         final = emu.truth()

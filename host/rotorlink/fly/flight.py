@@ -336,7 +336,9 @@ class _Run:
                     wait_until, cutoff = t_step - 3000, t_step - 4000
                     timeout = max(cfg.link_timeout_s, 1.0)
                 else:
-                    wait_until = cutoff = t_step
+                    # the same margins: an emulator paced on our frames stops one lead
+                    # after the last one, and the newest bytes may still be on the wire
+                    wait_until, cutoff = t_step - 3000, t_step - 4000
                     timeout = cfg.link_timeout_s
                 got = self._pull(wait_until, timeout)
                 lapse = None
@@ -368,7 +370,7 @@ class _Run:
                     late = (self.newest_imu - t_step) // self.period_us
                     missed += late
                     t_step += late * self.period_us
-                    cutoff = t_step
+                    cutoff = t_step - 4000
                 c0 = time.monotonic_ns()
                 self._feed(cutoff)
                 # --- board-side safety reports
@@ -473,7 +475,7 @@ class _Run:
                 self._send(pulses)
                 self.last_pulses = pulses
                 self.last_cmd_t = t_step
-                self._record(cutoff, state, ref, cmd, pulses)
+                self._record(cutoff, state, ref, cmd, pulses, t_step)
                 k += 1
                 if not lock:
                     t_step += self.period_us
@@ -526,8 +528,10 @@ class _Run:
         self.pre.clear()
 
     def _record(self, t: int, s: State, ref: Reference, cmd: Command,
-                pulses: dict[int, int]) -> None:
-        ages = {k: (t - v if v >= 0 else -1) for k, v in self.last.items()}
+                pulses: dict[int, int], t_step: int) -> None:
+        # age of the newest sample of each sensor the step used, at the step's
+        # board time (in lockstep: when its command reaches the board)
+        ages = {k: (t_step - v if v >= 0 else -1) for k, v in self.last.items()}
         if not s.sonar_ok:
             ages["RANGE"] = -1
         for k2, v in ages.items():
