@@ -6,6 +6,9 @@
    time (IMU at 1 kHz plus STATUS, GPS, RANGE, RPM, POWER, OUTPUTS,
    RC_INPUT); raw and MAVLink. Goal: p99 <= 250 us. Also the CPU share of
    this process (the Board reader with the forwarder in it) at that rate.
+   The CPU share is printed twice: the whole process (the Board's own
+   reading and decoding included, which the control loop pays anyway) and
+   the time spent inside the forwarder's tap.
 2. Maximum sustained forward rate without loss, 4 destinations: a "board"
    subprocess streams IMU frames over TCP at a stepped rate, 4 receiver
    subprocesses count what arrives. The same SCALED_IMU stream, as MAVLink
@@ -64,11 +67,17 @@ RECEIVER = textwrap.dedent("""
         counts[s.fileno()] = 0
     buf = bytearray(65536)
     quiet_since = None
+    bursts = int(sys.argv[4]) if len(sys.argv) > 4 else 1
     while True:
         ev = sel.select(timeout=0.2)
         if not ev:
             if quiet_since is not None and time.monotonic() - quiet_since > float(sys.argv[3]):
-                break
+                print(" ".join(str(counts[s.fileno()]) for s in socks), flush=True)
+                bursts -= 1
+                if bursts == 0:
+                    break
+                counts = dict.fromkeys(counts, 0)
+                quiet_since = None
             continue
         quiet_since = time.monotonic()
         for key, _ in ev:
@@ -86,7 +95,6 @@ RECEIVER = textwrap.dedent("""
             except BlockingIOError:
                 pass
             counts[s.fileno()] = n
-    print(" ".join(str(counts[s.fileno()]) for s in socks), flush=True)
 """)
 
 PRODUCER = textwrap.dedent("""
@@ -98,6 +106,7 @@ PRODUCER = textwrap.dedent("""
     print(srv.getsockname()[1], flush=True)
     conn, _ = srv.accept()
     conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    conn.sendall(b"\\x00")  # a lone delimiter: the stream starts on a frame boundary
     enc = Encoder()
     tick = 0.001
     per_tick = rate * tick
@@ -134,7 +143,7 @@ MAV_PRODUCER = textwrap.dedent("""
     hb = bytes(mav.heartbeat_encode(3, 0, 0, 0, 3).pack(mav))
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.connect(("127.0.0.1", port))
-    for _ in range(20):
+    for _ in range(40):  # MAVProxy learns its master from the first datagrams
         s.send(hb); time.sleep(0.05)
     t0 = time.monotonic(); sent = 0
     while True:
@@ -180,16 +189,19 @@ def latency(seconds: float) -> dict[str, dict[str, float]]:
             time.sleep(0.5)
             assert fwd.latency_ns is not None
             fwd.latency_ns.clear()
+            fwd.busy_ns = 0
             c0, t0 = _cpu(), time.monotonic()
             time.sleep(seconds)
-            cpu = (_cpu() - c0) / (time.monotonic() - t0)
+            wall = time.monotonic() - t0
+            cpu = (_cpu() - c0) / wall
+            busy = fwd.busy_ns / 1e9 / wall
             lat = list(fwd.latency_ns)
             st = fwd.stats()
             fwd.close()
         rx.wait(timeout=10)
         rate = (st.frames if fmt == "raw" else st.messages) / (seconds + 0.5)
         out[fmt] = {"median_us": pct(lat, 0.5), "p99_us": pct(lat, 0.99), "n": len(lat),
-                    "cpu_share": cpu, "msgs_per_s": rate}
+                    "cpu_share": cpu, "forwarder_share": busy, "msgs_per_s": rate}
     return out
 
 
@@ -209,37 +221,60 @@ def ours_at(rate: float, seconds: float, fmt: str) -> tuple[int, list[int], floa
     sent = int(prod.stdout.readline())
     cpu = (_cpu() - c0) / (time.monotonic() - t0)
     prod.wait(timeout=10)
-    time.sleep(0.3)
+    last = -1
+    while fwd.frames != last:  # let the reader finish what is still in the pipe
+        last = fwd.frames
+        time.sleep(0.5)
     fwd.close()
     board.close(disarm=False)
     got, _ = rx.communicate(timeout=20)
     return sent, [int(x) for x in got.split()], cpu
 
 
-def mavproxy_at(rate: float, seconds: float, mavproxy: str, base: Path) -> tuple[int, int]:
-    rx = _py(RECEIVER, "1", "imu", "2.0")
-    assert rx.stdout is not None
-    out_port = rx.stdout.readline().split()[0]
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    master = s.getsockname()[1]
-    s.close()
-    mp = subprocess.Popen(
-        [mavproxy, f"--master=udpin:127.0.0.1:{master}", f"--out=udp:127.0.0.1:{out_port}",
-         "--daemon", "--non-interactive", f"--state-basedir={base}"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL, cwd=base)
-    try:
-        time.sleep(3.0)
-        prod = _py(MAV_PRODUCER, str(master), str(rate), str(seconds))
+class MavProxy:
+    """One MAVProxy (--master udpin, --out to a counting receiver) for every burst."""
+
+    def __init__(self, mavproxy: str, base: Path, bursts: int) -> None:
+        self.rx = _py(RECEIVER, "1", "imu", "1.5", str(bursts))
+        assert self.rx.stdout is not None
+        out_port = self.rx.stdout.readline().split()[0]
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.bind(("127.0.0.1", 0))
+        self.master = s.getsockname()[1]
+        s.close()
+        self.proc = subprocess.Popen(
+            [mavproxy, f"--master=udpin:127.0.0.1:{self.master}",
+             f"--out=udp:127.0.0.1:{out_port}", "--daemon", "--non-interactive",
+             f"--state-basedir={base}"],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL,
+            cwd=base)
+        time.sleep(4.0)  # it loads its modules before it reads the master
+
+    def at(self, rate: float, seconds: float) -> tuple[int, list[int], str]:
+        c0 = _child_cpu(self.proc.pid)
+        prod = _py(MAV_PRODUCER, str(self.master), str(rate), str(seconds))
         sent = int(prod.communicate(timeout=seconds + 30)[0].split()[-1])
-        got, _ = rx.communicate(timeout=seconds + 60)
-    finally:
-        mp.terminate()
+        assert self.rx.stdout is not None
+        got = int(self.rx.stdout.readline().split()[0])
+        cpu = (_child_cpu(self.proc.pid) - c0) / seconds
+        return sent, [got], f"MAVProxy CPU {100 * cpu:.0f} %"
+
+    def close(self) -> None:
+        self.proc.terminate()
         try:
-            mp.wait(timeout=10)
+            self.proc.wait(timeout=10)
         except subprocess.TimeoutExpired:
-            mp.kill()
-    return sent, int(got.split()[0])
+            self.proc.kill()
+        self.rx.kill()
+
+
+def _child_cpu(pid: int) -> float:
+    """User + system CPU seconds of a running process (Linux /proc)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def max_rate(run: Callable[[float, float], tuple[int, list[int], str]], rates: list[float],
@@ -248,8 +283,10 @@ def max_rate(run: Callable[[float, float], tuple[int, list[int], str]], rates: l
     lines = []
     for r in rates:
         sent, got, extra = run(r, seconds)
-        ok = all(g >= sent for g in got) and sent > 0.9 * r * seconds
-        verdict = "ok" if ok else "LOSS"
+        kept = all(g >= sent for g in got)
+        paced = sent > 0.9 * r * seconds
+        ok = kept and paced
+        verdict = "ok" if ok else "LOSS" if not kept else "the sender could not hold this rate"
         lines.append(f"    {r:>9.0f}/s: sent {sent}, received {got} {extra} {verdict}")
         if not ok:
             break
@@ -268,10 +305,12 @@ def main() -> int:
     for fmt, f in lat.items():
         print(f"  {fmt:8s} {f['msgs_per_s']:7.0f} msgs/s  median {f['median_us']:6.1f} us  "
               f"p99 {f['p99_us']:6.1f} us  (goal p99 <= {GOAL_P99_US:.0f} us: "
-              f"{GOAL_P99_US / f['p99_us']:.2f}x the goal)  CPU {100 * f['cpu_share']:.1f} %")
+              f"{GOAL_P99_US / f['p99_us']:.2f}x the goal)")
+        print(f"  {'':8s} CPU: whole process (Board reader included) {100 * f['cpu_share']:.1f} %,"
+              f" forwarding itself {100 * f['forwarder_share']:.1f} % of a core")
     figures["latency"] = lat
     print("== bench-forward: maximum sustained rate without loss, 4 destinations")
-    rates = [5000.0, 10000, 20000, 40000, 80000, 160000]
+    rates = [10000.0, 20000, 40000, 60000, 80000, 100000, 120000]
     res = {}
     for fmt in ("raw", "mavlink"):
         def run(r: float, s: float, fmt: str = fmt) -> tuple[int, list[int], str]:
@@ -286,11 +325,13 @@ def main() -> int:
     if mavproxy is None:
         print("  MAVProxy: not installed in the venv, no ratio")
     else:
+        mp_rates = [1000.0, 2000, 4000, 8000, 16000]
         with tempfile.TemporaryDirectory() as tmp:
-            def run_mp(r: float, s: float) -> tuple[int, list[int], str]:
-                sent, got = mavproxy_at(r, s, mavproxy, Path(tmp))
-                return sent, [got], ""
-            mp_best, lines = max_rate(run_mp, [1000.0, 2000, 4000, 8000, 16000], 3.0)
+            mp = MavProxy(mavproxy, Path(tmp), len(mp_rates))
+            try:
+                mp_best, lines = max_rate(mp.at, mp_rates, 3.0)
+            finally:
+                mp.close()
         print(f"  MAVProxy (1 destination): {mp_best:.0f} msgs/s")
         print("\n".join(lines))
         for fmt, best in res.items():

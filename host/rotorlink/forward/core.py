@@ -43,7 +43,7 @@ from rotorlink.forward.errors import BadDestination
 from rotorlink.forward.mavlink import STREAMS as MAVLINK_STREAMS
 from rotorlink.forward.mavlink import MavlinkTranslator
 from rotorlink.protocol.catalogue import MESSAGES, MESSAGES_BY_ID
-from rotorlink.protocol.codec import DecodeError, StreamDecoder
+from rotorlink.protocol.codec import DecodeError, StreamDecoder, decode_frame
 
 FORMATS = ("raw", "mavlink")
 RAW_STREAMS = tuple(MESSAGES)
@@ -165,6 +165,9 @@ class Forwarder:
         self._synced = False
         self._unwrap = _Unwrap(None)
         self.latency_ns: list[int] | None = [] if record_latency else None
+        """With record_latency: per chunk, ns from its read to its last datagram sent."""
+        self.busy_ns = 0
+        """With record_latency: ns spent forwarding (the cost the forwarder adds)."""
         self.translator = MavlinkTranslator(system_id=system_id, imu=imu) if fmt == "mavlink" \
             else None
         self.inbound = InboundCounters()
@@ -230,14 +233,22 @@ class Forwarder:
     # ---------------------------------------------------------- outbound
 
     def _on_chunk(self, data: bytes, t_host_ns: int) -> None:
+        t_in = time.time_ns() if self.latency_ns is not None else 0
         if self._align:
-            start = data.find(b"\x00")
-            if start < 0:
-                self.partial_dropped += len(data)
+            buf = self._partial + data
+            end = buf.find(b"\x00")
+            if end < 0:
+                self._partial = buf if len(buf) <= MAX_PARTIAL else b""
                 return
-            self.partial_dropped += start
             self._align = False
-            data = data[start + 1 :]
+            self._partial = b""
+            # the piece before the first delimiter: a whole frame if we were
+            # listening from its start, else the tail of one (dropped)
+            if end and isinstance(decode_frame(buf[: end + 1]), DecodeError):
+                self.partial_dropped += end
+                data = buf[end + 1 :]
+            else:
+                data = buf
         buf = self._partial + data if self._partial else data
         cut = buf.rfind(b"\x00") + 1
         if cut == 0:
@@ -259,7 +270,9 @@ class Forwarder:
                 for d in self.destinations:
                     d.send(part)
         if self.latency_ns is not None:
-            self.latency_ns.append(time.time_ns() - t_host_ns)
+            done = time.time_ns()
+            self.latency_ns.append(done - t_host_ns)
+            self.busy_ns += done - t_in
 
     def _send_limited(self, out: bytes) -> None:
         now = time.monotonic_ns()
@@ -275,6 +288,7 @@ class Forwarder:
                     d.send(part)
 
     def _on_chunk_mavlink(self, data: bytes, t_host_ns: int) -> None:
+        t_in = time.time_ns() if self.latency_ns is not None else 0
         events = self._decoder.feed(data)
         if not events:
             return
@@ -318,7 +332,9 @@ class Forwarder:
                 for part in _pack_datagrams(batch):
                     d.send(part)
         if self.latency_ns is not None:
-            self.latency_ns.append(time.time_ns() - t_host_ns)
+            done = time.time_ns()
+            self.latency_ns.append(done - t_host_ns)
+            self.busy_ns += done - t_in
 
     def _on_hello(self, sample: Sample) -> None:
         # a HELLO with the session closed, after ours was open, is the one a
