@@ -21,22 +21,25 @@ def test_95_percent_intervals_contain_the_truth_in_17_of_20_seeds(tmp_path: Path
                         settle={"window_s": 0.2}, run={"zero_s": 0.3})
     hits_t = hits_q = 0
     worst = 0.0
+    worst_seed: tuple[object, ...] = ()
     for seed in SEEDS:
         with stand(seed=seed) as (emu, board):
             cal = calibrate_with_masses(emu, board, tmp_path / f"cal{seed}.json")
             res = run_profile(board, prof, tmp_path / f"run{seed}.csv", calibration=cal,
                               confirm=True)
         r = fit_run(res.csv_path, plots=False).rotors["upper"]
-        print(seed, r.k_T.value, r.k_T.ci95, r.k_Q.value, cal.cells[0].scale, cal.cells[1].scale)
+        err = max(abs(r.k_T.value / TRUTH["upper"]["k_T"] - 1),
+                  abs(r.k_Q.value / TRUTH["upper"]["k_Q"] - 1))
+        if err > worst:
+            worst, worst_seed = err, (seed, r.k_T.value, r.k_Q.value, cal.cells[0].scale,
+                                      cal.cells[1].scale, res.settle, res.summary["brackets"])
         lo, hi = r.k_T.ci95
         hits_t += lo <= TRUTH["upper"]["k_T"] <= hi
         lo, hi = r.k_Q.ci95
         hits_q += lo <= TRUTH["upper"]["k_Q"] <= hi
-        worst = max(worst, abs(r.k_T.value / TRUTH["upper"]["k_T"] - 1),
-                    abs(r.k_Q.value / TRUTH["upper"]["k_Q"] - 1))
     print(f"k_T interval hits {hits_t}/20, k_Q {hits_q}/20, worst error {worst * 100:.3f} %")
     assert hits_t >= 17 and hits_q >= 17, (hits_t, hits_q)
-    assert worst < 0.01
+    assert worst < 0.01, worst_seed
 
 
 def fit_cli(*args: str) -> subprocess.CompletedProcess[str]:

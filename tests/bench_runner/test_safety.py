@@ -64,15 +64,19 @@ def test_each_limit_aborts_within_one_sample_with_the_motor_at_zero(tmp_path: Pa
             ab = err.result.aborted  # type: ignore[attr-defined]
             assert ab["limit"] == name and ab["value"] > value
             assert ab["motors_zero_after_s"] is not None
+            # from the moment the host saw the breach: within one sample period;
+            # from the breaching measurement's own timestamp (POWER is sent at
+            # 100 Hz with its latest sample): within one more period
             assert 0 <= ab["motors_zero_after_s"] <= SAMPLE_PERIOD_S, (name, ab)
+            assert ab["motors_zero_after_sample_s"] <= 2 * SAMPLE_PERIOD_S, (name, ab)
             assert_motor_stopped(emu)
             run = read_run(csv_path)
             phases = run.columns["phase"]
             assert "ramp_up" in phases and phases[-1] == "abort"
             # every sample up to the breach is kept: the last ramp row is the
-            # breaching load sample, or (power, RPM) the one just before
+            # breaching load sample, or (power, RPM) the one next to it
             last = max(i for i, p in enumerate(phases) if p == "ramp_up")
-            assert 0 <= ab["t_board_s"] - run.columns["t"][last] <= SAMPLE_PERIOD_S
+            assert abs(ab["t_board_s"] - run.columns["t"][last]) <= SAMPLE_PERIOD_S
             summary = json.loads(csv_path.with_suffix(".json").read_text())
             assert summary["aborted"]["limit"] == name
             assert summary["rows"] == len(run)

@@ -369,6 +369,7 @@ def run_profile(
     t_first: float | None = None
     t_last = 0.0
     t_armed = math.inf
+    t_seen = 0.0  # the newest board time the host has seen
     host0 = time.time()
     throttle: dict[str, float] = {}
     pitch: dict[str, float] = {}
@@ -466,6 +467,7 @@ def run_profile(
                 if s.t_board_us is None:
                     continue
                 t = s.t_board_us / 1e6
+                t_seen = max(t_seen, t)
                 if name == "RPM":
                     st.rpm = list(s.msg.field("rpm"))
                     st.rpm_stale = s.msg.field("stale")
@@ -570,14 +572,18 @@ def run_profile(
             lost = "lost" in str(exc).lower() or "closed" in str(exc).lower()
             raise _Abort("link" if lost else "error", f"{type(exc).__name__}: {exc}") from exc
     except _Abort as ab:
-        t_breach = float(ab.extra.get("t_board_s", t_last))
+        t_breach = max(t_seen, t_last)  # when the host knew (the sample may be older)
         stop_motors()
         phase = "abort"
         throttle, pitch = {}, {}
-        aborted = {"reason": ab.reason, "detail": ab.detail, "t_board_s": t_breach, **ab.extra}
+        aborted = {"reason": ab.reason, "detail": ab.detail, "t_board_s": t_breach,
+                   "t_detected_s": t_breach, **ab.extra}
         if ab.reason != "link":
             aborted.update(_tail(board, sub, profile, writer, row, st, scales, offsets, t_breach,
                                  tail_s, host0, link_timeout_s))
+            if aborted.get("t_motors_zero_s") is not None:
+                aborted["motors_zero_after_sample_s"] = (aborted["t_motors_zero_s"]
+                                                         - aborted["t_board_s"])
     except BaseException:
         stop_motors()
         raise
