@@ -242,8 +242,11 @@ class Estimator:
             axis.update((1.0, 0.0, 1.0), p, c.gps_white)
             axis.update((0.0, 1.0, 0.0), v, c.gps_vel_sigma)
 
-    def sonar(self, t_us: int, distance: float | None) -> None:
-        """A sonar reading (None when it has no echo / is out of range)."""
+    def sonar(self, t_us: int, distance: float | None, below_min: bool = False) -> None:
+        """A sonar reading (None when it has no echo / is out of range).
+        `below_min`: the target is nearer than the sonar's minimum range
+        `distance` (the MB1240 then reports its minimum, 20 cm): the height is
+        somewhere between 0 and what that range gives, taken as its middle."""
         c = self.cfg
         w, x, y, z = self.q
         cos_tilt = w * w - x * x - y * y + z * z
@@ -255,6 +258,10 @@ class Estimator:
         self._propagate(t_us)
         self.t_sonar = t_us
         height = distance * cos_tilt - c.sonar_offset
+        if below_min:
+            height = max(height, 0.0) / 2
+            self.axes[2].update((1.0, 0.0, 0.0), -height, max(height, c.sonar_sigma))
+            return
         self.axes[2].update((1.0, 0.0, 0.0), -height, c.sonar_sigma)
 
     def state(self, t_us: int) -> State:

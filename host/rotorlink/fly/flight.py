@@ -64,6 +64,9 @@ log = logging.getLogger("rotorlink.fly")
 LINK_BAUD = 921600
 BYTE_NS = 10_000_000_000 // LINK_BAUD
 """Link byte time in ns as the emulator counts it (10 bits per byte, truncated)."""
+SONAR_MIN_M = 0.2
+"""MB1240 minimum range: nearer targets read 20 cm (MaxBotix MB1240 datasheet,
+"range" section; the emulator's model reports them OUT_OF_RANGE at 200 mm)."""
 SET_OUTPUTS_WIRE = 25
 """Wire bytes of one SET_OUTPUTS frame (2 + 17 + 4, COBS +1, delimiter)."""
 
@@ -249,10 +252,14 @@ class _Run:
                 elif self.gps_h0 is not None:
                     self.est.gps(t, None, None)
             elif name == "RANGE":
-                ok = m.field("status") == 0
+                status = m.field("status")
+                dist = _scalar(m, "distance")
+                ok = status == 0
+                # OUT_OF_RANGE at the minimum range: nearer than the sonar can see
+                low = status == 1 and dist <= SONAR_MIN_M
                 if ok:
                     self.last["RANGE"] = t
-                self.est.sonar(t, _scalar(m, "distance") if ok else None)
+                self.est.sonar(t, dist if ok or low else None, below_min=low)
             elif name == "OUTPUTS":
                 self._outputs(t, m)
 
