@@ -72,7 +72,7 @@ def main() -> int:
           f"{statistics.mean(settles) / max(settles):.2f}")
     print(f"  abort latency (breach -> motor at zero) max {max(lat) * 1000:.1f} ms over "
           f"{len(lat)} aborts; ratio to the 12.5 ms goal: {max(lat) / GOAL_ABORT_S:.2f}")
-    print(f"  k_T {fit.k_T.value:.5g} (truth {TRUTH_KT:.4g}): error {err * 100:+.3f} %, "
+    print(f"  k_T {fit.k_T.value:.5g} (truth {TRUTH_KT:.4g}): error {err * 100:+.4f} %, "
           f"95 % half-width {half * 100:.3f} %; ratio of the error to the 1 % goal: "
           f"{abs(err) / 0.01:.3f}")
     return 0
