@@ -5,6 +5,7 @@ the emulator."""
 from __future__ import annotations
 
 import csv
+import io
 import json
 import tomllib
 from pathlib import Path
@@ -12,6 +13,7 @@ from pathlib import Path
 import pytest
 from benchkit import TRUTH, calibrate_with_masses, make_profile, stand
 from rotorlink.bench.fit import fit_run, format_fit
+from rotorlink.bench.progress import ProgressPrinter
 from rotorlink.bench.record import read_run
 from rotorlink.bench.runner import run_profile
 
@@ -135,3 +137,30 @@ def test_rcbenchmark_columns_open_and_fit(tmp_path: Path) -> None:
             "Motor Optical Speed (RPM)", "Electrical Power (W)"} <= set(header)
     fit = fit_run(res.csv_path, plots=False)
     assert rel(fit.rotors["upper"].k_T.value, TRUTH["upper"]["k_T"]) < 0.01
+
+
+def test_raw_counts_run_and_plain_progress_lines(tmp_path: Path) -> None:
+    """--raw records HX711 counts without a calibration (thrust and torque
+    limits then cannot apply); the progress printer writes plain lines when
+    its stream is not a terminal."""
+    prof = make_profile([{"kind": "hold", "throttle": 40, "duration_s": 1.5}])
+    buf = io.StringIO()
+    printer = ProgressPrinter(stream=buf, every_s=0.0)
+    with stand(seed=8) as (_emu, board):
+        res = run_profile(board, prof, tmp_path / "raw.csv", calibration=None, confirm=True,
+                          progress=printer)
+    printer.close()
+    header = (tmp_path / "raw.csv").read_text().splitlines()[2]
+    assert "thrust (counts)" in header and "torque (counts)" in header
+    run = read_run(res.csv_path)
+    holds = [t for t, p in zip(run.columns["thrust"], run.columns["phase"], strict=True)
+             if p == "hold"]
+    # 40 %: k_T (160 rad/s)^2 = 0.58 N less the battery's sag, at the cell's
+    # 42000 counts/N, zeroed on the bracket
+    assert 0.52 * 42000 < sum(holds[-40:]) / 40 < 0.59 * 42000
+    lines = buf.getvalue().splitlines()
+    assert len(lines) > 20
+    hold_line = next(x for x in lines if "hold" in x)
+    assert "s left" in hold_line and "margin" in hold_line and "thrust" not in \
+        hold_line.split("margin")[1]
+    assert "current" in hold_line.split("margin")[1]
