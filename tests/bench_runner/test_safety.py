@@ -12,6 +12,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -210,7 +211,7 @@ def test_calibrate_with_a_known_mass(tmp_path: Path) -> None:
         tare(board, p, seconds=0.5)
         seen: list[str] = []
 
-        def hang(thrust: float, torque: float):  # type: ignore[no-untyped-def]
+        def hang(thrust: float, torque: float) -> Callable[[str], None]:
             def ready(msg: str) -> None:
                 seen.append(msg)
                 emu.load(thrust, torque)
