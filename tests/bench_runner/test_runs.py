@@ -58,7 +58,7 @@ def test_step_profile_fit_within_1_percent_and_params_go_back_into_the_emulator(
     assert all(p.exists() and p.stat().st_size > 10000 for p in fit.plots)
     eff = [p for p in fit.points if p["overall_g_per_W"]]
     assert len(eff) == 4 and all(0 < p["motor_efficiency"] < 1 for p in eff)
-    text = fit.params_path.read_text()  # type: ignore[union-attr]
+    text = fit.params_path.read_text()
     assert "[rotor.upper]" in text and "[rotor.lower]" not in text
     for rig in ("stand", "coaxial"):
         with sim.launch(rig=rig, seed=1, speed="max", params=fit.params_path,
@@ -97,7 +97,7 @@ def test_grid_profile_pitch_scaling(tmp_path: Path) -> None:
     assert rel(r.k_T.value, TRUTH["upper"]["k_T"]) < 0.01, format_fit(fit)
     assert r.k_T_pitch is not None and abs(r.k_T_pitch - 0.5) < 0.02
     assert r.k_Q_pitch is not None and abs(r.k_Q_pitch - 0.5) < 0.02
-    written = tomllib.loads(fit.params_path.read_text())  # type: ignore[union-attr]
+    written = tomllib.loads(fit.params_path.read_text())
     assert written["rotor"]["upper"]["k_T_pitch"] == pytest.approx(r.k_T_pitch, rel=1e-5)
 
 
@@ -117,7 +117,7 @@ def test_coaxial_each_rotor_and_torque_balance(tmp_path: Path) -> None:
     assert tb is not None
     assert tb["omega_ratio_lower_over_upper"] == pytest.approx(
         (9.97e-7 / 8.97e-7) ** 0.5, rel=0.01)
-    text = fit.params_path.read_text()  # type: ignore[union-attr]
+    text = fit.params_path.read_text()
     assert "[rotor.upper]" in text and "[rotor.lower]" in text and "spin = -1" in text
     with sim.launch(rig="coaxial", seed=1, speed="max", params=fit.params_path,
                     extra_args=("--no-pty",)) as emu2:

@@ -62,7 +62,7 @@ def test_each_limit_aborts_within_one_sample_with_the_motor_at_zero(tmp_path: Pa
             err = exc.value
             assert err.reason == "limit"
             assert f"limit {name} exceeded" in str(err) and "disarmed" in str(err)
-            ab = err.result.aborted  # type: ignore[attr-defined]
+            ab = err.result.aborted
             assert ab["limit"] == name and ab["value"] > value
             assert ab["motors_zero_after_s"] is not None
             # from the moment the host saw the breach: within one sample period;
@@ -100,7 +100,7 @@ def test_stalled_motor_rpm_silent_while_commanded_aborts(tmp_path: Path) -> None
         assert exc.value.reason == "stall"
         assert "rotor upper: RPM sensor 0 silent" in str(exc.value)
         assert_motor_stopped(emu)
-        ab = exc.value.result.aborted  # type: ignore[attr-defined]
+        ab = exc.value.result.aborted
         assert ab["motors_zero_after_s"] <= SAMPLE_PERIOD_S
     run = read_run(tmp_path / "stall.csv")
     assert run.columns["phase"].count("hold") > 100
