@@ -57,7 +57,7 @@ def main() -> int:
                 try:
                     run_profile(board, d, out / "abort.csv", calibration=c, confirm=True)
                 except RunAborted as exc:
-                    lat.append(exc.result.aborted["motors_zero_after_s"])  # type: ignore[attr-defined]
+                    lat.append(exc.result.aborted["motors_zero_after_s"])
     board_s = res.summary["board_seconds"]
     rate = res.rows / board_s
     settles = [s["settle_s"] for s in res.settle if s["settled"]]
