@@ -235,7 +235,7 @@ class MavProxy:
     """One MAVProxy (--master udpin, --out to a counting receiver) for every burst."""
 
     def __init__(self, mavproxy: str, base: Path, bursts: int) -> None:
-        self.rx = _py(RECEIVER, "1", "imu", "1.5", str(bursts))
+        self.rx = _py(RECEIVER, "1", "imu", "1.5", str(bursts + 1))
         assert self.rx.stdout is not None
         out_port = self.rx.stdout.readline().split()[0]
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -249,6 +249,7 @@ class MavProxy:
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL,
             cwd=base)
         time.sleep(4.0)  # it loads its modules before it reads the master
+        self.at(500.0, 1.0)  # warm-up burst, not counted
 
     def at(self, rate: float, seconds: float) -> tuple[int, list[int], str]:
         c0 = _child_cpu(self.proc.pid)
@@ -278,16 +279,21 @@ def _child_cpu(pid: int) -> float:
 
 
 def max_rate(run: Callable[[float, float], tuple[int, list[int], str]], rates: list[float],
-             seconds: float) -> tuple[float, list[str]]:
+             seconds: float, tries: int = 1) -> tuple[float, list[str]]:
+    """The highest rate of `rates` held without loss (a rate passes if one of
+    `tries` runs does)."""
     best = 0.0
     lines = []
     for r in rates:
-        sent, got, extra = run(r, seconds)
-        kept = all(g >= sent for g in got)
-        paced = sent > 0.9 * r * seconds
-        ok = kept and paced
-        verdict = "ok" if ok else "LOSS" if not kept else "the sender could not hold this rate"
-        lines.append(f"    {r:>9.0f}/s: sent {sent}, received {got} {extra} {verdict}")
+        for _ in range(tries):
+            sent, got, extra = run(r, seconds)
+            kept = all(g >= sent for g in got)
+            paced = sent > 0.9 * r * seconds
+            ok = kept and paced
+            verdict = "ok" if ok else "LOSS" if not kept else "the sender could not hold this rate"
+            lines.append(f"    {r:>9.0f}/s: sent {sent}, received {got} {extra} {verdict}")
+            if ok:
+                break
         if not ok:
             break
         best = r
@@ -327,16 +333,20 @@ def main() -> int:
     else:
         mp_rates = [1000.0, 2000, 4000, 8000, 16000]
         with tempfile.TemporaryDirectory() as tmp:
-            mp = MavProxy(mavproxy, Path(tmp), len(mp_rates))
+            mp = MavProxy(mavproxy, Path(tmp), 2 * len(mp_rates))
             try:
-                mp_best, lines = max_rate(mp.at, mp_rates, 3.0)
+                mp_best, lines = max_rate(mp.at, mp_rates, 3.0, tries=2)
             finally:
                 mp.close()
         print(f"  MAVProxy (1 destination): {mp_best:.0f} msgs/s")
         print("\n".join(lines))
         for fmt, best in res.items():
-            ratio = best / mp_best if mp_best else float("inf")
-            print(f"  ours {fmt} / MAVProxy: {ratio:.1f}x (goal >= {GOAL_RATIO:.0f}x)")
+            if mp_best:
+                print(f"  ours {fmt} (4 destinations) / MAVProxy (1): {best / mp_best:.1f}x "
+                      f"(goal >= {GOAL_RATIO:.0f}x)")
+            else:
+                print(f"  ours {fmt}: no ratio, MAVProxy lost messages even at "
+                      f"{mp_rates[0]:.0f}/s in this run")
     figures["max_rate"] = {**res, "mavproxy": mp_best}
     if args.json:
         Path(args.json).write_text(json.dumps(figures, indent=1))

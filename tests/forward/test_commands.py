@@ -52,7 +52,7 @@ def outputs_during(board: Board, send: Any) -> list[int]:
         send()
         time.sleep(0.02)
     time.sleep(0.05)
-    pulses = [s.msg.pulse_us[SERVO] for s in sub.drain()]
+    pulses = [s.msg.field("pulse_us")[SERVO] for s in sub.drain()]
     sub.close()
     return pulses
 
@@ -103,7 +103,7 @@ def test_raw_commands(coaxial: Any, key: bytes) -> None:
             gcs.send_to(to, sealed(b"\x07garbage\x00"))
             gcs.send_to(to, b"RLC1" + bytes(10))
             time.sleep(0.3)
-            assert board.status is not None and board.status.arm_state == 0
+            assert board.status is not None and board.status.field("arm_state") == 0
             st = fwd.stats()
     finally:
         gcs.close()
@@ -133,11 +133,11 @@ def test_raw_arm_needs_its_own_flag(coaxial: Any, key: bytes) -> None:
                 "ARM", magic=0x214D5241)
             gcs.send_to(to, seal_raw(key, arm, 1))
             time.sleep(0.2)
-            armed = [s.msg.arm_state for s in sub.drain()]
+            armed = [s.msg.field("arm_state") for s in sub.drain()]
             assert 1 in armed, armed
             gcs.send_to(to, seal_raw(key, enc.encode("DISARM"), 2))
             time.sleep(0.2)
-            assert board.status is not None and board.status.arm_state == 0
+            assert board.status is not None and board.status.field("arm_state") == 0
             assert fwd.stats().inbound["by_name"] == {"SET_OUTPUTS": 1, "ARM": 1, "DISARM": 1}
     finally:
         gcs.close()
@@ -223,7 +223,7 @@ def test_mavlink_commands(coaxial: Any, key: bytes) -> None:
             gcs.send_to(to, bytes(unknown_id))
             gcs.send_to(to, b"\xfd\x09garbage")
             time.sleep(0.3)
-            assert board.status is not None and board.status.arm_state == 0
+            assert board.status is not None and board.status.field("arm_state") == 0
             st = fwd.stats()
     finally:
         gcs.close()

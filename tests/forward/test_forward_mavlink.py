@@ -155,13 +155,15 @@ def test_highres_imu_and_bench_values(stand: Any) -> None:
     by_t = {s.t_board_us: s.msg for s in samples if s.name == "IMU"}
     for m in hi[-100:]:
         b = by_t[m.time_usec]
-        ax, _ay, az = b.scaled("accel")
+        acc = b.scaled("accel")
+        assert isinstance(acc, tuple)
+        ax, _ay, az = acc
         assert math.isclose(m.xacc, ax, abs_tol=1e-5) and math.isclose(m.zacc, az, abs_tol=1e-5)
     named = [m for m in msgs if m.get_type() == "NAMED_VALUE_FLOAT"]
     names = {m.name for m in named}
     assert {"thrust", "torque", "rpm0", "rpm1"} <= names
     cells = [s.msg for s in samples if s.name == "LOADCELL"]
-    thrusts = {round(float(c.value[0]), 3) for c in cells}
+    thrusts = {round(float(c.field("value")[0]), 3) for c in cells}
     assert all(round(m.value, 3) in thrusts for m in named if m.name == "thrust")
 
 
