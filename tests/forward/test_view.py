@@ -77,3 +77,28 @@ def test_view_bad_arguments(tmp_path: Path) -> None:
     assert r.returncode == 1 and "cannot listen on 203.0.113.9:5000" in r.stderr
     assert parse_listen("7000") == ("0.0.0.0", 7000)
     assert parse_listen("[::1]:7000") == ("::1", 7000)
+
+
+@pytest.mark.parametrize("fmt", ["raw", "mavlink"])
+def test_view_gets_bench_values_from_the_stand(stand: Any, fmt: str, tmp_path: Path) -> None:
+    import rotorlink
+    from rotorlink import forward
+    from rotorlink.view import Listener, render_png
+
+    with Listener(("127.0.0.1", 0)) as lis:
+        with rotorlink.connect(stand.url) as board:
+            sub = board.subscribe(["LOADCELL", "POWER"], maxlen=10000)
+            with forward.attach(board, [f"127.0.0.1:{lis.address[1]}"], fmt):
+                time.sleep(1.5)
+            samples = sub.drain()
+        time.sleep(0.2)
+        series, link, _ = lis.state.snapshot()
+        out = render_png(lis.state, tmp_path / "stand.png")
+    assert link.lost == 0 and link.errors == 0 and link.formats == {fmt}
+    for name in ("thrust", "torque", "rpm0", "rpm1", "voltage", "ax", "roll", "out0"):
+        assert series[name], f"no {name} from a {fmt} stream"
+    thrust = {round(float(s.msg.field("value")[0]), 3) for s in samples if s.name == "LOADCELL"}
+    assert {round(v, 3) for _, v in series["thrust"]} <= thrust
+    volts = [s.msg.field("voltage") / 1000 for s in samples if s.name == "POWER"]
+    assert abs(series["voltage"][-1][1] - volts[-1]) < 0.01
+    png_has_content(out)
