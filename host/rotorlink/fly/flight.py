@@ -524,14 +524,27 @@ class _Run:
             raise FlightAborted("not_at_home", f"the vehicle is {off:.1f} m from the mission's "
                                 f"home (limit {self.cfg.max_home_offset_m:g} m): wrong mission "
                                 "or GPS not settled")
-        self.gps_h0 = h
-        # on the ground at home: position 0, the GPS offset is its error
+        # On the ground at home: position 0, and what the GPS says is its error.
+        # Height: against the mission's home altitude (the GPS's height above the
+        # ellipsoid, the emulator's site.height), so the GPS error state is the
+        # receiver's error, which wanders around zero; a home altitude that is
+        # off by more than 3 sigma (e.g. given above mean sea level) falls back
+        # to the GPS's own mean at rest.
+        dh = h - self.m.home_alt
+        if abs(dh) <= 3 * self.cfg.estimator.gps_v_sigma:
+            self.gps_h0 = self.m.home_alt
+            datum = f"home altitude {self.m.home_alt:.2f} m (GPS reads {dh:+.2f} m)"
+        else:
+            self.gps_h0 = h
+            dh = 0.0
+            datum = (f"GPS mean {h:.2f} m (the mission's home altitude {self.m.home_alt:.2f} m "
+                     "is too far off to be the GPS's)")
         self.est.level(cutoff, (acc[0], acc[1], acc[2]), (gyr[0], gyr[1], gyr[2]), (0.0, 0.0, 0.0))
-        for axis, b0 in zip(self.est.axes, (n, e, 0.0), strict=True):
+        for axis, b0 in zip(self.est.axes, (n, e, -dh), strict=True):
             axis.x[2] = b0
             axis.P[2][2] = 0.05
         self.event(cutoff, "preflight", f"levelled: gyro bias {[round(g, 5) for g in gyr]} rad/s; "
-                   f"GPS {off:.2f} m from home, origin height {h:.2f} m")
+                   f"GPS {off:.2f} m from home; height datum {datum}")
         self.pre.clear()
 
     def _record(self, t: int, s: State, ref: Reference, cmd: Command,
