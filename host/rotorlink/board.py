@@ -299,6 +299,8 @@ class LinkCounters:
     bytes_skipped: int = 0
     """Bytes of rejected frames before the first valid one (a frame cut by
     opening the link mid-stream), not counted as decode errors."""
+    timesync_lost: int = 0
+    """TIMESYNC rounds that got no answer in time (skipped, not fatal)."""
 
     @property
     def errors(self) -> int:
@@ -315,6 +317,7 @@ class LinkCounters:
             self.bytes_in,
             self.bytes_out,
             self.bytes_skipped,
+            self.timesync_lost,
         )
 
 
@@ -809,6 +812,10 @@ class Board:
         if rounds < 1:
             raise InvalidArgument(f"timesync needs at least one round, not {rounds}")
         wait = self.timeout if timeout is None else timeout
+        # A round is a measurement, not a command: one lost to a corrupted
+        # frame or a reply stuck behind a telemetry burst is skipped (and
+        # counted), and only a clock with no round at all is an error.
+        answered = 0
         for _ in range(rounds):
             pending = _Pending("TIMESYNC_REQ")
             t_send = time.time_ns()
@@ -820,13 +827,17 @@ class Board:
                 if not pending.event.wait(wait):
                     if self._lost is not None:
                         raise self._lost
-                    raise CommandTimeout("TIMESYNC_REQ", -1, wait)
+                    with self._lock:
+                        self._counters.timesync_lost += 1
+                    continue
             finally:
                 with self._lock:
                     self._timesync.pop(t_send, None)
             if isinstance(pending.reply, BaseException):
                 raise pending.reply
-        assert self.clock is not None
+            answered += 1
+        if answered == 0 or self.clock is None:
+            raise CommandTimeout("TIMESYNC_REQ", -1, wait)
         return self.clock
 
     def _add_sync_point(self, t_send: int, t_recv: int, board_us: int) -> None:

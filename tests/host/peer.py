@@ -52,6 +52,7 @@ class PtyPeer:
         nack: dict[str, tuple[int, int]] | None = None,
         ignore: frozenset[str] = frozenset(),
         clock_rate: float = 1.0,
+        drop_timesync: int = 0,
     ) -> None:
         self.master, self.slave = os.openpty()
         tty.setraw(self.master)
@@ -64,6 +65,7 @@ class PtyPeer:
         self.nack = nack or {}
         self.ignore = ignore
         self.clock_rate = clock_rate
+        self.drop_timesync = drop_timesync  # leave this many TIMESYNC_REQ unanswered
         self.received: list[Message] = []
         self.errors: list[DecodeError] = []
         self.encoder = Encoder(first_seq=200)
@@ -108,6 +110,9 @@ class PtyPeer:
             match = (d["proto_version"], d["catalogue_hash"]) == (self.version, self.catalogue_hash)
             self.send("HELLO", **hello_fields(self.catalogue_hash, self.version, int(match)))
         elif name == "TIMESYNC_REQ":
+            if self.drop_timesync > 0:
+                self.drop_timesync -= 1
+                return
             self.send(
                 "TIMESYNC", host_time_ns=msg.field("host_time_ns"), board_time_us=self.board_us()
             )

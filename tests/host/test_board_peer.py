@@ -60,6 +60,19 @@ def test_handshake_reads_identity_and_aligns_clock() -> None:
         assert names[:1] == ["HELLO_REQ"] and names.count("TIMESYNC_REQ") == 8
 
 
+def test_a_lost_timesync_round_is_skipped_and_counted() -> None:
+    with PtyPeer(drop_timesync=2) as peer, rotorlink.connect(peer.path, timeout=0.3) as board:
+        assert board.clock is not None and 1 <= board.clock.rounds <= 6
+        assert board.counters.timesync_lost == 2
+        assert [m.name for m in peer.received].count("TIMESYNC_REQ") == 8
+
+
+def test_a_board_that_never_answers_timesync_is_an_error() -> None:
+    with PtyPeer(ignore=frozenset({"TIMESYNC_REQ"})) as peer:
+        with pytest.raises(CommandTimeout, match="TIMESYNC_REQ"):
+            rotorlink.connect(peer.path, timeout=0.1)
+
+
 def test_catalogue_mismatch_names_both_hashes() -> None:
     with PtyPeer(catalogue_hash=0x12345678) as peer:
         with pytest.raises(CatalogueMismatch) as err:
