@@ -17,14 +17,15 @@ HERE = Path(__file__).parent
 REFERENCE = HERE / "reference_mission.waypoints"
 START_AT_S = 3.0
 TOLERANT = FlyConfig(lockstep=False, failsafe_ms=3000)
-TOLERANT_SPEED = 4
+TOLERANT_SPEED = 2
 """For the flights whose checks are not about reproducibility or the failsafe:
-the emulator at 4x real time (not max), the host stepping on the board's data
-(no lockstep), the board holding the last outputs up to 3 s (not 0.3 s) when
-the host is late. The emulator's pacing waits only 0.25 s wall for the host
-(docs/requests/fly.md); past that, at --speed max it runs seconds ahead and
-the flight is lost, at 4x a stall of up to about a second costs a HOLD in the
-log, not the helicopter."""
+the emulator at 2x real time without pacing (a board that does not wait for
+the host, as a real one), the host stepping on the board's data (no
+lockstep; late steps are skipped and counted), the board holding the last
+outputs up to 3 s (not 0.3 s) when the host stalls. (Paced, the emulator runs
+past a stalled host by the stall and stays that far ahead, a standing
+latency; at --speed max with lockstep, a stall longer than the pacing's
+0.25 s wall loses the flight: docs/requests/fly.md.)"""
 
 
 def site_params(m: Mission) -> dict[str, Any]:
@@ -61,9 +62,8 @@ def _fly_once(mission_path: Path, log_dir: Path, seed: int, faults: tuple[str, .
     if controller is not None:
         controller.reset()
     cfg = config or FlyConfig(lockstep=True, start_at_s=START_AT_S)
-    extra = ["--wait-client", "--no-pty"]
-    if cfg.lockstep:
-        extra += ["--pace-lead-ms", lockstep_lead_ms(cfg.period_ms)]
+    extra = ["--wait-client", "--no-pty", "--pace-lead-ms",
+             lockstep_lead_ms(cfg.period_ms) if cfg.lockstep else "0"]
     with sim.launch(rig="coaxial", seed=seed, speed=speed, params=site_params(m), faults=faults,
                     extra_args=extra) as emu:
         result = fly(emu.url, m, log_dir, controller=controller, config=cfg, truth=emu.truth)

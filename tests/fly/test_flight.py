@@ -4,6 +4,7 @@ a controller that raises)."""
 
 from __future__ import annotations
 
+import bisect
 import json
 import math
 from pathlib import Path
@@ -55,20 +56,23 @@ def test_reference_mission_completes_and_lands_at_home(reference_flight) -> None
 def test_settled_height_within_1_m_rms_at_each_waypoint(reference_flight) -> None:  # type: ignore[no-untyped-def]
     result, _, d = reference_flight
     assert result.outcome == "completed"
-    rows = {int(r["t_us"]): r for r in read_csv(d / "flight.csv")}
+    rows = read_csv(d / "flight.csv")
+    times = [int(r["t_us"]) for r in rows]
     truth = read_csv(d / "truth.csv")
     by_leg: dict[str, list[float]] = {}
     for t in truth:
-        r = rows[int(t["t_us"])]
-        if r["phase"] == "hold":
+        # the step in force at the truth's own board time (the emulator may be ahead)
+        i = bisect.bisect_right(times, int(t["truth_t_us"])) - 1
+        r = rows[i]
+        if r["phase"] == "hold" and rows[min(i + 1, len(rows) - 1)]["phase"] == "hold":
             err = -float(t["down"]) - -float(r["ref_down"])
             by_leg.setdefault(r["leg"], []).append(err)
     assert sorted(by_leg) == ["1", "2", "3"]  # WP2, WP3, WP4
     for leg, errs in by_leg.items():
-        assert len(errs) >= 40, leg  # 5 s of hold at 10 Hz truth
+        assert len(errs) >= 35, leg  # 5 s of hold, truth every 5th step
         rms = math.sqrt(sum(e * e for e in errs) / len(errs))
         assert rms < 1.0, (leg, rms)
-    refs = sorted({round(-float(r["ref_down"]), 3) for r in rows.values() if r["phase"] == "hold"})
+    refs = sorted({round(-float(r["ref_down"]), 3) for r in rows if r["phase"] == "hold"})
     assert refs == [10.0, 20.0, 30.0]
 
 

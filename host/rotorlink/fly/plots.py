@@ -37,7 +37,7 @@ def plot_flight(log_dir: str | Path, mission: Mission | None = None) -> list[str
         return []
     tr = _read(d / "truth.csv") if (d / "truth.csv").exists() else None
     t = [(x - f["t_us"][0]) / 1e6 for x in f["t_us"]]
-    tt = [(x - f["t_us"][0]) / 1e6 for x in tr["t_us"]] if tr else []
+    tt = [(x - f["t_us"][0]) / 1e6 for x in tr["truth_t_us"]] if tr else []
     out: list[str] = []
 
     fig, ax = plt.subplots(figsize=(7, 6))
