@@ -68,9 +68,11 @@ def test_a_lost_timesync_round_is_skipped_and_counted() -> None:
 
 
 def test_a_board_that_never_answers_timesync_is_an_error() -> None:
-    with PtyPeer(ignore=frozenset({"TIMESYNC_REQ"})) as peer:
-        with pytest.raises(CommandTimeout, match="TIMESYNC_REQ"):
-            rotorlink.connect(peer.path, timeout=0.1)
+    with (
+        PtyPeer(ignore=frozenset({"TIMESYNC_REQ"})) as peer,
+        pytest.raises(CommandTimeout, match="TIMESYNC_REQ"),
+    ):
+        rotorlink.connect(peer.path, timeout=0.1)
 
 
 def test_catalogue_mismatch_names_both_hashes() -> None:
