@@ -48,7 +48,9 @@ check-generated: bootstrap
 lint: bootstrap
 	@$(VENV)/bin/ruff check host sim tests protocol tools hardware board
 
-test-c: bootstrap $(C_TESTS)
+# The test binaries build two at a time (the machines have 2 cores); they run one by one.
+test-c: bootstrap
+	@$(MAKE) --no-print-directory -j2 $(C_TESTS)
 	@set -e; for t in $(C_TESTS); do echo "== $$t"; $$t; done
 	$(if $(strip $(TEST_TARGETS)),@$(MAKE) --no-print-directory $(TEST_TARGETS) </dev/null)
 
