@@ -157,7 +157,9 @@ def _record_url(url: str, writer: LogWriter, args: argparse.Namespace) -> LogSum
     except BaseException:
         transport.close()
         raise
-    with board:
+    from rotorlink.forward import forward_from_args
+
+    with board, forward_from_args(board, args):
         return record(board, writer, args.duration, args.progress)
 
 
@@ -168,4 +170,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--append", action="store_true", help="continue an existing log")
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
     p.add_argument("--progress", type=float, metavar="S", help="report every S seconds")
+    from rotorlink.forward import add_forward_args
+
+    add_forward_args(p)
     p.set_defaults(func=run)

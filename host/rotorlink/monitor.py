@@ -215,7 +215,13 @@ def run(args: argparse.Namespace) -> int:
     console = Console(width=args.width) if args.width else Console()
     # Ctrl-C is the normal way to leave a live dashboard (the board still
     # gets disarmed and the port closed: suppress sits inside the session)
-    with open_session(args) as board, contextlib.suppress(KeyboardInterrupt):
+    from rotorlink.forward import forward_from_args
+
+    with (
+        open_session(args) as board,
+        forward_from_args(board, args),
+        contextlib.suppress(KeyboardInterrupt),
+    ):
         monitor(board, duration, console, live=not args.once)
     return 0
 
@@ -226,4 +232,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--duration", type=float, help="stop after this many seconds")
     p.add_argument("--once", action="store_true", help="collect 1 s, print one snapshot, exit")
     p.add_argument("--width", type=int, help="terminal width for the table")
+    from rotorlink.forward import add_forward_args
+
+    add_forward_args(p)
     p.set_defaults(func=run)

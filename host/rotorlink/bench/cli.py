@@ -39,6 +39,9 @@ def _conn(p: argparse.ArgumentParser) -> None:
 
 
 def _run_opts(p: argparse.ArgumentParser) -> None:
+    from rotorlink.forward import add_forward_args
+
+    add_forward_args(p)
     p.add_argument("-o", "--output", type=Path, help="CSV to write (default: bench-<profile>-"
                    "<time>.csv); the summary is the same name with .json")
     p.add_argument("--calibration", type=Path, default=DEFAULT_PATH,
@@ -230,9 +233,11 @@ def _run(args: argparse.Namespace, profile: Any) -> int:
                       "secured? [y/N] ")
         return reply.strip().lower() in ("y", "yes")
 
+    from rotorlink.forward import forward_from_args
+
     printer = ProgressPrinter()
     try:
-        with open_session(args) as board:
+        with open_session(args) as board, forward_from_args(board, args):
             result = run_profile(board, profile, out, calibration=cal,
                                  confirm=True if args.yes else ask, progress=printer,
                                  rcbenchmark=args.rcbenchmark_columns)
