@@ -230,3 +230,21 @@ def test_calibrate_with_a_known_mass(tmp_path: Path) -> None:
     assert cal.cells[0].residual < 0.002  # N, RMS of the two-point fit
     again = load_calibration(p)
     assert again.cells[1].scale == cal.cells[1].scale and again.cells[1].date
+
+
+def test_vibration_limit_reads_the_board_imu_and_aborts(tmp_path: Path) -> None:
+    """The optional limit: RMS of |accel| about its mean over 0.25 s. The
+    emulated IMU's own noise stands in for a shaking stand: a limit below it
+    must abort once the window is full, with the motor at zero after."""
+    prof = make_profile([{"kind": "hold", "throttle": 30, "duration_s": 4.0}],
+                        limits={**HIGH, "vibration_ms2": 1e-4})
+    assert prof.limits.vibration_ms2 == 1e-4
+    with stand(seed=13) as (emu, board):
+        cal = calibrate_with_masses(emu, board, tmp_path / "cal.json")
+        with pytest.raises(RunAborted) as exc:
+            run_profile(board, prof, tmp_path / "vib.csv", calibration=cal, confirm=True)
+        ab = exc.value.result.aborted
+        assert exc.value.reason == "limit" and ab["limit"] == "vibration_ms2"
+        assert 1e-4 < ab["value"] < 1.0  # the IMU's noise, in m/s^2 RMS
+        assert "limit vibration_ms2 exceeded" in str(exc.value)
+        assert_motor_stopped(emu)

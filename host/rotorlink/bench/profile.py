@@ -69,6 +69,7 @@ Errors name the file, the line and the field:
 
 from __future__ import annotations
 
+import math
 import re
 import tomllib
 from collections.abc import Mapping, Sequence
@@ -126,9 +127,12 @@ class Limits:
     rpm: float = 10000.0
     voltage_sag_v: float = 2.0
     max_throttle_pct: float = 100.0
+    vibration_ms2: float = math.inf
+    """RMS of the board IMU's acceleration magnitude about its mean over
+    VIBRATION_WINDOW_S, for a board mounted on the stand; optional (off)."""
 
     def items(self) -> list[tuple[str, float]]:
-        return [
+        out = [
             ("thrust_n", self.thrust_n),
             ("torque_nm", self.torque_nm),
             ("current_a", self.current_a),
@@ -136,6 +140,9 @@ class Limits:
             ("rpm", self.rpm),
             ("voltage_sag_v", self.voltage_sag_v),
         ]
+        if math.isfinite(self.vibration_ms2):
+            out.append(("vibration_ms2", self.vibration_ms2))
+        return out
 
 
 @dataclass(frozen=True)
@@ -394,13 +401,16 @@ def _limits(c: _Checker, data: Mapping[str, Any]) -> Limits:
     lim = c.table(data, "limits", "limits")
     keys = ("thrust_n", "torque_nm", "current_a", "power_w", "rpm", "voltage_sag_v",
             "max_throttle_pct")
-    c.unknown(lim, keys, "limits")
+    c.unknown(lim, (*keys, "vibration_ms2"), "limits")
     for k in keys:
         if k not in lim:
             raise c.error(f"limits.{k}", "is required: every limit must be set for the stand")
     d = Limits()
-    return Limits(*(c.number(lim, k, f"limits.{k}", getattr(d, k), 0.0,
-                             100.0 if k == "max_throttle_pct" else None, True) for k in keys))
+    values = [c.number(lim, k, f"limits.{k}", getattr(d, k), 0.0,
+                       100.0 if k == "max_throttle_pct" else None, True) for k in keys]
+    vibration = (c.number(lim, "vibration_ms2", "limits.vibration_ms2", d.vibration_ms2, 0.0,
+                          None, True) if "vibration_ms2" in lim else d.vibration_ms2)
+    return Limits(*values, vibration)
 
 
 def _settle(c: _Checker, data: Mapping[str, Any], prefix: str, base: Settle) -> Settle:

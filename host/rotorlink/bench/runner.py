@@ -81,6 +81,38 @@ class RunResult:
     aborted: dict[str, Any] | None = None
 
 
+VIBRATION_WINDOW_S = 0.25
+
+
+class VibrationMeter:
+    """RMS of the acceleration magnitude about its mean over the last
+    VIBRATION_WINDOW_S of 1 kHz samples: gravity and a steady tilt cancel,
+    what the rotor shakes does not."""
+
+    def __init__(self, samples: int = int(VIBRATION_WINDOW_S * 1000)) -> None:
+        self._win: deque[float] = deque(maxlen=samples)
+        self._sum = 0.0
+        self._sumsq = 0.0
+
+    def add(self, ax: float, ay: float, az: float) -> None:
+        m = math.sqrt(ax * ax + ay * ay + az * az)
+        if len(self._win) == self._win.maxlen:
+            old = self._win[0]
+            self._sum -= old
+            self._sumsq -= old * old
+        self._win.append(m)
+        self._sum += m
+        self._sumsq += m * m
+
+    def rms(self) -> float:
+        """0 until the window is full (no verdict on a few samples)."""
+        n = len(self._win)
+        if n < (self._win.maxlen or 1):
+            return 0.0
+        mean = self._sum / n
+        return math.sqrt(max(0.0, self._sumsq / n - mean * mean))
+
+
 @dataclass
 class _State:
     rpm: list[float] = field(default_factory=lambda: [0.0, 0.0])
@@ -93,6 +125,7 @@ class _State:
     armed: bool = False
     thrust: float = 0.0
     torque: float = 0.0
+    vibration: float = 0.0
 
 
 class _Abort(Exception):
@@ -282,6 +315,8 @@ def configure_board(board: Any, profile: Profile) -> None:
     board.configure_failsafe(max(10, fs // 3), fs)
     for name, hz in STREAMS.items():
         board.configure_stream(name, hz)
+    if math.isfinite(profile.limits.vibration_ms2):
+        board.configure_stream("IMU", 1000)  # the vibration limit's input
 
 
 def _pulses(profile: Profile, throttle: dict[str, float], pitch: dict[str, float]
@@ -375,7 +410,12 @@ def run_profile(
     pitch: dict[str, float] = {}
     seg_id, step_id, phase = -1, 0, "zero"
 
-    sub = board.subscribe(["LOADCELL", "RPM", "POWER", "OUTPUTS"], maxlen=100000)
+    watch_vibration = math.isfinite(lim.vibration_ms2)
+    streams = ["LOADCELL", "RPM", "POWER", "OUTPUTS"]
+    if watch_vibration:  # 1 kHz more to read: only when the profile sets the limit
+        streams += ["IMU", "IMU_BATCH"]
+    sub = board.subscribe(streams, maxlen=100000)
+    vib = VibrationMeter()
 
     sent_t = [-math.inf]
     sent: dict[int, int] = _zero_pulses(profile)
@@ -431,6 +471,8 @@ def run_profile(
         if v_ref is not None and math.isfinite(st.voltage):
             checks.append(("voltage_sag_v", v_ref - st.voltage, lim.voltage_sag_v,
                            f"V below {v_ref:.3f} V"))
+        if watch_vibration:
+            checks.append(("vibration_ms2", st.vibration, lim.vibration_ms2, "m/s^2 RMS"))
         for name, value, limit, unit in checks:
             if raw and name in ("thrust_n", "torque_nm"):
                 continue
@@ -476,6 +518,14 @@ def run_profile(
                         if not st.rpm_stale >> r.rpm_channel & 1 and st.rpm[r.rpm_channel] > 0:
                             last_rpm_ok[r.name] = t
                     if st.armed:  # checked as it arrives, not at the next load sample
+                        check_limits(t, st.thrust, st.torque)
+                    continue
+                if name in ("IMU", "IMU_BATCH"):
+                    accel = s.msg.scaled("accel")
+                    for k in range(0, len(accel), 3):
+                        vib.add(accel[k], accel[k + 1], accel[k + 2])
+                    st.vibration = vib.rms()
+                    if st.armed:
                         check_limits(t, st.thrust, st.torque)
                     continue
                 if name == "POWER":
