@@ -246,7 +246,7 @@ class _Run:
                     n, e, _ = self.frame.to_ned(lat, lon)
                     vel = (_scalar(m, "vel_n"), _scalar(m, "vel_e"), _scalar(m, "vel_d"))
                     if not self.armed:
-                        self.pre.append((t, "GPS", (n, e, h)))
+                        self.pre.append((t, "GPS", (n, e, h, float(m.field("source")))))
                     if self.gps_h0 is not None:
                         self.est.gps(t, (n, e, -(h - self.gps_h0)), vel)
                 elif self.gps_h0 is not None:
@@ -510,12 +510,16 @@ class _Run:
         self.pre = [p for p in self.pre if p[0] > w0 - 1_000_000]
         imu = [p for p in self.pre if p[1] == "IMU" and p[0] > w0]
         gps = [p for p in self.pre if p[1] == "GPS" and p[0] > w0]
-        return len(imu) > 100 and len(gps) >= 3
+        # a receiver still being configured answers NMEA first (heights above mean
+        # sea level), then UBX (above the ellipsoid): average only a settled one
+        sources = {p[2][3] for p in self.pre if p[1] == "GPS"}
+        return (len(imu) > 100 and len(gps) >= 0.8 * self.cfg.preflight_s * 10
+                and len(sources) == 1 and self.pre[0][0] <= w0)
 
     def _level(self, cutoff: int) -> None:
         w0 = cutoff - int(self.cfg.preflight_s * 1e6)
         imu = [p[2] for p in self.pre if p[1] == "IMU" and p[0] > w0]
-        gps = [p[2] for p in self.pre if p[1] == "GPS" and p[0] > w0]
+        gps = [p[2][:3] for p in self.pre if p[1] == "GPS" and p[0] > w0]
         acc = tuple(statistics.fmean(v[i] for v in imu) for i in range(3))
         gyr = tuple(statistics.fmean(v[i] for v in imu) for i in range(3, 6))
         n, e, h = (statistics.fmean(v[i] for v in gps) for i in range(3))
