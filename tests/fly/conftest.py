@@ -16,7 +16,7 @@ import sim
 HERE = Path(__file__).parent
 REFERENCE = HERE / "reference_mission.waypoints"
 START_AT_S = 3.0
-TOLERANT = FlyConfig(lockstep=False, start_at_s=START_AT_S, failsafe_ms=3000)
+TOLERANT = FlyConfig(lockstep=False, failsafe_ms=3000)
 TOLERANT_SPEED = 2
 """For the flights whose checks are not about reproducibility or the failsafe:
 the emulator at 2x real time without pacing (a board that does not wait for

@@ -429,6 +429,8 @@ class _Run:
                         continue
                     self._level(cutoff)
                     state = self.est.state(cutoff)
+                    if not lock:
+                        self._send(self.mix.disarmed())  # a fresh frame: ARM needs a live link
                     self._command(self.b.arm)
                     self.armed = True
                     self.t_armed = max(self.newest_imu, cutoff)
