@@ -1,11 +1,14 @@
 """`rotorlink log URL -o FILE`: record the received byte stream, with host
 receive times, into a rotorlink log (`rotorlink.protocol.log.LogWriter`).
 
-Received bytes are written and flushed as each frame completes (one record
-per read that ends frames, stamped with that read's receive time), from
-before the handshake on, so the log decodes from its first byte. On Ctrl-C or a failed
-write (a full disk) recording stops, the message says why, and the file is
-valid up to its last whole record."""
+Received bytes are recorded as each frame completes (one record per read
+that ends frames, stamped with that read's receive time), from before the
+handshake on, so the log decodes from its first byte. The writer gathers
+records into blocks written and flushed at least every 50 ms (so small CAN
+reads still decode at numpy speed); Ctrl-C and every normal stop flush what
+is pending, so only a killed process can lose its last 50 ms. On Ctrl-C or a
+failed write (a full disk) recording stops, the message says why, and the
+file is valid up to its last whole record."""
 
 from __future__ import annotations
 
