@@ -19,6 +19,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--pace-lead-ms", type=float, default=20.0,
                    help="fast modes: board time runs at most this far ahead of the host's last "
                         "frame while the host is sending (default 20; 0 = off)")
+    p.add_argument("--pace-wait-s", type=float, default=0.25,
+                   help="fast modes: how long (wall seconds) pacing keeps waiting for the host's "
+                        "next frame before board time runs free again (default 0.25); a slow "
+                        "host on a loaded machine needs more for lockstep runs")
     p.add_argument("--tcp-port", type=int, default=0, help="link TCP port (default: any free)")
     p.add_argument("--control-port", type=int, default=0, help="control TCP port (default: any)")
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
@@ -74,10 +78,13 @@ def options_from_args(args: argparse.Namespace) -> object:
         values = params_mod.load(args.params, known)
     if args.pace_lead_ms < 0:
         raise ParamsError(f"--pace-lead-ms must be >= 0, got {args.pace_lead_ms}")
+    if not 0 < args.pace_wait_s <= 3600:
+        raise ParamsError(f"--pace-wait-s must be in (0, 3600] s, got {args.pace_wait_s}")
     img = image_mod.read_image(args.image) if args.image else None
     return Options(rig=args.rig, seed=args.seed, speed=speed, params=values, faults=faults,
                    tcp_host=args.host, tcp_port=args.tcp_port, control_port=args.control_port,
                    pty=not args.no_pty, can=args.can, pace_lead_ms=args.pace_lead_ms,
+                   pace_wait_s=args.pace_wait_s,
                    duration_s=args.duration, image=img, record=args.record,
                    wait_client=args.wait_client, build=not args.no_build, pilot=pilot,
                    exit_with_parent=args.exit_with_parent)

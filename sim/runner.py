@@ -40,6 +40,7 @@ class Options:
     pty: bool = True
     can: str | None = None
     pace_lead_ms: float = 20.0
+    pace_wait_s: float = 0.25  # wall seconds pacing waits for the host's next frame
     duration_s: float | None = None
     image: bytes | None = None
     record: str | None = None
@@ -461,7 +462,7 @@ class Emulator:
                 continue
             # pacing on the host's frames: stay within lead_us of the last one
             if lead_us > 0 and (opts.speed is None or opts.speed > 1) \
-                    and time.monotonic() - self.last_frame_wall < 0.25:
+                    and time.monotonic() - self.last_frame_wall < opts.pace_wait_s:
                 limit = self.last_frame_us + lead_us
                 if now >= limit:
                     self.stalls += 1
