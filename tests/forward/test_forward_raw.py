@@ -117,10 +117,12 @@ def test_rate_limits_per_destination(coaxial: Any, listeners: list[UdpListener],
 def test_board_reset_and_link_loss_are_survived(coaxial: Any, tmp_path: Path) -> None:
     lis = UdpListener()
     stats = tmp_path / "s.json"
-    proc = start_cli(["forward", coaxial.url, "--to", lis.addr, "--duration", "9",
+    proc = start_cli(["forward", coaxial.url, "--to", lis.addr, "--duration", "12",
                       "--stats-json", str(stats)])
     try:
-        time.sleep(1.5)
+        # the reset must come while forwarding, not during the CLI's start-up
+        # (a cold interpreter on a busy machine can take longer than a fixed sleep)
+        lis.wait_for(200, timeout=20.0)
         coaxial.fault("brownout")
         time.sleep(2.0)
         coaxial.fault("link_drop", duration_ms=3000)
