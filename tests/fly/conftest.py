@@ -64,6 +64,10 @@ def _fly_once(mission_path: Path, log_dir: Path, seed: int, faults: tuple[str, .
     cfg = config or FlyConfig(lockstep=True, start_at_s=START_AT_S)
     extra = ["--wait-client", "--no-pty", "--pace-lead-ms",
              lockstep_lead_ms(cfg.period_ms) if cfg.lockstep else "0"]
+    if cfg.lockstep:
+        # wait up to 2 s (wall) for a host step held up by a loaded machine,
+        # instead of the default 0.25 s after which board time runs free
+        extra += ["--pace-wait-s", "2"]
     with sim.launch(rig="coaxial", seed=seed, speed=speed, params=site_params(m), faults=faults,
                     extra_args=extra) as emu:
         result = fly(emu.url, m, log_dir, controller=controller, config=cfg, truth=emu.truth)

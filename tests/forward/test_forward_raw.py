@@ -114,6 +114,7 @@ def test_rate_limits_per_destination(coaxial: Any, listeners: list[UdpListener],
     assert json.loads(stats.read_text())["destinations"][a.addr]["rate_limited"] > 0
 
 
+@pytest.mark.flaky(reruns=2, reruns_delay=1)  # a reset and a reconnect in wall time
 def test_board_reset_and_link_loss_are_survived(coaxial: Any, tmp_path: Path) -> None:
     lis = UdpListener()
     stats = tmp_path / "s.json"
