@@ -47,7 +47,8 @@ class BoardSuite:
 
     @pytest.fixture
     def url(self, still: Any) -> Iterator[str]:
-        raise NotImplementedError
+        """Each transport's subclass overrides this with its own link to the emulator."""
+        raise TypeError(f"{type(self).__name__} must provide the `url` fixture of its transport")
 
     @pytest.fixture
     def board(self, url: str) -> Iterator[Board]:
