@@ -72,7 +72,8 @@ def _run(args: argparse.Namespace) -> int:
         print(f"lockstep: the emulator must run with --pace-lead-ms "
               f"{lockstep_lead_ms(args.period_ms)}", file=sys.stderr)
     result = fly(args.url, mission, log_dir, controller=controller, mixer=mixer, config=cfg,
-                 overwrite=args.force)
+                 overwrite=args.force, forward_to=args.forward,
+                 forward_format=args.forward_format)
     for e in result.events:
         if e["kind"] not in ("board_text",):
             print(f"{e['t_us'] / 1e6:9.3f} s  {e['kind']:<18} {e['text']}")
@@ -103,4 +104,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--start-at", type=float, metavar="S",
                    help="start the mission at this board time (s), for reproducible runs")
     p.add_argument("--json", action="store_true", help="print the loop timing as JSON")
+    from rotorlink.forward import add_forward_args
+
+    add_forward_args(p)
     p.set_defaults(func=_run)

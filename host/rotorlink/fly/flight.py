@@ -44,7 +44,7 @@ import math
 import statistics
 import time
 import traceback
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, cast
@@ -661,9 +661,12 @@ def _finite(cmd: Command) -> Command:
 def fly(url: str, mission: Mission, log_dir: str | Path, *, controller: Controller | None = None,
         mixer: Mixer | None = None, config: FlyConfig | None = None,
         truth: Callable[[], dict[str, Any]] | None = None,
-        overwrite: bool = False) -> FlightResult:
+        overwrite: bool = False, forward_to: Sequence[str] = (),
+        forward_format: str = "raw") -> FlightResult:
     """Fly `mission` through the board at `url`; writes the log into `log_dir`
-    (refused if it holds a previous flight, unless `overwrite`)."""
+    (refused if it holds a previous flight, unless `overwrite`). `forward_to`
+    (HOST:PORT destinations) also sends the board's telemetry to a second PC
+    through `rotorlink.forward`, one-way, for the whole flight."""
     cfg = config or FlyConfig()
     d = Path(log_dir)
     d.mkdir(parents=True, exist_ok=True)
@@ -675,6 +678,11 @@ def fly(url: str, mission: Mission, log_dir: str | Path, *, controller: Controll
         p.unlink()
     board = _connect(url, cfg)
     writer = LogWriter(d / "board.rlog")
+    forwarder = None
+    if forward_to:
+        from rotorlink.forward import attach
+
+        forwarder = attach(board, list(forward_to), forward_format)
     # a full collection of the sample objects can stall the loop for longer than
     # the emulator's pacing waits (0.25 s wall): collect before, not during
     gc.collect()
@@ -690,5 +698,7 @@ def fly(url: str, mission: Mission, log_dir: str | Path, *, controller: Controll
         if gc_was:
             gc.enable()
         gc.unfreeze()
+        if forwarder is not None:
+            forwarder.close()
         board.close()
         writer.close()
