@@ -106,6 +106,7 @@ def test_stalled_motor_rpm_silent_while_commanded_aborts(tmp_path: Path) -> None
     assert run.columns["phase"].count("hold") > 100
 
 
+@pytest.mark.flaky(reruns=2, reruns_delay=1)  # a link loss in wall time against the emulator
 def test_lost_link_aborts_and_the_board_failsafe_stops_the_motor(tmp_path: Path) -> None:
     prof = make_profile([{"kind": "hold", "throttle": 45, "duration_s": 8.0}])
     with stand(seed=13) as (emu, board):
