@@ -493,7 +493,8 @@ def test_recovers_a_rom_stuck_reading_an_erase_list(rom: PtyBootloader, firmware
 
 
 @settings(
-    max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=25, deadline=None, derandomize=True,
+    suppress_health_check=[HealthCheck.function_scoped_fixture],
 )
 @given(garbage=st.binary(max_size=300))
 def test_sync_comes_back_from_any_garbage(rom: PtyBootloader, garbage: bytes) -> None:

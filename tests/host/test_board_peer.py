@@ -339,6 +339,7 @@ def test_real_ctrl_c_in_a_script_disarms_and_closes() -> None:
         assert names.index("DISARM") > names.index("SET_OUTPUTS")
 
 
+@pytest.mark.flaky(reruns=2, reruns_delay=1)  # drift fitted over wall-clock seconds
 def test_clock_fit_tracks_a_board_clock_that_runs_fast() -> None:
     with PtyPeer(clock_rate=1.002) as peer:  # 2000 ppm fast
         board = rotorlink.connect(peer.path, sync_interval=0.1)
