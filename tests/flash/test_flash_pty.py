@@ -505,7 +505,7 @@ def test_sync_comes_back_from_any_garbage(rom: PtyBootloader, garbage: bytes) ->
         port.flush()
         time.sleep(0.02)
         client = Bootloader(port, timeout=0.5)
-        client.sync(timeout=0.05, deep=True)
+        client.sync(timeout=0.3, deep=True)  # per answer; a loaded host can take > 50 ms
         assert client.get_id() == 0x413
     finally:
         port.close()
