@@ -3,7 +3,7 @@ models and physics rigs, exposed on a pty, a TCP socket and CAN.
 
 Start one from Python with :func:`launch` (see sim/README.md)."""
 
-from sim.client import EmulatorProcess, launch
-from sim.errors import SimError
+from rotorlink.sim.client import EmulatorProcess, launch
+from rotorlink.sim.errors import SimError
 
 __all__ = ["EmulatorProcess", "SimError", "launch"]

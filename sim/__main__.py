@@ -1,7 +1,7 @@
-"""``python -m sim``: run the board emulator."""
+"""``python -m rotorlink.sim``: run the board emulator."""
 
 import sys
 
-from sim.cli import main
+from rotorlink.sim.cli import main
 
 sys.exit(main())

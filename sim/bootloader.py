@@ -2,7 +2,7 @@
 
 Interface for the emulator (stable; code against this)::
 
-    from sim.bootloader import FlashMemory, RomBootloader
+    from rotorlink.sim.bootloader import FlashMemory, RomBootloader
 
     flash = FlashMemory()              # 1 MiB at 0x08000000, all 0xFF (erased)
     flash.load(image_bytes)            # factory content (e.g. --image), no bit rules

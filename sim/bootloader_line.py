@@ -6,7 +6,7 @@ proxy that delivers every chunk, in each direction, no earlier than a UART
 at ``baud`` with ``bits_per_byte`` (11 for the ROM bootloader's 8E1) would
 have finished sending its last byte::
 
-    from sim.bootloader_line import PacedLine
+    from rotorlink.sim.bootloader_line import PacedLine
     with PacedLine("socket://127.0.0.1:40123", baud=115200) as line:
         flash_image("fw.elf", line.url)
 

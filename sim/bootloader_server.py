@@ -3,7 +3,7 @@
 For flashing tests and benchmarks that need the bootloader but not the
 whole emulator, and for the independent ``stm32flash`` tool::
 
-    python -m sim.bootloader_server [--baud 115200] [--flash-timing] \
+    python -m rotorlink.sim.bootloader_server [--baud 115200] [--flash-timing] \
         [--image fw.bin] [--dump out.bin]
 
 prints one line on stdout, then serves until SIGTERM/SIGINT::
@@ -40,7 +40,7 @@ from collections import deque
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from sim.bootloader import PRODUCT_ID, FlashMemory, RomBootloader
+from rotorlink.sim.bootloader import PRODUCT_ID, FlashMemory, RomBootloader
 
 BITS_PER_BYTE_8E1 = 11
 
@@ -178,7 +178,7 @@ class PtyBootloader:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
-        prog="python -m sim.bootloader_server",
+        prog="python -m rotorlink.sim.bootloader_server",
         description="the STM32F405 ROM bootloader model (AN3155) on a pty",
     )
     parser.add_argument("--baud", type=int, default=0, help="pace bytes at this rate, 8E1 (0: off)")

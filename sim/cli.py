@@ -1,4 +1,4 @@
-"""Command line of the emulator: ``python -m sim`` and ``rotorlink sim``
+"""Command line of the emulator: ``python -m rotorlink.sim`` and ``rotorlink sim``
 share this parser and handler."""
 
 from __future__ import annotations
@@ -6,9 +6,9 @@ from __future__ import annotations
 import argparse
 import sys
 
-from sim.errors import ParamsError, SimError
-from sim.faults import KINDS, PilotStep, load_pilot, load_scenario, parse_spec
-from sim.lib import RIGS
+from rotorlink.sim.errors import ParamsError, SimError
+from rotorlink.sim.faults import KINDS, PilotStep, load_pilot, load_scenario, parse_spec
+from rotorlink.sim.lib import RIGS
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -47,10 +47,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def options_from_args(args: argparse.Namespace) -> object:
     """Checks the arguments and builds runner.Options (raises SimError)."""
-    from sim import image as image_mod
-    from sim import params as params_mod
-    from sim.lib import Engine
-    from sim.runner import Options
+    from rotorlink.sim import image as image_mod
+    from rotorlink.sim import params as params_mod
+    from rotorlink.sim.lib import Engine
+    from rotorlink.sim.runner import Options
 
     if args.rig not in RIGS:
         raise SimError(f"unknown rig {args.rig!r}: choose one of {', '.join(RIGS)}")
@@ -92,7 +92,7 @@ def options_from_args(args: argparse.Namespace) -> object:
 
 def list_params(build_first: bool = True) -> str:
     """The parameter table as text: name, default, range and meaning."""
-    from sim.lib import Engine
+    from rotorlink.sim.lib import Engine
 
     eng = Engine(build_first=build_first)
     rows = [f"{p.name:36s} {p.default:<12g} {p.lo:g}..{p.hi:g}  {p.doc}"
@@ -102,7 +102,7 @@ def list_params(build_first: bool = True) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Handler of `rotorlink sim` (errors propagate as SimError)."""
-    from sim.runner import serve
+    from rotorlink.sim.runner import serve
 
     if args.list_params:
         print(list_params(not args.no_build))
@@ -112,7 +112,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m sim", description="rotorlink board emulator")
+    p = argparse.ArgumentParser(prog="python -m rotorlink.sim",
+                                description="rotorlink board emulator")
     add_arguments(p)
     args = p.parse_args(argv)
     try:

@@ -17,9 +17,9 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
-from sim.errors import ControlError, SimError
-from sim.lib import ROOT, build
-from sim.runner import START_PREFIX
+from rotorlink.sim.errors import ControlError, SimError
+from rotorlink.sim.lib import ROOT, build
+from rotorlink.sim.runner import START_PREFIX
 
 START_TIMEOUT_S = 30.0
 _built = False
@@ -53,7 +53,7 @@ def _write_params(params: Mapping[str, Any], path: Path) -> None:
 
 
 class EmulatorProcess:
-    """A running ``python -m sim``. Use as a context manager, or call stop()."""
+    """A running ``python -m rotorlink.sim``. Use as a context manager, or call stop()."""
 
     def __init__(self, argv: list[str], tmpdir: tempfile.TemporaryDirectory[str] | None,
                  timeout: float = START_TIMEOUT_S) -> None:
@@ -239,12 +239,12 @@ class EmulatorProcess:
 def launch(rig: str = "stand", seed: int = 1, speed: str | float = "max",
            params: str | Path | Mapping[str, Any] | None = None, faults: Sequence[str] = (),
            extra_args: Sequence[str] = (), timeout: float = START_TIMEOUT_S) -> EmulatorProcess:
-    """Starts ``python -m sim`` as a subprocess and waits for its start line."""
+    """Starts ``python -m rotorlink.sim`` as a subprocess and waits for its start line."""
     global _built
     if not _built:
         build()  # once per process, here, so children do not race each other's builds
         _built = True
-    argv = [sys.executable, "-m", "sim", "--no-build", "--exit-with-parent", "--rig", rig,
+    argv = [sys.executable, "-m", "rotorlink.sim", "--no-build", "--exit-with-parent", "--rig", rig,
             "--seed", str(seed), "--speed", str(speed)]
     tmp: tempfile.TemporaryDirectory[str] | None = None
     if params is not None:

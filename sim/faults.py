@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from sim.errors import ScenarioError
+from rotorlink.sim.errors import ScenarioError
 
 # kind -> (C slot, {param: (default, allowed values or None)}); the C
 # arguments a, b, c, d are the parameters in this order.

@@ -7,7 +7,7 @@ import struct
 import zlib
 from pathlib import Path
 
-from sim.errors import SimError
+from rotorlink.sim.errors import SimError
 
 HEADER_OFFSET = 0x200
 MAGIC = 0x4D494C52  # "RLIM"

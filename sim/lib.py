@@ -8,7 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from sim.errors import BuildError
+from rotorlink.sim.errors import BuildError
 
 ROOT = Path(__file__).resolve().parent.parent
 LIB_PATH = ROOT / "build" / "sim" / "librotorlink_sim.so"

@@ -14,7 +14,7 @@ import time
 import tty
 from typing import Any
 
-from sim.errors import LinkError
+from rotorlink.sim.errors import LinkError
 
 # Unread bytes the pty may hold before the emulator treats its reader as gone.
 PTY_HIGH_WATER = 16 * 1024

@@ -9,7 +9,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from sim.errors import ParamsError
+from rotorlink.sim.errors import ParamsError
 
 # TOML string values and their numbers in the C table.
 ENUMS: dict[str, dict[str, int]] = {

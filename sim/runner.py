@@ -15,11 +15,11 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, TextIO
 
-from sim import image as image_mod
-from sim.errors import ControlError, LinkError, ParamsError, SimError
-from sim.faults import KINDS, ONE_SHOT, Fault, PilotStep, make_fault
-from sim.lib import MODE_BOOTLOADER, RIGS, Engine
-from sim.link import CanLink, PtyLink, TcpLink
+from rotorlink.sim import image as image_mod
+from rotorlink.sim.errors import ControlError, LinkError, ParamsError, SimError
+from rotorlink.sim.faults import KINDS, ONE_SHOT, Fault, PilotStep, make_fault
+from rotorlink.sim.lib import MODE_BOOTLOADER, RIGS, Engine
+from rotorlink.sim.link import CanLink, PtyLink, TcpLink
 
 RESET_BOOTLOADER_RETURN = 5
 START_PREFIX = "rotorlink-sim:"
@@ -27,7 +27,7 @@ START_PREFIX = "rotorlink-sim:"
 
 @dataclass
 class Options:
-    """Everything `python -m sim` takes; see sim/README.md."""
+    """Everything `python -m rotorlink.sim` takes; see sim/README.md."""
 
     rig: str = "still"
     seed: int = 1
@@ -227,7 +227,7 @@ class Emulator:
     def _rom_feed(self, data: bytes) -> None:
         if self.rom is None:
             try:
-                from sim.bootloader import FlashMemory, RomBootloader
+                from rotorlink.sim.bootloader import FlashMemory, RomBootloader
             except ImportError as e:
                 print(f"rotorlink-sim: ROM bootloader model unavailable: {e}", file=self.log,
                       flush=True)

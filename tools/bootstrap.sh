@@ -30,7 +30,7 @@ stamp=.venv/.rotorlink-deps
 # The editable install maps the top-level packages it found when it ran, so a
 # new package (a folder with __init__.py) needs a re-install as much as a
 # changed pyproject.toml does.
-want=$( { cat pyproject.toml; ls -d host/*/__init__.py sim/__init__.py 2>/dev/null; } \
+want=$( { cat pyproject.toml; ls -d host/*/__init__.py host/rotorlink/*/__init__.py 2>/dev/null; } \
         | sha256sum | cut -d' ' -f1)
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
     echo "bootstrap: installing Python dependencies into .venv"

@@ -43,7 +43,7 @@ def open_session(args: argparse.Namespace) -> Iterator[Board]:
     rig = getattr(args, "sim", None)
     if rig:
         try:
-            import sim
+            from rotorlink import sim
         except ImportError as exc:
             raise SimUnavailable(f"--sim needs the emulator package: {exc}") from exc
         with sim.launch(rig=rig, speed="real") as emu, connect(

@@ -130,7 +130,7 @@ def run(args: argparse.Namespace) -> int:
     writer = LogWriter(path, append=args.append)
     try:
         if args.sim:
-            import sim
+            from rotorlink import sim
 
             with sim.launch(rig=args.sim, speed="real") as emu:
                 summary = _record_url(emu.url, writer, args)

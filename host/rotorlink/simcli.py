@@ -6,14 +6,14 @@ import argparse
 
 
 def _handler(args: argparse.Namespace) -> int:
-    from sim.cli import run
+    from rotorlink.sim.cli import run
 
     return run(args)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Adds the `sim` subcommand."""
-    from sim.cli import add_arguments
+    from rotorlink.sim.cli import add_arguments
 
     p = subparsers.add_parser("sim", help="run the board emulator (pty + TCP link)",
                               description="Run the rotorlink board emulator: the firmware on the "

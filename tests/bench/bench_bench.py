@@ -19,14 +19,13 @@ import tempfile
 import time
 from pathlib import Path
 
+from rotorlink import sim
 from rotorlink.bench.calibration import calibrate, tare
 from rotorlink.bench.errors import RunAborted
 from rotorlink.bench.fit import fit_run
 from rotorlink.bench.profile import Profile, load_profile, profile_from_dict, shipped_profiles
 from rotorlink.bench.runner import run_profile
 from rotorlink.board import connect
-
-import sim
 
 PEER_HZ = 10.0
 GOAL_ABORT_S = 1 / 80

@@ -1,7 +1,7 @@
 """Flashing throughput as a share of the link's line rate (issue 8).
 
 Setup: the ROM bootloader model runs in its own process on a pty
-(``python -m sim.bootloader_server --baud B --flash-timing``), paced like a
+(``python -m rotorlink.sim.bootloader_server --baud B --flash-timing``), paced like a
 real UART: every byte takes 11 bit times (start, 8 data, even parity, stop)
 in each direction, and the model's sector-erase and word-program times (the
 STM32F405 datasheet's typical values) delay its answers. The flasher runs
@@ -80,7 +80,7 @@ def main(argv: list[str] | None = None) -> int:
         image = Path(tmp) / "bench.bin"
         make_image(image, args.size)
         server = subprocess.Popen(
-            [sys.executable, "-m", "sim.bootloader_server", "--baud", str(args.baud),
+            [sys.executable, "-m", "rotorlink.sim.bootloader_server", "--baud", str(args.baud),
              "--flash-timing"],
             stdout=subprocess.PIPE,
             stderr=subprocess.DEVNULL,
@@ -121,8 +121,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def emulator_runs(baud: int, size: int, line_rate: float, repeat: int) -> None:
-    from sim.bootloader_line import PacedLine
-    from sim.client import launch
+    from rotorlink.sim.bootloader_line import PacedLine
+    from rotorlink.sim.client import launch
 
     with tempfile.TemporaryDirectory() as tmp:
         print(f"bench-flash: through the emulator behind a {baud} baud 8E1 paced line")

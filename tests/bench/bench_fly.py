@@ -21,9 +21,9 @@ import tempfile
 import time
 from pathlib import Path
 
+from rotorlink import sim
 from rotorlink.fly import FlyConfig, fly, load_mission, lockstep_lead_ms
 
-import sim
 from tests.fly.conftest import short_mission, site_params
 
 

@@ -175,7 +175,7 @@ def pct(values: list[int], q: float) -> float:
 
 
 def latency(seconds: float) -> dict[str, dict[str, float]]:
-    import sim
+    from rotorlink import sim
 
     out: dict[str, dict[str, float]] = {}
     for fmt in ("raw", "mavlink"):

@@ -24,9 +24,8 @@ import sys
 import time
 
 import rotorlink
+from rotorlink import sim
 from rotorlink.protocol.catalogue import MESSAGES
-
-import sim
 
 ROUNDS = 2000
 WARMUP = 100

@@ -4,7 +4,7 @@
    (core + drivers + host port + device models + physics), the IMU at its
    default 1 kHz ODR, for the stand and coaxial rigs: the C run loop alone
    (in this process, through ctypes), and the whole emulator process
-   (`python -m sim --speed max`, its Python loop and link output included).
+   (`python -m rotorlink.sim --speed max`, its Python loop and link output included).
    Goal: >= 100x real time (ArduPilot's autotest runs SITL at 100x; PX4 SITL
    reaches 6-10x).
 2. Determinism: two runs with one seed give the same telemetry bytes
@@ -23,7 +23,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from sim.lib import Engine, build
+from rotorlink.sim.lib import Engine, build
 
 GOAL = 100.0
 BOARD_S = 30.0
@@ -52,7 +52,8 @@ def _child_cpu() -> float:
 def process_speed(rig: str, seconds: float, record: Path) -> tuple[float, float, float]:
     """(per wall second of the run loop, as the emulator logs it; per wall
     second including the process start; per CPU second including it)."""
-    argv = [sys.executable, "-m", "sim", "--no-build", "--rig", rig, "--speed", "max", "--no-pty",
+    argv = [sys.executable, "-m", "rotorlink.sim", "--no-build", "--rig", rig, "--speed", "max",
+            "--no-pty",
             "--duration", str(seconds), "--record", str(record)]
     t0, c0 = time.perf_counter(), _child_cpu()
     res = subprocess.run(argv, capture_output=True, text=True, timeout=600)
@@ -67,7 +68,7 @@ def process_speed(rig: str, seconds: float, record: Path) -> tuple[float, float,
 
 def digest(rig: str, seed: int, seconds: float, tmp: Path) -> str:
     out = tmp / f"det-{rig}-{seed}-{time.monotonic_ns()}.bin"
-    argv = [sys.executable, "-m", "sim", "--no-build", "--rig", rig, "--seed", str(seed),
+    argv = [sys.executable, "-m", "rotorlink.sim", "--no-build", "--rig", rig, "--seed", str(seed),
             "--speed", "max", "--no-pty", "--duration", str(seconds), "--record", str(out)]
     subprocess.run(argv, capture_output=True, check=True, timeout=600)
     return hashlib.sha256(out.read_bytes()).hexdigest()
@@ -85,7 +86,8 @@ def main() -> int:
                   f"({nbytes / BOARD_S / 1000:.1f} kB/s of telemetry) = {x / GOAL:.2f} / "
                   f"{xc / GOAL:.2f} x goal ({GOAL:.0f}x)")
             run, px, pc = process_speed(rig, BOARD_S, tmp / f"{rig}.bin")
-            print(f"bench-sim: {rig:8s} emulator process (python -m sim --speed max): run loop "
+            print(f"bench-sim: {rig:8s} emulator process (python -m rotorlink.sim --speed max): "
+                  "run loop "
                   f"{run:6.0f}x per wall s = {run / GOAL:.2f} x goal; with its start-up "
                   f"{px:.0f}x per wall s, {pc:.0f}x per CPU s; vs PX4 SITL ~10x: {run / 10:.1f}x")
         print(f"bench-sim: load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs "

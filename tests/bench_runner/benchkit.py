@@ -15,12 +15,11 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from rotorlink import sim
 from rotorlink.bench.calibration import G0, Calibration, calibrate, tare
 from rotorlink.bench.profile import Profile, profile_from_dict
 from rotorlink.board import Board, connect
 from rotorlink.errors import BoardError
-
-import sim
 
 SPEED = 20
 LEAD = ("--pace-lead-ms", "5", "--no-pty")

@@ -8,8 +8,7 @@ import sys
 from pathlib import Path
 
 from benchkit import LEAD, ONE_ROTOR, SPEED
-
-import sim
+from rotorlink import sim
 
 G0 = 9.80665
 STAND = """\

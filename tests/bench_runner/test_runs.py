@@ -12,12 +12,11 @@ from pathlib import Path
 
 import pytest
 from benchkit import TRUTH, calibrate_with_masses, make_profile, stand
+from rotorlink import sim
 from rotorlink.bench.fit import fit_run, format_fit
 from rotorlink.bench.progress import ProgressPrinter
 from rotorlink.bench.record import read_run
 from rotorlink.bench.runner import run_profile
-
-import sim
 
 
 def rel(a: float, b: float) -> float:

@@ -28,12 +28,11 @@ from benchkit import (
     make_profile,
     stand,
 )
+from rotorlink import sim
 from rotorlink.bench.calibration import G0, calibrate, load_calibration, set_scale, tare
 from rotorlink.bench.errors import BenchError, CalibrationError, RunAborted
 from rotorlink.bench.record import read_run
 from rotorlink.bench.runner import Progress, run_profile
-
-import sim
 
 SAMPLE_PERIOD_S = 1 / 80  # one LOADCELL sample
 HIGH = {"thrust_n": 50.0, "torque_nm": 5.0, "current_a": 100.0, "power_w": 2000.0,

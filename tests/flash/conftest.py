@@ -9,8 +9,7 @@ from pathlib import Path
 import pytest
 from flash_helpers import Builder, build_elf
 from rotorlink.flash.image import stamp_file
-
-from sim.bootloader_server import PtyBootloader
+from rotorlink.sim.bootloader_server import PtyBootloader
 
 
 @pytest.fixture(scope="session")

@@ -5,8 +5,7 @@ from __future__ import annotations
 import itertools
 
 import pytest
-
-from sim.bootloader import (
+from rotorlink.sim.bootloader import (
     ACK,
     NACK,
     SECTORS,

@@ -19,8 +19,7 @@ from rotorlink.errors import RotorlinkError
 from rotorlink.flash import BoardArmedError, NoSyncError, PostFlashError, VerifyError
 from rotorlink.flash.flasher import flash_image
 from rotorlink.flash.image import check_image, load_image
-
-from sim.client import EmulatorProcess, launch
+from rotorlink.sim.client import EmulatorProcess, launch
 
 PY = sys.executable
 ROTORLINK = str(Path(sys.executable).with_name("rotorlink"))

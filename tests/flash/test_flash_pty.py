@@ -34,9 +34,8 @@ from rotorlink.flash.an3155 import Bootloader
 from rotorlink.flash.flasher import flash_image, open_bootloader_port, sectors_for
 from rotorlink.flash.image import FLASH_BASE, load_image
 from rotorlink.protocol import Encoder, StreamDecoder
-
-from sim.bootloader import FlashMemory
-from sim.bootloader_server import PtyBootloader
+from rotorlink.sim.bootloader import FlashMemory
+from rotorlink.sim.bootloader_server import PtyBootloader
 
 PY = sys.executable
 

@@ -8,10 +8,9 @@ import math
 from pathlib import Path
 from typing import Any
 
+from rotorlink import sim
 from rotorlink.fly import FlightResult, FlyConfig, Mission, fly, load_mission, lockstep_lead_ms
 from rotorlink.fly.control import Controller
-
-import sim
 
 HERE = Path(__file__).parent
 REFERENCE = HERE / "reference_mission.waypoints"

@@ -7,13 +7,13 @@ import socket
 import threading
 from pathlib import Path
 
+from rotorlink import sim
 from rotorlink.fly import FlyConfig, fly, load_mission, lockstep_lead_ms
 from rotorlink.fly.control import Command, PidController, Reference
 from rotorlink.fly.estimator import State
 from rotorlink.protocol import StreamDecoder
 from rotorlink.protocol.message import Message
 
-import sim
 from tests.fly.conftest import START_AT_S, short_mission, site_params
 
 

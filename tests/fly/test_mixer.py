@@ -8,11 +8,10 @@ from pathlib import Path
 
 import pytest
 import rotorlink
+from rotorlink import sim
 from rotorlink.fly.control import Command
 from rotorlink.fly.errors import ConfigError
 from rotorlink.fly.mixer import DEFAULT_MIXER, load_mixer
-
-import sim
 
 
 def test_default_mixer_numbers() -> None:

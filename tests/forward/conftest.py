@@ -27,7 +27,7 @@ def listeners() -> Iterator[list[UdpListener]]:
 @pytest.fixture
 def coaxial() -> Iterator[Any]:
     """The coaxial rig at real time (every stream present: GPS, sonar, RC)."""
-    import sim
+    from rotorlink import sim
 
     with sim.launch(rig="coaxial", seed=3, speed="real") as emu:
         yield emu
@@ -36,7 +36,7 @@ def coaxial() -> Iterator[Any]:
 @pytest.fixture
 def stand() -> Iterator[Any]:
     """The thrust stand at real time (load cells and RPM)."""
-    import sim
+    from rotorlink import sim
 
     with sim.launch(rig="stand", seed=4, speed="real") as emu:
         yield emu

@@ -22,7 +22,7 @@ CLI = [sys.executable, "-m", "rotorlink.cli"]
 @pytest.fixture(scope="module")
 def still() -> Iterator[Any]:
     """The still rig at real time: the board at rest."""
-    import sim
+    from rotorlink import sim
 
     with sim.launch(rig="still", seed=1, speed="real") as emu:
         yield emu
@@ -31,7 +31,7 @@ def still() -> Iterator[Any]:
 @pytest.fixture(scope="module")
 def stand() -> Iterator[Any]:
     """The thrust stand at real time."""
-    import sim
+    from rotorlink import sim
 
     with sim.launch(rig="stand", seed=2, speed="real") as emu:
         yield emu

@@ -197,7 +197,7 @@ class TestCanUdpMulticast(BoardSuite):
     @pytest.fixture(scope="class")
     @classmethod
     def can_emu(cls) -> Iterator[Any]:
-        import sim
+        from rotorlink import sim
 
         group = f"239.74.{os.getpid() % 200 + 20}.{os.getpid() // 200 % 250 + 1}"
         with sim.launch(

@@ -248,7 +248,7 @@ def test_outputs_rejects_bad_channel_config() -> None:
 
 
 def test_board_disappearing_mid_monitor() -> None:
-    import sim
+    from rotorlink import sim
 
     emu = sim.launch(rig="still", seed=3, speed="real")
     with emu:

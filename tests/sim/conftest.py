@@ -6,9 +6,8 @@ from collections.abc import Callable, Iterator
 from typing import Any
 
 import pytest
+from rotorlink import sim
 from simlink import Link
-
-import sim
 
 
 @pytest.fixture

@@ -7,8 +7,7 @@ from __future__ import annotations
 import hashlib
 
 import pytest
-
-from sim.lib import Engine, build
+from rotorlink.sim.lib import Engine, build
 
 
 @pytest.fixture(scope="module")

@@ -8,15 +8,14 @@ import subprocess
 import sys
 
 import pytest
-
-import sim
+from rotorlink import sim
 
 ROTORLINK = [sys.executable, "-m", "rotorlink.cli"]
 
 
 def _sim(*args: str, timeout: float = 60) -> subprocess.CompletedProcess[str]:
     sim.lib.build()
-    return subprocess.run([sys.executable, "-m", "sim", "--no-build", "--speed", "max",
+    return subprocess.run([sys.executable, "-m", "rotorlink.sim", "--no-build", "--speed", "max",
                            "--duration", "0.5", "--no-pty", *args],
                           capture_output=True, text=True, timeout=timeout)
 

@@ -12,15 +12,14 @@ import uuid
 
 import can
 import pytest
+from rotorlink import sim
 from rotorlink.protocol import CATALOGUE_HASH, PROTOCOL_VERSION, Encoder, StreamDecoder
 from simlink import Link
-
-import sim
 
 
 def _record(tmp_path, seed: int, rig: str = "stand", seconds: float = 3.0) -> bytes:
     out = tmp_path / f"rec-{seed}-{uuid.uuid4().hex}.bin"
-    argv = [sys.executable, "-m", "sim", "--no-build", "--rig", rig, "--seed", str(seed),
+    argv = [sys.executable, "-m", "rotorlink.sim", "--no-build", "--rig", rig, "--seed", str(seed),
             "--speed", "max", "--duration", str(seconds), "--no-pty", "--record", str(out)]
     res = subprocess.run(argv, capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
@@ -228,7 +227,7 @@ def test_link_over_can_virtual_in_process():
     runs in a thread of this test (the library is loaded once per process)."""
     import threading
 
-    from sim.runner import Emulator, Options
+    from rotorlink.sim.runner import Emulator, Options
 
     sim.lib.build()
     channel = f"rotorlink-test-{uuid.uuid4().hex[:8]}"
@@ -261,7 +260,7 @@ def test_link_over_can_virtual_in_process():
 
 
 def test_hello_reports_the_flashed_images_version(emulator_factory, link_factory, tmp_path):
-    from sim.image import default_image, stamp
+    from rotorlink.sim.image import default_image, stamp
 
     good = tmp_path / "good.bin"
     good.write_bytes(stamp(default_image()[:0x400], (3, 4, 5), 0xC0FFEE))
@@ -272,7 +271,7 @@ def test_hello_reports_the_flashed_images_version(emulator_factory, link_factory
 
 
 def test_a_corrupt_image_is_reported_and_refuses_to_arm(emulator_factory, link_factory, tmp_path):
-    from sim.image import default_image
+    from rotorlink.sim.image import default_image
 
     img = bytearray(default_image())
     img[0x250] ^= 0xFF  # a body byte: breaks the CRC
@@ -304,8 +303,8 @@ def test_scenario_scripts_the_pilot(emulator_factory, link_factory, tmp_path):
 
 
 def test_bad_pilot_steps_are_refused(tmp_path):
-    from sim.errors import ScenarioError
-    from sim.faults import load_scenario
+    from rotorlink.sim.errors import ScenarioError
+    from rotorlink.sim.faults import load_scenario
 
     sc = tmp_path / "p.toml"
     sc.write_text("[[pilot]]\nat_ms = 5\nchannels = [3000]\n")

@@ -9,10 +9,9 @@ import socket
 import time
 
 import pytest
+from rotorlink import sim
 from rotorlink.protocol import Encoder
 from rotorlink.protocol.catalogue import CATALOGUE_HASH
-
-import sim
 
 LEAD_US = 20_000
 

@@ -41,7 +41,7 @@ def _connect(connect: Any, url: str) -> Any:
 def run_demo(out_dir: str | Path = "bench-demo", seed: int = 1, speed: str | float = 20,
              console: Console | None = None, profile: str | Path | None = None) -> dict[str, Any]:
     """Step test on the emulator and its fit; returns the coefficients and paths."""
-    import sim
+    from rotorlink import sim
     from rotorlink.board import connect
 
     console = console or Console()

@@ -109,7 +109,7 @@ def run_forward(args: argparse.Namespace) -> int:
         url = args.url
         if args.sim:
             try:
-                import sim
+                from rotorlink import sim
             except ImportError as exc:
                 raise SimUnavailable(f"--sim needs the emulator package: {exc}") from exc
             url = stack.enter_context(sim.launch(rig=args.sim, speed="real")).url
