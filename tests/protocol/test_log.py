@@ -169,6 +169,28 @@ def test_refuses_to_overwrite_and_bad_files(tmp_path: Path) -> None:
         LogReader(tmp_path / "missing.rlog")
 
 
+@pytest.mark.parametrize("cut", [8, 9, 11, 12, 31])
+def test_a_log_cut_inside_its_header_says_truncated_not_unknown(tmp_path: Path, cut: int) -> None:
+    path = tmp_path / "x.rlog"
+    LogWriter(path).close()
+    cut_log = tmp_path / "cut.rlog"
+    cut_log.write_bytes(path.read_bytes()[:cut])
+    for read in (LogReader, decode_log):
+        with pytest.raises(LogFormatError, match="truncated log header") as info:
+            read(cut_log)
+        assert "decode_log(" not in str(info.value)
+
+
+def test_writer_names_the_cli_option_and_a_directory(tmp_path: Path) -> None:
+    with pytest.raises(LogWriteError, match="is a directory") as info:
+        LogWriter(tmp_path)
+    assert "append" not in str(info.value)
+    path = tmp_path / "x.rlog"
+    LogWriter(path).close()
+    with pytest.raises(LogWriteError, match="--append"):
+        LogWriter(path)
+
+
 def test_other_catalogue_is_refused_with_both_hashes(tmp_path: Path) -> None:
     path = tmp_path / "o.rlog"
     with LogWriter(path) as w:

@@ -96,9 +96,13 @@ def _pack_header(h: LogHeader) -> bytes:
 
 
 def _parse_header(buf: bytes, path: str) -> tuple[LogHeader, int]:
-    if len(buf) < 12 or buf[:8] != MAGIC:
+    if buf[:8] != MAGIC:
         raise LogFormatError(f"{path}: not a rotorlink log (no {MAGIC!r} magic at the start); "
-                             "a raw capture decodes with decode_log(Path(p).read_bytes())")
+                             "a bare byte capture is decoded as raw bytes (`rotorlink decode "
+                             "--raw`)")
+    if len(buf) < 12:
+        raise LogFormatError(f"{path}: truncated log header ({len(buf)} of {HEADER_SIZE} bytes: "
+                             "the file ends inside its header, so it holds no data)")
     version, hlen = struct.unpack_from("<HH", buf, 8)
     if version != LOG_FORMAT_VERSION:
         raise LogFormatError(f"{path}: log format version {version}, this rotorlink reads "
@@ -173,6 +177,9 @@ class LogWriter:
         """Reads written to the file so far (a pending block's are not counted yet)."""
         self.bytes_logged = 0
         """Data bytes of those reads."""
+        if self.path.is_dir():
+            raise LogWriteError(f"{self.path}: is a directory; give the log a file name "
+                                f"(such as {self.path / 'run.rlog'})")
         try:
             if append and self.path.exists() and self.path.stat().st_size > 0:
                 self.header = self._open_append()
@@ -187,8 +194,9 @@ class LogWriter:
                     self._f.close()
                     raise
         except FileExistsError:
-            raise LogWriteError(f"{self.path}: already exists (use append=True to continue "
-                                "it, or choose another name)") from None
+            raise LogWriteError(f"{self.path}: already exists (continue it with "
+                                "`rotorlink log --append`, append=True from Python, or choose "
+                                "another name)") from None
         except OSError as e:
             raise LogWriteError(f"{self.path}: cannot write the log: {e.strerror or e}") from e
 
