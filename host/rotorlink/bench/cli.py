@@ -217,6 +217,7 @@ def _run(args: argparse.Namespace, profile: Any) -> int:
 
     from rotorlink.bench.calibration import load_calibration
     from rotorlink.bench.progress import ProgressPrinter
+    from rotorlink.bench.record import check_output_path
     from rotorlink.bench.runner import run_profile
     from rotorlink.cliutil import open_session
 
@@ -225,6 +226,7 @@ def _run(args: argparse.Namespace, profile: Any) -> int:
         cal.require((0, 1))
     out = args.output or Path(f"bench-{profile.name.split()[0]}-"
                               f"{time.strftime('%Y%m%d-%H%M%S')}.csv")
+    check_output_path(out)  # before connecting: a bad path must not cost a session
 
     def ask(what: str) -> bool:
         if not sys.stdin.isatty():

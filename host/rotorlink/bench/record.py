@@ -20,6 +20,7 @@ import csv
 import io
 import json
 import math
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -83,6 +84,34 @@ class Row:
     @property
     def power(self) -> float:
         return self.voltage * self.current
+
+
+def check_output_path(path: str | Path) -> Path:
+    """Refuse a CSV path the run could not write, before anything connects
+    or moves: a directory, a folder that does not exist or is not writable,
+    a summary path (`.json`) that is a directory. An existing file is
+    overwritten (the default name carries the time, so only a name the user
+    chose is reused)."""
+    from rotorlink.bench.errors import BenchError
+
+    p = Path(path)
+    if p.suffix.lower() == ".json":
+        raise BenchError(f"-o {p}: the CSV path ends in .json, the name of the run's summary "
+                         "(use RUN.csv; the summary is written next to it as RUN.json)")
+    for q, what in ((p, "the CSV"), (p.with_suffix(".json"), "the run's summary")):
+        if q.is_dir():
+            raise BenchError(f"-o {p}: {q} is a directory, not a file for {what} "
+                             f"(name a file, e.g. {q / 'run.csv'})")
+        if q.exists() and not os.access(q, os.W_OK):
+            raise BenchError(f"-o {p}: {q} exists and is not writable ({what})")
+    parent = p.parent if str(p.parent) else Path(".")
+    if not parent.exists():
+        raise BenchError(f"-o {p}: the folder {parent} does not exist (create it first)")
+    if not parent.is_dir():
+        raise BenchError(f"-o {p}: {parent} is not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise BenchError(f"-o {p}: the folder {parent} is not writable")
+    return p
 
 
 class RunWriter:

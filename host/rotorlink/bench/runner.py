@@ -40,7 +40,7 @@ from rotorlink.bench.calibration import (
 )
 from rotorlink.bench.errors import BenchError, RunAborted
 from rotorlink.bench.profile import Profile, Rotor, Segment, Settle
-from rotorlink.bench.record import Row, RunWriter
+from rotorlink.bench.record import Row, RunWriter, check_output_path
 from rotorlink.board import enum_name
 from rotorlink.errors import RotorlinkError
 
@@ -353,7 +353,7 @@ def run_profile(
     raw = calibration is None
     if calibration is not None:
         calibration.require((0, 1))
-    csv_path = Path(csv_path)
+    csv_path = check_output_path(csv_path)
     summary_path = csv_path.with_suffix(".json")
     rotors = profile.stand.rotors
     names = [r.name for r in rotors]
