@@ -29,6 +29,8 @@ from rotorlink.protocol.catalogue import ENUMS, message_spec
 from rotorlink.protocol.log import MAGIC
 
 _WRAP = 1 << 32
+FORMATS = ("csv", "npz", "parquet", "mcap", "tlog")
+ONE_FILE_FORMATS = ("mcap", "tlog")
 
 
 class DecodeFailed(RotorlinkError):
@@ -216,7 +218,23 @@ def decode_file(
         return capture, write_csv(capture, out, stem)
     if fmt == "npz":
         return capture, write_npz(capture, out, stem)
-    raise DecodeFailed(f"unknown output format {fmt!r} (csv or npz)")
+    if fmt == "parquet":
+        from rotorlink.export.parquet import write_parquet
+
+        return capture, write_parquet(capture, out, stem)
+    if fmt == "mcap":
+        from rotorlink.export.mcapfile import log_to_mcap
+
+        dst = out / f"{stem}.mcap"
+        log_to_mcap(path, dst, raw=raw)
+        return capture, [dst]
+    if fmt == "tlog":
+        from rotorlink.export.tlog import log_to_tlog
+
+        dst = out / f"{stem}.tlog"
+        log_to_tlog(path, dst, raw=raw)
+        return capture, [dst]
+    raise DecodeFailed(f"unknown output format {fmt!r} ({', '.join(FORMATS)})")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -230,15 +248,21 @@ def run(args: argparse.Namespace) -> int:
         f"{c['frames_ok']} frames, seq gaps {c['seq_gaps']}, rejected "
         + (", ".join(f"{k} {v}" for k, v in errors.items()) or "none")
     )
+    if args.format in ONE_FILE_FORMATS:
+        print(f"{len(capture)} messages of {len(capture.names())} types -> {paths[0]}")
+        return 0
     for name, path in zip(capture.names(), paths, strict=True):
         print(f"{name}: {len(capture[name])} rows -> {path}")
     return 0
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    p = sub.add_parser("decode", help="a recorded log to CSV or .npz per message type")
+    p = sub.add_parser("decode", help="a recorded log to CSV, .npz or Parquet per message type, "
+                       "or to one MCAP file or MAVLink tlog")
     p.add_argument("file", metavar="FILE", help="log written by `rotorlink log`")
-    p.add_argument("--format", choices=("csv", "npz"), default="csv")
+    p.add_argument("--format", choices=FORMATS, default="csv",
+                   help="csv, npz, parquet: one file per message type; mcap (Foxglove, "
+                        "PlotJuggler), tlog (MAVLink, as the forwarder sends it): one file")
     p.add_argument("-o", "--out", metavar="DIR", help="output directory (default: beside FILE)")
     p.add_argument("--messages", metavar="A,B", help="only these message types")
     p.add_argument("--raw", action="store_true", help="FILE is a bare byte capture, not a log")

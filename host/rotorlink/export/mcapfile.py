@@ -1,0 +1,300 @@
+"""Board telemetry as MCAP (https://mcap.dev), for Foxglove and PlotJuggler.
+
+One channel per message type (``/rotorlink/IMU``, ...), each with the JSON
+Schema generated from the catalogue (:mod:`rotorlink.export.schema`), JSON
+messages in SI units; GPS fixes also go to ``/rotorlink/gps/fix`` as the
+well-known ``foxglove.LocationFix``, so Foxglove's map panel shows the track.
+
+Times: a message's *log time* is the host receive time of the read that
+completed its frame; its *publish time* is its board time mapped onto the
+host clock through the TIMESYNC round trips seen so far (the same fit
+:class:`rotorlink.Board` uses), or the log time until the first round.
+
+:class:`McapRecorder` writes while recording. It closes a chunk (and flushes
+it to the file) at least every ``max_delay_s`` (0.25 s by default), so a
+recording cut by kill -9, a crash or a full disk is readable up to its last
+whole chunk: what it costs is at most ``max_delay_s`` of messages plus the
+summary section (a reader then scans the file linearly instead of seeking
+by the index; ``mcap recover`` or :func:`rotorlink.export.read_mcap`
+rebuilds a complete file). Ctrl-C or :meth:`McapRecorder.close` write the
+summary, so a stopped recording is a complete, indexed file.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO, Any
+
+from mcap.exceptions import EndOfFile, McapError
+from mcap.reader import NonSeekingReader, make_reader
+from mcap.writer import CompressionType, Writer
+
+from rotorlink import __version__
+from rotorlink.board import ClockSync, fit_clock
+from rotorlink.protocol.catalogue import CATALOGUE_HASH, PROTOCOL_VERSION, message_spec
+from rotorlink.protocol.codec import DecodeError, StreamDecoder
+from rotorlink.protocol.log import LogReader
+from rotorlink.protocol.message import Message
+
+from .errors import ExportError
+from .schema import message_object, schema_bytes, time_field
+
+TOPIC_PREFIX = "/rotorlink/"
+GPS_FIX_TOPIC = "/rotorlink/gps/fix"
+_WRAP = 1 << 32
+_HALF = 1 << 31
+#: TIMESYNC rounds the live clock fit keeps (the newest).
+SYNC_POINTS = 64
+
+# foxglove.LocationFix as JSON Schema (Foxglove's schema of that name: the map panel
+# plots any channel whose schema is named so).
+LOCATION_FIX_SCHEMA: dict[str, Any] = {
+    "title": "foxglove.LocationFix",
+    "description": "A navigation satellite fix for any Global Navigation Satellite System",
+    "type": "object",
+    "properties": {
+        "timestamp": {"type": "object", "title": "time",
+                      "properties": {"sec": {"type": "integer", "minimum": 0},
+                                     "nsec": {"type": "integer", "minimum": 0,
+                                              "maximum": 999999999}}},
+        "frame_id": {"type": "string"},
+        "latitude": {"type": "number", "description": "Latitude in degrees"},
+        "longitude": {"type": "number", "description": "Longitude in degrees"},
+        "altitude": {"type": "number", "description": "Altitude in meters (above the WGS 84 "
+                                                      "ellipsoid)"},
+        "position_covariance": {"type": "array", "items": {"type": "number"},
+                                "minItems": 9, "maxItems": 9,
+                                "description": "ENU position covariance, m^2, row-major"},
+        "position_covariance_type": {"type": "integer",
+                                     "description": "0 UNKNOWN, 1 APPROXIMATED, "
+                                                    "2 DIAGONAL_KNOWN, 3 KNOWN"},
+    },
+}
+_FIX_2D = 2  # NAV-PVT fixType 2 = 2D, 3 = 3D, 4 = GNSS + dead reckoning
+
+
+@dataclass
+class _Channel:
+    id: int
+    time_field: str | None
+
+
+class McapRecorder:
+    """Decodes link bytes as they arrive and writes them as MCAP.
+
+    ``feed(data, t_ns)`` takes each read from the link with its host receive
+    time (ns); ``close()`` finishes the file. Refuses to overwrite a file.
+    """
+
+    def __init__(self, path: str | os.PathLike[str], *, max_delay_s: float = 0.25,
+                 chunk_size: int = 1 << 20) -> None:
+        self.path = Path(path)
+        if self.path.is_dir():
+            raise ExportError(f"{self.path}: is a directory; give the MCAP file a name "
+                              f"(such as {self.path / 'run.mcap'})")
+        try:
+            self._file: IO[bytes] = open(self.path, "xb")  # noqa: SIM115 (closed by close())
+        except FileExistsError:
+            raise ExportError(f"{self.path}: already exists (choose another name)") from None
+        except OSError as e:
+            raise ExportError(f"{self.path}: cannot write: {e.strerror or e}") from e
+        self.max_delay_s = max_delay_s
+        self._writer = Writer(self._file, chunk_size=chunk_size,
+                              compression=CompressionType.NONE)
+        self._failed: str | None = None
+        self._closed = False
+        self._decoder = StreamDecoder()
+        self._channels: dict[str, _Channel] = {}
+        self._fix_channel: int | None = None
+        self._last_t32: int | None = None
+        self._last_t64 = 0
+        self._sync: list[tuple[int, int, int]] = []
+        self._clock: ClockSync | None = None
+        self._chunk_t0: float | None = None
+        self.messages = 0
+        """Messages written so far."""
+        self.decode_errors = 0
+        """Frames the decoder rejected (counted, not written)."""
+        self._guard(self._start)
+
+    # ---- writing ----------------------------------------------------------------------------
+    def _start(self) -> None:
+        self._writer.start(profile="", library=f"rotorlink {__version__}")
+        self._writer.add_metadata("rotorlink", {
+            "protocol_version": str(PROTOCOL_VERSION),
+            "catalogue_hash": f"0x{CATALOGUE_HASH:08x}",
+            "log_time": "host receive time (ns since the Unix epoch)",
+            "publish_time": "board time mapped onto the host clock by TIMESYNC",
+        })
+        self._writer.flush()
+        self._file.flush()
+
+    def _guard(self, fn: Any, *args: Any) -> Any:
+        if self._failed is not None:
+            raise ExportError(f"{self.path}: an earlier write failed ({self._failed}); the file "
+                              "is readable up to its last whole chunk")
+        try:
+            return fn(*args)
+        except OSError as e:
+            self._failed = e.strerror or str(e)
+            raise ExportError(f"{self.path}: write failed: {self._failed}; the file is readable "
+                              "up to its last whole chunk") from e
+
+    def _channel(self, name: str) -> _Channel:
+        ch = self._channels.get(name)
+        if ch is None:
+            sid = self._writer.register_schema(f"rotorlink.{name}", "jsonschema",
+                                               schema_bytes(name))
+            cid = self._writer.register_channel(TOPIC_PREFIX + name, "json", sid,
+                                                {"msg_id": str(message_spec(name).msg_id)})
+            ch = self._channels[name] = _Channel(cid, time_field(message_spec(name)))
+        return ch
+
+    def _fix(self) -> int:
+        if self._fix_channel is None:
+            sid = self._writer.register_schema("foxglove.LocationFix", "jsonschema",
+                                               json.dumps(LOCATION_FIX_SCHEMA).encode())
+            self._fix_channel = self._writer.register_channel(GPS_FIX_TOPIC, "json", sid)
+        return self._fix_channel
+
+    def _unwrap(self, t32: int) -> int:
+        if self._last_t32 is None:
+            t64 = t32
+        else:
+            delta = (t32 - self._last_t32) % _WRAP
+            if delta >= _HALF:
+                delta -= _WRAP
+            t64 = self._last_t64 + delta
+        if self._last_t32 is None or t64 > self._last_t64:
+            self._last_t32, self._last_t64 = t32, t64
+        return t64
+
+    def _publish_ns(self, t_board_us: int | None, log_ns: int) -> int:
+        if self._clock is None or t_board_us is None:
+            return log_ns
+        return max(0, self._clock.to_host_ns(t_board_us))
+
+    def _on_timesync(self, msg: Message, t_ns: int) -> None:
+        board_us = int(msg.field("board_time_us"))
+        sent = int(msg.field("host_time_ns"))
+        self._last_t32, self._last_t64 = board_us % _WRAP, board_us
+        if 0 < sent <= t_ns:
+            self._sync.append((sent, t_ns, board_us))
+            del self._sync[:-SYNC_POINTS]
+            self._clock = fit_clock(self._sync)
+
+    def _write(self, msg: Message, t_ns: int) -> None:
+        name = msg.name
+        if name == "TIMESYNC":
+            self._on_timesync(msg, t_ns)
+        ch = self._channel(name)
+        t_board = self._unwrap(int(msg.field(ch.time_field))) if ch.time_field else None
+        obj = message_object(msg, name, t_board)
+        pub = self._publish_ns(t_board, t_ns)
+        self._writer.add_message(ch.id, log_time=t_ns, data=json.dumps(obj).encode(),
+                                 publish_time=pub, sequence=msg.seq)
+        self.messages += 1
+        if name == "GPS" and obj["fix_type"] >= _FIX_2D:
+            h2, v2 = obj["h_acc"] ** 2, obj["v_acc"] ** 2
+            fix = {"timestamp": {"sec": pub // 1_000_000_000, "nsec": pub % 1_000_000_000},
+                   "frame_id": "gps", "latitude": obj["lat"], "longitude": obj["lon"],
+                   "altitude": obj["height"],
+                   "position_covariance": [h2, 0.0, 0.0, 0.0, h2, 0.0, 0.0, 0.0, v2],
+                   "position_covariance_type": 2}
+            self._writer.add_message(self._fix(), log_time=t_ns,
+                                     data=json.dumps(fix).encode(), publish_time=pub,
+                                     sequence=msg.seq)
+
+    def _feed(self, data: bytes, t_ns: int) -> None:
+        for ev in self._decoder.feed(data):
+            if isinstance(ev, DecodeError):
+                self.decode_errors += 1
+            else:
+                self._write(ev, t_ns)
+        now = time.monotonic()
+        if self._chunk_t0 is None:
+            self._chunk_t0 = now
+        elif now - self._chunk_t0 >= self.max_delay_s:
+            self._flush()
+
+    def _flush(self) -> None:
+        self._writer.flush()
+        self._file.flush()
+        self._chunk_t0 = None
+
+    def feed(self, data: bytes, t_ns: int) -> None:
+        """Decode one read from the link (host receive time ``t_ns``) and write its messages."""
+        if self._closed:
+            raise ExportError(f"{self.path}: write to a closed MCAP file")
+        self._guard(self._feed, data, t_ns)
+
+    def flush(self) -> None:
+        """Close the open chunk and hand it to the file (the recorder does it by itself at
+        least every ``max_delay_s`` while data arrives)."""
+        self._guard(self._flush)
+
+    def close(self) -> None:
+        """Write the summary and close the file (a failure is raised, the file still closes)."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            if self._failed is None:
+                self._guard(self._writer.finish)
+        finally:
+            self._file.close()
+
+    def __enter__(self) -> McapRecorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def log_to_mcap(src: str | os.PathLike[str], dst: str | os.PathLike[str],
+                raw: bool = False) -> McapRecorder:
+    """Convert a ``rotorlink log`` file (or, with ``raw``, a bare byte capture, whose
+    messages all get log time 0) to MCAP; returns the closed recorder (its counts)."""
+    src = Path(src)
+    rec = McapRecorder(dst)
+    try:
+        if raw:
+            try:
+                data = src.read_bytes()
+            except OSError as e:
+                raise ExportError(f"cannot read {src}: {e.strerror or e}") from e
+            rec.feed(data, 0)
+        else:
+            for r in LogReader(src):
+                rec.feed(r.data, r.t_ns)
+    finally:
+        rec.close()
+    return rec
+
+
+def read_mcap(path: str | os.PathLike[str]) -> Iterator[tuple[str, int, int, dict[str, Any]]]:
+    """Every message of an MCAP file as ``(topic, log_time, publish_time, object)``, in file
+    order; a file cut short (no summary, a torn last chunk) yields what it holds up to its
+    last whole chunk."""
+    with open(path, "rb") as f:
+        try:
+            reader: Any = make_reader(f)
+            reader.get_summary()
+        except McapError:  # no footer (the recording was cut): read it linearly
+            f.seek(0)
+            reader = NonSeekingReader(f)
+        try:
+            for _, channel, message in reader.iter_messages(log_time_order=False):
+                yield (channel.topic, message.log_time, message.publish_time,
+                       json.loads(message.data))
+        except EndOfFile:
+            return
+
+
+__all__ = ["GPS_FIX_TOPIC", "TOPIC_PREFIX", "ExportError", "McapRecorder", "log_to_mcap",
+           "read_mcap"]
