@@ -439,6 +439,18 @@ static bool nmea_rmc(gps_dev *d, char **f, unsigned n)
     return true;
 }
 
+/* Counts a failure under its counter, or as ubx_long_noise when the failed
+ * unit began inside the bytes a long header announced (most likely that
+ * frame's payload, which the parser rescans because it cannot check it). */
+static void count_err(gps_dev *d, uint32_t *counter)
+{
+    if (d->quiet && (int32_t)(d->quiet_end - d->unit_pos) > 0) {
+        d->cnt.ubx_long_noise++;
+    } else {
+        (*counter)++;
+    }
+}
+
 /* Judges one sentence (without '$', CR, LF); true if a sample completed. */
 static bool nmea_sentence(gps_dev *d, uint32_t now_us)
 {
@@ -446,12 +458,12 @@ static bool nmea_sentence(gps_dev *d, uint32_t now_us)
     size_t len = d->nmea_n;
     s[len] = '\0';
     if (len < 9 || s[len - 3] != '*') {
-        d->cnt.nmea_malformed++;
+        count_err(d, &d->cnt.nmea_malformed);
         return false;
     }
     int h1 = hexval(s[len - 2]), h2 = hexval(s[len - 1]);
     if (h1 < 0 || h2 < 0) {
-        d->cnt.nmea_malformed++;
+        count_err(d, &d->cnt.nmea_malformed);
         return false;
     }
     uint8_t x = 0;
@@ -459,14 +471,14 @@ static bool nmea_sentence(gps_dev *d, uint32_t now_us)
         x ^= (uint8_t)s[i];
     }
     if (x != (uint8_t)(h1 * 16 + h2)) {
-        d->cnt.nmea_bad_checksum++;
+        count_err(d, &d->cnt.nmea_bad_checksum);
         return false;
     }
     s[len - 3] = '\0';
     char *f[NMEA_MAX_FIELDS];
     unsigned n = split(s, f);
     if (n > NMEA_MAX_FIELDS) {
-        d->cnt.nmea_malformed++;
+        count_err(d, &d->cnt.nmea_malformed);
         return false;
     }
     size_t al = strlen(f[0]);
@@ -487,7 +499,7 @@ static bool nmea_sentence(gps_dev *d, uint32_t now_us)
         return false;
     }
     if (!ok) {
-        d->cnt.nmea_malformed++;
+        count_err(d, &d->cnt.nmea_malformed);
         return false;
     }
     d->cnt.nmea_ok++;
@@ -504,22 +516,69 @@ static bool nmea_sentence(gps_dev *d, uint32_t now_us)
 
 typedef enum { B_CONT, B_FAIL, B_SAMPLE } byte_result;
 
-static void start_ubx(gps_dev *d)
+/* A frame or a sentence starts at stream position pos. */
+static void start_unit(gps_dev *d, uint32_t pos)
 {
+    if (d->quiet && (int32_t)(d->quiet_end - pos) <= 0) {
+        d->quiet = false; /* past the announced bytes: positions may wrap later */
+    }
+    d->unit_pos = pos;
+}
+
+static void start_ubx(gps_dev *d, uint32_t pos)
+{
+    start_unit(d, pos);
     d->pstate = GPS_P_UBX_SYNC2;
     d->frame[0] = GPS_UBX_SYNC1;
     d->frame_n = 1;
 }
 
-static byte_result parse_byte(gps_dev *d, uint8_t b, uint32_t now_us)
+static void start_nmea(gps_dev *d, uint32_t pos)
+{
+    start_unit(d, pos);
+    d->pstate = GPS_P_NMEA;
+    d->nmea_n = 0;
+}
+
+/* Judges a complete UBX header (class, id, length); B_FAIL if the frame
+ * cannot be what it says. */
+static byte_result ubx_header(gps_dev *d)
+{
+    uint8_t cls = d->head[0], id = d->head[1];
+    d->ubx_len = le16(d->head + 2);
+    d->ubx_n = 0;
+    bool pvt = cls == GPS_UBX_CLASS_NAV && id == GPS_UBX_ID_NAV_PVT;
+    bool ack = cls == GPS_UBX_CLASS_ACK && (id == GPS_UBX_ID_ACK_ACK || id == GPS_UBX_ID_ACK_NAK);
+    if ((pvt && d->ubx_len != GPS_UBX_NAV_PVT_LEN) || (ack && d->ubx_len != 2u)) {
+        count_err(d, &d->cnt.ubx_bad_length);
+        return B_FAIL;
+    }
+    if (d->ubx_len > CFG_GPS_UBX_MAX_PAYLOAD) {
+        /* Cannot be stored, so its checksum cannot be checked nor its
+         * bytes rescanned later: rescan them now, quietly up to where the
+         * frame says it ends. */
+        count_err(d, &d->cnt.ubx_long);
+        uint32_t end = d->unit_pos + 8u + d->ubx_len;
+        if (!d->quiet || (int32_t)(end - d->quiet_end) > 0) {
+            d->quiet_end = end;
+        }
+        d->quiet = true;
+        return B_FAIL;
+    }
+    gps_ubx_checksum(d->head, 4, &d->ck_a, &d->ck_b);
+    d->ck_n = 0;
+    d->pstate = d->ubx_len > 0 ? GPS_P_UBX_PAYLOAD : GPS_P_UBX_CK;
+    return B_CONT;
+}
+
+static byte_result parse_byte(gps_dev *d, uint8_t b, uint32_t pos, uint32_t now_us)
 {
     switch (d->pstate) {
     case GPS_P_IDLE:
         if (b == GPS_UBX_SYNC1) {
-            start_ubx(d);
+            start_ubx(d, pos);
         } else if (b == '$') {
-            d->pstate = GPS_P_NMEA;
-            d->nmea_n = 0;
+            start_nmea(d, pos);
         }
         return B_CONT;
     case GPS_P_UBX_SYNC2:
@@ -529,10 +588,9 @@ static byte_result parse_byte(gps_dev *d, uint8_t b, uint32_t now_us)
             d->head_n = 0;
             d->pstate = GPS_P_UBX_HEAD;
         } else if (b == GPS_UBX_SYNC1) {
-            start_ubx(d);
+            start_ubx(d, pos);
         } else if (b == '$') {
-            d->pstate = GPS_P_NMEA;
-            d->nmea_n = 0;
+            start_nmea(d, pos);
         } else {
             d->pstate = GPS_P_IDLE;
         }
@@ -540,26 +598,11 @@ static byte_result parse_byte(gps_dev *d, uint8_t b, uint32_t now_us)
     case GPS_P_UBX_HEAD:
         d->head[d->head_n++] = b;
         d->frame[d->frame_n++] = b;
-        if (d->head_n < 4) {
-            return B_CONT;
-        }
-        d->ubx_len = le16(d->head + 2);
-        d->ubx_n = 0;
-        if ((d->head[0] == GPS_UBX_CLASS_NAV && d->head[1] == GPS_UBX_ID_NAV_PVT &&
-             d->ubx_len != GPS_UBX_NAV_PVT_LEN) || d->ubx_len > 1024u) {
-            d->cnt.ubx_bad_length++;
-            return B_FAIL;
-        }
-        gps_ubx_checksum(d->head, 4, &d->ck_a, &d->ck_b);
-        d->ck_n = 0;
-        d->pstate = d->ubx_len > 0 ? GPS_P_UBX_PAYLOAD : GPS_P_UBX_CK;
-        return B_CONT;
+        return d->head_n < 4 ? B_CONT : ubx_header(d);
     case GPS_P_UBX_PAYLOAD:
         d->ck_a = (uint8_t)(d->ck_a + b);
         d->ck_b = (uint8_t)(d->ck_b + d->ck_a);
-        if (d->frame_n < sizeof d->frame) {
-            d->frame[d->frame_n++] = b;
-        }
+        d->frame[d->frame_n++] = b; /* fits: ubx_header refused longer frames */
         if (++d->ubx_n == d->ubx_len) {
             d->pstate = GPS_P_UBX_CK;
         }
@@ -571,20 +614,16 @@ static byte_result parse_byte(gps_dev *d, uint8_t b, uint32_t now_us)
         }
         d->pstate = GPS_P_IDLE;
         if (d->ck_rx[0] != d->ck_a || d->ck_rx[1] != d->ck_b) {
-            d->cnt.ubx_bad_checksum++;
+            count_err(d, &d->cnt.ubx_bad_checksum);
             return B_FAIL;
         }
         d->cnt.ubx_ok++;
         d->t_last_msg_us = now_us;
-        if (d->ubx_len > CFG_GPS_UBX_MAX_PAYLOAD) {
-            d->cnt.ubx_skipped++;
-            return B_CONT;
-        }
         if (d->head[0] == GPS_UBX_CLASS_NAV && d->head[1] == GPS_UBX_ID_NAV_PVT) {
             decode_nav_pvt(d, d->frame + 6, now_us);
             return B_SAMPLE;
         }
-        if (d->head[0] == GPS_UBX_CLASS_ACK && d->ubx_len == 2 && d->frame[6] == GPS_UBX_CLASS_CFG) {
+        if (d->head[0] == GPS_UBX_CLASS_ACK && d->frame[6] == GPS_UBX_CLASS_CFG) {
             if (d->head[1] == GPS_UBX_ID_ACK_ACK) {
                 d->cnt.acks++;
             } else if (d->head[1] == GPS_UBX_ID_ACK_NAK) {
@@ -598,13 +637,12 @@ static byte_result parse_byte(gps_dev *d, uint8_t b, uint32_t now_us)
             return nmea_sentence(d, now_us) ? B_SAMPLE : B_CONT;
         }
         if (b == '$' || b < 0x20u || b > 0x7Eu || d->nmea_n >= CFG_GPS_NMEA_MAX - 3u) {
-            d->cnt.nmea_malformed++;
+            count_err(d, &d->cnt.nmea_malformed);
             d->pstate = GPS_P_IDLE;
             if (b == '$') {
-                d->pstate = GPS_P_NMEA;
-                d->nmea_n = 0;
+                start_nmea(d, pos);
             } else if (b == GPS_UBX_SYNC1) {
-                start_ubx(d);
+                start_ubx(d, pos);
             }
             return B_CONT;
         }
@@ -614,47 +652,85 @@ static byte_result parse_byte(gps_dev *d, uint8_t b, uint32_t now_us)
     return B_CONT;
 }
 
-bool gps_feed(gps_dev *d, const uint8_t *b, size_t n, uint32_t now_us)
+/* A UBX frame failed: its bytes after the first sync byte (and its
+ * checksum bytes if it got that far) go back in front of what is still
+ * unparsed. They are the stream stretch just before the rest of the
+ * rescan (or in[in_p]), so the rescan stays contiguous. It never
+ * overflows: a frame is at most sizeof d->rescan - 1 bytes after its sync,
+ * and a frame that began inside the rescan leaves less of it. */
+static void rescan_failed(gps_dev *d)
 {
-    /* On a failed UBX frame the bytes after its first sync byte are parsed
-     * again (a truncated frame may hold the start of the next one). The
-     * replay buffer holds those bytes and the unparsed rest of an earlier
-     * replay; each replay is shorter than the one before, so this ends. */
-    uint8_t replay[2u * (sizeof d->frame + 2u)];
-    size_t rn = 0, rp = 0;
-    size_t i = 0;
-    bool fresh = false;
-    while (rp < rn || i < n) {
-        uint8_t c = rp < rn ? replay[rp++] : b[i++];
-        byte_result r = parse_byte(d, c, now_us);
-        if (r == B_SAMPLE) {
-            fresh = true;
-            d->ever_valid = true;
-            d->t_valid_us = now_us;
-        } else if (r == B_FAIL) {
-            uint8_t tmp[sizeof replay];
-            size_t tn = 0;
-            bool stored = d->ubx_len <= CFG_GPS_UBX_MAX_PAYLOAD || d->pstate == GPS_P_UBX_HEAD;
-            if (stored) {
-                for (size_t k = 1; k < d->frame_n && tn < sizeof tmp; k++) {
-                    tmp[tn++] = d->frame[k];
-                }
-                if (d->pstate == GPS_P_IDLE) { /* failed at the checksum: its bytes too */
-                    for (size_t k = 0; k < d->ck_n && tn < sizeof tmp; k++) {
-                        tmp[tn++] = d->ck_rx[k];
-                    }
-                }
-            }
-            while (rp < rn && tn < sizeof tmp) {
-                tmp[tn++] = replay[rp++];
-            }
-            memcpy(replay, tmp, tn);
-            rn = tn;
-            rp = 0;
-            d->pstate = GPS_P_IDLE;
+    uint8_t tmp[sizeof d->rescan];
+    size_t tn = 0;
+    for (size_t k = 1; k < d->frame_n && tn < sizeof tmp; k++) {
+        tmp[tn++] = d->frame[k];
+    }
+    if (d->pstate == GPS_P_IDLE) { /* failed at the checksum: its bytes too */
+        for (size_t k = 0; k < d->ck_n && tn < sizeof tmp; k++) {
+            tmp[tn++] = d->ck_rx[k];
         }
     }
-    return fresh;
+    while (d->rs_p < d->rs_n && tn < sizeof tmp) {
+        tmp[tn++] = d->rescan[d->rs_p++];
+    }
+    memcpy(d->rescan, tmp, tn);
+    d->rs_n = (uint16_t)tn;
+    d->rs_p = 0;
+    d->pstate = GPS_P_IDLE;
+}
+
+/* Parses what is pending (rescan first, then input) until a sample
+ * completes (true) or nothing is left (false). */
+static bool parse_pending(gps_dev *d)
+{
+    uint32_t t = d->in_t_us;
+    for (;;) {
+        uint8_t c;
+        uint32_t pos;
+        if (d->rs_p < d->rs_n) {
+            pos = d->pos - (uint32_t)(d->rs_n - d->rs_p);
+            c = d->rescan[d->rs_p++];
+        } else if (d->in_p < d->in_n) {
+            pos = d->pos++;
+            c = d->in[d->in_p++];
+        } else {
+            return false;
+        }
+        byte_result r = parse_byte(d, c, pos, t);
+        if (r == B_SAMPLE) {
+            d->ever_valid = true;
+            d->t_valid_us = t;
+            return true;
+        }
+        if (r == B_FAIL) {
+            rescan_failed(d);
+        }
+    }
+}
+
+size_t gps_backlog(const gps_dev *d)
+{
+    return (size_t)(d->rs_n - d->rs_p) + (size_t)(d->in_n - d->in_p);
+}
+
+unsigned gps_feed(gps_dev *d, const uint8_t *b, size_t n, uint32_t now_us)
+{
+    unsigned samples = 0;
+    size_t i = 0;
+    for (;;) {
+        while (parse_pending(d)) {
+            samples++;
+        }
+        if (i >= n) {
+            return samples;
+        }
+        size_t m = n - i < sizeof d->in ? n - i : sizeof d->in;
+        memcpy(d->in, b + i, m);
+        d->in_n = (uint16_t)m;
+        d->in_p = 0;
+        d->in_t_us = now_us;
+        i += m;
+    }
 }
 
 /* ---- poll ---------------------------------------------------------------------------------- */
@@ -721,10 +797,17 @@ bool gps_poll(gps_dev *d, uint32_t now_us)
         return false;
     }
     config_step(d, now_us);
-    uint8_t buf[CFG_DRV_MAX_BYTES_PER_POLL];
-    size_t n = d->cfg.uart->read(d->cfg.uart, buf, sizeof buf);
+    /* What an earlier poll read but did not parse comes first (it stopped
+     * at a solution); new bytes only once that is done. */
+    bool fresh = parse_pending(d);
+    if (!fresh && gps_backlog(d) == 0) {
+        size_t n = d->cfg.uart->read(d->cfg.uart, d->in, sizeof d->in);
+        d->in_n = (uint16_t)n;
+        d->in_p = 0;
+        d->in_t_us = now_us;
+        fresh = parse_pending(d);
+    }
     d->cnt.rx_overruns = hal_stream_rx_overruns(d->cfg.uart);
-    bool fresh = n > 0 && gps_feed(d, buf, n, now_us);
     if (fresh) {
         d->health = DRV_HEALTH_OK;
     } else if (drv_elapsed_us(now_us, d->t_valid_us) > d->cfg.timeout_us) {

@@ -24,9 +24,16 @@
  * receiver that ignores UBX); a round in which messages arrive is kept.
  *
  * Parsing: UBX frames (0xB5 0x62, class, id, u16 length, payload, Fletcher-8
- * CK_A CK_B over class..payload). A bad checksum or a NAV-PVT whose length
- * is not 92 is counted and the parser rescans the bytes after the bad
- * frame's first sync byte, so a truncated frame costs only itself. NMEA
+ * CK_A CK_B over class..payload). A frame fails on a bad checksum, on a
+ * length its class and id cannot have (NAV-PVT 92, ACK-ACK/NAK 2), or on a
+ * length beyond CFG_GPS_UBX_MAX_PAYLOAD (such a frame cannot be checked,
+ * so it cannot be trusted to end where it says: a NAV-PVT cut inside its
+ * header reads as one). After any failure scanning resumes at the byte
+ * after the failed frame's first sync byte, so a truncated frame costs only
+ * itself. A long header is counted as ubx_long, not as an error (receivers
+ * configured elsewhere send NAV-SAT, MON-VER); failures found inside the
+ * bytes it announced are counted as ubx_long_noise, not as errors, since
+ * they are most likely its payload. NMEA
  * sentences ($..GGA, $..RMC, any talker) are checked (XOR between '$' and
  * '*'); they produce samples (source = GPS_SRC_NMEA) only while no NAV-PVT
  * arrived for CFG_GPS_UBX_PREFERRED_US. No valid solution for
@@ -34,6 +41,11 @@
  *
  * sample.t_us is the poll time at which the message's last byte was taken
  * from the ring (at most one main-loop pass after it arrived).
+ *
+ * One sample per poll: gps_poll stops parsing at a completed solution and
+ * keeps the bytes after it (gps_backlog) for the next poll, so when several
+ * NAV-PVT wait in the ring (a stalled loop) every one reaches the caller,
+ * each with the time its bytes were read.
  *
  * NMEA samples fill what GGA and RMC carry and mark the rest: itow_ms is
  * UTC milliseconds of the day (NMEA has no GPS week time), pdop holds HDOP
@@ -124,7 +136,8 @@ typedef struct {
     uint32_t nav_pvt;         /* NAV-PVT decoded */
     uint32_t ubx_bad_checksum;
     uint32_t ubx_bad_length;  /* known message with the wrong length */
-    uint32_t ubx_skipped;     /* good-length frames too long to store (not errors) */
+    uint32_t ubx_long;        /* headers announcing more than CFG_GPS_UBX_MAX_PAYLOAD (not errors) */
+    uint32_t ubx_long_noise;  /* failures inside the bytes a long header announced (not errors) */
     uint32_t nmea_ok;         /* GGA/RMC decoded */
     uint32_t nmea_bad_checksum;
     uint32_t nmea_malformed;  /* too long, bad field, missing '*' */
@@ -173,6 +186,19 @@ typedef struct {
     uint8_t ck_n;
     uint8_t frame[6 + CFG_GPS_UBX_MAX_PAYLOAD]; /* sync..payload of the frame being parsed */
     uint16_t frame_n;
+    uint32_t unit_pos;  /* stream position of the frame's sync byte or the sentence's '$' */
+    uint32_t quiet_end; /* stream position after the bytes a long header announced */
+    bool quiet;         /* quiet_end is in force */
+    /* Bytes read but not parsed yet: a rescan (the failed frame's bytes
+     * after its first sync byte, then the rest of an earlier rescan), then
+     * input. Each rescan is a contiguous stretch of the stream ending just
+     * before in[in_p]. A rescan holds at most a frame and its checksum. */
+    uint8_t rescan[6 + CFG_GPS_UBX_MAX_PAYLOAD + 2];
+    uint16_t rs_n, rs_p;
+    uint8_t in[CFG_DRV_MAX_BYTES_PER_POLL];
+    uint16_t in_n, in_p;
+    uint32_t in_t_us; /* when in[] was read */
+    uint32_t pos;     /* stream position of in[in_p] */
     char nmea[CFG_GPS_NMEA_MAX + 1];
     uint8_t nmea_n;
     /* NMEA fallback assembly */
@@ -190,12 +216,17 @@ typedef struct {
 } gps_dev;
 
 void gps_init(gps_dev *d, const gps_cfg *cfg, uint32_t now_us);
-/* Configures the receiver (state machine) and parses at most
- * CFG_DRV_MAX_BYTES_PER_POLL bytes; true if d->sample is new. */
+/* Configures the receiver (state machine), then parses what is left from
+ * earlier polls and, once that is done, at most CFG_DRV_MAX_BYTES_PER_POLL
+ * new bytes from the ring, stopping at the first completed solution; true
+ * if d->sample is new. */
 bool gps_poll(gps_dev *d, uint32_t now_us);
-/* Feeds bytes to the parser directly (what gps_poll does with the ring's
- * bytes); true if a new sample completed. Exposed for fuzzing and tests. */
-bool gps_feed(gps_dev *d, const uint8_t *b, size_t n, uint32_t now_us);
+/* Feeds bytes to the parser directly (all of them, through the same
+ * parser as gps_poll); returns the number of samples completed (d->sample
+ * holds the last). Exposed for fuzzing and tests. */
+unsigned gps_feed(gps_dev *d, const uint8_t *b, size_t n, uint32_t now_us);
+/* Bytes read from the ring but not parsed yet (waiting for the next poll). */
+size_t gps_backlog(const gps_dev *d);
 /* Fletcher-8 of the UBX specification over n bytes (class..payload). */
 void gps_ubx_checksum(const uint8_t *b, size_t n, uint8_t *ck_a, uint8_t *ck_b);
 /* Writes a whole UBX frame (sync, header, payload, checksum) into out

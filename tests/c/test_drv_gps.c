@@ -301,7 +301,7 @@ static void test_bad_ubx(void)
     n = nav_pvt(g, 1600, 13, 14);
     feed(g, n);
     CHECK_EQ(poll_all(), 1);
-    CHECK_EQ(g_d.cnt.ubx_skipped, 1);
+    CHECK_EQ(g_d.cnt.ubx_long, 1);
     CHECK_EQ(g_d.sample.itow_ms, 1600);
     CHECK_EQ(g_d.cnt.ubx_bad_checksum, 3);
     CHECK_EQ(gps_errors(&g_d), 4);
@@ -425,6 +425,217 @@ static void test_ubx_preferred_over_nmea(void)
     CHECK_EQ(g_d.sample.source, GPS_SRC_NMEA);
 }
 
+/* ---- resync after failed frames (issue 14 item 1) --------------------------------- */
+
+/* Polls until the ring and the driver's own backlog are empty, recording the
+ * iTOW of every sample gps_poll reports (in order). */
+static int poll_collect(uint32_t *itows, int cap)
+{
+    int k = 0;
+    for (int i = 0; i < 200; i++) {
+        bool more = hp_stream_rx_pending(HP_STREAM_GPS) > 0 || gps_backlog(&g_d) > 0;
+        if (gps_poll(&g_d, hal_time_us())) {
+            if (k < cap) {
+                itows[k] = g_d.sample.itow_ms;
+            }
+            k++;
+        } else if (!more) {
+            break;
+        }
+    }
+    return k;
+}
+
+/* Test frames whose payload and checksum hold neither a sync byte (0xB5)
+ * nor '$': what the rescan finds in them is then only what the test put
+ * there, and the counters can be checked exactly. */
+static size_t clean_pvt(uint8_t *out, uint32_t itow)
+{
+    for (uint32_t k = 0; k < 256; k++) {
+        size_t n = nav_pvt(out, itow, (int32_t)(100 + k), 200);
+        bool clean = true;
+        for (size_t i = 2; i < n; i++) {
+            if (out[i] == 0xB5 || out[i] == '$') {
+                clean = false;
+            }
+        }
+        if (clean) {
+            return n;
+        }
+    }
+    return 0;
+}
+
+/* The issue's example: three bytes of a NAV-PVT (B5 62 01), then whole
+ * frames. The cut header reads as class 01, id B5, length 354. */
+static void test_truncated_header_example(void)
+{
+    start(GPS_GEN_NONE);
+    uint8_t f[128];
+    static const uint8_t cut[] = {0xB5, 0x62, 0x01};
+    feed(cut, sizeof cut);
+    for (uint32_t k = 0; k < 3; k++) {
+        size_t n = clean_pvt(f, 2000 + 100 * k);
+        feed(f, n);
+    }
+    uint32_t it[8];
+    CHECK_EQ(poll_collect(it, 8), 3);
+    CHECK_EQ(it[0], 2000);
+    CHECK_EQ(it[1], 2100);
+    CHECK_EQ(it[2], 2200);
+    CHECK_EQ(g_d.cnt.nav_pvt, 3);
+}
+
+/* A NAV-PVT cut after every length from 1 to 99 bytes (inside its header,
+ * its payload, its checksum), followed by three whole ones: the three are
+ * decoded, in order, and the cut one costs only itself. Run with the bytes
+ * arriving at once and one byte per poll. */
+static void test_truncated_every_offset(void)
+{
+    uint8_t cutf[128], f[128];
+    size_t full = clean_pvt(cutf, 999000);
+    CHECK_EQ(full, 100);
+    for (int bytewise = 0; bytewise < 2; bytewise++) {
+        for (size_t cut = 1; cut < full; cut++) {
+            start(GPS_GEN_NONE);
+            feed(cutf, cut);
+            if (bytewise) {
+                (void)gps_poll(&g_d, hal_time_us());
+            }
+            uint32_t it[8];
+            int got = 0;
+            for (uint32_t k = 0; k < 3; k++) {
+                size_t n = clean_pvt(f, 3000 + 100 * k);
+                if (bytewise) {
+                    for (size_t i = 0; i < n; i++) {
+                        feed(f + i, 1);
+                        if (gps_poll(&g_d, hal_time_us()) && got < 8) {
+                            it[got++] = g_d.sample.itow_ms;
+                        }
+                    }
+                } else {
+                    feed(f, n);
+                }
+            }
+            got += poll_collect(it + got, 8 - got);
+            int before = g_failures;
+            CHECK_EQ(got, 3);
+            CHECK_EQ(it[0], 3000);
+            CHECK_EQ(it[1], 3100);
+            CHECK_EQ(it[2], 3200);
+            /* the cut frame is seen as one failure: a bad checksum, a bad
+             * length, or a header announcing more than a frame can hold */
+            CHECK_EQ(g_d.cnt.ubx_bad_checksum + g_d.cnt.ubx_bad_length + g_d.cnt.ubx_long,
+                     cut == 1 ? 0 : 1); /* a lone B5 before a frame is not one */
+            CHECK_EQ(g_d.cnt.nmea_malformed + g_d.cnt.nmea_bad_checksum, 0);
+            if (g_failures != before) {
+                fprintf(stderr, "  (cut after %zu bytes, bytewise %d)\n", cut, bytewise);
+            }
+        }
+    }
+}
+
+/* NMEA mixed in: a NAV-PVT cut at every offset followed by a GGA sentence
+ * and a whole NAV-PVT (the sentence is decoded, the frame too), and a GGA
+ * cut at every offset followed by a whole NAV-PVT. */
+static void test_truncated_with_nmea(void)
+{
+    static const char gga[] = "$GPGGA,123519,4807.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,*47\r\n";
+    uint8_t cutf[128], f[128];
+    size_t full = clean_pvt(cutf, 888000);
+    for (size_t cut = 1; cut < full; cut++) {
+        start(GPS_GEN_NONE);
+        feed(cutf, cut);
+        feed(gga, sizeof gga - 1);
+        size_t n = clean_pvt(f, 4000);
+        feed(f, n);
+        uint32_t it[8];
+        int before = g_failures;
+        int got = poll_collect(it, 8);
+        /* GGA gives a sample only while no NAV-PVT came: here it is first */
+        CHECK_EQ(got, 2);
+        CHECK_EQ(g_d.cnt.nmea_ok, 1);
+        CHECK_EQ(g_d.cnt.nav_pvt, 1);
+        CHECK_EQ(g_d.sample.itow_ms, 4000);
+        if (g_failures != before) {
+            fprintf(stderr, "  (UBX cut after %zu bytes, then GGA)\n", cut);
+        }
+    }
+    size_t glen = sizeof gga - 1;
+    for (size_t cut = 1; cut + 1 < glen; cut++) { /* glen - 1 ends in CR: whole */
+        start(GPS_GEN_NONE);
+        feed(gga, cut);
+        size_t n = clean_pvt(f, 5000);
+        feed(f, n);
+        feed(gga, glen);
+        uint32_t it[8];
+        int before = g_failures;
+        int got = poll_collect(it, 8);
+        CHECK(got >= 1);
+        CHECK_EQ(g_d.cnt.nav_pvt, 1);
+        CHECK_EQ(g_d.cnt.nmea_ok, 1); /* the whole one after the frame */
+        CHECK_EQ(g_d.sample.itow_ms, 5000);
+        if (g_failures != before) {
+            fprintf(stderr, "  (GGA cut after %zu bytes, then UBX)\n", cut);
+        }
+    }
+}
+
+/* A long frame the driver cannot store (a NAV-SAT of 300 bytes) whose
+ * payload holds a '$', a sync pair and a NAV-PVT header: it is rescanned,
+ * what fails inside it is noise, not errors, and the next frame decodes. */
+static void test_long_frame_payload_is_quiet(void)
+{
+    start(GPS_GEN_NONE);
+    uint8_t p[300];
+    memset(p, 0x11, sizeof p);
+    static const uint8_t inner[] = {'$', 'G', 'P', 0x01, 0xB5, 0x62, 0x01, 0x07, 0x5C, 0x00};
+    memcpy(p + 40, inner, sizeof inner);
+    memcpy(p + 200, inner, sizeof inner);
+    uint8_t lf[320], f[128];
+    size_t n = gps_ubx_frame(0x01, 0x35, p, sizeof p, lf, sizeof lf);
+    feed(lf, n);
+    n = clean_pvt(f, 9000);
+    feed(f, n);
+    uint32_t it[4];
+    CHECK_EQ(poll_collect(it, 4), 1);
+    CHECK_EQ(it[0], 9000);
+    CHECK_EQ(g_d.cnt.ubx_long, 1);
+    CHECK(g_d.cnt.ubx_long_noise >= 2);
+    CHECK_EQ(gps_errors(&g_d), 0);
+}
+
+/* Several NAV-PVT waiting in the ring (a stalled loop): every one reaches
+ * the caller, one per poll, in order. */
+static void test_backlog_every_solution(void)
+{
+    start(GPS_GEN_NONE);
+    uint8_t f[128];
+    for (uint32_t k = 0; k < 5; k++) {
+        size_t n = clean_pvt(f, 6000 + 100 * k);
+        feed(f, n);
+    }
+    uint32_t it[8];
+    CHECK_EQ(poll_collect(it, 8), 5);
+    for (uint32_t k = 0; k < 5; k++) {
+        CHECK_EQ(it[k], 6000 + 100 * k);
+    }
+    CHECK_EQ(g_d.cnt.nav_pvt, 5);
+    /* the same after a failed frame, whose rescan holds a whole frame */
+    start(GPS_GEN_NONE);
+    static const uint8_t cut[] = {0xB5, 0x62, 0x01, 0x07, 0x5C, 0x00, 0x11};
+    feed(cut, sizeof cut);
+    for (uint32_t k = 0; k < 4; k++) {
+        size_t n = clean_pvt(f, 7000 + 100 * k);
+        feed(f, n);
+    }
+    CHECK_EQ(poll_collect(it, 8), 4);
+    for (uint32_t k = 0; k < 4; k++) {
+        CHECK_EQ(it[k], 7000 + 100 * k);
+    }
+    CHECK_EQ(g_d.cnt.ubx_bad_checksum, 1);
+}
+
 static void test_loss(void)
 {
     start(GPS_GEN_NONE);
@@ -495,6 +706,11 @@ int main(void)
     RUN(test_config_waits_for_the_line);
     RUN(test_nav_pvt);
     RUN(test_bad_ubx);
+    RUN(test_truncated_header_example);
+    RUN(test_truncated_every_offset);
+    RUN(test_truncated_with_nmea);
+    RUN(test_long_frame_payload_is_quiet);
+    RUN(test_backlog_every_solution);
     RUN(test_nmea);
     RUN(test_ubx_preferred_over_nmea);
     RUN(test_loss);
