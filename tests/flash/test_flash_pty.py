@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 import serial
 from flash_helpers import OnlyFirst, double_flip, objcopy
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from rotorlink.flash import (
     ChipMismatchError,
@@ -491,20 +491,70 @@ def test_recovers_a_rom_stuck_reading_an_erase_list(rom: PtyBootloader, firmware
     assert flash_content(rom, img.span) == img.contiguous()
 
 
+#: Stray bytes that leave the ROM inside EXTENDED ERASE with a sector count
+#: taken from them: 0x44 0xBB is accepted, then 0xC0 (or 0xFF 0xEE) is the high
+#: byte of N, so the ROM waits for 2 * (N + 1) + 1 bytes, up to 131041. The
+#: deep sync sent at most 64 KiB and missed these (found once by a random
+#: example); it now sends enough for the largest count.
+ERASE_COUNT_FROM_GARBAGE = (b"\x44\xbb\xc0", b"\x44\xbb\xff\xee", b"\x44\xbb\xff\xef")
+
+
 @settings(
     max_examples=25, deadline=None, derandomize=True,
     suppress_health_check=[HealthCheck.function_scoped_fixture],
 )
 @given(garbage=st.binary(max_size=300))
+@example(garbage=ERASE_COUNT_FROM_GARBAGE[0])
+@example(garbage=ERASE_COUNT_FROM_GARBAGE[1])
+@example(garbage=ERASE_COUNT_FROM_GARBAGE[2])
+@example(garbage=b"\x31\xce\x08\x00\x00\x00\x08")  # inside WRITE MEMORY's data
+@example(garbage=b"\x11\xee\x08\x00\x00\x00\x08")  # READ MEMORY waiting for N
+@example(garbage=b"\x82\x7d")  # READOUT PROTECT: the ROM resets to its autobaud
 def test_sync_comes_back_from_any_garbage(rom: PtyBootloader, garbage: bytes) -> None:
     """Whatever state stray bytes leave the ROM in, sync() finds its prompt."""
     port = open_bootloader_port(rom.pty)
     try:
         port.write(b"\x7f" + garbage)
         port.flush()
-        time.sleep(0.02)
         client = Bootloader(port, timeout=0.5)
-        client.sync(timeout=0.3, deep=True)  # per answer; a loaded host can take > 50 ms
+        client.sync(timeout=0.3, deep=True)
         assert client.get_id() == 0x413
     finally:
         port.close()
+
+
+@pytest.mark.parametrize("garbage", ERASE_COUNT_FROM_GARBAGE)
+def test_deep_sync_sends_enough_for_the_longest_erase_list(garbage: bytes) -> None:
+    """The ROM takes every byte the deep sync sends; the count shows that it
+    stopped only once the longest list a stray count can announce was over."""
+    with PtyBootloader() as server:
+        port = open_bootloader_port(server.pty)
+        try:
+            port.write(b"\x7f" + garbage)
+            port.flush()
+            client = Bootloader(port, timeout=0.5)
+            assert client.sync(timeout=0.3, deep=True) == "recovered"
+            assert client.get_id() == 0x413
+        finally:
+            port.close()
+        n = int.from_bytes((garbage[2:] + b"\x7f")[:2], "big")
+        assert server.bytes_in >= 1 + len(garbage) + 2 * (n + 1) + 1 - len(garbage[2:])
+        assert server.rom.nacks >= 1  # the list's checksum (sectors 0x7F7F do not exist)
+
+
+def test_sync_waits_out_late_answers_on_a_paced_line() -> None:
+    """At 115200 baud the NACKs for a resync burst trickle in after it; the
+    sync reads until the line is quiet and probes again instead of taking
+    late NACKs for a foreign line."""
+    with PtyBootloader(baud=115200) as server:
+        port = open_bootloader_port(server.pty)
+        try:
+            port.write(b"\x7f\x31\xce\x08\x00\x00\x00\x08")  # inside WRITE MEMORY
+            port.flush()
+            client = Bootloader(port, timeout=0.3)
+            assert client.sync(timeout=0.3) == "recovered"
+            assert client.get_id() == 0x413
+            assert client.nacks == 0  # no command was refused: the prompt was found first
+        finally:
+            port.close()
+    assert server.rom.commands >= 1

@@ -40,10 +40,16 @@ CMD_EXTENDED_ERASE = 0x44
 
 F405_PRODUCT_ID = 0x0413  # AN2606 table "Bootloader device-dependent parameters"
 BLOCK = 256  # the largest READ/WRITE MEMORY block (AN3155 3.4, 3.6)
-#: Resync: 0x7F bytes sent at most (an EXTENDED ERASE sector list counted from
-#: 0x7F7F is 65280 bytes and its checksum), in chunks between listens.
-RECOVERY_BYTES = 65536
+#: Resync: 0x7F bytes sent at most, in chunks between listens. The longest
+#: command a ROM can be stuck in is an EXTENDED ERASE whose sector count N
+#: came from stray bytes: its 2 count bytes, N+1 <= 0xFFF0 sector numbers of
+#: 2 bytes each (0xFFF0-0xFFFF are the special codes) and the checksum, 131043
+#: bytes after the command was accepted (AN3155 3.8).
+RECOVERY_BYTES = 2 + 2 * 0xFFF0 + 1
 RECOVERY_CHUNK = 4096
+#: After a resync burst the ROM still answers the 0x7F bytes in flight (one
+#: NACK per two): rounds of "read until quiet, probe" before giving up.
+SETTLE_ROUNDS = 8
 
 #: Sector erase time, worst case for any parallelism (DS8626, "Flash memory
 #: programming": 128 KiB sector up to 4 s at x8); used as the ACK timeout.
@@ -110,20 +116,24 @@ class Bootloader:
         self.resyncs = 0
         self.foreign = False  # set by probe(): the line carries something else
         self.stalled = False  # set by probe(): writes to the port time out
+        self.answer = b""  # what the last probe() got back
 
     # ------------------------------------------------------------ bytes
 
     def _read(self, n: int, timeout: float, what: str) -> bytes:
+        # The deadline is checked only after a read came back empty: bytes that
+        # arrived while this process waited for the CPU are always taken first,
+        # so a loaded host never gives up on an answer that is already there.
         deadline = time.monotonic() + timeout
         buf = bytearray()
         while len(buf) < n:
-            left = deadline - time.monotonic()
-            if left <= 0:
+            chunk = self.port.read(n - len(buf))
+            buf += chunk
+            if not chunk and len(buf) < n and time.monotonic() >= deadline:
                 raise BootloaderError(
                     f"{what}: no answer from the bootloader within {timeout:g} s "
                     f"(got {len(buf)} of {n} bytes)"
                 )
-            buf += self.port.read(n - len(buf))
         return bytes(buf)
 
     def _write(self, data: bytes) -> None:
@@ -170,23 +180,47 @@ class Bootloader:
         """Everything that arrives within ``window`` s, stopping early past ``limit`` bytes."""
         deadline = time.monotonic() + window
         got = bytearray()
-        while time.monotonic() < deadline and len(got) <= limit:
-            got += self.port.read(512)
+        while len(got) <= limit:
+            chunk = self.port.read(512)
+            got += chunk
+            if not chunk and time.monotonic() >= deadline:
+                break
         return bytes(got)
+
+    def drain(self, quiet: float, limit: float) -> bytes:
+        """Read until nothing has arrived for ``quiet`` s (or ``limit`` s in all).
+
+        The ROM never sends unprompted, so what this reads is a tail: answers
+        to bytes still in flight, or what a firmware queued before it reset.
+        """
+        end = time.monotonic() + limit
+        last = time.monotonic()
+        got = bytearray()
+        while True:
+            chunk = self.port.read(4096)
+            now = time.monotonic()
+            if chunk:
+                got += chunk
+                last = now
+            elif now - last >= quiet or now >= end:
+                return bytes(got)
 
     def probe(self, timeout: float = 0.3) -> str | None:
         """Quick check: "fresh" (autobaud ACK), "synced" (already talking), or None.
 
         Sends 0x7F; an ACK is a fresh autobaud, a NACK a ROM that took it as a
         bad command. No answer: a second 0x7F completes the command the first
-        one started, and its NACK shows a synced ROM (what stm32flash does).
-        The ROM answers with exactly one byte and is then silent; anything
-        else on the line (a running firmware's telemetry, which may well
-        contain 0x79 or 0x1F) is no ROM: ``self.foreign`` is set and None
-        returned.
+        one started, and its NACK shows a synced ROM (what stm32flash does;
+        AN3155 3: a synced ROM takes 0x7F as a command byte).
+        The ROM answers with exactly one byte and is then silent; a byte that
+        is neither ACK nor NACK (a running firmware's telemetry) is no ROM:
+        ``self.foreign`` is set and None returned. More than one ACK/NACK
+        byte (answers to earlier bytes still in flight) is None, not foreign.
+        ``self.answer`` keeps what came back.
         """
         self.foreign = False
         self.stalled = False
+        self.answer = b""
         self.port.reset_input_buffer()
         for _ in range(2):
             try:
@@ -195,15 +229,35 @@ class Bootloader:
                 self.stalled = True  # the port takes no bytes: nothing can answer
                 return None
             got = self._listen(timeout, 1)
+            self.answer += got
             if not got:
                 continue
             if len(got) == 1 and got[0] == ACK:
                 return "fresh"
             if len(got) == 1 and got[0] == NACK:
                 return "synced"
-            self.foreign = True
+            self.foreign = not set(got) <= {ACK, NACK}
             return None
         return None
+
+    def _settle(self, timeout: float) -> bool:
+        """After a resync burst: wait out the answers in flight, then probe.
+
+        Each round reads until the line has been quiet for ``timeout`` and
+        probes; a probe that still catches late NACKs (a loaded host or a
+        slow line) is followed by another round. False if a byte that is no
+        ROM answer shows up, or no round finds the prompt.
+        """
+        for _ in range(SETTLE_ROUNDS):
+            tail = self.drain(timeout, 10 * timeout + 2.0)
+            if not set(tail) <= {ACK, NACK}:
+                self.foreign = True
+                return False
+            if self.probe(timeout) is not None:
+                return True
+            if self.foreign or self.stalled:
+                return False
+        return False
 
     def sync(self, timeout: float = 0.3, deep: bool = False) -> str:
         """Bring the ROM to its command prompt from any state; NoSyncError if absent.
@@ -212,20 +266,23 @@ class Bootloader:
         waits for up to 258 more bytes: a burst of 0x7F completes that command
         (NACKed for its checksum, or written over flash the new image's erase
         clears), after which the prompt answers again. ``deep`` (the user says
-        the board is in its bootloader) goes on with up to 64 KiB of 0x7F, for
-        a ROM stuck reading an EXTENDED ERASE sector list (seconds at 115200,
-        so not for a line that may hold no ROM at all).
+        the board is in its bootloader) goes on with up to 128 KiB of 0x7F,
+        for a ROM stuck reading an EXTENDED ERASE sector list (about 12 s at
+        115200, so not for a line that may hold no ROM at all).
         """
         state = self.probe(timeout)
         if state is not None:
             return state
+        # only ACK/NACK bytes, more than one: answers to bytes still in flight
+        if not self.foreign and not self.stalled and self.answer and self._settle(timeout):
+            return "recovered"
         if self.stalled:
             raise NoSyncError("the port takes no bytes (flow control?); " + ENTER_ADVICE)
         if not self.foreign:
             # A ROM inside WRITE MEMORY needs up to 258 more bytes; one inside an
-            # EXTENDED ERASE list counted from 0x7F7F needs up to 65283. Send
-            # 0x7F until something answers, the short burst first.
-            more = RECOVERY_BYTES // RECOVERY_CHUNK if deep else 0
+            # EXTENDED ERASE list up to RECOVERY_BYTES. Send 0x7F until something
+            # answers, the short burst first.
+            more = -(-RECOVERY_BYTES // RECOVERY_CHUNK) if deep else 0
             chunks = [BLOCK + 2] + [RECOVERY_CHUNK] * more
             for i, chunk in enumerate(chunks):
                 try:
@@ -242,10 +299,7 @@ class Bootloader:
                 if not got:
                     continue
                 if set(got) <= {ACK, NACK}:
-                    time.sleep(0.05)
-                    self._listen(timeout, RECOVERY_CHUNK)  # the rest of the answers
-                    state = self.probe(timeout)
-                    if state is not None:
+                    if self._settle(timeout):
                         return "recovered"
                 else:
                     self.foreign = True
