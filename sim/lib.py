@@ -1,33 +1,74 @@
 """The emulator's C library (firmware + host port + device models +
-physics), built from mk/sim.mk on demand and loaded with ctypes."""
+physics), loaded with ctypes.
+
+Where it comes from:
+- an installed rotorlink (wheel or sdist): the package's build backend
+  compiled it into rotorlink/sim/_lib/ (setup.py); nothing is built at run
+  time, and a missing library is an error that says how to reinstall;
+- the repository checkout (an editable install): `make sim-lib` builds
+  build/sim/ from mk/sim.mk, a no-op when it is up to date, so the library
+  follows every edit of the C sources. The first build prints a progress line.
+"""
 
 from __future__ import annotations
 
 import ctypes
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 from rotorlink.sim.errors import BuildError
 
-ROOT = Path(__file__).resolve().parent.parent
-LIB_PATH = ROOT / "build" / "sim" / "librotorlink_sim.so"
+LIB_NAME = "librotorlink_sim.so"
+_HERE = Path(__file__).resolve().parent
+#: Built by the package's build backend (setup.py) into the installed package.
+PACKAGE_LIB = _HERE / "_lib" / LIB_NAME
+#: True inside the repository checkout, where make builds the library.
+CHECKOUT = (_HERE.parent / "mk" / "sim.mk").is_file() and (_HERE.parent / "Makefile").is_file()
+#: The checkout's root; for an installed package, the folder that holds the
+#: `rotorlink` package (a sys.path entry), so a child process started there
+#: imports the same rotorlink.
+ROOT = _HERE.parent if CHECKOUT else _HERE.parent.parent
+#: make's output in the checkout.
+REPO_LIB = ROOT / "build" / "sim" / LIB_NAME
+#: The library this installation loads.
+LIB_PATH = REPO_LIB if CHECKOUT else PACKAGE_LIB
 
 RIGS = {"still": 0, "stand": 1, "coaxial": 2}
 MODE_FIRMWARE, MODE_BOOTLOADER, MODE_HUNG = 0, 1, 2
 
 
 def build(quiet: bool = True, strict: bool = False) -> Path:
-    """Runs `make sim-lib` (a no-op when the library is up to date). If the
-    rebuild fails and a previous build exists, warns and keeps that one
-    unless `strict`."""
+    """The library, ready to load. In the checkout runs `make sim-lib` (a
+    no-op when the library is up to date); if the rebuild fails and a
+    previous build exists, warns and keeps that one unless `strict`. An
+    installed package only checks that its library is there."""
+    if not CHECKOUT:
+        if not PACKAGE_LIB.is_file():
+            raise BuildError(
+                f"this rotorlink installation has no emulator library ({PACKAGE_LIB} is "
+                "missing): reinstall rotorlink from its wheel, or from the sdist on a machine "
+                "with a C compiler")
+        return PACKAGE_LIB
+    first = not LIB_PATH.exists()
     cmd = ["make", "--no-print-directory", "-C", str(ROOT), "sim-lib"]
     if quiet:
         cmd.insert(1, "-s")
+    t0 = time.monotonic()
+    if first:
+        # the first start otherwise sits silent for the whole compile
+        print(f"rotorlink: building the emulator library {LIB_PATH.relative_to(ROOT)} "
+              "(first use, make sim-lib) ...", end="", file=sys.stderr, flush=True)
     try:
         res = subprocess.run(cmd, capture_output=True, text=True, check=False)
     except OSError as e:
+        if first:
+            print(file=sys.stderr)
         raise BuildError(f"cannot run make to build the emulator library: {e}") from e
+    if first:
+        print(" done" if res.returncode == 0 else " failed",
+              f"({time.monotonic() - t0:.1f} s)", file=sys.stderr, flush=True)
     if res.returncode != 0:
         if LIB_PATH.exists() and not strict:
             # the sources are mid-edit: keep running the last good build, loudly
