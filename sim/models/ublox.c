@@ -19,7 +19,12 @@
 #define KEY_UART1OUTPROT_NMEA 0x10740002u
 #define KEY_MSGOUT_NAV_PVT_UART1 0x20910007u
 #define KEY_RATE_MEAS 0x30210001u
-#define GPS_EPOCH_START_DAYS 16953u /* 2026-06-01 is GPS day 16953 after 1980-01-06 */
+/* Board time 0 is 2026-06-01 12:00:00 UTC: day 20605 since 1970-01-01 (a
+ * Monday). GPS day 0 (Sunday 1980-01-06) is Unix day 3657, so the start is
+ * GPS day 16948, weekday 1 (tests/sim/test_ublox_time.py checks iTOW
+ * against the UTC fields with an independent datetime computation). */
+#define START_UNIX_DAYS 20605
+#define GPS_EPOCH_UNIX_DAYS 3657
 #define GPS_START_SOD 43200u        /* 12:00:00 UTC */
 #define GPS_LEAP_S 18u               /* GPS - UTC */
 
@@ -316,11 +321,13 @@ static void emit_epoch(ublox_model *m, uint64_t t_us, const ublox_truth *tr)
     uint64_t ms_total = (uint64_t)GPS_START_SOD * 1000u + t_us / 1000u;
     uint64_t days = ms_total / 86400000u;
     uint32_t ms_of_day = (uint32_t)(ms_total % 86400000u);
-    int64_t unix_days = 20605 + (int64_t)days; /* 2026-06-01 = day 20605 since 1970-01-01 */
+    int64_t unix_days = START_UNIX_DAYS + (int64_t)days;
     int year;
     unsigned mon, day;
     civil_from_days(unix_days, &year, &mon, &day);
-    uint64_t gps_days = GPS_EPOCH_START_DAYS + days;
+    uint64_t gps_days = (uint64_t)(unix_days - GPS_EPOCH_UNIX_DAYS);
+    /* GPS time runs GPS_LEAP_S ahead of UTC: adding it to the milliseconds
+     * of the week carries into the next day (and week) as the clock does. */
     uint32_t itow = (uint32_t)(((gps_days % 7u) * 86400000u + ms_of_day + GPS_LEAP_S * 1000u) % 604800000u);
     unsigned hh = ms_of_day / 3600000u, mm = (ms_of_day / 60000u) % 60u, ss = (ms_of_day / 1000u) % 60u;
     unsigned cs = (ms_of_day % 1000u) / 10u;
@@ -337,7 +344,8 @@ static void emit_epoch(ublox_model *m, uint64_t t_us, const ublox_truth *tr)
         p[10] = (uint8_t)ss;
         p[11] = 0x07; /* validDate | validTime | fullyResolved */
         wr32(p + 12, 20);             /* tAcc ns */
-        wr32(p + 16, 0);              /* nano: epochs fall on whole milliseconds */
+        /* nano: the UTC fraction of the second (epochs fall on whole ms) */
+        wr32(p + 16, (ms_of_day % 1000u) * 1000000u);
         p[20] = fix ? 3u : 0u;        /* fixType 3D */
         p[21] = fix ? 0x01u : 0u;     /* gnssFixOK */
         p[22] = 0xE0;                 /* flags2: confirmedAvai|Date|Time */
