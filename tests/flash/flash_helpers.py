@@ -151,3 +151,90 @@ class SlowProxy:
         self._stop.set()
         self._server.close()
         self._thread.join(2)
+
+
+class RebootLine:
+    """A TCP proxy in front of the emulator that loses one thing around the
+    REBOOT frame, as a real line (or a firmware that resets too early) does.
+
+    ``lose="ack"``: once a connection's host side has sent REBOOT, every board
+    byte on that connection is dropped (the ACK and the telemetry behind it);
+    ``lose="reboot"``: the chunk carrying the REBOOT frame is not forwarded, so
+    the firmware never sees it. Host bytes are decoded before they are
+    forwarded, so the board's answer can never slip through first."""
+
+    def __init__(self, upstream: str, lose: str) -> None:
+        if lose not in ("ack", "reboot"):
+            raise ValueError(f"lose must be 'ack' or 'reboot', not {lose!r}")
+        host, port = upstream.removeprefix("socket://").rsplit(":", 1)
+        self._upstream = (host, int(port))
+        self.lose = lose
+        self.reboots = 0  # REBOOT frames seen from the host
+        self.dropped = 0  # bytes not forwarded
+        self._server = socket.create_server(("127.0.0.1", 0))
+        self._server.settimeout(0.1)
+        self.url = f"socket://127.0.0.1:{self._server.getsockname()[1]}"
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._accept, daemon=True)
+        self._thread.start()
+
+    def _accept(self) -> None:
+        while not self._stop.is_set():
+            try:
+                client, _ = self._server.accept()
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+            board = socket.create_connection(self._upstream)
+            for s in (client, board):
+                s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            rebooted = threading.Event()
+            threading.Thread(target=self._host_to_board, args=(client, board, rebooted),
+                             daemon=True).start()
+            threading.Thread(target=self._board_to_host, args=(board, client, rebooted),
+                             daemon=True).start()
+
+    def _host_to_board(self, src: socket.socket, dst: socket.socket,
+                       rebooted: threading.Event) -> None:
+        from rotorlink.protocol import StreamDecoder
+
+        decoder = StreamDecoder()
+        try:
+            while data := src.recv(65536):
+                names = [getattr(m, "name", None) for m in decoder.feed(data)]
+                if "REBOOT" in names:
+                    self.reboots += 1
+                    if self.lose == "reboot":
+                        self.dropped += len(data)
+                        continue
+                    rebooted.set()
+                dst.sendall(data)
+        except OSError:
+            pass
+        finally:
+            _close_pair(src, dst)
+
+    def _board_to_host(self, src: socket.socket, dst: socket.socket,
+                       rebooted: threading.Event) -> None:
+        try:
+            while data := src.recv(65536):
+                if rebooted.is_set():
+                    self.dropped += len(data)
+                    continue
+                dst.sendall(data)
+        except OSError:
+            pass
+        finally:
+            _close_pair(src, dst)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._server.close()
+        self._thread.join(2)
+
+
+def _close_pair(*socks: socket.socket) -> None:
+    for s in socks:
+        with contextlib.suppress(OSError):
+            s.shutdown(socket.SHUT_RDWR)

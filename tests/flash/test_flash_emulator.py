@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 import rotorlink.board as rb
-from flash_helpers import OnlyFirst, SlowProxy, double_flip
+from flash_helpers import OnlyFirst, RebootLine, SlowProxy, double_flip
 from rotorlink.errors import RotorlinkError
 from rotorlink.flash import BoardArmedError, NoSyncError, PostFlashError, VerifyError
 from rotorlink.flash.flasher import flash_image
@@ -174,3 +174,45 @@ def test_enter_modes_against_running_firmware(emu: EmulatorProcess, firmware) ->
     done = flash_image(elf, emu.url, enter="bootloader")
     assert done.entered == "synced"
     assert done.board is not None and done.board.fw_version == (8, 0, 0)
+
+
+def test_lost_reboot_ack_still_flashes_on_the_first_try(emu: EmulatorProcess, firmware) -> None:
+    """Issue 14.5: the board enters its ROM but the REBOOT's ACK never reaches
+    the host. The flasher looks for the ROM before it gives up, finds it and
+    completes the flash in the same run."""
+    elf = firmware(version=(6, 1, 0), fill=8000)
+    line = RebootLine(emu.url, lose="ack")
+    try:
+        result = flash_image(elf, line.url)
+    finally:
+        line.close()
+    assert line.reboots == 1 and line.dropped > 0  # the ACK (and more) was lost
+    assert result.entered == "reboot-unacked"
+    assert result.board is not None and result.board.fw_version == (6, 1, 0)
+    assert result.board.image_state == "VALID"
+    stats = emu.stats()
+    assert stats["bootloader_entries"] == 1 and stats["boots"] == 2
+
+
+def test_lost_reboot_says_the_firmware_still_runs(emu: EmulatorProcess, firmware) -> None:
+    """The REBOOT itself is lost: no ACK and no ROM. The error says what the
+    line showed (the firmware streaming on), not that nothing answers."""
+    elf = firmware(version=(6, 2, 0), fill=2000)
+    line = RebootLine(emu.url, lose="reboot")
+    try:
+        run = subprocess.run(
+            [PY, "-m", "rotorlink.flash", str(elf), line.url, "-q"],
+            capture_output=True, text=True, timeout=120, check=False,
+        )
+    finally:
+        line.close()
+    assert run.returncode == 1, run.stdout
+    assert line.reboots == 1
+    err = run.stderr
+    assert "REBOOT to bootloader got no ACK" in err, err
+    assert "still carries data that is no ROM answer" in err
+    assert "still runs (the REBOOT never reached it?)" in err
+    assert "Traceback" not in err
+    assert emu.truth()["mode"] == "firmware"
+    assert emu.stats()["bootloader_entries"] == 0
+    assert hello(emu.url).fw_version != (6, 2, 0)

@@ -136,6 +136,8 @@ def run(args: argparse.Namespace) -> int:
         f"{result.image_bytes} bytes, sectors {','.join(map(str, result.sectors))}, "
         f"bootloader {result.entered}; write {result.write_rate:.0f} B/s"
     )
+    if result.entered == "reboot-unacked":
+        line += " (the REBOOT's ACK was lost; the ROM bootloader answered the sync)"
     if args.verify != "none":
         line += f", write+verify ({args.verify}) {result.write_verify_rate:.0f} B/s"
     if result.board is not None:

@@ -38,7 +38,7 @@ from typing import Any
 import serial
 
 from rotorlink.board import BoardInfo, connect
-from rotorlink.errors import CommandRefused, RotorlinkError
+from rotorlink.errors import BoardLost, CommandRefused, CommandTimeout, LinkLost, RotorlinkError
 from rotorlink.flash.an3155 import BLOCK, ENTER_ADVICE, Bootloader
 from rotorlink.flash.errors import (
     BoardArmedError,
@@ -130,7 +130,9 @@ class FlashResult:
     image_bytes: int
     bytes_sent: int
     sectors: tuple[int, ...]
-    entered: str  # "fresh", "synced", "recovered" (ROM state found) or "reboot"/"lines"
+    # "fresh", "synced", "recovered" (the ROM state found), "reboot", "reboot-unacked"
+    # (REBOOT's ACK never came, and the ROM answered) or "lines"
+    entered: str
     erase_s: float
     write_s: float
     verify_s: float  # read-back time, or GO to confirmed HELLO for "boot-crc"
@@ -190,25 +192,45 @@ def open_bootloader_port(url: str, baudrate: int = BOOTLOADER_BAUD) -> serial.Se
         raise FlashError(f"cannot open {url} for the bootloader ({baudrate} 8E1): {exc}") from exc
 
 
+@dataclass(frozen=True)
+class Reboot:
+    """What sending REBOOT(BOOTLOADER) gave: the firmware's HELLO (None for
+    firmware of another catalogue, sent the frozen frame without a session)
+    and whether its ACK came back."""
+
+    info: BoardInfo | None
+    acked: bool
+
+
+#: Background TIMESYNC interval for the REBOOT session: never, in effect. A
+#: TIMESYNC sent while the REBOOT's ACK is awaited would reach the ROM.
+_NO_BACKGROUND_SYNC_S = 3600.0
+
+
 def reboot_to_bootloader(
     url: str, baudrate: int = PROTOCOL_BAUD, timeout: float = 1.0
-) -> BoardInfo | None:
-    """Send REBOOT(BOOTLOADER) to the running firmware; returns its BoardInfo.
+) -> Reboot:
+    """Send REBOOT(BOOTLOADER) to the running firmware.
 
-    EnterBootloaderError if the board refuses (armed) or does not answer.
+    EnterBootloaderError if the board refuses (armed) or nothing answers the
+    handshake. A REBOOT whose ACK does not come is not an error here: the
+    board may have reset before its ACK got out (or the ACK was lost on the
+    line), so the caller looks for the ROM (``acked`` False) before it gives up.
     """
     try:
-        board = connect(url, baudrate=baudrate, timeout=timeout)
+        board = connect(url, baudrate=baudrate, timeout=timeout,
+                        sync_interval=_NO_BACKGROUND_SYNC_S)
     except CatalogueMismatch as exc:
         # REBOOT needs no session and its id and layout are frozen (SPEC.md
         # 3.3), so firmware of any catalogue understands this one frame.
         log.warning("%s; sending the frozen REBOOT to bootloader without a session", exc)
         send_frozen_reboot(url, baudrate)
-        return None
+        return Reboot(None, acked=False)
     except RotorlinkError as exc:
         raise EnterBootloaderError(
             f"no rotorlink firmware answers on {url} ({exc}); " + ENTER_ADVICE
         ) from exc
+    acked = True
     try:
         info = board.info
         try:
@@ -220,12 +242,15 @@ def reboot_to_bootloader(
                     "(stop the bench run or `rotorlink` session that armed it) and retry"
                 ) from exc
             raise EnterBootloaderError(f"the board refused REBOOT to bootloader: {exc}") from exc
+        except (CommandTimeout, BoardLost, LinkLost) as exc:
+            log.info("REBOOT to bootloader got no ACK (%s): looking for the ROM", exc)
+            acked = False
         except RotorlinkError as exc:
             raise EnterBootloaderError(f"REBOOT to bootloader failed: {exc}") from exc
     finally:
         # No DISARM on the way out: those bytes would go to the ROM's autobaud.
         board.close(disarm=False)
-    return info
+    return Reboot(info, acked)
 
 
 def send_frozen_reboot(url: str, baudrate: int = PROTOCOL_BAUD) -> None:
@@ -317,7 +342,7 @@ def enter_bootloader(
                     pass
             port.close()
             try:
-                info = reboot_to_bootloader(url, protocol_baudrate, timeout)
+                reboot = reboot_to_bootloader(url, protocol_baudrate, timeout)
             except (BoardArmedError, OtherCatalogueError):
                 raise
             except EnterBootloaderError as exc:
@@ -325,11 +350,11 @@ def enter_bootloader(
                     f"neither a ROM bootloader nor rotorlink firmware answers on {url} "
                     f"({exc.__cause__ or exc}); " + ENTER_ADVICE
                 ) from exc
-            return _sync_after_reboot(url, info, baudrate, retries, timeout)
+            return _sync_after_reboot(url, reboot, baudrate, retries, timeout)
         if enter == "reboot":
             port.close()
-            info = reboot_to_bootloader(url, protocol_baudrate, timeout)
-            return _sync_after_reboot(url, info, baudrate, retries, timeout)
+            reboot = reboot_to_bootloader(url, protocol_baudrate, timeout)
+            return _sync_after_reboot(url, reboot, baudrate, retries, timeout)
         if enter == "lines":
             pulse_lines(port, invert_lines)
             rom.sync()
@@ -340,23 +365,67 @@ def enter_bootloader(
         raise
 
 
+#: After REBOOT: how long the line must stay quiet before the first 0x7F (the
+#: ROM never talks unprompted, so anything read is what the firmware queued
+#: before its reset, still in an adapter's or the emulator's buffer), at most
+#: how long one such drain lasts, and how many drain-and-sync rounds a line
+#: that still carries data gets before the verdict "the firmware runs on".
+AFTER_REBOOT_QUIET_S = 0.1
+AFTER_REBOOT_DRAIN_S = 2.0
+AFTER_REBOOT_ROUNDS = 3
+
+
 def _sync_after_reboot(
-    url: str, info: BoardInfo | None, baudrate: int, retries: int, timeout: float
+    url: str, reboot: Reboot, baudrate: int, retries: int, timeout: float
 ) -> tuple[serial.SerialBase, Bootloader, str]:
-    time.sleep(0.2)
+    time.sleep(0.2)  # the reset, and the ROM's start (a few ms on the chip)
     port = open_bootloader_port(url, baudrate)
     try:
         rom = Bootloader(port, retries=retries, timeout=timeout)
-        try:
-            rom.sync()
-        except NoSyncError as exc:
-            if info is None:  # firmware of another catalogue that did not reboot
-                raise _other_catalogue_no_rom(url) from exc
-            raise
+        seen = 0
+        for _ in range(AFTER_REBOOT_ROUNDS):
+            seen += len(rom.drain(AFTER_REBOOT_QUIET_S, AFTER_REBOOT_DRAIN_S))
+            try:
+                rom.sync()
+            except NoSyncError as exc:
+                if rom.foreign:
+                    continue  # more stale bytes, or the firmware still streaming
+                raise _no_rom_after_reboot(url, reboot, rom, seen) from exc
+            if not reboot.acked:
+                log.warning(
+                    "REBOOT to bootloader got no ACK, but the ROM bootloader answers: going on"
+                )
+            return port, rom, "reboot" if reboot.acked else "reboot-unacked"
+        raise _no_rom_after_reboot(url, reboot, rom, seen)
     except BaseException:
         port.close()
         raise
-    return port, rom, "reboot"
+
+
+def _no_rom_after_reboot(url: str, reboot: Reboot, rom: Bootloader, seen: int) -> FlashError:
+    """The error after REBOOT when no ROM answers: says what the line showed."""
+    if reboot.info is None:  # firmware of another catalogue that did not reboot
+        return _other_catalogue_no_rom(url)
+    sent = (
+        "REBOOT to bootloader was ACKed"
+        if reboot.acked
+        else "REBOOT to bootloader got no ACK"
+    )
+    if rom.stalled:
+        found = "the port then took no bytes (hardware flow control on the adapter?)"
+    elif rom.foreign:
+        state = "did not reset" if reboot.acked else "still runs (the REBOOT never reached it?)"
+        found = (
+            f"the line still carries data that is no ROM answer ({seen} bytes read while "
+            f"waiting for it to go quiet): the firmware {state}"
+        )
+    else:
+        found = (
+            "the line then went silent and no ROM bootloader answered the 0x7F sync (as "
+            "fresh: ACK, nor as already synced: NACK): the board reset but did not reach "
+            "its ROM (a firmware that cannot jump to it?)"
+        )
+    return NoSyncError(f"{sent} on {url}; {found}. " + ENTER_ADVICE)
 
 
 def write_and_verify(
