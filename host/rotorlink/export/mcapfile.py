@@ -26,7 +26,6 @@ import json
 import os
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
@@ -35,21 +34,14 @@ from mcap.reader import NonSeekingReader, make_reader
 from mcap.writer import CompressionType, Writer
 
 from rotorlink import __version__
-from rotorlink.board import ClockSync, fit_clock
 from rotorlink.protocol.catalogue import CATALOGUE_HASH, PROTOCOL_VERSION, message_spec
-from rotorlink.protocol.codec import DecodeError, StreamDecoder
 from rotorlink.protocol.log import LogReader
-from rotorlink.protocol.message import Message
 
 from .errors import ExportError
-from .schema import message_object, schema_bytes, time_field
+from .schema import MessageStream, Record, schema_bytes
 
 TOPIC_PREFIX = "/rotorlink/"
 GPS_FIX_TOPIC = "/rotorlink/gps/fix"
-_WRAP = 1 << 32
-_HALF = 1 << 31
-#: TIMESYNC rounds the live clock fit keeps (the newest).
-SYNC_POINTS = 64
 
 # foxglove.LocationFix as JSON Schema (Foxglove's schema of that name: the map panel
 # plots any channel whose schema is named so).
@@ -78,10 +70,17 @@ LOCATION_FIX_SCHEMA: dict[str, Any] = {
 _FIX_2D = 2  # NAV-PVT fixType 2 = 2D, 3 = 3D, 4 = GNSS + dead reckoning
 
 
-@dataclass
-class _Channel:
-    id: int
-    time_field: str | None
+def location_fix(r: Record) -> dict[str, Any] | None:
+    """A GPS record with a 2D or 3D fix as a ``foxglove.LocationFix`` object, else None."""
+    if r.name != "GPS" or r.obj["fix_type"] < _FIX_2D:
+        return None
+    obj, pub = r.obj, r.publish_ns
+    h2, v2 = obj["h_acc"] ** 2, obj["v_acc"] ** 2
+    return {"timestamp": {"sec": pub // 1_000_000_000, "nsec": pub % 1_000_000_000},
+            "frame_id": "gps", "latitude": obj["lat"], "longitude": obj["lon"],
+            "altitude": obj["height"],
+            "position_covariance": [h2, 0.0, 0.0, 0.0, h2, 0.0, 0.0, 0.0, v2],
+            "position_covariance_type": 2}
 
 
 class McapRecorder:
@@ -108,18 +107,12 @@ class McapRecorder:
                               compression=CompressionType.NONE)
         self._failed: str | None = None
         self._closed = False
-        self._decoder = StreamDecoder()
-        self._channels: dict[str, _Channel] = {}
+        self._stream = MessageStream()
+        self._channels: dict[str, int] = {}
         self._fix_channel: int | None = None
-        self._last_t32: int | None = None
-        self._last_t64 = 0
-        self._sync: list[tuple[int, int, int]] = []
-        self._clock: ClockSync | None = None
         self._chunk_t0: float | None = None
         self.messages = 0
         """Messages written so far."""
-        self.decode_errors = 0
-        """Frames the decoder rejected (counted, not written)."""
         self._guard(self._start)
 
     # ---- writing ----------------------------------------------------------------------------
@@ -145,14 +138,13 @@ class McapRecorder:
             raise ExportError(f"{self.path}: write failed: {self._failed}; the file is readable "
                               "up to its last whole chunk") from e
 
-    def _channel(self, name: str) -> _Channel:
+    def _channel(self, name: str) -> int:
         ch = self._channels.get(name)
         if ch is None:
             sid = self._writer.register_schema(f"rotorlink.{name}", "jsonschema",
                                                schema_bytes(name))
-            cid = self._writer.register_channel(TOPIC_PREFIX + name, "json", sid,
-                                                {"msg_id": str(message_spec(name).msg_id)})
-            ch = self._channels[name] = _Channel(cid, time_field(message_spec(name)))
+            ch = self._channels[name] = self._writer.register_channel(
+                TOPIC_PREFIX + name, "json", sid, {"msg_id": str(message_spec(name).msg_id)})
         return ch
 
     def _fix(self) -> int:
@@ -162,60 +154,20 @@ class McapRecorder:
             self._fix_channel = self._writer.register_channel(GPS_FIX_TOPIC, "json", sid)
         return self._fix_channel
 
-    def _unwrap(self, t32: int) -> int:
-        if self._last_t32 is None:
-            t64 = t32
-        else:
-            delta = (t32 - self._last_t32) % _WRAP
-            if delta >= _HALF:
-                delta -= _WRAP
-            t64 = self._last_t64 + delta
-        if self._last_t32 is None or t64 > self._last_t64:
-            self._last_t32, self._last_t64 = t32, t64
-        return t64
-
-    def _publish_ns(self, t_board_us: int | None, log_ns: int) -> int:
-        if self._clock is None or t_board_us is None:
-            return log_ns
-        return max(0, self._clock.to_host_ns(t_board_us))
-
-    def _on_timesync(self, msg: Message, t_ns: int) -> None:
-        board_us = int(msg.field("board_time_us"))
-        sent = int(msg.field("host_time_ns"))
-        self._last_t32, self._last_t64 = board_us % _WRAP, board_us
-        if 0 < sent <= t_ns:
-            self._sync.append((sent, t_ns, board_us))
-            del self._sync[:-SYNC_POINTS]
-            self._clock = fit_clock(self._sync)
-
-    def _write(self, msg: Message, t_ns: int) -> None:
-        name = msg.name
-        if name == "TIMESYNC":
-            self._on_timesync(msg, t_ns)
-        ch = self._channel(name)
-        t_board = self._unwrap(int(msg.field(ch.time_field))) if ch.time_field else None
-        obj = message_object(msg, name, t_board)
-        pub = self._publish_ns(t_board, t_ns)
-        self._writer.add_message(ch.id, log_time=t_ns, data=json.dumps(obj).encode(),
-                                 publish_time=pub, sequence=msg.seq)
+    def _write(self, r: Record) -> None:
+        ch = self._channel(r.name)
+        self._writer.add_message(ch, log_time=r.log_ns, data=json.dumps(r.obj).encode(),
+                                 publish_time=r.publish_ns, sequence=r.msg.seq)
         self.messages += 1
-        if name == "GPS" and obj["fix_type"] >= _FIX_2D:
-            h2, v2 = obj["h_acc"] ** 2, obj["v_acc"] ** 2
-            fix = {"timestamp": {"sec": pub // 1_000_000_000, "nsec": pub % 1_000_000_000},
-                   "frame_id": "gps", "latitude": obj["lat"], "longitude": obj["lon"],
-                   "altitude": obj["height"],
-                   "position_covariance": [h2, 0.0, 0.0, 0.0, h2, 0.0, 0.0, 0.0, v2],
-                   "position_covariance_type": 2}
-            self._writer.add_message(self._fix(), log_time=t_ns,
-                                     data=json.dumps(fix).encode(), publish_time=pub,
-                                     sequence=msg.seq)
+        fix = location_fix(r)
+        if fix is not None:
+            self._writer.add_message(self._fix(), log_time=r.log_ns,
+                                     data=json.dumps(fix).encode(), publish_time=r.publish_ns,
+                                     sequence=r.msg.seq)
 
     def _feed(self, data: bytes, t_ns: int) -> None:
-        for ev in self._decoder.feed(data):
-            if isinstance(ev, DecodeError):
-                self.decode_errors += 1
-            else:
-                self._write(ev, t_ns)
+        for r in self._stream.feed(data, t_ns):
+            self._write(r)
         now = time.monotonic()
         if self._chunk_t0 is None:
             self._chunk_t0 = now
@@ -248,6 +200,11 @@ class McapRecorder:
                 self._guard(self._writer.finish)
         finally:
             self._file.close()
+
+    @property
+    def decode_errors(self) -> int:
+        """Frames the decoder rejected (counted, not written)."""
+        return self._stream.decode_errors
 
     def __enter__(self) -> McapRecorder:
         return self

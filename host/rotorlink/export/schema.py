@@ -11,10 +11,14 @@ a bytes tail (TEXT) is text. ``t_board_us`` is the board time of the sample
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
+from rotorlink.board import ClockSync, fit_clock
 from rotorlink.protocol.catalogue import ENUMS, MESSAGES, MessageSpec, message_spec
+from rotorlink.protocol.codec import DecodeError, StreamDecoder
+from rotorlink.protocol.message import Message
 
 #: The field that carries a message's board time, for messages that have one.
 TIME_FIELDS = ("t_us", "t0_us")
@@ -127,4 +131,82 @@ def message_object(msg: tuple[Any, ...], name: str, t_board_us: int | None) -> d
     return obj
 
 
-__all__ = ["TIME_FIELDS", "json_schema", "message_object", "schema_bytes", "time_field"]
+_WRAP = 1 << 32
+_HALF = 1 << 31
+#: TIMESYNC rounds the clock fit keeps (the newest).
+SYNC_POINTS = 64
+
+
+@dataclass(frozen=True)
+class Record:
+    """One decoded message ready to publish."""
+
+    name: str
+    msg: Message
+    obj: dict[str, Any]
+    """The message as its schema's JSON object."""
+    log_ns: int
+    """Host receive time of the read that completed the frame."""
+    publish_ns: int
+    """Board time mapped onto the host clock (the log time until the first TIMESYNC)."""
+
+
+class MessageStream:
+    """Link bytes in, :class:`Record` out: decodes, unwraps board time to 64 bits
+    (anchored by TIMESYNC) and maps it onto the host clock with the TIMESYNC round
+    trips seen so far (:func:`rotorlink.board.fit_clock`, as the Board does)."""
+
+    def __init__(self) -> None:
+        self._decoder = StreamDecoder()
+        self._last_t32: int | None = None
+        self._last_t64 = 0
+        self._sync: list[tuple[int, int, int]] = []
+        self._clock: ClockSync | None = None
+        self.decode_errors = 0
+        """Frames the decoder rejected (counted, never published)."""
+
+    def _unwrap(self, t32: int) -> int:
+        if self._last_t32 is None:
+            t64 = t32
+        else:
+            delta = (t32 - self._last_t32) % _WRAP
+            if delta >= _HALF:
+                delta -= _WRAP
+            t64 = self._last_t64 + delta
+        if self._last_t32 is None or t64 > self._last_t64:
+            self._last_t32, self._last_t64 = t32, t64
+        return t64
+
+    def _on_timesync(self, msg: Message, t_ns: int) -> None:
+        board_us = int(msg.field("board_time_us"))
+        sent = int(msg.field("host_time_ns"))
+        self._last_t32, self._last_t64 = board_us % _WRAP, board_us
+        if 0 < sent <= t_ns:
+            self._sync.append((sent, t_ns, board_us))
+            del self._sync[:-SYNC_POINTS]
+            self._clock = fit_clock(self._sync)
+
+    def feed(self, data: bytes, t_ns: int) -> Iterator[Record]:
+        """The messages completed by one read from the link (host receive time ``t_ns``)."""
+        for ev in self._decoder.feed(data):
+            if isinstance(ev, DecodeError):
+                self.decode_errors += 1
+                continue
+            name = ev.name
+            if name == "TIMESYNC":
+                self._on_timesync(ev, t_ns)
+            tf = _TIME_FIELD.get(name)
+            t_board = self._unwrap(int(ev[tf])) if tf is not None else None
+            pub = t_ns
+            if self._clock is not None and t_board is not None:
+                pub = max(0, self._clock.to_host_ns(t_board))
+            yield Record(name, ev, message_object(ev, name, t_board), t_ns, pub)
+
+
+_TIME_FIELD: dict[str, int] = {
+    n: message_spec(n).by_name[tf].index
+    for n in MESSAGES if (tf := time_field(message_spec(n))) is not None
+}
+
+__all__ = ["TIME_FIELDS", "MessageStream", "Record", "json_schema", "message_object",
+           "schema_bytes", "time_field"]

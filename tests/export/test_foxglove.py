@@ -1,0 +1,99 @@
+"""The live Foxglove feed, spoken to by a plain WebSocket client (the
+`websockets` library), the way Foxglove on a second PC would: advertisements,
+subscribe, binary message data whose JSON matches the board's messages.
+
+The client offers both names of the protocol, as the Foxglove app does: the
+Foxglove SDK's server (0.30) accepts only `foxglove.sdk.v1`, which is
+`foxglove.websocket.v1` under its new name (same ops, same binary layout);
+a client that offers only the old name is refused with HTTP 400 by the SDK."""
+
+from __future__ import annotations
+
+import json
+import struct
+import sys
+from pathlib import Path
+
+import pytest
+from rotorlink.export import ExportError
+from rotorlink.export.foxglove_live import FoxgloveFeed, parse_address
+from rotorlink.export.mcapfile import TOPIC_PREFIX
+from rotorlink.export.schema import MessageStream
+from rotorlink.protocol import decode_log
+from rotorlink.protocol.log import LogReader
+from websockets.sync.client import connect
+
+SUBPROTOCOLS = ["foxglove.websocket.v1", "foxglove.sdk.v1"]
+ROTORLINK = str(Path(sys.executable).with_name("rotorlink"))
+
+
+def _advertised(ws: object) -> dict[str, dict[str, object]]:
+    """Read the server's opening text messages until the advertisement."""
+    channels: dict[str, dict[str, object]] = {}
+    while not channels:
+        op = json.loads(ws.recv(timeout=30))  # type: ignore[attr-defined]
+        if op["op"] == "advertise":
+            channels = {c["topic"]: c for c in op["channels"]}
+    return channels
+
+
+def test_parse_address_defaults_to_loopback() -> None:
+    assert parse_address("foxglove://:9000") == ("127.0.0.1", 9000)
+    assert parse_address("foxglove://0.0.0.0:8765") == ("0.0.0.0", 8765)
+    assert parse_address("foxglove://") == ("127.0.0.1", 8765)
+    with pytest.raises(ExportError, match="port must be a number"):
+        parse_address("foxglove://host:abc")
+
+
+def test_a_websocket_client_gets_the_channels_and_the_values(tmp_path: Path) -> None:
+    import subprocess
+    rlog = tmp_path / "run.rlog"
+    proc = subprocess.run([ROTORLINK, "log", "--sim", "stand", "-o", str(rlog), "--duration", "1"],
+                          capture_output=True, text=True, timeout=300, check=False)
+    assert proc.returncode == 0, proc.stderr
+    capture = decode_log(rlog)
+    records = list(LogReader(rlog))
+    with FoxgloveFeed(port=0) as feed, connect(f"ws://127.0.0.1:{feed.port}",
+                                                subprotocols=SUBPROTOCOLS) as ws:
+        assert ws.subprotocol == "foxglove.sdk.v1"
+        channels = _advertised(ws)
+        imu = channels[TOPIC_PREFIX + "IMU"]
+        assert imu["encoding"] == "json" and imu["schemaEncoding"] == "jsonschema"
+        assert "unit: m/s^2" in imu["schema"]
+        ws.send(json.dumps({"op": "subscribe",
+                            "subscriptions": [{"id": 7, "channelId": imu["id"]}]}))
+        # The server takes the subscription asynchronously (the protocol has no reply to
+        # it): feed the run until the first message arrives; from then on every IMU
+        # message must arrive, in order, with the board's values.
+        expect = [r.obj for r in _imu_records(records)]
+        got_objs: list[dict[str, object]] = []
+        stamps: list[int] = []
+
+        def take(timeout: float) -> bool:
+            try:
+                frame = ws.recv(timeout=timeout)
+            except TimeoutError:
+                return False
+            if isinstance(frame, bytes):
+                assert frame[0] == 0x01  # message data
+                sub_id, t_ns = struct.unpack_from("<IQ", frame, 1)
+                assert sub_id == 7
+                got_objs.append(json.loads(frame[13:]))
+                stamps.append(t_ns)
+            return True
+
+        for r in records:
+            feed.feed(r.data, r.t_ns)
+            while take(0 if got_objs else 0.01):
+                pass
+        while take(5):
+            pass
+    assert len(expect) == len(capture["IMU"])
+    assert len(got_objs) > len(expect) // 2
+    assert got_objs == expect[len(expect) - len(got_objs):]
+    assert stamps == sorted(stamps) and stamps[0] > 1_600_000_000 * 10**9  # host clock, ns
+
+
+def _imu_records(records: list) -> list:
+    stream = MessageStream()
+    return [r for rec in records for r in stream.feed(rec.data, rec.t_ns) if r.name == "IMU"]
