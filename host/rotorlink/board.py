@@ -12,38 +12,72 @@ The library a 20-line control script is written against::
         for _ in range(100):
             board.set_outputs({0: 1200})                           # unacknowledged
             s = imu.get(timeout=1.0)                               # Sample | None
-            print(s.t_board_us, board.clock.to_host_ns(s.t_board_us), s.msg.accel)
+            if s is not None:
+                print(s.t_board_us, board.clock.to_host_ns(s.t_board_us), s.msg.accel)
     # leaving the block disarms the board and closes the port, also on Ctrl-C
 
 API (everything else is private):
 
 - `connect(url, *, timeout=1.0, baudrate=921600, handshake=True,
-  link_timeout=2.0, sync_interval=1.0) -> Board`;
-  `Board(transport, ...)` for a transport opened by hand.
-- `board.info: BoardInfo` (from HELLO), `board.status` (latest STATUS
-  message or None), `board.board_counters` (its counters as a dict),
-  `board.clock: ClockSync` (board µs -> host ns, with the uncertainty from
-  the best round trip), `board.counters: LinkCounters` (host side).
+  link_timeout=2.0, sync_interval=1.0, reopen_on_reset=False,
+  rx_coalesce=0.005) -> Board`; `Board(transport, ...)` for a transport
+  opened by hand.
+- `board.info: BoardInfo` (from HELLO) and `board.clock: ClockSync` (board
+  µs -> host ns, with the uncertainty from the best round trip): never None;
+  before the handshake they raise NotConnected (`board.connected` says
+  whether a session is open). `board.status` (latest STATUS message or
+  None), `board.board_counters` (its counters as a dict), `board.counters:
+  LinkCounters` (host side).
 - Commands wait for ACK and return None, or raise `CommandRefused` (one
   subclass per NACK error: `RefusedSafety`, `NoSession`, `OutOfRange`, ...,
-  with `error_name` and `detail_name`), `CommandTimeout`, or `BoardLost`:
-  `arm`, `disarm`, `configure_output`, `configure_output_rate`,
+  with `error_name` and `detail_name`), `CommandTimeout`, `BoardLost` or
+  `BoardReset`: `arm`, `disarm`, `configure_output`, `configure_output_rate`,
   `configure_stream`, `configure_failsafe`, `configure_arming`,
   `configure_imu`, `configure_loadcell`, `configure_rpm`, `configure_rc`,
-  `tare`, `reboot`, and `command(name, **raw_fields)` for any of them.
+  `tare`, `reboot`, and `command(name, **raw_fields)` for any of them
+  (rotorlink.commands).
 - `set_outputs({channel: pulse_us})` and `send(name, **raw_fields)` are
   unacknowledged.
 - `subscribe(name_or_names, callback=None, maxlen=10000) -> Subscription`:
   `Sample`s of the given messages ("*" for every message). Without a
   callback, samples queue (oldest dropped and counted when full): `get()`,
   `drain()`, iteration. With a callback, it is called in the reader thread.
+- `add_batch_tap(callback) -> remove`: `callback(batch: RxBatch)` in the
+  reader thread once per read: `batch.data` (the received bytes through
+  the read's last 0x00: whole frames as received, valid or not: what `log`
+  records and a raw forwarder relays), `batch.t_host_ns`, `batch.messages`
+  (typed, in order), `batch.errors`, `batch.samples(names)` and
+  `batch.capture()` (numpy). See rotorlink.rx. This is the cheap path: no
+  Python runs per frame for it.
 - `add_tap(callback, frames=True) -> remove`: `callback(data: bytes,
-  t_host_ns: int)` for every delimited frame as received (encoded, with its
-  0x00, valid or not: what the forwarder relays), or with `frames=False`
-  for every chunk exactly as read (what `rotorlink log` records). Pass
-  `handshake=False`, add the tap, then call `handshake()` to see it all.
-- `handshake() -> BoardInfo`, `timesync(rounds=8) -> ClockSync`, `check()` (raises BoardLost or a
-  callback's exception), `close()`; `Board` is a context manager.
+  t_host_ns: int)` for every delimited frame as received, or with
+  `frames=False` for every chunk exactly as read (older API; per frame
+  costs a call per frame).
+  Pass `handshake=False`, add the tap, then call `handshake()` to see it all.
+- `handshake() -> BoardInfo` (discards what was queued on the line before
+  it), `timesync(rounds=8) -> ClockSync`, `check()` (raises BoardLost,
+  BoardReset or a callback's exception), `close()`; `Board` is a context
+  manager.
+
+Deadlines count link time, not wall time: while received bytes wait unread
+(the transport's `in_waiting()`) or the reader is still working through a
+read, no command, TIMESYNC, HELLO or link watchdog times out; only time in
+which the link was drained and silent counts. A busy host therefore sees
+late answers, never false timeouts; a silent link still fails after
+`timeout` (or `link_timeout`) with the same errors.
+
+Intake: the reader decodes each read in bulk (rotorlink.rx). When nobody
+waits for an answer or a sample, it lets `rx_coalesce` seconds of bytes
+gather between reads (one wake-up per 5 ms instead of per emulator write:
+the cost per frame then is a few hundred ns); a pending command, TIMESYNC,
+handshake or a `get()` waiting on an empty queue wakes it at once.
+
+A reset the host did not ask for (a boot HELLO, a STATUS whose uptime went
+back or whose session flag cleared) raises BoardReset with the board's
+reset cause from `check()`, `command()`, `send()`/`set_outputs()` and a
+waiting `get()`. With `reopen_on_reset=True` the Board opens a new session
+first and raises BoardReset(reopened=True) once; later calls work again
+(the board's settings are back to their defaults: configure it again).
 
 Times: host times are `time.time_ns()`; board timestamps (`t_us`, `t0_us`)
 are unwrapped to 64-bit board microseconds, anchored on TIMESYNC's 64-bit
@@ -59,23 +93,35 @@ import logging
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
 from typing import Any, cast
 
+from rotorlink.commands import (
+    ARM_MAGIC,
+    OUTPUT_CHANNELS,
+    PWM_GROUPS,
+    REBOOT_MAGIC,
+    Commands,
+    enum_name,
+    enum_value,
+    rate_group_of,
+)
 from rotorlink.errors import (
     NACK_EXCEPTIONS,
     BoardLost,
+    BoardReset,
     CommandRefused,
     CommandTimeout,
     InvalidArgument,
     LinkLost,
     NoBoardAnswer,
+    NotConnected,
+    PortBusy,
     RotorlinkError,
     TransportClosed,
     TransportError,
 )
-from rotorlink.protocol._catalogue import CATALOGUE
 from rotorlink.protocol.catalogue import (
     CATALOGUE_HASH,
     ENUMS,
@@ -83,17 +129,23 @@ from rotorlink.protocol.catalogue import (
     PROTOCOL_VERSION,
     message_spec,
 )
-from rotorlink.protocol.codec import DecodeError, Encoder, StreamDecoder
+from rotorlink.protocol.codec import Encoder
 from rotorlink.protocol.message import Message
 from rotorlink.protocol.messages import HELLO
 from rotorlink.protocol.session import check_hello
+from rotorlink.rx import LinkCounters, Receiver, RxBatch, Sample, Subscription
 from rotorlink.transport import DEFAULT_BAUD, Transport, open_transport
 
 __all__ = [
+    "ARM_MAGIC",
+    "OUTPUT_CHANNELS",
+    "PWM_GROUPS",
+    "REBOOT_MAGIC",
     "Board",
     "BoardInfo",
     "ClockSync",
     "LinkCounters",
+    "RxBatch",
     "Sample",
     "Subscription",
     "connect",
@@ -105,51 +157,25 @@ __all__ = [
 
 log = logging.getLogger("rotorlink.board")
 
-ARM_MAGIC: int = CATALOGUE["protocol"]["arm_magic"]
-REBOOT_MAGIC: int = CATALOGUE["protocol"]["reboot_magic"]
-OUTPUT_CHANNELS: int = CATALOGUE["protocol"]["output_channels"]
-
-PWM_GROUPS = 2
-"""Channels 0-3 are rate group 0, 4-7 group 1 (board/hal/hal.h CFG_PWM_GROUPS:
-one timer per group, hardware/pinmap.toml)."""
-
-
-def rate_group_of(channel: int) -> int:
-    """The PWM rate group a channel's timer belongs to."""
-    return channel // (OUTPUT_CHANNELS // PWM_GROUPS)
-
-
 DEFAULT_TIMEOUT = 1.0
-"""Seconds a command waits for its ACK, and the handshake for HELLO."""
+"""Seconds of link time a command waits for its ACK, and the handshake for HELLO."""
 LINK_TIMEOUT = 2.0
-"""Seconds without a valid frame after which the board counts as lost."""
+"""Seconds of silence (nothing valid, nothing unread) after which the board counts as lost."""
 SYNC_INTERVAL = 1.0
 """Seconds between the reader's background TIMESYNC rounds."""
 SYNC_WINDOW = 64
 """Round trips the clock fit keeps (about a minute at SYNC_INTERVAL)."""
 HELLO_ATTEMPTS = 3
+RX_COALESCE = 0.005
+"""Seconds the reader lets bytes gather between reads when nobody waits."""
+WAIT_SLICE = 0.02
+"""Seconds between a waiter's looks at the link (is anything still unread?)."""
+FLUSH_WAIT = 1.0
+"""Seconds the handshake waits for the reader to discard the backlog."""
+STATUS_SESSION_FLAG = 1 << 1
+"""STATUS.flags bit1: session open (protocol/catalogue.toml)."""
 
-_WRAP = 1 << 32
-_HALF = 1 << 31
-
-
-def enum_name(enum: str, value: int) -> str:
-    """The member name of `value` in catalogue enum `enum` (`"?(n)"` if none)."""
-    for name, v in ENUMS[enum].items():
-        if v == value:
-            return name
-    return f"?({value})"
-
-
-def enum_value(enum: str, name: str) -> int:
-    """The value of member `name` (any case) of catalogue enum `enum`;
-    InvalidArgument naming the members if there is none."""
-    members = ENUMS[enum]
-    value = members.get(name.upper())
-    if value is None:
-        known = ", ".join(sorted(members, key=lambda k: members[k]))
-        raise InvalidArgument(f"{name!r} is not a {enum} (one of {known})")
-    return value
+_SPECIAL = ("ACK", "NACK", "TIMESYNC", "STATUS", "HELLO", "TEXT")
 
 
 def _bits(enum: str, mask: int) -> frozenset[str]:
@@ -198,22 +224,6 @@ class BoardInfo:
             image_state=enum_name("image_state", d["image_state"]),
             reset_cause=enum_name("reset_cause", d["reset_cause"]),
         )
-
-
-@dataclass(frozen=True)
-class Sample:
-    """One received message: `msg` is the typed message (raw values; use
-    `msg.scaled(field)` for SI), `t_board_us` its board timestamp unwrapped
-    to 64 bits (None if the message has none), `t_host_ns` when the host read
-    it (`time.time_ns()`)."""
-
-    msg: Message
-    t_board_us: int | None
-    t_host_ns: int
-
-    @property
-    def name(self) -> str:
-        return self.msg.name
 
 
 @dataclass(frozen=True)
@@ -280,152 +290,6 @@ def fit_clock(points: Sequence[tuple[int, int, int]]) -> ClockSync:
     )
 
 
-@dataclass
-class LinkCounters:
-    """Host-side counters of this session (the board's own are in STATUS)."""
-
-    frames_ok: int = 0
-    """Frames decoded into messages."""
-    decode_errors: dict[str, int] = field(default_factory=dict)
-    """Rejected frames by error name (CRC, COBS, TOO_SHORT, ...)."""
-    seq_gaps: int = 0
-    """Board frames lost in transit, from the board's sequence numbers."""
-    queue_drops: int = 0
-    """Samples dropped because a subscription's queue was full."""
-    callback_errors: int = 0
-    by_message: dict[str, int] = field(default_factory=dict)
-    bytes_in: int = 0
-    bytes_out: int = 0
-    bytes_skipped: int = 0
-    """Bytes of rejected frames before the first valid one (a frame cut by
-    opening the link mid-stream), not counted as decode errors."""
-    timesync_lost: int = 0
-    """TIMESYNC rounds that got no answer in time (skipped, not fatal)."""
-
-    @property
-    def errors(self) -> int:
-        return sum(self.decode_errors.values())
-
-    def copy(self) -> LinkCounters:
-        return LinkCounters(
-            self.frames_ok,
-            dict(self.decode_errors),
-            self.seq_gaps,
-            self.queue_drops,
-            self.callback_errors,
-            dict(self.by_message),
-            self.bytes_in,
-            self.bytes_out,
-            self.bytes_skipped,
-            self.timesync_lost,
-        )
-
-
-# ------------------------------------------------------------ subscriptions
-
-
-class Subscription:
-    """Samples of some messages. Without a callback they queue here."""
-
-    def __init__(
-        self,
-        board: Board,
-        names: frozenset[str],
-        callback: Callable[[Sample], None] | None,
-        maxlen: int,
-    ) -> None:
-        self.names = names
-        self.callback = callback
-        self.dropped = 0
-        self.received = 0
-        self._board = board
-        self._queue: deque[Sample] = deque()
-        self._maxlen = maxlen
-        self._cond = threading.Condition()
-        self._closed = False
-
-    def _push(self, sample: Sample) -> None:
-        self.received += 1
-        if self.callback is not None:
-            self.callback(sample)
-            return
-        with self._cond:
-            if len(self._queue) >= self._maxlen:
-                self._queue.popleft()
-                self.dropped += 1
-                self._board._counters.queue_drops += 1
-            self._queue.append(sample)
-            self._cond.notify()
-
-    def _wake(self) -> None:
-        with self._cond:
-            self._cond.notify_all()
-
-    def get(self, timeout: float | None = None) -> Sample | None:
-        """The oldest queued sample, waiting up to `timeout` (None: forever);
-        None on timeout. Raises BoardLost when the board is gone and the
-        queue is empty."""
-        deadline = None if timeout is None else time.monotonic() + timeout
-        with self._cond:
-            while not self._queue:
-                if self._closed:
-                    return None
-                self._board.check()
-                remaining = None if deadline is None else deadline - time.monotonic()
-                if remaining is not None and remaining <= 0:
-                    return None
-                self._cond.wait(0.1 if remaining is None else min(remaining, 0.1))
-            return self._queue.popleft()
-
-    def drain(self) -> list[Sample]:
-        """Every queued sample, oldest first, without waiting."""
-        with self._cond:
-            out = list(self._queue)
-            self._queue.clear()
-        return out
-
-    def __iter__(self) -> Iterator[Sample]:
-        while not self._closed:
-            sample = self.get(timeout=0.1)
-            if sample is not None:
-                yield sample
-
-    def close(self) -> None:
-        self._closed = True
-        self._board._unsubscribe(self)
-        self._wake()
-
-    def __enter__(self) -> Subscription:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-
-# --------------------------------------------------------------- internals
-
-
-class _Unwrap:
-    """u32 board microseconds -> 64-bit, nearest to the last value seen."""
-
-    def __init__(self) -> None:
-        self.last: int | None = None
-
-    def anchor(self, t64: int) -> None:
-        self.last = t64
-
-    def __call__(self, t32: int) -> int:
-        last = self.last
-        if last is None:
-            self.last = t32
-            return t32
-        delta = (t32 - last) % _WRAP
-        if delta >= _HALF:
-            delta -= _WRAP
-        t = last + delta
-        if delta > 0:
-            self.last = t
-        return t
 
 
 class _Pending:
@@ -446,18 +310,11 @@ _STATUS_COUNTERS = frozenset(
                         "_events", "_ok"))
 )
 
-_TIME_FIELD = {
-    spec.name: spec.by_name[f].index
-    for spec in MESSAGES.values()
-    for f in ("t_us", "t0_us")
-    if f in spec.by_name
-}
-
 
 # --------------------------------------------------------------------- Board
 
 
-class Board:
+class Board(Commands):
     """A session with one board over an open transport (see module docstring)."""
 
     def __init__(
@@ -468,41 +325,60 @@ class Board:
         handshake: bool = True,
         link_timeout: float = LINK_TIMEOUT,
         sync_interval: float = SYNC_INTERVAL,
+        reopen_on_reset: bool = False,
+        rx_coalesce: float = RX_COALESCE,
     ) -> None:
         self.transport = transport
         self.timeout = timeout
         self.link_timeout = link_timeout
-        self.info: BoardInfo | None = None
+        self.sync_interval = sync_interval
+        self.reopen_on_reset = reopen_on_reset
+        self.rx_coalesce = rx_coalesce
+        self._info: BoardInfo | None = None
+        self._clock: ClockSync | None = None
         self.status: Message | None = None
         self.status_time_ns = 0
-        self.clock: ClockSync | None = None
-        self._counters = LinkCounters()
         self._encoder = Encoder()
-        self._decoder = StreamDecoder()
         self._lock = threading.Lock()
         self._pending: dict[int, _Pending] = {}
         self._timesync: dict[int, _Pending] = {}
         self._hello_event = threading.Event()
         self._hellos: list[Message] = []
         self._subs: list[Subscription] = []
-        self._by_name: dict[str, list[Subscription]] = {}
         self._taps: list[Callable[[bytes, int], None]] = []
         self._chunk_taps: list[Callable[[bytes, int], None]] = []
         self._partial = b""
-        self._synced = transport.aligned
-        self._presync_errors: dict[str, int] = {}
-        self._unwrap = _Unwrap()
+        self._rx = Receiver(
+            transport.aligned,
+            (MESSAGES[n].msg_id for n in _SPECIAL),
+            self._on_special,
+            self._board_us_at,
+        )
+        self._rx.on_callback_error = self._callback_failed
+        self._counters = self._rx.counters
         self._lost: RotorlinkError | None = None
+        self._reset: BoardReset | None = None
         self._callback_error: BaseException | None = None
         self._last_rx = time.monotonic()
         self._last_sync = time.monotonic()
         self._bg_sync: dict[int, float] = {}
         self._sync_points: deque[tuple[int, int, int]] = deque(maxlen=SYNC_WINDOW)
-        self.sync_interval = sync_interval
         self._closing = False
         self._quiet = False
+        self._reset_expected = False
+        self._in_handshake = False
+        self._last_uptime_ms = -1
+        self._session_board_us = -1
         self._rx_raw = bytearray()
         self._rx_raw_limit = 64
+        # the reader's state, read by waiters: how many wait for an answer
+        # (no coalescing then), since when it sits in read() with nothing
+        # left to work through (None while it works)
+        self._waiters = 0
+        self._wake = threading.Event()
+        self._idle_since: float | None = None
+        self._flush_req = threading.Event()
+        self._flush_done = threading.Event()
         self._reader = threading.Thread(
             target=self._read_loop, name=f"rotorlink-reader {transport.url}", daemon=True
         )
@@ -532,6 +408,7 @@ class Board:
                     self.disarm(timeout=min(self.timeout, 0.5))
         finally:  # a second Ctrl-C during the DISARM still closes the port
             self._closing = True
+            self._wake.set()
             if self._reader is not threading.current_thread():
                 self._reader.join(timeout=self.transport.read_timeout + 1.0)
             self.transport.close()
@@ -543,11 +420,41 @@ class Board:
     def closed(self) -> bool:
         return self._closing
 
+    @property
+    def connected(self) -> bool:
+        """True once a handshake opened the session (and it was not lost)."""
+        return self._info is not None and self._lost is None and not self._closing
+
+    @property
+    def info(self) -> BoardInfo:
+        """What the board said in the HELLO that opened the session."""
+        if self._info is None:
+            raise NotConnected(f"{self.transport.url}: no session yet: board.info is known "
+                               "after the handshake (connect(), or handshake())")
+        return self._info
+
+    @property
+    def clock(self) -> ClockSync:
+        """Board clock -> host clock, fitted from every TIMESYNC round so far."""
+        if self._clock is None:
+            raise NotConnected(f"{self.transport.url}: no clock yet: board.clock is known "
+                               "after the handshake's TIMESYNC (connect(), or handshake())")
+        return self._clock
+
     def check(self) -> None:
-        """Raise BoardLost if the board is gone, or the exception a callback raised."""
+        """Raise BoardLost (BoardReset after a reset) if the board is gone, or
+        the exception a callback raised. With `reopen_on_reset`, a reset is
+        raised once, after the new session is open."""
         if self._callback_error is not None:
             err, self._callback_error = self._callback_error, None
             raise err
+        if self._reset is not None:
+            if self.reopen_on_reset:
+                err = self._reset
+                self._reset = None
+                self.handshake()
+                raise BoardReset(err.url, err.cause, err.cause_code, err.seen_by, reopened=True)
+            raise self._reset
         if self._lost is not None:
             raise self._lost
         if self._closing:
@@ -566,56 +473,137 @@ class Board:
     @property
     def counters(self) -> LinkCounters:
         """A snapshot of the host-side counters."""
-        with self._lock:
+        with self._lock, self._rx.lock:
             c = self._counters.copy()
         c.bytes_in = self.transport.bytes_in
         c.bytes_out = self.transport.bytes_out
         return c
 
+    # ---------------------------------------------------------- deadlines
+
+    def _want_data(self, delta: int) -> None:
+        """A thread starts (+1) or stops (-1) waiting for something from the
+        board: while anyone waits, the reader reads as soon as bytes arrive."""
+        with self._lock:
+            self._waiters += delta
+        if delta > 0:
+            self._wake.set()
+
+    def _backlog(self) -> bool:
+        """True while received bytes wait unread or the reader works on a read."""
+        return self._idle_since is None or self.transport.in_waiting() > 0
+
+    def _await(self, event: threading.Event, wait: float,
+               ready: Callable[[], bool] | None = None) -> bool:
+        """Wait until `ready()` (default: `event` is set), for up to `wait`
+        seconds of link time: time in which received bytes waited unread, or
+        the reader was still working through what it read, does not count
+        (the answer may be in there). `event` wakes the wait early."""
+        done = event.is_set if ready is None else ready
+        self._want_data(1)
+        try:
+            left = wait
+            last = time.monotonic()
+            while True:
+                if done():
+                    return True
+                event.wait(min(max(left, 0.0), WAIT_SLICE))
+                if done():
+                    return True
+                if self._lost is not None or self._closing or self._reset is not None:
+                    return False
+                now = time.monotonic()
+                idle = self._idle_since
+                if idle is None or self.transport.in_waiting() > 0:
+                    last = now  # bytes wait or are being worked through: no time passes
+                    continue
+                left -= now - max(last, idle)
+                last = now
+                if left <= 0:
+                    return done()
+        finally:
+            self._want_data(-1)
+
     # ---------------------------------------------------------- handshake
 
     def handshake(self) -> BoardInfo:
         """HELLO_REQ until a HELLO opens the session (done by the constructor
-        unless `handshake=False`); then a TIMESYNC. Raises CatalogueMismatch
-        (both sides' version and hash) or NoBoardAnswer (what was sent, what
-        came back)."""
-        sent: list[bytes] = []
-        per_try = self.timeout / HELLO_ATTEMPTS
-        for _ in range(HELLO_ATTEMPTS):
-            _, frame = self._encode(
-                "HELLO_REQ", proto_version=PROTOCOL_VERSION, catalogue_hash=CATALOGUE_HASH
-            )
-            frame = b"\x00" + frame
-            sent.append(frame)
-            self._write(frame)
-            deadline = time.monotonic() + per_try
-            while time.monotonic() < deadline:
-                self._hello_event.wait(max(0.0, deadline - time.monotonic()))
-                self._hello_event.clear()
-                with self._lock:
-                    hellos, self._hellos = self._hellos, []
-                for hello in hellos:
-                    check_hello(cast(HELLO, hello))
-                    if hello.field("session_open"):
-                        self.info = BoardInfo.from_hello(hello)
-                        self.timesync()
-                        return self.info
-                if self._lost is not None:
-                    raise NoBoardAnswer(
-                        f"{self.transport.url}: the link failed during the handshake "
-                        f"({self._lost})"
-                    ) from self._lost
-        raise NoBoardAnswer(self._no_answer_text(sent))
+        unless `handshake=False`); then a TIMESYNC. What the line held before
+        is discarded first (a busy line's backlog is nobody's answer). Raises
+        CatalogueMismatch (both sides' version and hash), PortBusy, or
+        NoBoardAnswer (what was sent, what came back)."""
+        self._in_handshake = True
+        try:
+            self._flush_input()
+            sent: list[bytes] = []
+            per_try = self.timeout / HELLO_ATTEMPTS
+            for _ in range(HELLO_ATTEMPTS):
+                _, frame = self._encode(
+                    "HELLO_REQ", proto_version=PROTOCOL_VERSION, catalogue_hash=CATALOGUE_HASH
+                )
+                frame = b"\x00" + frame
+                sent.append(frame)
+                self._write(frame)
+                info = self._await_hello(per_try)
+                if info is not None:
+                    return info
+            raise NoBoardAnswer(self._no_answer_text(sent))
+        finally:
+            self._in_handshake = False
+
+    def _await_hello(self, per_try: float) -> BoardInfo | None:
+        found: list[BoardInfo] = []
+
+        def ready() -> bool:
+            self._hello_event.clear()
+            with self._lock:
+                hellos, self._hellos = self._hellos, []
+            for hello in hellos:
+                check_hello(cast(HELLO, hello))
+                if hello.field("session_open"):
+                    found.append(BoardInfo.from_hello(hello))
+                    return True
+            return self._lost is not None
+
+        self._await(self._hello_event, per_try, ready)
+        if self._lost is not None and not found:
+            if isinstance(self._lost, PortBusy):
+                raise self._lost
+            raise NoBoardAnswer(
+                f"{self.transport.url}: the link failed during the handshake ({self._lost})"
+            ) from self._lost
+        if not found:
+            return None
+        info = found[0]
+        self._info = info
+        self._reset = None
+        self._quiet = False
+        self._reset_expected = False
+        self._last_uptime_ms = -1
+        self.timesync()
+        self._session_board_us = self.clock.board_time_us
+        return info
+
+    def _flush_input(self) -> None:
+        """Have the reader drop what the line holds and start the stream anew."""
+        if not self._reader.is_alive() or self._lost is not None:
+            return
+        self._flush_done.clear()
+        self._flush_req.set()
+        self._wake.set()
+        self._flush_done.wait(FLUSH_WAIT)
+        with self._lock:
+            self._hellos = []
 
     def _no_answer_text(self, sent: list[bytes]) -> str:
         with self._lock:
             raw = bytes(self._rx_raw)
-            c = self._counters.copy()
+        c = self.counters
         got_total = self.transport.bytes_in
         if got_total == 0:
             got = "nothing came back"
         else:
-            rejected = dict(self._presync_errors)
+            rejected = dict(self._rx.presync_errors)
             for k, v in c.decode_errors.items():
                 rejected[k] = rejected.get(k, 0) + v
             errs = ", ".join(f"{k} {v}" for k, v in sorted(rejected.items())) or "none"
@@ -656,7 +644,8 @@ class Board:
         return seq
 
     def command(self, name: str, timeout: float | None = None, **fields: Any) -> None:
-        """Send a command and wait for its ACK; raise on NACK or timeout."""
+        """Send a command and wait for its ACK; raise on NACK or timeout
+        (`timeout` seconds of link time: see the module docstring)."""
         self.check()
         spec = message_spec(name)
         if spec.reply != "ACK":
@@ -670,7 +659,9 @@ class Board:
         try:
             self._write(data)
             wait = self.timeout if timeout is None else timeout
-            if not pending.event.wait(wait):
+            if not self._await(pending.event, wait):
+                if self._reset is not None:
+                    raise self._reset
                 if self._lost is not None:
                     raise self._lost
                 raise CommandTimeout(name, seq, wait)
@@ -691,118 +682,8 @@ class Board:
             exc_cls = NACK_EXCEPTIONS.get(err, CommandRefused)
             raise exc_cls(name, seq, d["error"], err, detail, detail_name)
 
-    # ------------------------------------------------------- typed commands
-
-    def arm(self, timeout: float | None = None) -> None:
-        """ARM with the catalogue's magic."""
-        self.command("ARM", timeout, magic=ARM_MAGIC)
-
-    def disarm(self, timeout: float | None = None) -> None:
-        """DISARM (always accepted, even without a session)."""
-        self.command("DISARM", timeout)
-
-    def set_outputs(self, pulses: Mapping[int, int] | Sequence[int]) -> int:
-        """SET_OUTPUTS: `{channel: pulse_us}` (others unchanged) or all 8
-        pulse widths. Unacknowledged; returns the frame's seq."""
-        if isinstance(pulses, Mapping):
-            values = [0] * OUTPUT_CHANNELS
-            mask = 0
-            for ch, us in pulses.items():
-                if not 0 <= ch < OUTPUT_CHANNELS:
-                    raise InvalidArgument(f"output channel {ch} not in 0..{OUTPUT_CHANNELS - 1}")
-                values[ch] = int(us)
-                mask |= 1 << ch
-        else:
-            values = [int(v) for v in pulses]
-            if len(values) != OUTPUT_CHANNELS:
-                raise InvalidArgument(
-                    f"{len(values)} pulse widths given, {OUTPUT_CHANNELS} expected"
-                )
-            mask = (1 << OUTPUT_CHANNELS) - 1
-        return self.send("SET_OUTPUTS", mask=mask, pulse_us=values)
-
-    def configure_output(
-        self,
-        channel: int,
-        kind: str,
-        min_us: int,
-        max_us: int,
-        neutral_us: int,
-        failsafe_us: int,
-        disarmed_us: int,
-        rate_group: int | None = None,
-    ) -> None:
-        """CONFIG_OUTPUTS for one channel; `kind` is SERVO, MOTOR or DISABLED.
-        The rate group is fixed by the timers (default: the channel's own)."""
-        if rate_group is None:
-            rate_group = rate_group_of(channel)
-        self.command(
-            "CONFIG_OUTPUTS",
-            channel=channel,
-            kind=enum_value("output_kind", kind),
-            min_us=min_us,
-            max_us=max_us,
-            neutral_us=neutral_us,
-            failsafe_us=failsafe_us,
-            disarmed_us=disarmed_us,
-            rate_group=rate_group,
-        )
-
-    def configure_output_rate(self, group: int, rate_hz: int) -> None:
-        self.command("CONFIG_OUTPUT_RATE", group=group, rate_hz=rate_hz)
-
-    def configure_stream(self, stream: str | int, rate_hz: int) -> None:
-        """CONFIG_STREAMS: telemetry rate of one message (name or id); 0 = off."""
-        msg_id = message_spec(stream).msg_id
-        self.command("CONFIG_STREAMS", msg_id=msg_id, rate_hz=rate_hz)
-
-    def configure_failsafe(self, hold_ms: int, failsafe_ms: int) -> None:
-        self.command("CONFIG_FAILSAFE", hold_ms=hold_ms, failsafe_ms=failsafe_ms)
-
-    def configure_arming(self, required_sensors: Iterable[str]) -> None:
-        """CONFIG_ARMING: sensors (sensor_bit names) that must be healthy to arm."""
-        mask = 0
-        for s in required_sensors:
-            mask |= 1 << enum_value("sensor_bit", s)
-        self.command("CONFIG_ARMING", required_sensors=mask)
-
-    def configure_imu(self, odr_hz: int) -> None:
-        self.command("CONFIG_IMU", odr_hz=odr_hz)
-
-    def configure_loadcell(self, channel: int, scale: float) -> None:
-        self.command("CONFIG_LOADCELL", channel=channel, scale=float(scale))
-
-    def configure_rpm(self, channel: int, pulses_per_rev: int) -> None:
-        self.command("CONFIG_RPM", channel=channel, pulses_per_rev=pulses_per_rev)
-
-    def configure_rc(
-        self,
-        protocol: str,
-        takeover_channel: int = 0xFF,
-        takeover_threshold_us: int = 1700,
-        passthrough: Sequence[int] = (0xFF,) * 8,
-    ) -> None:
-        self.command(
-            "CONFIG_RC",
-            protocol=enum_value("rc_protocol", protocol),
-            takeover_channel=takeover_channel,
-            takeover_threshold_us=takeover_threshold_us,
-            passthrough=list(passthrough),
-        )
-
-    def tare(self, channels: Iterable[int] = (0, 1), samples: int = 16) -> None:
-        mask = 0
-        for ch in channels:
-            mask |= 1 << ch
-        self.command("TARE", mask=mask, samples=samples)
-
-    def reboot(self, mode: str = "NORMAL") -> None:
-        """REBOOT (NORMAL or BOOTLOADER); the session ends with the reset.
-        After the ACK the client sends nothing more (no background TIMESYNC,
-        no DISARM on close: the board boots disarmed, and a ROM bootloader
-        would take those bytes for its autobaud)."""
-        self.command("REBOOT", mode=enum_value("reboot_mode", mode), magic=REBOOT_MAGIC)
-        self._quiet = True
+    def _expect_reset(self, expected: bool = True) -> None:
+        self._reset_expected = expected
 
     # ------------------------------------------------------------ timesync
 
@@ -824,7 +705,7 @@ class Board:
                 data = self._encoder.encode("TIMESYNC_REQ", host_time_ns=t_send)
             try:
                 self._write(data)
-                if not pending.event.wait(wait):
+                if not self._await(pending.event, wait):
                     if self._lost is not None:
                         raise self._lost
                     with self._lock:
@@ -836,15 +717,23 @@ class Board:
             if isinstance(pending.reply, BaseException):
                 raise pending.reply
             answered += 1
-        if answered == 0 or self.clock is None:
+        if answered == 0 or self._clock is None:
             raise CommandTimeout("TIMESYNC_REQ", -1, wait)
-        return self.clock
+        return self._clock
 
     def _add_sync_point(self, t_send: int, t_recv: int, board_us: int) -> None:
         with self._lock:
             self._sync_points.append((t_send, t_recv, board_us))
             points = list(self._sync_points)
-        self.clock = fit_clock(points)
+        self._clock = fit_clock(points)
+
+    def _board_us_at(self, t_host_ns: int) -> int | None:
+        clock = self._clock
+        return None if clock is None else clock.to_board_us(t_host_ns)
+
+    def _clock_ns_to_us(self, t_host_ns: int) -> int:
+        v = self._board_us_at(t_host_ns)
+        return 0 if v is None else v
 
     # ---------------------------------------------------------- subscriptions
 
@@ -861,23 +750,31 @@ class Board:
                 message_spec(n)
         sub = Subscription(self, wanted, callback, maxlen)
         with self._lock:
-            self._subs.append(sub)
-            self._rebuild_routes()
+            self._subs = [*self._subs, sub]
+            self._rx.set_subs(self._subs)
         return sub
 
     def _unsubscribe(self, sub: Subscription) -> None:
         with self._lock:
             if sub in self._subs:
-                self._subs.remove(sub)
-                self._rebuild_routes()
+                self._subs = [s for s in self._subs if s is not sub]
+                self._rx.set_subs(self._subs)
 
-    def _rebuild_routes(self) -> None:
-        routes: dict[str, list[Subscription]] = {}
-        for sub in self._subs:
-            targets = MESSAGES.keys() if "*" in sub.names else sub.names
-            for n in targets:
-                routes.setdefault(n, []).append(sub)
-        self._by_name = routes
+    def _note_drops(self, n: int) -> None:
+        self._counters.queue_drops += n
+
+    def add_batch_tap(self, callback: Callable[[RxBatch], None]) -> Callable[[], None]:
+        """Call `callback(batch)` in the reader thread once per read (see
+        rotorlink.rx.RxBatch). Returns a function that removes the tap. A tap
+        that raises is removed; `check()` re-raises its error."""
+        with self._lock:
+            self._rx.batch_taps = [*self._rx.batch_taps, callback]
+
+        def remove() -> None:
+            with self._lock:
+                self._rx.batch_taps = [t for t in self._rx.batch_taps if t is not callback]
+
+        return remove
 
     def add_tap(
         self, callback: Callable[[bytes, int], None], frames: bool = True
@@ -885,8 +782,9 @@ class Board:
         """Call `callback(data, t_host_ns)` in the reader thread for every
         received delimited frame (`frames=True`: encoded, with its 0x00,
         valid or not), or for every chunk exactly as read from the transport
-        (`frames=False`: what a log records). Returns a function that removes
-        the tap. A tap that raises is removed; `check()` re-raises its error."""
+        (`frames=False`). Returns a function that removes the tap. A tap that
+        raises is removed; `check()` re-raises its error. (`add_batch_tap`
+        is the cheaper path for the same bytes.)"""
         with self._lock:
             if frames:
                 self._taps = [*self._taps, callback]
@@ -920,37 +818,58 @@ class Board:
 
     def _read_loop(self) -> None:
         transport = self.transport
+        wake = self._wake
         while not self._closing:
+            if self._flush_req.is_set():
+                self._flush_req.clear()
+                transport.reset_input()
+                self._rx.reset()
+                self._partial = b""
+                self._flush_done.set()
+            self._idle_since = time.monotonic()
             try:
                 data = transport.read()
             except TransportClosed:
                 return
+            except PortBusy as exc:
+                self._set_lost(exc)
+                return
             except TransportError as exc:
                 self._set_lost(BoardLost(f"board lost: {exc}"))
                 return
+            if data:
+                self._idle_since = None
             now_ns = time.time_ns()
             try:
                 if data:
                     self._on_bytes(data, now_ns)
+                    self._idle_since = time.monotonic()
                 self._watch_silence()
             except Exception as exc:  # a bug must not silently kill the reader
                 log.exception("reader failed")
                 self._set_lost(BoardLost(f"host reader failed: {exc!r}"))
                 return
+            if data and self.rx_coalesce > 0 and not self._waiters \
+                    and not self._flush_req.is_set():
+                # nobody waits: let a few ms of bytes gather, read them in one go
+                wake.wait(self.rx_coalesce)
+                wake.clear()
 
     def _watch_silence(self) -> None:
-        if self.info is None or self._lost is not None or self._closing or self._quiet:
+        if self._info is None or self._lost is not None or self._closing or self._quiet:
             return
         now = time.monotonic()
         quiet = now - self._last_rx
         if quiet > self.link_timeout:
+            if self.transport.in_waiting() > 0:
+                return  # bytes wait unread: the board is not silent, we are late
             self._set_lost(
                 BoardLost(
                     f"board lost: nothing valid received on {self.transport.url} "
                     f"for {quiet:.1f} s (unplugged, reset or stopped?)"
                 )
             )
-        elif now - self._last_sync >= self.sync_interval:
+        elif now - self._last_sync >= self.sync_interval and self._reset is None:
             # one background TIMESYNC round: tracks the clock's drift, and
             # keeps a board that streams nothing answering
             self._last_sync = now
@@ -963,17 +882,8 @@ class Board:
                 self.send("TIMESYNC_REQ", host_time_ns=t_send)
 
     def _on_bytes(self, data: bytes, now_ns: int) -> None:
-        self._note_raw(data)
-        self._tap_chunks(data, now_ns)
-        if self._taps:
-            self._tap_frames(data, now_ns, self._taps)
-        self._decode(data, now_ns)
-
-    def _note_raw(self, data: bytes) -> None:
-        if self.info is None and len(self._rx_raw) < self._rx_raw_limit:
+        if self._info is None and len(self._rx_raw) < self._rx_raw_limit:
             self._rx_raw += data[: self._rx_raw_limit - len(self._rx_raw)]
-
-    def _tap_chunks(self, data: bytes, now_ns: int) -> None:
         for tap in self._chunk_taps:
             try:
                 tap(data, now_ns)
@@ -981,24 +891,9 @@ class Board:
                 self._callback_failed(exc)
                 with self._lock:
                     self._chunk_taps = [t for t in self._chunk_taps if t is not tap]
-
-    def _decode(self, data: bytes, now_ns: int) -> None:
-        events = self._decoder.feed(data)
-        for ev in events:
-            if isinstance(ev, DecodeError):
-                if not self._synced:
-                    # a stream opened mid-frame: what comes before the first
-                    # valid frame is the tail of one sent before we listened
-                    self._counters.bytes_skipped += len(ev.data) + 1
-                    pre = self._presync_errors
-                    pre[ev.kind] = pre.get(ev.kind, 0) + 1
-                    continue
-                with self._lock:
-                    c = self._counters.decode_errors
-                    c[ev.kind] = c.get(ev.kind, 0) + 1
-                continue
-            self._on_message(ev, now_ns)
-        self._counters.seq_gaps = self._decoder.seq_gaps
+        if self._taps:
+            self._tap_frames(data, now_ns, self._taps)
+        self._rx.feed(data, now_ns)
 
     def _tap_frames(
         self, data: bytes, now_ns: int, taps: list[Callable[[bytes, int], None]]
@@ -1024,13 +919,12 @@ class Board:
         if self._callback_error is None:
             self._callback_error = exc
 
-    def _on_message(self, msg: Message, now_ns: int) -> None:
-        self._synced = True
+    # ------------------------------------------------- replies (reader thread)
+
+    def _on_special(self, msg: Message, now_ns: int) -> None:
+        """A message the session acts on (rx.Receiver calls this per reply)."""
         name = msg.name
         self._last_rx = time.monotonic()
-        c = self._counters
-        c.frames_ok += 1
-        c.by_message[name] = c.by_message.get(name, 0) + 1
         if name == "ACK" or name == "NACK":
             seq = msg.field("seq")
             with self._lock:
@@ -1050,29 +944,50 @@ class Board:
                 pending.rx_ns = now_ns
                 pending.reply = msg
                 pending.event.set()
-            self._unwrap.anchor(board_us)
+            self._rx.anchor_on(board_us)
         elif name == "STATUS":
             self.status = msg
             self.status_time_ns = now_ns
+            self._judge_status(msg)
         elif name == "HELLO":
             with self._lock:
                 self._hellos.append(msg)
             self._hello_event.set()
+            if not msg.field("session_open") and not self._in_handshake:
+                self._board_reset(msg.field("reset_cause"), "the HELLO it sends at boot")
         elif name == "TEXT":
             log.info("board: %s", msg.field("text").decode("utf-8", "replace"))
-        subs = self._by_name.get(name)
-        if subs:
-            idx = _TIME_FIELD.get(name)
-            t_board = self._unwrap(msg[idx]) if idx is not None else None
-            sample = Sample(msg, t_board, now_ns)
-            for sub in subs:
-                try:
-                    sub._push(sample)
-                except Exception as exc:
-                    self._callback_failed(exc)
-                    sub.close()
-        elif name in _TIME_FIELD:
-            self._unwrap(msg[_TIME_FIELD[name]])
+
+    def _judge_status(self, st: Message) -> None:
+        uptime = st.field("uptime_ms")
+        last, self._last_uptime_ms = self._last_uptime_ms, uptime
+        if self._in_handshake or self._info is None:
+            return
+        if 0 <= uptime < last:
+            self._board_reset(st.field("reset_cause"),
+                              f"a STATUS whose uptime went back ({last} -> {uptime} ms)")
+        elif not st.field("flags") & STATUS_SESSION_FLAG and self._session_board_us >= 0 \
+                and uptime * 1000 > self._session_board_us + 100_000:
+            # a STATUS sent well after the session opened, saying it is not:
+            # the board lost its session (older STATUS may still be queued)
+            self._board_reset(st.field("reset_cause"),
+                              "a STATUS whose session flag cleared")
+
+    def _board_reset(self, cause_code: int, seen_by: str) -> None:
+        if self._info is None or self._reset is not None or self._lost is not None:
+            return
+        if self._reset_expected or self._quiet or self._closing:
+            return  # our own REBOOT
+        self._counters.board_resets += 1
+        err = BoardReset(self.transport.url, enum_name("reset_cause", cause_code), cause_code,
+                         seen_by)
+        log.warning("%s", err)
+        self._reset = err
+        self._session_board_us = -1
+        self._rx.anchor = None  # the board clock started again
+        self._fail_pending(err)
+        for sub in list(self._subs):
+            sub._wake()
 
 
 def connect(
@@ -1083,6 +998,8 @@ def connect(
     handshake: bool = True,
     link_timeout: float = LINK_TIMEOUT,
     sync_interval: float = SYNC_INTERVAL,
+    reopen_on_reset: bool = False,
+    rx_coalesce: float = RX_COALESCE,
 ) -> Board:
     """Open `url` (see `rotorlink.transport`) and start a session on it."""
     transport = open_transport(url, baudrate=baudrate)
@@ -1093,6 +1010,8 @@ def connect(
             handshake=handshake,
             link_timeout=link_timeout,
             sync_interval=sync_interval,
+            reopen_on_reset=reopen_on_reset,
+            rx_coalesce=rx_coalesce,
         )
     except BaseException:
         transport.close()

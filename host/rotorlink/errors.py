@@ -19,7 +19,9 @@ packages define theirs in their own modules, all deriving from RotorlinkError.
     │   └── LinkLost                 the link died mid-session (USB unplugged)
     └── BoardError                   anything about the board's behaviour
         ├── NoBoardAnswer            nothing (or garbage) answered HELLO_REQ
+        ├── NotConnected             no session yet (info, clock before the handshake)
         ├── BoardLost                the board stopped talking mid-session
+        │   └── BoardReset           the board rebooted on its own (watchdog, brown-out)
         ├── CommandTimeout           no ACK/NACK within the timeout
         └── CommandRefused           NACK; one subclass per nack_error
 """
@@ -86,8 +88,36 @@ class NoBoardAnswer(BoardError):
     """Nothing answered HELLO_REQ with a valid HELLO within the timeout."""
 
 
+class NotConnected(BoardError):
+    """Something that needs an open session was asked before the handshake."""
+
+
 class BoardLost(BoardError):
     """The board stopped answering, or its link died, during a session."""
+
+
+class BoardReset(BoardLost):
+    """The board reset mid-session without being asked (watchdog, brown-out,
+    reset pin): the session and every setting made in it are gone.
+
+    `cause` is the board's reset_cause name (WATCHDOG, BROWNOUT, ...),
+    `cause_code` its value, `seen_by` how the host noticed (the boot HELLO,
+    or a STATUS whose uptime went back or whose session flag cleared), and
+    `reopened` True when the Board re-opened the session itself
+    (`reopen_on_reset=True`): configure the board again and go on."""
+
+    def __init__(self, url: str, cause: str, cause_code: int, seen_by: str,
+                 reopened: bool = False) -> None:
+        self.url = url
+        self.cause = cause
+        self.cause_code = cause_code
+        self.seen_by = seen_by
+        self.reopened = reopened
+        then = ("the session was re-opened: configure the board again" if reopened else
+                "the session is closed (connect again, or pass reopen_on_reset=True)")
+        super().__init__(f"the board on {url} reset mid-session (reset cause {cause}, seen "
+                         f"in {seen_by}); its settings are back to defaults and it is "
+                         f"disarmed; {then}")
 
 
 class CommandTimeout(BoardError):

@@ -2,8 +2,10 @@
 receive times, into a rotorlink log (`rotorlink.protocol.log.LogWriter`).
 
 Received bytes are recorded as each frame completes (one record per read
-that ends frames, stamped with that read's receive time), from before the
-handshake on, so the log decodes from its first byte. The writer gathers
+that ends frames, stamped with that read's receive time, through the
+Board's batch tap), from the handshake on (it discards what the line held
+before), so the log decodes from its first byte. A board reset while
+recording is reported as an event, and recording goes on. The writer gathers
 records into blocks written and flushed at least every 50 ms (so small CAN
 reads still decode at numpy speed); Ctrl-C and every normal stop flush what
 is pending, so only a killed process can lose its last 50 ms. On Ctrl-C or a
@@ -17,14 +19,16 @@ import contextlib
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 from rotorlink.board import Board
 from rotorlink.cliutil import add_connection_args
-from rotorlink.errors import RotorlinkError
+from rotorlink.errors import BoardReset, RotorlinkError
 from rotorlink.protocol.errors import LogWriteError
 from rotorlink.protocol.log import LogWriter
+from rotorlink.rx import RxBatch
 from rotorlink.transport import open_transport
 
 
@@ -38,45 +42,38 @@ class LogSummary:
     decode_errors: int
     stopped_by: str
     """"duration", "interrupt" or "error"."""
-
-
-MAX_HELD = 4096
-"""Bytes without a delimiter held before they are written anyway (garbage)."""
+    events: tuple[LogEvent, ...] = ()
+    """Board resets seen while recording, in order."""
 
 
 class _Recorder:
-    """The tap, in the reader thread: received bytes go to the log up to and
-    including the last 0x00 of each read, as one record stamped with that
-    read's receive time. So every frame keeps the exact time its last byte
-    arrived (what decode_log reports), while a link that trickles a frame
-    in many small reads (a paced UART) costs one record per burst of frames,
-    not one per read. A frame still incomplete when recording stops was
-    never received whole, and is the only thing not written."""
+    """The batch tap, in the reader thread: each read's bytes up to and
+    including its last 0x00 (`RxBatch.data`: the Board holds an unfinished
+    frame back until its delimiter arrives) become one record, stamped with
+    that read's receive time. So every frame keeps the exact time its last
+    byte arrived (what decode_log reports), while a link that trickles a
+    frame in many small reads (a paced UART) costs one record per burst of
+    frames, not one per read. A frame still incomplete when recording stops
+    was never received whole, and is the only thing not written."""
 
     def __init__(self, writer: LogWriter) -> None:
         self.writer = writer
         self.lock = threading.Lock()
-        self._held = b""
-        self._held_t = 0
 
-    def __call__(self, data: bytes, t_ns: int) -> None:
-        with self.lock:
-            buf = self._held + data if self._held else data
-            cut = buf.rfind(0) + 1
-            if cut:
-                self.writer.write(buf[:cut], t_ns)
-                buf = buf[cut:]
-            elif len(buf) >= MAX_HELD:
-                self.writer.write(buf, t_ns)
-                buf = b""
-            self._held, self._held_t = buf, t_ns
+    def __call__(self, batch: RxBatch) -> None:
+        if batch.data:
+            with self.lock:
+                self.writer.write(batch.data, batch.t_host_ns)
 
-    def flush(self) -> None:
-        """Write what is held (the unfinished frame's bytes so far)."""
-        with self.lock:
-            if self._held:
-                self.writer.write(self._held, self._held_t)
-                self._held = b""
+
+@dataclass(frozen=True)
+class LogEvent:
+    """Something that happened to the session while recording."""
+
+    t_host_ns: int
+    kind: str
+    """"board_reset"."""
+    text: str
 
 
 def record(
@@ -84,21 +81,36 @@ def record(
     writer: LogWriter,
     duration: float | None = None,
     progress: float | None = None,
+    on_ready: Callable[[], None] | None = None,
 ) -> LogSummary:
     """Record until `duration` seconds pass (None: until Ctrl-C). Errors of
     the writer (LogWriteError) and of the link (BoardLost) propagate after
-    the writer is closed; Ctrl-C ends the recording normally."""
+    the writer is closed; Ctrl-C ends the recording normally. A board that
+    resets mid-recording is an event (LogSummary.events, one line on
+    stderr), not an end: the board's boot HELLO is in the log, and the
+    recording goes on (a Board made with `reopen_on_reset=True` also opens a
+    new session). `on_ready` runs once the session is open."""
     rec = _Recorder(writer)
-    remove = board.add_tap(rec, frames=False)
-    if board.info is None:
+    remove = board.add_batch_tap(rec)
+    if not board.connected:
         board.handshake()
+    if on_ready is not None:
+        on_ready()
     start = time.monotonic()
     next_report = start + progress if progress else None
     stopped_by = "duration"
+    events: list[LogEvent] = []
     try:
         while duration is None or time.monotonic() - start < duration:
             time.sleep(0.05)
-            board.check()
+            try:
+                board.check()
+            except BoardReset as exc:
+                # a Board without reopen_on_reset raises the same reset again
+                # on every check: one event, and the recording goes on
+                if not events or events[-1].text != str(exc) or exc.reopened:
+                    events.append(LogEvent(time.time_ns(), "board_reset", str(exc)))
+                    print(f"event: {exc}", file=sys.stderr)
             if next_report is not None and time.monotonic() >= next_report:
                 print(f"{writer.records} records, {writer.bytes_logged} bytes", file=sys.stderr)
                 next_report += progress or 1.0
@@ -110,7 +122,6 @@ def record(
             writer.close()  # the error in flight says what failed first
         raise
     remove()
-    rec.flush()
     with rec.lock:
         writer.close()
     c = board.counters
@@ -122,6 +133,7 @@ def record(
         c.frames_ok,
         c.errors,
         stopped_by,
+        tuple(events),
     )
 
 
@@ -142,9 +154,10 @@ def run(args: argparse.Namespace) -> int:
         raise
     writer.close()
     how = {"duration": "done", "interrupt": "stopped by Ctrl-C"}[summary.stopped_by]
+    resets = f", {len(summary.events)} board reset(s)" if summary.events else ""
     print(
         f"{how}: {summary.records} records, {summary.bytes_logged} bytes "
-        f"({summary.frames_ok} frames, {summary.decode_errors} rejected) in "
+        f"({summary.frames_ok} frames, {summary.decode_errors} rejected{resets}) in "
         f"{summary.seconds:.1f} s written to {summary.path}; "
         "the file is complete up to its last record"
     )
@@ -156,14 +169,16 @@ def _record_url(url: str, writer: LogWriter, args: argparse.Namespace) -> LogSum
         raise RotorlinkError("give the board's URL (or --sim RIG to start the emulator)")
     transport = open_transport(url, baudrate=args.baud)
     try:
-        board = Board(transport, timeout=args.timeout, handshake=False)
+        board = Board(transport, timeout=args.timeout, handshake=False, reopen_on_reset=True)
     except BaseException:
         transport.close()
         raise
     from rotorlink.forward import forward_from_args
 
-    with board, forward_from_args(board, args):
-        return record(board, writer, args.duration, args.progress)
+    with board, contextlib.ExitStack() as stack:
+        # the forwarder attaches once the session is open (it reads the clock)
+        return record(board, writer, args.duration, args.progress,
+                      on_ready=lambda: stack.enter_context(forward_from_args(board, args)))
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:

@@ -231,7 +231,7 @@ def test_u32_wrap_is_unwrapped_to_64_bits() -> None:
         wrap = (anchor // (1 << 32) + 1) * (1 << 32)
         imu = board.subscribe("IMU")
         # jump the peer's samples to just before the next wrap, then across it
-        board._unwrap.anchor(wrap - 30)
+        board._rx.anchor_on(wrap - 30)
         for t in (wrap - 20, wrap - 10, wrap, wrap + 10):
             peer.send("IMU", t_us=t % (1 << 32), accel=[0] * 3, gyro=[0] * 3, temp=0)
         got: list[rotorlink.Sample] = []

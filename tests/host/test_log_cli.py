@@ -1,14 +1,22 @@
-"""`log`'s recorder: records end at frame delimiters, each stamped with the
+"""`log`'s recorder on the Board's receive path (rotorlink.rx.Receiver, the
+real decoder): records end at frame delimiters, each stamped with the
 receive time of the read that completed its frames."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from rotorlink.log import MAX_HELD, _Recorder
+from rotorlink.log import _Recorder
 from rotorlink.protocol.batch import decode_log
 from rotorlink.protocol.codec import Encoder
 from rotorlink.protocol.log import LogReader, LogWriter
+from rotorlink.rx import MAX_HELD, Receiver
+
+
+def _receiver(rec: _Recorder) -> Receiver:
+    rx = Receiver(False, (), lambda m, t: None, lambda t: None)
+    rx.batch_taps = [rec]
+    return rx
 
 
 def test_trickled_frames_keep_the_time_their_last_byte_arrived(tmp_path: Path) -> None:
@@ -18,34 +26,34 @@ def test_trickled_frames_keep_the_time_their_last_byte_arrived(tmp_path: Path) -
     stream = b"".join(frames)
     path = tmp_path / "t.rlog"
     with LogWriter(path) as w:
-        rec = _Recorder(w)
+        rx = _receiver(_Recorder(w))
         ends = []
         for k in range(0, len(stream), 3):  # 3-byte reads, 1 us apart
             chunk = stream[k:k + 3]
-            rec(chunk, 1000 + k)
+            rx.feed(chunk, 1000 + k)
             if 0 in chunk:
                 ends.append(1000 + k)
-        rec.flush()
     records = list(LogReader(path))
     assert len(records) == 3  # one per read that ended a frame, not one per read
     assert b"".join(r.data for r in records) == stream
     cap = decode_log(path)
     assert cap["RANGE"]["t_host_ns"].tolist() == ends
     assert cap["RANGE"]["distance"].tolist() == [0, 100, 200]
+    assert rx.counters.frames_ok == 3 and rx.counters.reads == len(range(0, len(stream), 3))
 
 
 def test_garbage_without_delimiter_is_written_past_the_cap(tmp_path: Path) -> None:
     path = tmp_path / "g.rlog"
     with LogWriter(path) as w:
-        rec = _Recorder(w)
+        rx = _receiver(_Recorder(w))
+
         def written() -> int:
             return w.records + w.pending_records
 
-        rec(b"\x55" * (MAX_HELD - 1), 1)
+        rx.feed(b"\x55" * (MAX_HELD - 1), 1)
         assert written() == 0
-        rec(b"\x55", 2)
+        rx.feed(b"\x55", 2)
         assert written() == 1
-        rec(b"\x01\x02", 3)
-        rec.flush()  # what an interrupted recording still had
-        assert written() == 2
-    assert sum(len(r.data) for r in LogReader(path)) == MAX_HELD + 2
+        rx.feed(b"\x01\x02", 3)  # an unfinished frame: never received whole
+        assert written() == 1
+    assert sum(len(r.data) for r in LogReader(path)) == MAX_HELD

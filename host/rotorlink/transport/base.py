@@ -9,7 +9,8 @@ Template method, as python-can's `BusABC.recv()` / `_recv_internal()`:
 the public `read()`, `write()` and `close()` here do the state checks, the
 locking, the byte counters and the translation of backend exceptions into
 `LinkLost`; a backend overrides only `_read_chunk()`, `_write_chunk()` and
-`_close()`, and lists its backend exception types in `_link_errors`.
+`_close()`, and lists its backend exception types in `_link_errors`;
+`_in_waiting()` and `_reset_input()` have defaults a backend may improve.
 """
 
 from __future__ import annotations
@@ -83,6 +84,25 @@ class Transport(ABC):
                 raise LinkLost(f"{self.url}: link lost while writing: {exc}") from exc
             self.bytes_out += len(data)
 
+    def in_waiting(self) -> int:
+        """Bytes (or datagrams) received by the OS and not read yet; 0 when
+        nothing waits or the backend cannot tell. A deadline uses it: while
+        bytes wait unread, the reply may be among them, so no time passes."""
+        if self._closed:
+            return 0
+        try:
+            return self._in_waiting()
+        except self._link_errors:
+            return 0
+
+    def reset_input(self) -> None:
+        """Discard what the OS has received and nobody has read yet (a
+        handshake does this: a busy line's backlog belongs to nobody)."""
+        if self._closed:
+            return
+        with contextlib.suppress(*self._link_errors):
+            self._reset_input()
+
     def close(self) -> None:
         """Release the port. Idempotent; never raises for a dead link."""
         if self._closed:
@@ -114,6 +134,17 @@ class Transport(ABC):
     @abstractmethod
     def _close(self) -> None:
         """Release the backend's resources."""
+
+    def _in_waiting(self) -> int:
+        """Backend: bytes received and unread (override where the OS can say)."""
+        return 0
+
+    def _reset_input(self) -> None:
+        """Backend: drop received, unread bytes (default: read them away)."""
+        for _ in range(64):
+            if not self._in_waiting():
+                return
+            self._read_chunk()
 
 
 TransportFactory = Callable[..., Transport]

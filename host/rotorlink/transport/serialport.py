@@ -11,8 +11,13 @@ import errno
 import importlib.util
 import os
 import select
+import socket
 import sys
 from typing import ClassVar
+
+if os.name == "posix":
+    import fcntl
+    import termios
 
 import serial
 from serial.tools import list_ports
@@ -39,6 +44,15 @@ READ_SIZE = 65536
 
 WRITE_TIMEOUT = 2.0
 """Seconds a write may block before the link counts as dead."""
+
+BUSY_PROBE_S = 0.05
+"""Seconds a new socket:// connection is watched for an immediate close: a
+server that serves one client at a time (the emulator's link, ser2net)
+accepts a second one and closes it at once."""
+
+DRAIN_LIMIT = 4 << 20
+"""Bytes `reset_input()` reads away from a socket at most (a peer that
+streams faster than we drain must not hold the handshake forever)."""
 
 
 def _pyserial_has_scheme(scheme: str) -> bool:
@@ -100,8 +114,71 @@ class SerialTransport(Transport):
         fd = getattr(self._ser, "fd", None)
         self._fd: int | None = fd if is_device and isinstance(fd, int) and os.name == "posix" \
             else None
+        sock = getattr(self._ser, "_socket", None)
+        self._sock: socket.socket | None = sock if isinstance(sock, socket.socket) else None
+        if self._sock is not None:
+            # pyserial's socket handler leaves Nagle on: a small write after
+            # another waits ~40 ms for the peer's delayed ACK (FACTS.md)
+            self._sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            self._probe_busy(port)
+
+    def _probe_busy(self, port: str) -> None:
+        assert self._sock is not None
+        ready, _, _ = select.select([self._sock], [], [], BUSY_PROBE_S)
+        if not ready:
+            return
+        try:
+            peek = self._sock.recv(1, socket.MSG_PEEK)
+        except BlockingIOError:
+            return
+        except OSError as exc:
+            self._ser.close()
+            raise _busy(port, f"connection reset at once ({exc.strerror})") from exc
+        if not peek:
+            self._ser.close()
+            raise _busy(port, "it accepted the connection and closed it at once")
 
     def _read_chunk(self) -> bytes:
+        if self._sock is not None:
+            # a TCP socket: one select and one recv per chunk
+            ready, _, _ = select.select([self._sock], [], [], self.read_timeout)
+            if not ready:
+                return b""
+            try:
+                chunk = self._sock.recv(READ_SIZE)
+            except BlockingIOError:
+                return b""
+            if not chunk:
+                if self.bytes_in == 0:
+                    raise _busy(self.url, "it closed the connection before sending anything")
+                raise serial.SerialException("socket disconnected (the peer closed it)")
+            return chunk
+        return self._read_serial()
+
+    def _in_waiting(self) -> int:
+        if self._fd is not None:
+            return _fionread(self._fd)
+        if self._sock is not None:
+            return _fionread(self._sock.fileno())
+        return int(self._ser.in_waiting)
+
+    def _reset_input(self) -> None:
+        if self._fd is not None:
+            termios.tcflush(self._fd, termios.TCIFLUSH)
+        elif self._sock is not None:
+            dropped = 0
+            while dropped < DRAIN_LIMIT:
+                try:
+                    chunk = self._sock.recv(READ_SIZE)
+                except BlockingIOError:
+                    return
+                if not chunk:
+                    return  # EOF: the next read reports it
+                dropped += len(chunk)
+        else:
+            self._ser.reset_input_buffer()
+
+    def _read_serial(self) -> bytes:
         if self._fd is not None:
             # a POSIX device: one select and one read per chunk, where
             # pyserial's read(1) + in_waiting + read(n) costs five calls
@@ -125,6 +202,17 @@ class SerialTransport(Transport):
 
     def _close(self) -> None:
         self._ser.close()
+
+
+def _fionread(fd: int) -> int:
+    buf = fcntl.ioctl(fd, termios.FIONREAD, b"\0\0\0\0")
+    return int.from_bytes(buf, sys.byteorder)
+
+
+def _busy(port: str, what: str) -> PortBusy:
+    return PortBusy(f"{port} is in use: {what}, as a server that serves one client at a "
+                    "time does while another client is connected (close the other "
+                    "program, or connect to a free port)")
 
 
 def _open_error(port: str, is_device: bool, exc: BaseException) -> TransportError:

@@ -6,7 +6,9 @@ so a datagram always holds whole frames with their delimiters."""
 
 from __future__ import annotations
 
+import os
 import socket
+import sys
 from typing import ClassVar
 from urllib.parse import urlsplit
 
@@ -70,6 +72,16 @@ class UdpTransport(Transport):
         finally:
             self._sock.settimeout(self.read_timeout)
         return b"".join(chunks)
+
+    def _in_waiting(self) -> int:
+        if os.name != "posix":
+            return 0
+        import fcntl
+        import termios
+
+        # FIONREAD on a datagram socket: the size of the next datagram
+        buf = fcntl.ioctl(self._sock.fileno(), termios.FIONREAD, b"\0\0\0\0")
+        return int.from_bytes(buf, sys.byteorder)
 
     def _write_chunk(self, data: bytes) -> None:
         self._sock.send(data)
