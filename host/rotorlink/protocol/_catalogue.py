@@ -128,8 +128,9 @@ CATALOGUE: dict[str, Any] = {'enum': {'arm_state': {'ARMED': 1, 'DISARMED': 0},
               'fields': [{'name': 'msg_id', 'type': 'u8'},
                          {'name': 'seq', 'type': 'u8'},
                          {'enum': 'nack_error', 'name': 'error', 'type': 'u8'},
-                         {'doc': 'refuse_reason for REFUSED_SAFETY, else the offending field index '
-                                 'or 0',
+                         {'doc': 'REFUSED_SAFETY: a refuse_reason; OUT_OF_RANGE and BAD_MAGIC: the '
+                                 'index of the first offending field (0 = the first field); every '
+                                 'other error: 0, carrying nothing (SPEC.md 3.4)',
                           'name': 'detail',
                           'type': 'u8'}],
               'id': 4,
@@ -154,6 +155,8 @@ CATALOGUE: dict[str, Any] = {'enum': {'arm_state': {'ARMED': 1, 'DISARMED': 0},
               'id': 7,
               'name': 'TIMESYNC'},
              {'direction': 'board_to_host',
+              'doc': 'Board state and counters. Every u16 counter saturates at 65535; all start at '
+                     '0 at boot.',
               'fields': [{'name': 'uptime_ms', 'type': 'u32', 'unit': 'ms'},
                          {'enum': 'arm_state', 'name': 'arm_state', 'type': 'u8'},
                          {'enum': 'failsafe_state', 'name': 'failsafe', 'type': 'u8'},
@@ -179,11 +182,13 @@ CATALOGUE: dict[str, Any] = {'enum': {'arm_state': {'ARMED': 1, 'DISARMED': 0},
                          {'doc': 'telemetry frames not sent because the transmit ring was full',
                           'name': 'tx_dropped',
                           'type': 'u16'},
-                         {'doc': "SET_OUTPUTS values clamped to a channel's range",
+                         {'doc': 'SET_OUTPUTS channel values (one per channel in the mask, not '
+                                 "frames) clamped to a channel's range; saturates at 65535",
                           'name': 'outputs_clamped',
                           'type': 'u16'},
-                         {'doc': 'SET_OUTPUTS ignored (disarmed motors, pilot takeover, no '
-                                 'session)',
+                         {'doc': 'SET_OUTPUTS channel values (one per channel in the mask, not '
+                                 'frames) ignored: disarmed motors, disabled channels, pilot '
+                                 'takeover, no session; saturates at 65535',
                           'name': 'outputs_rejected',
                           'type': 'u16'},
                          {'name': 'failsafe_events', 'type': 'u16'},
@@ -238,8 +243,9 @@ CATALOGUE: dict[str, Any] = {'enum': {'arm_state': {'ARMED': 1, 'DISARMED': 0},
               'name': 'IMU',
               'rate_hz': 1000},
              {'direction': 'board_to_host',
-              'doc': 'Eight consecutive IMU samples; sample k was taken at t0_us + k*dt_us. Used '
-                     'above 1 kHz output data rate.',
+              'doc': 'Eight consecutive IMU samples; sample k was taken at t0_us + k*dt_us. Sent '
+                     'only above 1 kHz output data rate (then no IMU is sent); a missed data-ready '
+                     'restarts the batch; nothing is sent while the IMU is absent or failed.',
               'fields': [{'name': 't0_us', 'type': 'u32', 'unit': 'us'},
                          {'name': 'dt_us', 'type': 'u16', 'unit': 'us'},
                          {'name': 'temp',
@@ -366,8 +372,9 @@ CATALOGUE: dict[str, Any] = {'enum': {'arm_state': {'ARMED': 1, 'DISARMED': 0},
               'name': 'RC_INPUT',
               'rate_hz': 50},
              {'direction': 'host_to_board',
-              'doc': 'The high-rate output stream: unacknowledged, counted '
-                     '(STATUS.outputs_clamped/rejected). Resets the link-loss timer.',
+              'doc': 'The high-rate output stream: unacknowledged, counted per channel value '
+                     '(STATUS.outputs_clamped/rejected). Resets the link-loss timer (with an open '
+                     'session). A mask of 0 sets nothing.',
               'fields': [{'doc': 'channels to set; others keep their value',
                           'name': 'mask',
                           'type': 'u8'},
@@ -376,8 +383,11 @@ CATALOGUE: dict[str, Any] = {'enum': {'arm_state': {'ARMED': 1, 'DISARMED': 0},
               'name': 'SET_OUTPUTS',
               'reply': 'none'},
              {'direction': 'host_to_board',
-              'doc': 'Accepted only with an open session, a live link, every motor at its disarmed '
-                     'value and the required sensors healthy.',
+              'doc': 'Accepted only with an open session, a live link (another valid host frame '
+                     "within hold_ms before it), every motor's last host value at its disarmed "
+                     'value (channels never set count as disarmed), no failsafe stage, a valid '
+                     'image, no pilot takeover and the required sensors healthy (SPEC.md 4). A '
+                     'second ARM while armed is ACKed.',
               'fields': [{'doc': 'protocol.arm_magic', 'name': 'magic', 'type': 'u32'}],
               'id': 33,
               'name': 'ARM',
@@ -390,7 +400,9 @@ CATALOGUE: dict[str, Any] = {'enum': {'arm_state': {'ARMED': 1, 'DISARMED': 0},
               'reply': 'ACK'},
              {'direction': 'host_to_board',
               'doc': "One channel's configuration. Refused while armed. Needs min <= neutral, "
-                     'failsafe, disarmed <= max, within 500..2500 us.',
+                     "failsafe, disarmed <= max, within 500..2500 us, and the channel's own rate "
+                     'group. Defaults: channels 0-1 MOTOR 1000-2000 us, everything at 1000 us; 2-7 '
+                     'SERVO 1000-2000 us, everything at 1500 us (SPEC.md 4).',
               'fields': [{'name': 'channel', 'type': 'u8'},
                          {'enum': 'output_kind', 'name': 'kind', 'type': 'u8'},
                          {'name': 'min_us', 'type': 'u16', 'unit': 'us'},
@@ -403,23 +415,27 @@ CATALOGUE: dict[str, Any] = {'enum': {'arm_state': {'ARMED': 1, 'DISARMED': 0},
               'name': 'CONFIG_OUTPUTS',
               'reply': 'ACK'},
              {'direction': 'host_to_board',
-              'doc': 'PWM frame rate of a rate group (servo 50-333 Hz, ESC up to 490 Hz). Refused '
-                     'while armed.',
+              'doc': 'PWM frame rate of a rate group 0 (channels 0-3) or 1 (4-7): 50-490 Hz, at '
+                     'most 333 Hz with a servo in the group, and every max_us must fit the period; '
+                     'default 50 Hz. Refused while armed.',
               'fields': [{'name': 'group', 'type': 'u8'},
                          {'name': 'rate_hz', 'type': 'u16', 'unit': 'Hz'}],
               'id': 36,
               'name': 'CONFIG_OUTPUT_RATE',
               'reply': 'ACK'},
              {'direction': 'host_to_board',
-              'doc': 'Rate of one telemetry stream, by its message id; 0 turns it off.',
+              'doc': 'Rate of one telemetry stream, by its message id (0x10-0x19): 0 turns it off, '
+                     'at most 1000 Hz (IMU_BATCH 4000). A ceiling: a stream is sent only when its '
+                     'sensor has new data.',
               'fields': [{'name': 'msg_id', 'type': 'u8'},
                          {'name': 'rate_hz', 'type': 'u16', 'unit': 'Hz'}],
               'id': 37,
               'name': 'CONFIG_STREAMS',
               'reply': 'ACK'},
              {'direction': 'host_to_board',
-              'doc': 'Link-loss stages: hold the last values for hold_ms, then failsafe values and '
-                     'disarm by failsafe_ms.',
+              'doc': 'Link-loss stages: hold the last values for hold_ms (10-9999, default 100), '
+                     'then failsafe values and disarm by failsafe_ms (hold_ms+1 to 10000, default '
+                     '300).',
               'fields': [{'name': 'hold_ms', 'type': 'u16', 'unit': 'ms'},
                          {'name': 'failsafe_ms', 'type': 'u16', 'unit': 'ms'}],
               'id': 38,
@@ -446,7 +462,7 @@ CATALOGUE: dict[str, Any] = {'enum': {'arm_state': {'ARMED': 1, 'DISARMED': 0},
               'reply': 'ACK'},
              {'direction': 'host_to_board',
               'fields': [{'name': 'channel', 'type': 'u8'},
-                         {'name': 'pulses_per_rev', 'type': 'u8'}],
+                         {'doc': '1-255 (default 2)', 'name': 'pulses_per_rev', 'type': 'u8'}],
               'id': 41,
               'name': 'CONFIG_RPM',
               'reply': 'ACK'},
@@ -464,8 +480,9 @@ CATALOGUE: dict[str, Any] = {'enum': {'arm_state': {'ARMED': 1, 'DISARMED': 0},
               'name': 'CONFIG_IMU',
               'reply': 'ACK'},
              {'direction': 'host_to_board',
-              'doc': 'Average the next `samples` readings of each masked load cell into its tare '
-                     'offset. Refused while armed.',
+              'doc': 'Average the next `samples` (1-255) readings of each masked load cell (mask '
+                     '1-3: bit 0 cell 0, bit 1 cell 1) into its tare offset. Refused while armed; '
+                     'NACK BUSY while a tare of that cell runs.',
               'fields': [{'name': 'mask', 'type': 'u8'}, {'name': 'samples', 'type': 'u8'}],
               'id': 44,
               'name': 'TARE',
