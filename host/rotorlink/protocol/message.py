@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import struct
-from typing import Any, ClassVar, Self
+from typing import Any, ClassVar, Literal, Self, overload
 
 from rotorlink.protocol.catalogue import FieldSpec, MessageSpec
 from rotorlink.protocol.errors import (
@@ -16,7 +16,33 @@ from rotorlink.protocol.errors import (
     UnexpectedFieldError,
 )
 
-__all__ = ["Message", "check_fields"]
+__all__ = ["ArrayFieldName", "Message", "ScalarFieldName", "check_fields"]
+
+# The catalogue's field names by shape, so that ``scaled()`` has a precise
+# type for a literal name (``ax, ay, az = msg.scaled("accel")``). No name is an
+# array in one message and a scalar in another; tests/typing/test_scaled_types.py
+# checks both lists against the catalogue, so a new field cannot be missed.
+ArrayFieldName = Literal[
+    "accel", "channels", "gyro", "passthrough", "pulse_us", "raw", "rpm", "value"
+]
+
+ScalarFieldName = Literal[
+    "arm_state", "armed", "battery_mv", "board_id", "board_serial", "board_time_us", "build_id",
+    "capabilities", "catalogue_hash", "channel", "clamped_mask", "consumed", "count",
+    "crc_errors", "current", "day", "decode_errors", "detail", "disarmed_us", "distance",
+    "dt_us", "error", "failsafe", "failsafe_events", "failsafe_ms", "failsafe_us", "fix_type",
+    "flags", "frames_ok", "fw_major", "fw_minor", "fw_patch", "gps_errors", "group", "h_acc",
+    "height", "hmsl", "hold_ms", "host_time_ns", "hour", "image_state", "imu_errors", "itow_ms",
+    "kind", "lat", "load_permille", "loadcell_errors", "lon", "loop_max_us", "magic", "mask",
+    "max_us", "min_us", "minute", "mode", "month", "msg_id", "neutral_us", "num_sv", "odr_hz",
+    "output_source", "outputs_clamped", "outputs_rejected", "pdop", "platform", "proto_version",
+    "protocol", "pulses_per_rev", "quality", "range_errors", "rate_group", "rate_hz",
+    "rc_errors", "required_sensors", "reset_cause", "rx_overruns", "s_acc", "samples", "scale",
+    "second", "sensors_healthy", "sensors_present", "seq", "seq_gaps", "session_open",
+    "severity", "signal", "source", "stale", "status", "t0_us", "t_us", "takeover",
+    "takeover_channel", "takeover_threshold_us", "temp", "tx_dropped", "uptime_ms", "v_acc",
+    "valid", "vel_d", "vel_e", "vel_n", "voltage", "year"
+]
 
 _F32 = struct.Struct("<f")
 
@@ -63,8 +89,18 @@ class Message(tuple[Any, ...]):
         return {f.name: (self[f.index:f.index + f.count] if f.is_array else self[f.index])
                 for f in self.spec.fields}
 
+    @overload
+    def scaled(self, name: ArrayFieldName) -> tuple[float, ...]: ...
+    @overload
+    def scaled(self, name: ScalarFieldName) -> float: ...
+    @overload
+    def scaled(self, name: str) -> float | tuple[float, ...]: ...
+
     def scaled(self, name: str) -> float | tuple[float, ...]:
-        """A field's engineering value, ``raw * scale + offset`` in its unit."""
+        """A field's engineering value, ``raw * scale + offset`` in its unit: a
+        float, or a tuple of floats for an array field (``accel``, ``gyro``,
+        ...). With a literal name the type checker knows which; with a name
+        known only at run time it is the union."""
         f = self.spec.by_name.get(name)
         if f is None or f.is_tail:
             why = "a bytes tail has no engineering value" if f else "no such field"
