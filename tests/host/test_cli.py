@@ -94,16 +94,16 @@ def test_missing_feature_is_reported_not_fatal(
 ) -> None:
     from rotorlink import cli
 
-    monkeypatch.setitem(cli.FEATURE_COMMANDS, "rotorlink.nonexistent.cli", ("teleport",))
+    teleport = cli.Subcommand("teleport", "rotorlink.nonexistent.cli", "move the board")
+    monkeypatch.setattr(cli, "SUBCOMMANDS", (*cli.SUBCOMMANDS, teleport))
     assert cli.main(["teleport", "--now"]) == 1
     err = capsys.readouterr().err
-    assert "rotorlink: error: this subcommand is unavailable: rotorlink.nonexistent.cli" in err
-    assert "ModuleNotFoundError" in err
-    parser, failed = cli.build_parser()
-    assert "rotorlink.nonexistent.cli" in failed
-    assert {"ports", "info", "monitor", "log", "decode", "outputs"} <= set(
-        parser._subparsers._group_actions[0].choices  # type: ignore[union-attr]
-    )
+    assert "rotorlink: error: `rotorlink teleport` is unavailable: rotorlink.nonexistent.cli " \
+        "failed to import (ModuleNotFoundError" in err
+    # the others are untouched: listed, and each imports only when it runs
+    parser = cli.build_parser("info")
+    choices = parser._subparsers._group_actions[0].choices  # type: ignore[union-attr]
+    assert {"ports", "info", "monitor", "log", "decode", "outputs", "teleport"} <= set(choices)
 
 
 def test_decode_rejects_a_file_that_is_not_a_log(tmp_path: Path) -> None:
