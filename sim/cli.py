@@ -16,6 +16,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--params", metavar="FILE", help="rig parameters (TOML, see sim/README.md)")
     p.add_argument("--seed", type=int, default=1, help="seed of every noise source (default 1)")
     p.add_argument("--speed", default="real", help="real (default), a factor N, or max")
+    p.add_argument("--strict-wall", action="store_true",
+                   help="board time follows the wall clock (real or N x) whether or not the host "
+                        "reads; default: host-paced, board time never runs more than "
+                        "--host-lead-ms past the oldest byte a link client has not read")
+    p.add_argument("--host-lead-ms", type=float, default=20.0,
+                   help="host-paced mode: board time runs at most this far past the oldest byte "
+                        "a link client has not read yet (default 20)")
+    p.add_argument("--host-wait-s", type=float, default=5.0,
+                   help="host-paced mode: a link client that reads nothing for this long (wall) "
+                        "while bytes wait counts as gone and the board runs on (default 5)")
     p.add_argument("--pace-lead-ms", type=float, default=20.0,
                    help="fast modes: board time runs at most this far ahead of the host's last "
                         "frame while the host is sending (default 20; 0 = off)")
@@ -80,11 +90,16 @@ def options_from_args(args: argparse.Namespace) -> object:
         raise ParamsError(f"--pace-lead-ms must be >= 0, got {args.pace_lead_ms}")
     if not 0 < args.pace_wait_s <= 3600:
         raise ParamsError(f"--pace-wait-s must be in (0, 3600] s, got {args.pace_wait_s}")
+    if not 0.25 <= args.host_lead_ms <= 10_000:
+        raise ParamsError(f"--host-lead-ms must be in [0.25, 10000] ms, got {args.host_lead_ms}")
+    if not 0 < args.host_wait_s <= 3600:
+        raise ParamsError(f"--host-wait-s must be in (0, 3600] s, got {args.host_wait_s}")
     img = image_mod.read_image(args.image) if args.image else None
     return Options(rig=args.rig, seed=args.seed, speed=speed, params=values, faults=faults,
                    tcp_host=args.host, tcp_port=args.tcp_port, control_port=args.control_port,
                    pty=not args.no_pty, can=args.can, pace_lead_ms=args.pace_lead_ms,
-                   pace_wait_s=args.pace_wait_s,
+                   pace_wait_s=args.pace_wait_s, strict_wall=args.strict_wall,
+                   host_lead_ms=args.host_lead_ms, host_wait_s=args.host_wait_s,
                    duration_s=args.duration, image=img, record=args.record,
                    wait_client=args.wait_client, build=not args.no_build, pilot=pilot,
                    exit_with_parent=args.exit_with_parent)

@@ -238,8 +238,14 @@ class EmulatorProcess:
 
 def launch(rig: str = "stand", seed: int = 1, speed: str | float = "max",
            params: str | Path | Mapping[str, Any] | None = None, faults: Sequence[str] = (),
-           extra_args: Sequence[str] = (), timeout: float = START_TIMEOUT_S) -> EmulatorProcess:
-    """Starts ``python -m rotorlink.sim`` as a subprocess and waits for its start line."""
+           extra_args: Sequence[str] = (), timeout: float = START_TIMEOUT_S,
+           strict_wall: bool = False) -> EmulatorProcess:
+    """Starts ``python -m rotorlink.sim`` as a subprocess and waits for its start line.
+
+    Host-paced by default: board time never runs more than 20 ms past the
+    oldest byte the link client has not read (sim/README.md "Time").
+    `strict_wall=True`: board time follows the wall clock (`speed` real or N)
+    whether or not the host keeps up, for tests about wall time."""
     global _built
     if not _built:
         build()  # once per process, here, so children do not race each other's builds
@@ -255,6 +261,8 @@ def launch(rig: str = "stand", seed: int = 1, speed: str | float = "max",
             argv += ["--params", str(path)]
         else:
             argv += ["--params", str(params)]
+    if strict_wall:
+        argv.append("--strict-wall")
     for f in faults:
         argv += ["--fault", f]
     argv += list(extra_args)

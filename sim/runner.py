@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import bisect
 import contextlib
 import json
 import math
@@ -23,6 +24,12 @@ from rotorlink.sim.link import CanLink, PtyLink, TcpLink
 
 RESET_BOOTLOADER_RETURN = 5
 START_PREFIX = "rotorlink-sim:"
+# Host-to-board bytes the emulator hands the engine's 64 KiB link queue at most
+# (estimated from the board time its last byte arrives): beyond it the link
+# endpoints are not read, as a UART with flow control would stop the sender.
+RX_QUEUE_LIMIT = 32 * 1024
+# Records of (bytes sent, board time) kept for host pacing (about 2 min at 1 ms chunks).
+CLOCK_RECORDS = 1 << 17
 
 
 @dataclass
@@ -41,6 +48,9 @@ class Options:
     can: str | None = None
     pace_lead_ms: float = 20.0
     pace_wait_s: float = 0.25  # wall seconds pacing waits for the host's next frame
+    strict_wall: bool = False  # board time follows the wall clock, read or not
+    host_lead_ms: float = 20.0  # host-paced: board time past the host's oldest unread byte
+    host_wait_s: float = 5.0  # host-paced: a reader that reads nothing this long is gone
     duration_s: float | None = None
     image: bytes | None = None
     record: str | None = None
@@ -90,6 +100,33 @@ def structure_truth(flat: dict[str, float], rig: str, active: list[str]) -> dict
     }
 
 
+class ByteClock:
+    """When the board sent its bytes: per chunk of engine time, the byte
+    count so far and the board time the chunk started (a byte's own time is
+    at or after it, so a lead measured from it is never too short)."""
+
+    def __init__(self) -> None:
+        self.total = 0
+        self.ends: list[int] = []
+        self.starts: list[int] = []
+
+    def add(self, n: int, t_start_us: int) -> None:
+        self.total += n
+        self.ends.append(self.total)
+        self.starts.append(t_start_us)
+        if len(self.ends) > 2 * CLOCK_RECORDS:
+            del self.ends[:CLOCK_RECORDS]
+            del self.starts[:CLOCK_RECORDS]
+
+    def time_of(self, pos: int) -> int | None:
+        """Board time byte number `pos` (from 0) was sent, at most; None if it
+        has not been sent. Bytes older than the records get the oldest time."""
+        if pos >= self.total:
+            return None
+        i = bisect.bisect_right(self.ends, pos)
+        return self.starts[min(i, len(self.starts) - 1)]
+
+
 class _ControlClient:
     def __init__(self, sock: socket.socket) -> None:
         self.sock = sock
@@ -115,6 +152,18 @@ class Emulator:
         self.eng.flash_load(opts.image if opts.image is not None else image_mod.default_image())
         self.pty = PtyLink() if opts.pty else None
         self.tcp = TcpLink(opts.tcp_host, opts.tcp_port)
+        for ep in (self.pty, self.tcp):
+            if ep is not None:
+                ep.host_paced = not opts.strict_wall
+                ep.wait_s = opts.host_wait_s
+        self.clock = ByteClock()
+        self.link_bytes_per_us = self.eng.get_param("link.baud") / 10 / 1e6
+        self.host_stalls = 0
+        self.host_stall_s = 0.0
+        self.host_lead_max_us = 0
+        self.rx_held = 0
+        self.reset_dropped = 0
+        self.resets_seen = self._resets()
         self.control = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         self.control.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
@@ -155,7 +204,8 @@ class Emulator:
         pty = self.pty.path if self.pty else "none"
         return (f"{START_PREFIX} pty={pty} tcp={self.tcp.url} "
                 f"control={self.opts.tcp_host}:{self.control_port} can={can} rig={self.opts.rig} "
-                f"seed={self.opts.seed} speed={speed} pid={os.getpid()}")
+                f"seed={self.opts.seed} speed={speed} pid={os.getpid()} "
+                f"time={'wall' if self.opts.strict_wall else 'host'}")
 
     # ---- faults -------------------------------------------------------------------
     def add_fault(self, f: Fault, now_us: int | None = None) -> None:
@@ -215,9 +265,10 @@ class Emulator:
             self.last_frame_us = max(self.eng.link_rx_done_us(), self.eng.time_us())
             self.last_frame_wall = time.monotonic()
 
-    def _board_bytes(self, data: bytes) -> None:
+    def _board_bytes(self, data: bytes, t_us: int | None = None) -> None:
         if not data:
             return
+        self.clock.add(len(data), self.eng.time_us() if t_us is None else t_us)
         if self.record:
             self.record.write(data)
         if self.pty:
@@ -245,13 +296,26 @@ class Emulator:
             self.rom = None
             self.rom_flash = None
             self.eng.reset(RESET_BOOTLOADER_RETURN)
+            # the ROM's answer to GO left before the jump: this reset keeps it
+            self.resets_seen = self._resets()
             print("rotorlink-sim: GO: booting the flashed image", file=self.log, flush=True)
+
+    def _rx_budget(self) -> int:
+        """Host bytes the board's link queue can take now (flow control)."""
+        if self.eng.mode() == MODE_BOOTLOADER:
+            return 65536  # the ROM model answers at once
+        queued_us = self.eng.link_rx_done_us() - self.eng.time_us()
+        queued = int(queued_us * self.link_bytes_per_us) + 1 if queued_us > 0 else 0
+        return max(0, min(65536, RX_QUEUE_LIMIT - queued))
 
     def _poll_io(self, timeout: float) -> None:
         rl: list[Any] = [self.tcp.server, self.control]
-        if self.pty:
+        budget = self._rx_budget()
+        if budget == 0:
+            self.rx_held += 1
+        elif self.pty:
             rl.append(self.pty)
-        if self.tcp.client is not None:
+        if self.tcp.client is not None and budget > 0:
             rl.append(self.tcp.client)
         rl += [c.sock for c in self.clients]
         wl = [c.sock for c in self.clients if c.out]
@@ -272,10 +336,12 @@ class Emulator:
             except BlockingIOError:
                 pass
         if self.pty and self.pty in r:
-            self._host_bytes(self.pty.read())
-        if self.tcp.client is not None and self.tcp.client in r:
+            data = self.pty.read(budget)
+            budget -= len(data)
+            self._host_bytes(data)
+        if self.tcp.client is not None and self.tcp.client in r and budget > 0:
             had = self.tcp.client is not None
-            self._host_bytes(self.tcp.read())
+            self._host_bytes(self.tcp.read(budget))
             if had and self.tcp.client is None:
                 print("rotorlink-sim: link client disconnected (tcp); still running",
                       file=self.log, flush=True)
@@ -347,6 +413,17 @@ class Emulator:
         s["tcp_refused"] = self.tcp.refused
         s["pty_flushed"] = self.pty.flushed if self.pty else 0
         s["pacing_stalls"] = self.stalls
+        s["host_paced"] = int(not self.opts.strict_wall)
+        s["host_stalls"] = self.host_stalls
+        s["host_stall_s"] = self.host_stall_s
+        s["host_lead_max_us"] = self.host_lead_max_us
+        s["pty_unread"] = self.pty.unread() if self.pty else 0
+        s["pty_reader"] = int(self.pty is not None and self.pty.present())
+        s["tcp_unread"] = self.tcp.unread()
+        s["tcp_read_exact"] = int(self.tcp.exact)
+        s["tcp_trimmed"] = self.tcp.trimmed
+        s["link_rx_held"] = self.rx_held
+        s["reset_dropped"] = self.reset_dropped
         s["rom_bytes_in"] = self.rom_bytes_in
         s["rom_bytes_out"] = self.rom_bytes_out
         s["board_time_us"] = self.eng.time_us()
@@ -418,6 +495,54 @@ class Emulator:
         return self.tcp.client is not None or (self.pty is not None
                                                and time.monotonic() - self.pty.reader_seen < 0.5)
 
+    # ---- resets and host pacing ---------------------------------------------------------
+    def _resets(self) -> int:
+        """Boots plus bootloader entries: changes whenever the board resets.
+        (The raw stats call: the dict of Engine.stats() costs half a 1 ms chunk.)"""
+        lib, buf = self.eng._lib, self.eng._stats_buf
+        n = lib.sim_stats(buf, len(buf))
+        names = self.eng.stats_names
+        if not hasattr(self, "_reset_idx"):
+            self._reset_idx = [names.index("boots"), names.index("bootloader_entries")]
+        return int(sum(buf[i] for i in self._reset_idx if i < n))
+
+    def _board_reset(self) -> None:
+        """A reset ends what the board was sending: what still waits for the
+        host from before this chunk is dropped (the chunk's own bytes, the
+        answer to a REBOOT among them, follow)."""
+        for ep in (self.pty, self.tcp):
+            if ep is not None:
+                self.reset_dropped += ep.reset_line()
+
+    def _readers(self) -> list[int]:
+        """Unread byte counts of the link clients that pace the board."""
+        out = []
+        if self.pty is not None and self.pty.present():
+            out.append(self.pty.unread())
+        if self.tcp.present():
+            out.append(self.tcp.unread())
+        return out
+
+    def _host_limit(self, readers: list[int]) -> int | None:
+        """Board time the slowest present reader allows: its oldest unread
+        byte's board time plus the lead; None when nothing waits."""
+        lim: int | None = None
+        lead = int(self.opts.host_lead_ms * 1000)
+        for unread in readers:
+            if unread <= 0:
+                continue
+            t = self.clock.time_of(self.clock.total - unread)
+            if t is not None and (lim is None or t + lead < lim):
+                lim = t + lead
+        return lim
+
+    def _note_lead(self, limit: int | None, start_us: int) -> None:
+        """The lead a chunk that ran from start_us reached: past the oldest byte
+        unread when it started (its limit), or past its own first bytes."""
+        lead_us = int(self.opts.host_lead_ms * 1000)
+        base = start_us if limit is None else limit - lead_us
+        self.host_lead_max_us = max(self.host_lead_max_us, self.eng.time_us() - base)
+
     def run(self) -> None:
         opts = self.opts
         end_us = None if opts.duration_s is None else int(opts.duration_s * 1e6)
@@ -425,10 +550,14 @@ class Emulator:
         # while a host is talking), 1 ms when keeping to the wall clock
         chunk_max = 20000 if opts.speed is None else 1000
         lead_us = int(opts.pace_lead_ms * 1000)
+        host_paced = not opts.strict_wall
+        # a quarter of the lead per call, so a host that reads keeps the board busy
+        host_chunk = max(250, int(opts.host_lead_ms * 250))
         self.wall0 = time.monotonic()
         self.board0 = self.eng.time_us()
         parent = os.getppid()
         next_parent_check = time.monotonic() + 0.5
+        stall_wait = 0.0002
         while self.running:
             if opts.exit_with_parent and time.monotonic() >= next_parent_check:
                 next_parent_check = time.monotonic() + 0.5
@@ -454,28 +583,64 @@ class Emulator:
                 chunk = max(1, min(chunk, int(self.pilot_steps[0].at_ms * 1000) - now))
             if end_us is not None:
                 chunk = min(chunk, end_us - now)
-            # back-pressure: a reader that is behind holds the board (fast modes)
             fast = opts.speed is None or opts.speed > 1
-            if fast and (self.tcp.backlogged() or (self.pty is not None and self.pty.backlogged())):
+            if not host_paced and fast and (self.tcp.backlogged()
+                                            or (self.pty is not None and self.pty.backlogged())):
+                # strict wall, fast modes: a reader that is behind holds the board
                 self.stalls += 1
                 self._poll_io(0.002)
                 continue
             # pacing on the host's frames: stay within lead_us of the last one
-            if lead_us > 0 and (opts.speed is None or opts.speed > 1) \
-                    and time.monotonic() - self.last_frame_wall < opts.pace_wait_s:
+            if lead_us > 0 and fast and time.monotonic() - self.last_frame_wall < opts.pace_wait_s:
                 limit = self.last_frame_us + lead_us
                 if now >= limit:
                     self.stalls += 1
                     self._poll_io(0.001)
                     continue
                 chunk = min(chunk, limit - now)
+            # host pacing: never more than the lead past the oldest byte a reader has not
+            # read (not while the host's own bytes wait for the board: a sender blocked on
+            # a flow-controlled line sees the board run)
+            paced = False
+            limit = None
+            if host_paced and self._rx_budget() > 0:
+                readers = self._readers()
+                paced = bool(readers)
+                if readers:
+                    chunk = min(chunk, host_chunk)
+                limit = self._host_limit(readers)
+                if limit is not None and now >= limit:
+                    self.tcp.refresh(force=True)
+                    readers = self._readers()
+                    paced = bool(readers)
+                    limit = self._host_limit(readers)
+                if limit is not None and now >= limit:
+                    self.host_stalls += 1
+                    t0 = time.monotonic()
+                    self._poll_io(stall_wait)
+                    self.host_stall_s += time.monotonic() - t0
+                    stall_wait = min(0.002, stall_wait * 2)
+                    continue
+                stall_wait = 0.0002
+                if limit is not None:
+                    chunk = min(chunk, limit - now)
             self.eng.run(chunk)
-            self._board_bytes(self.eng.link_tx())
+            resets = self._resets()
+            if resets != self.resets_seen:
+                self.resets_seen = resets
+                self._board_reset()
+            self._board_bytes(self.eng.link_tx(), now)
+            if host_paced:
+                self.tcp.refresh()
+                if not self.tcp.present():
+                    self.tcp.trim()  # a client gone quiet: keep the newest bytes only
+                if paced:
+                    self._note_lead(limit, now)
             if self.can:
                 for _, data in self.eng.can_tx():
                     self.can.send(CanLink.BOARD_TO_HOST, data)
             if opts.speed is not None:
-                if self.tcp.client is not None:
+                if not host_paced and self.tcp.client is not None:
                     self.tcp.trim()
                 target = self.wall0 + (self.eng.time_us() - self.board0) / 1e6 / opts.speed
                 wait = target - time.monotonic()
