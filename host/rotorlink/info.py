@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from typing import Any
 
 from rotorlink.board import Board, enum_name
 from rotorlink.cliutil import add_connection_args, open_session
+from rotorlink.jsonutil import dumps
 from rotorlink.protocol.catalogue import ENUMS
 
 STATUS_COUNTERS = (
@@ -41,7 +41,6 @@ def board_report(board: Board, wait_status: float = 1.0) -> dict[str, Any]:
         board.check()
         time.sleep(0.01)
     info = board.info
-    assert info is not None
     report: dict[str, Any] = {
         "url": board.transport.url,
         "board_id": f"0x{info.board_id:04x}",
@@ -56,12 +55,12 @@ def board_report(board: Board, wait_status: float = 1.0) -> dict[str, Any]:
         "capabilities": sorted(info.capabilities),
         "sensors_fitted": sorted(info.sensors),
     }
-    if board.clock is not None:
-        report["clock"] = {
-            "board_time_us": board.clock.board_time_us,
-            "offset_ns": board.clock.offset_ns,
-            "uncertainty_us": board.clock.uncertainty_ns / 1000,
-        }
+    clock = board.clock
+    report["clock"] = {
+        "board_time_us": clock.board_time_us,
+        "offset_ns": clock.offset_ns,
+        "uncertainty_us": clock.uncertainty_ns / 1000,
+    }
     st = board.status
     if st is not None:
         d = st.to_dict()
@@ -102,11 +101,10 @@ def format_report(r: dict[str, Any]) -> str:
         f"fitted     {', '.join(r['sensors_fitted']) or 'none'}; "
         f"capabilities {', '.join(r['capabilities']) or 'none'}",
     ]
-    if "clock" in r:
-        lines.append(
-            f"clock      board {r['clock']['board_time_us'] / 1e6:.3f} s, "
-            f"aligned to +-{r['clock']['uncertainty_us']:.0f} us"
-        )
+    lines.append(
+        f"clock      board {r['clock']['board_time_us'] / 1e6:.3f} s, "
+        f"aligned to +-{r['clock']['uncertainty_us']:.0f} us"
+    )
     st = r["status"]
     if st is None:
         lines.append("status     no STATUS received")
@@ -131,12 +129,13 @@ def format_report(r: dict[str, Any]) -> str:
 def run(args: argparse.Namespace) -> int:
     with open_session(args) as board:
         report = board_report(board, wait_status=max(args.timeout, 0.5))
-    print(json.dumps(report, indent=2) if args.json else format_report(report))
+    print(dumps(report, indent=2) if args.json else format_report(report))
     return 0
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("info", help="board identity, firmware, sensors and counters")
     add_connection_args(p, url_required=False)
-    p.add_argument("--json", action="store_true", help="print JSON")
+    p.add_argument("--json", action="store_true",
+                   help="print the report as JSON (strict: null for no value)")
     p.set_defaults(func=run)
