@@ -68,6 +68,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Generator
 from dataclasses import dataclass
+from typing import Protocol
 
 ACK = 0x79
 NACK = 0x1F
@@ -135,15 +136,35 @@ class FlashTiming:
 
 
 class FlashMemory:
-    """The F405's 1 MiB main flash: erased to 0xFF, programming clears bits."""
+    """The F405's 1 MiB main flash: erased to 0xFF, programming clears bits.
+
+    ``data`` is the storage: a fresh erased bytearray by default, or a
+    writable buffer of exactly 1 MiB shared with someone else (the
+    emulator passes its engine's flash, so the firmware's image check and
+    this ROM see one flash). ``on_write(offset, data)`` is told of every
+    change (the emulator's ``--flash FILE`` writes it through to the file).
+    """
 
     base = FLASH_BASE
     size = FLASH_SIZE
     sectors = SECTORS
 
-    def __init__(self) -> None:
-        self.data = bytearray(b"\xff" * FLASH_SIZE)
+    def __init__(
+        self,
+        data: bytearray | memoryview | None = None,
+        on_write: Callable[[int, bytes], None] | None = None,
+    ) -> None:
+        if data is None:
+            data = bytearray(b"\xff" * FLASH_SIZE)
+        elif len(data) != FLASH_SIZE:
+            raise ValueError(f"a flash buffer has {FLASH_SIZE} bytes, not {len(data)}")
+        self.data = data
+        self.on_write = on_write
         self.erase_counts = [0] * len(SECTORS)
+
+    def _changed(self, off: int, length: int) -> None:
+        if self.on_write is not None:
+            self.on_write(off, bytes(self.data[off : off + length]))
 
     def contains(self, address: int, length: int = 1) -> bool:
         return address >= FLASH_BASE and address + length <= FLASH_BASE + FLASH_SIZE
@@ -160,6 +181,7 @@ class FlashMemory:
         start, size = SECTORS[sector]
         self.data[start : start + size] = b"\xff" * size
         self.erase_counts[sector] += 1
+        self._changed(start, size)
 
     def mass_erase(self) -> None:
         for i in range(len(SECTORS)):
@@ -173,6 +195,7 @@ class FlashMemory:
         old = int.from_bytes(self.data[off : off + len(payload)], "little")
         new = old & int.from_bytes(payload, "little")
         self.data[off : off + len(payload)] = new.to_bytes(len(payload), "little")
+        self._changed(off, len(payload))
 
     def read(self, address: int, length: int) -> bytes:
         off = address - FLASH_BASE
@@ -184,6 +207,49 @@ class FlashMemory:
             raise ValueError(f"{len(image)} bytes at 0x{address:08X} do not fit the flash")
         off = address - FLASH_BASE
         self.data[off : off + len(image)] = image
+        self._changed(off, len(image))
+
+
+class _Engine(Protocol):
+    def flash_view(self) -> memoryview: ...
+
+    def rom_entries(self) -> int: ...
+
+
+class BoardRom:
+    """The emulated board's ROM bootloader, over the engine's own flash.
+
+    One flash: the ROM erases and programs the very bytes the firmware's
+    image check (img.c) reads at its next boot, so whatever a reset (GO, a
+    brown-out, a watchdog) interrupts, both see the same half-written
+    image. One ROM session per entry into the ROM (``rom_entries()``): a
+    reset in between ends the session, and the next entry waits for the
+    autobaud byte again, as the chip's ROM does after a reset.
+
+    ``feed(data)`` returns (answer bytes, GO address or None); after a GO
+    the caller resets the board, which boots from the same flash.
+    """
+
+    def __init__(
+        self, engine: _Engine, on_write: Callable[[int, bytes], None] | None = None
+    ) -> None:
+        self.engine = engine
+        self.flash = FlashMemory(engine.flash_view(), on_write=on_write)
+        self.rom: RomBootloader | None = None
+        self.sessions = 0
+        self._entry = -1
+
+    def feed(self, data: bytes) -> tuple[bytes, int | None]:
+        entry = self.engine.rom_entries()
+        if self.rom is None or entry != self._entry:
+            self.rom = RomBootloader(self.flash)
+            self._entry = entry
+            self.sessions += 1
+        out = self.rom.feed(data)
+        go = self.rom.go_requested
+        if go is not None:
+            self.rom = None
+        return out, go
 
 
 # A handler generator receives bytes through ``yield`` and returns True when

@@ -44,6 +44,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", metavar="FILE", help="TOML fault schedule ([[fault]] entries)")
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds of board time")
     p.add_argument("--image", metavar="FILE", help="firmware image (.bin) to hold in flash")
+    p.add_argument("--flash", metavar="FILE",
+                   help="keep the whole 1 MiB flash in FILE across runs: created from --image "
+                        "(or the default image) when missing, the flash content when present; "
+                        "every erase and write of the ROM bootloader goes to it at once")
     p.add_argument("--record", metavar="FILE", help="also write every board-to-host byte here")
     p.add_argument("--exit-with-parent", action="store_true",
                    help="stop when the process that started the emulator exits (launch() sets it)")
@@ -100,7 +104,7 @@ def options_from_args(args: argparse.Namespace) -> object:
                    pty=not args.no_pty, can=args.can, pace_lead_ms=args.pace_lead_ms,
                    pace_wait_s=args.pace_wait_s, strict_wall=args.strict_wall,
                    host_lead_ms=args.host_lead_ms, host_wait_s=args.host_wait_s,
-                   duration_s=args.duration, image=img, record=args.record,
+                   duration_s=args.duration, image=img, flash_file=args.flash, record=args.record,
                    wait_client=args.wait_client, build=not args.no_build, pilot=pilot,
                    exit_with_parent=args.exit_with_parent)
 

@@ -111,6 +111,7 @@ def _declare(lib: ctypes.CDLL) -> None:
         "sim_flash_load": (c.c_int, [c.c_char_p, c.c_size_t]),
         "sim_flash": (u8p, []),
         "sim_flash_size": (c.c_size_t, []),
+        "sim_rom_entries": (c.c_uint64, []),
         "sim_truth_names": (c.c_char_p, []),
         "sim_truth": (c.c_int, [c.POINTER(c.c_double), c.c_int]),
         "sim_stats_names": (c.c_char_p, []),
@@ -158,6 +159,7 @@ class Engine:
         self._can_id = ctypes.c_uint32()
         self._can_data = (ctypes.c_uint8 * 8)()
         self._can_len = ctypes.c_uint8()
+        self._flash_view: memoryview | None = None
         lib.sim_defaults()
 
     # parameters
@@ -242,6 +244,23 @@ class Engine:
 
     def flash_bytes(self) -> bytes:
         return ctypes.string_at(self._lib.sim_flash(), self.flash_size())
+
+    def flash_view(self) -> memoryview:
+        """The board's flash itself, writable: what the firmware's image check
+        reads at boot and what the ROM bootloader model erases and programs
+        (one flash, kept across every reset; only sim_start erases it)."""
+        if self._flash_view is None:
+            ptr = self._lib.sim_flash()
+            addr = ctypes.cast(ptr, ctypes.c_void_p).value
+            if addr is None:
+                raise BuildError("the emulator library returned no flash")
+            arr = (ctypes.c_uint8 * self.flash_size()).from_address(addr)
+            self._flash_view = memoryview(arr).cast("B")
+        return self._flash_view
+
+    def rom_entries(self) -> int:
+        """Entries into the ROM bootloader so far; a change starts a new ROM session."""
+        return int(self._lib.sim_rom_entries())
 
     # observation
     def truth_flat(self) -> dict[str, float]:

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from typing import Any, TextIO
 
 from rotorlink.sim import image as image_mod
+from rotorlink.sim.bootloader import BoardRom
 from rotorlink.sim.errors import ControlError, LinkError, ParamsError, SimError
 from rotorlink.sim.faults import KINDS, ONE_SHOT, Fault, PilotStep, make_fault
 from rotorlink.sim.lib import MODE_BOOTLOADER, RIGS, Engine
@@ -53,6 +54,7 @@ class Options:
     host_wait_s: float = 5.0  # host-paced: a reader that reads nothing this long is gone
     duration_s: float | None = None
     image: bytes | None = None
+    flash_file: str | None = None  # --flash FILE: the flash kept in FILE across runs
     record: str | None = None
     wait_client: bool = False
     build: bool = True  # run `make sim-lib` first
@@ -149,7 +151,10 @@ class Emulator:
             except (KeyError, ValueError) as e:
                 raise ParamsError(f"parameter {name}: {e}") from e
         self.eng.start(opts.rig, opts.seed)
-        self.eng.flash_load(opts.image if opts.image is not None else image_mod.default_image())
+        self.flash_file = (image_mod.FlashFile.open(opts.flash_file, opts.image)
+                           if opts.flash_file else None)
+        self.eng.flash_load(self.flash_file.content if self.flash_file else
+                            opts.image if opts.image is not None else image_mod.default_image())
         self.pty = PtyLink() if opts.pty else None
         self.tcp = TcpLink(opts.tcp_host, opts.tcp_port)
         for ep in (self.pty, self.tcp):
@@ -178,8 +183,7 @@ class Emulator:
         self.can = CanLink(opts.can) if opts.can else None
         self.clients: list[_ControlClient] = []
         self.running = True
-        self.rom: Any = None
-        self.rom_flash: Any = None
+        self.rom = BoardRom(self.eng, self.flash_file.write if self.flash_file else None)
         self.last_frame_us = 0
         self.last_frame_wall = -1e9
         self.schedule: list[tuple[int, bool, Fault]] = []
@@ -276,25 +280,12 @@ class Emulator:
         self.tcp.write(data)
 
     def _rom_feed(self, data: bytes) -> None:
-        if self.rom is None:
-            try:
-                from rotorlink.sim.bootloader import FlashMemory, RomBootloader
-            except ImportError as e:
-                print(f"rotorlink-sim: ROM bootloader model unavailable: {e}", file=self.log,
-                      flush=True)
-                return
-            self.rom_flash = FlashMemory()
-            img = self.eng.flash_bytes()
-            self.rom_flash.data[: len(img)] = img
-            self.rom = RomBootloader(self.rom_flash)
-        out = self.rom.feed(data)
+        # the ROM model works on the engine's own flash (sim.bootloader.BoardRom)
+        out, go = self.rom.feed(data)
         self.rom_bytes_in += len(data)
         self.rom_bytes_out += len(out)
         self._board_bytes(bytes(out))
-        if getattr(self.rom, "go_requested", None) is not None:
-            self.eng.flash_load(bytes(self.rom_flash.data))
-            self.rom = None
-            self.rom_flash = None
+        if go is not None:
             self.eng.reset(RESET_BOOTLOADER_RETURN)
             # the ROM's answer to GO left before the jump: this reset keeps it
             self.resets_seen = self._resets()
@@ -665,6 +656,9 @@ class Emulator:
         rec = getattr(self, "record", None)
         if rec:
             rec.close()
+        flash_file = getattr(self, "flash_file", None)
+        if flash_file is not None:
+            flash_file.close()
 
 
 def serve(opts: Options, out: TextIO = sys.stdout, log: TextIO = sys.stderr) -> int:

@@ -157,6 +157,7 @@ static struct {
     sim_rng lc_rng;
     sim_rng vib_rng;
     uint64_t boots, watchdog_resets, brownouts, reboots, bootloader_entries;
+    uint64_t empty_flash_boots; /* resets that found no vector table: the ROM ran */
     uint64_t link_bytes_in, link_bytes_out, link_corrupted, link_dropped;
     uint64_t polls;
     uint64_t rpm_edges[2];
@@ -401,11 +402,32 @@ static void models_power_on(uint64_t now)
     rc_rx_power_on(&E.rc, now);
 }
 
+/* The Cortex-M4 starts from the vector table at 0x08000000, whose first word
+ * is the initial stack pointer (PM0214 2.3.4). Erased (a power cut between a
+ * sector erase and the first write) there is nothing to start: the F405 has
+ * no empty-flash check and locks up until it is reset with BOOT0 held high
+ * (README, flashing, Recovery). The emulator plays that user and comes up in
+ * its ROM bootloader, counted apart (empty_flash_boots), so the re-flash after
+ * such a power cut can be tested without a BOOT0 pin on a pty. */
+static bool flash_has_vectors(void)
+{
+    const uint8_t *f = hp_flash();
+    uint32_t sp = (uint32_t)f[0] | ((uint32_t)f[1] << 8) | ((uint32_t)f[2] << 16) |
+                  ((uint32_t)f[3] << 24);
+    return sp != 0xFFFFFFFFu;
+}
+
 static void boot_firmware(void)
 {
     E.mode = SIM_MODE_FIRMWARE;
     E.f[SIM_F_LOOP_HANG].on = false; /* a hang ends with the reset */
     E.boots++;
+    if (!flash_has_vectors()) {
+        E.empty_flash_boots++;
+        E.bootloader_entries++;
+        E.mode = SIM_MODE_BOOTLOADER;
+        return;
+    }
     hp_run_result r = hp_run0(app_init);
     if (r != HP_RUN_RETURNED) {
         E.mode = r == HP_RUN_BOOTLOADER ? SIM_MODE_BOOTLOADER : SIM_MODE_FIRMWARE;
@@ -479,6 +501,10 @@ SIM_API int sim_start(int rig, uint64_t seed)
 SIM_API int sim_flash_load(const uint8_t *img, size_t n) { return hp_flash_load(img, n) ? 0 : -1; }
 SIM_API uint8_t *sim_flash(void) { return hp_flash(); }
 SIM_API size_t sim_flash_size(void) { return HP_FLASH_SIZE; }
+/* Entries into the ROM bootloader so far (REBOOT to bootloader, or a boot
+ * from a flash without vectors): the ROM model starts afresh, at its
+ * autobaud, whenever this changes (any reset in between ends its session). */
+SIM_API uint64_t sim_rom_entries(void) { return E.bootloader_entries; }
 
 /* ---- the loop -------------------------------------------------------------- */
 
@@ -824,6 +850,7 @@ SIM_API int sim_truth(double *out, int max)
     X("brownouts", (double)E.brownouts) \
     X("reboots", (double)E.reboots) \
     X("bootloader_entries", (double)E.bootloader_entries) \
+    X("empty_flash_boots", (double)E.empty_flash_boots) \
     X("polls", (double)E.polls) \
     X("link_bytes_in", (double)E.link_bytes_in) \
     X("link_bytes_out", (double)E.link_bytes_out) \

@@ -73,6 +73,7 @@ SIM_API void sim_reset(int cause);
 SIM_API int sim_flash_load(const uint8_t *img, size_t n);
 SIM_API uint8_t *sim_flash(void);
 SIM_API size_t sim_flash_size(void);
+SIM_API uint64_t sim_rom_entries(void);
 
 SIM_API const char *sim_truth_names(void);
 SIM_API int sim_truth(double *out, int max);
