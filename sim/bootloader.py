@@ -5,6 +5,7 @@ Interface for the emulator (stable; code against this)::
     from rotorlink.sim.bootloader import FlashMemory, RomBootloader
 
     flash = FlashMemory()              # 1 MiB at 0x08000000, all 0xFF (erased)
+    flash = FlashMemory(buf, on_write) # over a shared 1 MiB buffer, told of each change
     flash.load(image_bytes)            # factory content (e.g. --image), no bit rules
     rom = RomBootloader(flash)         # waits for the 0x7F autobaud byte
     out: bytes = rom.feed(data)        # bytes from the host -> bytes to send back
@@ -18,9 +19,11 @@ at a baud rate if asked; what ``stm32flash`` and the flashing tests talk to),
 ``sim.bootloader_line.PacedLine`` gives the emulator's TCP link UART timing.
 
 ``feed`` never blocks and keeps no reference to ``data``; bytes after an
-accepted GO are ignored (the ROM has jumped away). The emulator boots the
-firmware from ``bytes(flash.data)`` when ``go_requested`` is set and keeps the
-same ``FlashMemory`` across reboots, so the flash survives.
+accepted GO are ignored (the ROM has jumped away). The emulator uses
+:class:`BoardRom`: a ``FlashMemory`` over its engine's own flash (the bytes
+the firmware's image check reads at boot), so the flash survives every
+reset and both sides always see the same content, half-written or not,
+and a fresh ``RomBootloader`` for each entry into the ROM.
 
 What is modelled, after AN3155 (rev 14) and AN2606 (STM32F40xxx/41xxx:
 USART bootloader protocol V3.1, product id 0x413):

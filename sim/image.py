@@ -123,6 +123,10 @@ class FlashFile:
                                    f"{FLASH_SIZE} (the 1 MiB flash); a firmware .bin goes to "
                                    "--image")
                 content = os.pread(fd, FLASH_SIZE, 0)
+        except OSError as e:
+            os.close(fd)
+            raise SimError(f"--flash {p}: cannot {'write' if created else 'read'} the flash "
+                           f"file: {e.strerror or e}") from e
         except BaseException:
             os.close(fd)
             if created:
