@@ -176,6 +176,10 @@ STATUS_SESSION_FLAG = 1 << 1
 """STATUS.flags bit1: session open (protocol/catalogue.toml)."""
 
 _SPECIAL = ("ACK", "NACK", "TIMESYNC", "STATUS", "HELLO", "TEXT")
+_STATUS_ID = MESSAGES["STATUS"].msg_id
+_ST_UPTIME = MESSAGES["STATUS"].by_name["uptime_ms"].index
+_ST_CAUSE = MESSAGES["STATUS"].by_name["reset_cause"].index
+_ST_FLAGS = MESSAGES["STATUS"].by_name["flags"].index
 
 
 def _bits(enum: str, mask: int) -> frozenset[str]:
@@ -893,7 +897,9 @@ class Board(Commands):
                     self._chunk_taps = [t for t in self._chunk_taps if t is not tap]
         if self._taps:
             self._tap_frames(data, now_ns, self._taps)
-        self._rx.feed(data, now_ns)
+        batch = self._rx.feed(data, now_ns)
+        if batch is not None and batch.messages:
+            self._last_rx = time.monotonic()
 
     def _tap_frames(
         self, data: bytes, now_ns: int, taps: list[Callable[[bytes, int], None]]
@@ -923,8 +929,12 @@ class Board(Commands):
 
     def _on_special(self, msg: Message, now_ns: int) -> None:
         """A message the session acts on (rx.Receiver calls this per reply)."""
+        if msg[1] == _STATUS_ID:  # the frequent one first, by tuple index
+            self.status = msg
+            self.status_time_ns = now_ns
+            self._judge_status(msg)
+            return
         name = msg.name
-        self._last_rx = time.monotonic()
         if name == "ACK" or name == "NACK":
             seq = msg.field("seq")
             with self._lock:
@@ -945,10 +955,6 @@ class Board(Commands):
                 pending.reply = msg
                 pending.event.set()
             self._rx.anchor_on(board_us)
-        elif name == "STATUS":
-            self.status = msg
-            self.status_time_ns = now_ns
-            self._judge_status(msg)
         elif name == "HELLO":
             with self._lock:
                 self._hellos.append(msg)
@@ -959,19 +965,18 @@ class Board(Commands):
             log.info("board: %s", msg.field("text").decode("utf-8", "replace"))
 
     def _judge_status(self, st: Message) -> None:
-        uptime = st.field("uptime_ms")
+        uptime = st[_ST_UPTIME]
         last, self._last_uptime_ms = self._last_uptime_ms, uptime
         if self._in_handshake or self._info is None:
             return
         if 0 <= uptime < last:
-            self._board_reset(st.field("reset_cause"),
+            self._board_reset(st[_ST_CAUSE],
                               f"a STATUS whose uptime went back ({last} -> {uptime} ms)")
-        elif not st.field("flags") & STATUS_SESSION_FLAG and self._session_board_us >= 0 \
+        elif not st[_ST_FLAGS] & STATUS_SESSION_FLAG and self._session_board_us >= 0 \
                 and uptime * 1000 > self._session_board_us + 100_000:
             # a STATUS sent well after the session opened, saying it is not:
             # the board lost its session (older STATUS may still be queued)
-            self._board_reset(st.field("reset_cause"),
-                              "a STATUS whose session flag cleared")
+            self._board_reset(st[_ST_CAUSE], "a STATUS whose session flag cleared")
 
     def _board_reset(self, cause_code: int, seen_by: str) -> None:
         if self._info is None or self._reset is not None or self._lost is not None:

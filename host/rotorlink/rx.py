@@ -35,16 +35,27 @@ from __future__ import annotations
 
 import threading
 import time
+import zlib
 from collections import Counter, deque
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from itertools import compress
-from operator import itemgetter
+from operator import itemgetter, le
 from typing import TYPE_CHECKING, NamedTuple, Protocol
 
+from cobs.cobs import DecodeError as _CobsError
+from cobs.cobs import decode as _cobs_decode
+
 from rotorlink.protocol.catalogue import MESSAGES, message_spec
-from rotorlink.protocol.codec import DecodeError, StreamDecoder
+from rotorlink.protocol.codec import (
+    CRC_INIT,
+    CRC_RESIDUE,
+    MAX_COLLECTED,
+    DecodeError,
+    StreamDecoder,
+)
 from rotorlink.protocol.message import Message
+from rotorlink.protocol.messages import BY_ID
 
 if TYPE_CHECKING:
     from rotorlink.protocol.batch import Capture
@@ -69,6 +80,34 @@ TIME_FIELD: dict[int, int] = {
 
 _NAME = {spec.msg_id: spec.name for spec in MESSAGES.values()}
 _msg_id = itemgetter(1)
+_seq = itemgetter(0)
+_RAMP = bytes(range(256)) * 2
+
+# The fast path's tables, by id: the decoded length of a fixed-size message
+# (0: unknown id, or a message with a bytes tail, which the fast path leaves
+# to the StreamDecoder), its class and its unpack.
+_CLASS: list[type[Message] | None] = [None] * 256
+_UNPACK: list[Callable[[bytes], tuple[object, ...]] | None] = [None] * 256
+
+
+def _tables() -> bytes:
+    lens = bytearray(256)
+    for spec in MESSAGES.values():
+        if not spec.max_tail:
+            lens[spec.msg_id] = spec.frame_size
+            _CLASS[spec.msg_id] = BY_ID[spec.msg_id]
+            _UNPACK[spec.msg_id] = spec.frame_struct.unpack
+    return bytes(lens)
+
+
+_FIXED_LEN = _tables()
+_TIME_MASK = bytes(1 if i in TIME_FIELD else 0 for i in range(256))
+
+
+def _build(raws: Iterable[bytes]) -> list[Message]:
+    """Typed messages of fast-path frames (known fixed-size ids, checked)."""
+    cls, unpack = _CLASS, _UNPACK
+    return [cls[r[1]](unpack[r[1]](r)) for r in raws]  # type: ignore[misc]
 
 
 def nearest(anchor: int, t32: int) -> int:
@@ -157,28 +196,43 @@ class LinkCounters:
 class RxBatch:
     """What one read of the link delivered (see the module docstring)."""
 
-    __slots__ = ("_anchor", "_clock", "_ids", "data", "errors", "messages", "t_host_ns")
+    __slots__ = ("_anchor", "_clock", "_ids", "_messages", "_raws", "data", "errors",
+                 "t_host_ns")
 
-    def __init__(self, data: bytes, t_host_ns: int, messages: list[Message], ids: bytes,
-                 errors: list[DecodeError], anchor: int | None,
-                 clock: Callable[[int], int] | None) -> None:
+    def __init__(self, data: bytes, t_host_ns: int, messages: list[Message] | None,
+                 raws: list[bytes] | None, ids: bytes, errors: list[DecodeError],
+                 anchor: int | None, clock: Callable[[int], int] | None) -> None:
         self.data = data
         self.t_host_ns = t_host_ns
-        self.messages = messages
+        self._messages = messages
+        self._raws = raws
         self.errors = errors
         self._ids = ids
         self._anchor = anchor
         self._clock = clock
 
     @property
+    def messages(self) -> list[Message]:
+        """The valid frames as typed messages, in order (built on first use)."""
+        msgs = self._messages
+        if msgs is None:
+            msgs = self._messages = _build(self._raws or ())
+        return msgs
+
+    @property
     def ids(self) -> bytes:
-        """The message id of each entry of `messages`, as one bytes object."""
+        """The message id of each valid frame, in order, as one bytes object."""
         return self._ids
 
     def select(self, names: Iterable[str]) -> list[Message]:
         """The messages of the given names, in order."""
-        mask = id_mask(message_spec(n).msg_id for n in names)
-        return list(compress(self.messages, self._ids.translate(mask)))
+        return self._pick(id_mask(message_spec(n).msg_id for n in names))
+
+    def _pick(self, mask: bytes) -> list[Message]:
+        flags = self._ids.translate(mask)
+        if self._messages is None and self._raws is not None:
+            return _build(compress(self._raws, flags))
+        return list(compress(self.messages, flags))
 
     def samples(self, names: Iterable[str] | None = None) -> list[Sample]:
         """The batch's messages (or those named) as `Sample`s."""
@@ -192,10 +246,10 @@ class RxBatch:
         return decode_log(self.data)
 
     def __len__(self) -> int:
-        return len(self.messages)
+        return len(self._ids)
 
     def __repr__(self) -> str:
-        return (f"RxBatch({len(self.data)} bytes, {len(self.messages)} messages, "
+        return (f"RxBatch({len(self.data)} bytes, {len(self._ids)} messages, "
                 f"{len(self.errors)} errors)")
 
 
@@ -277,11 +331,8 @@ class Receiver:
 
     def feed(self, data: bytes, now_ns: int) -> RxBatch | None:
         """Decode one read; deliver it; the batch, or None if it completed nothing."""
-        dec = self._decoder
         c = self.counters
         c.reads += 1
-        err0 = dec._errors()
-        events = dec.feed(data)
         buf = self._partial + data if self._partial else data
         cut = buf.rfind(0) + 1
         if cut:
@@ -293,51 +344,35 @@ class Receiver:
         else:
             self._partial = buf
             chunk = b""
-        if not chunk and not events:
-            return None
-        errors: list[DecodeError]
-        if dec._errors() == err0:
-            msgs: list[Message] = events  # type: ignore[assignment]
-            errors = []
+        fast = self._fast(data)
+        if fast is not None:
+            raws, ids = fast
+            msgs: list[Message] | None = None
+            errors: list[DecodeError] = []
         else:
-            msgs = []
-            errors = []
-            for ev in events:
-                if isinstance(ev, DecodeError):
-                    if not self.synced:
-                        # a stream opened mid-frame: what comes before the first
-                        # valid frame is the tail of one sent before we listened
-                        c.bytes_skipped += len(ev.data) + 1
-                        pre = self.presync_errors
-                        pre[ev.kind] = pre.get(ev.kind, 0) + 1
-                        continue
-                    errors.append(ev)
-                    with self.lock:
-                        d = c.decode_errors
-                        d[ev.kind] = d.get(ev.kind, 0) + 1
-                else:
-                    self.synced = True
-                    msgs.append(ev)
-        ids = bytes(map(_msg_id, msgs))
-        if msgs:
+            msgs, errors = self._slow(data)
+            ids = bytes(map(_msg_id, msgs))
+            raws = None
+        if not chunk and not ids and not errors:
+            return None
+        anchor = self.anchor
+        batch = RxBatch(chunk, now_ns, msgs, raws, ids, errors, anchor, self._clock)
+        if ids:
             self.synced = True
-            c.frames_ok += len(msgs)
+            c.frames_ok += len(ids)
             by = c.by_message
             for mid, n in Counter(ids).items():
                 name = _NAME[mid]
                 by[name] = by.get(name, 0) + n
-            c.seq_gaps = dec.seq_gaps
+            c.seq_gaps = self._decoder.seq_gaps
             if ids.translate(self._special_mask).count(1):
-                sm = self._special_mask
-                for m in msgs:
-                    if sm[m[1]]:
-                        self._special(m, now_ns)
-        anchor = self.anchor
-        batch = RxBatch(chunk, now_ns, msgs, ids, errors, anchor, self._clock)
-        if msgs:
-            self._advance_anchor(msgs)
+                for m in batch._pick(self._special_mask):
+                    self._special(m, now_ns)
+            last = ids.translate(_TIME_MASK).rfind(1)
+            if last >= 0:
+                self._advance_anchor(batch, last)
             for sub, mask in self._routes:
-                picked = msgs if mask is None else list(compress(msgs, ids.translate(mask)))
+                picked = batch.messages if mask is None else batch._pick(mask)
                 if picked:
                     try:
                         sub._push(picked, anchor, now_ns)
@@ -352,20 +387,91 @@ class Receiver:
                 self.batch_taps = [t for t in self.batch_taps if t is not tap]
         return batch
 
-    def _advance_anchor(self, msgs: list[Message]) -> None:
-        tf = TIME_FIELD
-        for m in reversed(msgs):
-            idx = tf.get(m[1])
-            if idx is not None:
-                t32 = m[idx]
-                anchor = self.anchor
-                if anchor is None:
-                    self.anchor = t32
-                else:
-                    t = nearest(anchor, t32)
-                    if t > anchor:
-                        self.anchor = t
-                return
+    def _fast(self, data: bytes) -> tuple[list[bytes], bytes] | None:
+        """The common case of a healthy link, checked with C-level loops only:
+        every frame this read completes decodes (COBS), checks (CRC) and is a
+        known fixed-size message of its exact length. Then the decoded frames
+        and their ids, with the StreamDecoder's state moved on as if it had
+        decoded them; None sends the read down the StreamDecoder (which
+        judges every frame and counts each error by kind)."""
+        dec = self._decoder
+        # the decoder's own state (it keeps the unfinished frame and the next
+        # expected seq); kept exact so either path can take the next read
+        if dec._over:
+            return None
+        pend = dec._pend
+        parts = (pend + data if pend else data).split(b"\0")
+        tail = parts.pop()
+        if len(tail) > MAX_COLLECTED:
+            return None
+        if not parts:
+            dec._pend = tail
+            return [], b""
+        try:
+            raws = list(map(_cobs_decode, parts))
+        except _CobsError:
+            return None
+        k = len(raws)
+        crc = zlib.crc32
+        if list(map(crc, raws, [CRC_INIT] * k)).count(CRC_RESIDUE) != k:
+            return None
+        ids = bytes(map(_msg_id, raws))
+        if bytes(map(len, raws)) != ids.translate(_FIXED_LEN):
+            return None  # empty parts, unknown ids, tails or wrong lengths: judge each
+        seqs = bytes(map(_seq, raws))
+        exp = dec._expected
+        s0 = seqs[0]
+        gaps = (s0 - exp) & 0xFF if exp >= 0 else 0
+        if k > 1 and (k > 256 or seqs != _RAMP[s0:s0 + k]):
+            # sum of (b - a - 1) mod 256 over successive pairs: the raw
+            # differences telescope, and each pair with b <= a wrapped once
+            wraps = sum(map(le, seqs[1:], seqs[:-1]))
+            gaps += seqs[-1] - s0 - (k - 1) + 256 * wraps
+        dec._expected = (seqs[-1] + 1) & 0xFF
+        dec.seq_gaps += gaps
+        dec.frames_ok += k
+        dec._pend = tail
+        return raws, ids
+
+    def _slow(self, data: bytes) -> tuple[list[Message], list[DecodeError]]:
+        events = self._decoder.feed(data)
+        msgs: list[Message] = []
+        errors: list[DecodeError] = []
+        c = self.counters
+        for ev in events:
+            if isinstance(ev, DecodeError):
+                if not self.synced:
+                    # a stream opened mid-frame: what comes before the first
+                    # valid frame is the tail of one sent before we listened
+                    c.bytes_skipped += len(ev.data) + 1
+                    pre = self.presync_errors
+                    pre[ev.kind] = pre.get(ev.kind, 0) + 1
+                    continue
+                errors.append(ev)
+                with self.lock:
+                    d = c.decode_errors
+                    d[ev.kind] = d.get(ev.kind, 0) + 1
+            else:
+                self.synced = True
+                msgs.append(ev)
+        return msgs, errors
+
+    def _advance_anchor(self, batch: RxBatch, last: int) -> None:
+        msgs = batch._messages
+        if msgs is not None:
+            m = msgs[last]
+        else:
+            raws = batch._raws
+            assert raws is not None
+            m = _build((raws[last],))[0]
+        t32 = m[TIME_FIELD[m[1]]]
+        anchor = self.anchor
+        if anchor is None:
+            self.anchor = t32
+        else:
+            t = nearest(anchor, t32)
+            if t > anchor:
+                self.anchor = t
 
 
 # ------------------------------------------------------------ subscriptions
