@@ -1,0 +1,240 @@
+"""Host-paced time (the default): board time never runs more than the lead
+(20 ms) past the oldest byte a link client has not read, so a host starved
+of CPU sees a slower board, never a failsafe it did not cause. Strict-wall
+mode (`--strict-wall`) keeps the wall clock whatever the host does. Also:
+the pty and TCP unread counts the pacing rests on, a board reset that drops
+what waits for the host, and flow control on the host's bytes."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import random
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from rotorlink import sim
+from rotorlink.protocol import Encoder
+from rotorlink.sim.link import PtyLink, TcpLink
+from simlink import REBOOT_MAGIC, Link
+
+LEAD_US = 20_000
+CLIENT = Path(__file__).with_name("starved_client.py")
+
+
+# ---------------------------------------------------------------- the unread counts
+
+def test_the_pty_unread_count_never_misses_a_byte_and_clears_when_all_is_read() -> None:
+    link = PtyLink()
+    fd = os.open(link.path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+    rng = random.Random(1)
+    written = read = 0
+    confirmed = 0
+    try:
+        for _ in range(3000):
+            n = rng.randint(1, 3000)
+            link.write(bytes(n))
+            written += n
+            if rng.random() < 0.6:
+                with contextlib.suppress(BlockingIOError):
+                    read += len(os.read(fd, rng.randint(1, 5000)))
+            link.flush()
+            assert link.unread() >= written - read  # never counts an unread byte as read
+            if link.unread() == written - read:
+                confirmed += 1
+        while written > read:  # read everything: the count must come down to exactly 0
+            with contextlib.suppress(BlockingIOError):
+                read += len(os.read(fd, 65536))
+            link.flush()
+        link.flush()
+        assert link.unread() == 0
+    finally:
+        os.close(fd)
+        link.close()
+    assert confirmed > 300  # exact whenever the client has finished a batch
+
+
+def test_the_tcp_unread_count_is_exact_for_a_loopback_client() -> None:
+    link = TcpLink("127.0.0.1", 0)
+    cli = socket.create_connection(("127.0.0.1", link.port))
+    cli.setblocking(False)
+    try:
+        while not link.accept():
+            time.sleep(0.001)
+        rng = random.Random(2)
+        written = read = 0
+        for _ in range(2000):
+            n = rng.randint(1, 4000)
+            link.write(bytes(n))
+            written += n
+            if rng.random() < 0.5:
+                with contextlib.suppress(BlockingIOError):
+                    read += len(cli.recv(rng.randint(1, 6000)))
+            link.refresh(force=True)
+            if not link.pending:
+                assert link.unread() == written - read
+            assert link.unread() >= written - read
+        assert link.exact
+    finally:
+        cli.close()
+        link.close()
+
+
+# ---------------------------------------------------------------- a starved host
+
+def _starve(emu: sim.EmulatorProcess, url: str, pause_s: float = 2.0) -> tuple[dict, int]:
+    """Runs the client, stops it for pause_s, lets it finish; returns its
+    report and the board time that passed while it was stopped."""
+    p = subprocess.Popen([sys.executable, str(CLIENT), url], stdin=subprocess.PIPE,
+                         stdout=subprocess.PIPE, text=True)
+    try:
+        assert p.stdout is not None and p.stdin is not None
+        line = p.stdout.readline()
+        assert line.strip() == "armed", line
+        emu.wait_board_time(emu.board_time() + 300_000)  # streaming for a while
+        p.send_signal(signal.SIGSTOP)
+        t_a = emu.board_time()
+        time.sleep(pause_s)
+        t_b = emu.board_time()
+        p.send_signal(signal.SIGCONT)
+        emu.wait_board_time(t_b + 300_000)  # and streaming again
+        p.stdin.write("stop\n")
+        p.stdin.flush()
+        report = json.loads(p.stdout.readline())
+        p.wait(timeout=30)
+    finally:
+        if p.poll() is None:
+            p.send_signal(signal.SIGCONT)
+            p.kill()
+            p.wait()
+    return report, t_b - t_a
+
+
+@pytest.mark.parametrize("speed", ["real", "max"])
+@pytest.mark.parametrize("endpoint", ["tcp", "pty"])
+def test_a_starved_host_sees_a_slower_board_never_a_failsafe(speed: str, endpoint: str) -> None:
+    # frame pacing off: only host pacing holds the board
+    with sim.launch(rig="still", seed=3, speed=speed, extra_args=("--pace-lead-ms", "0")) as emu:
+        url = emu.url if endpoint == "tcp" else emu.pty
+        assert url is not None
+        report, paused_us = _starve(emu, url)
+        st = emu.stats()
+        truth = emu.truth()
+    assert report["arm_state"] == 1 and report["failsafe_events"] == 0, report
+    assert report["decode_errors"] == 0
+    assert truth["mode"] == "firmware" and truth["boots"] == 1
+    assert paused_us <= LEAD_US, paused_us  # 2 s of a stopped host: at most the lead
+    assert st["host_paced"] == 1 and st["host_stalls"] > 0
+    assert 0 < st["host_lead_max_us"] <= LEAD_US
+    assert st["host_stall_s"] >= 1.5  # the board waited out the stopped host
+
+
+def test_strict_wall_runs_free_past_a_starved_host() -> None:
+    with sim.launch(rig="still", seed=3, speed="real", strict_wall=True,
+                    extra_args=("--pace-lead-ms", "0")) as emu:
+        assert emu.info["time"] == "wall"
+        report, paused_us = _starve(emu, emu.url)
+        st = emu.stats()
+    assert paused_us > 10 * LEAD_US  # the wall clock went on
+    assert report["failsafe_events"] >= 1 and report["arm_state"] == 0  # as a real board would
+    assert st["host_paced"] == 0 and st["host_stalls"] == 0
+
+
+# ---------------------------------------------------------------- a client that is gone
+
+@pytest.mark.parametrize(("wait_s", "held"), [("5", True), ("0.2", False)])
+def test_a_client_that_reads_nothing_holds_the_board_for_the_host_wait(wait_s: str,
+                                                                       held: bool) -> None:
+    with sim.launch(rig="still", seed=1, speed="max",
+                    extra_args=("--host-wait-s", wait_s)) as emu:
+        host, port = emu.url.removeprefix("socket://").rsplit(":", 1)
+        s = socket.create_connection((host, int(port)))
+        try:
+            time.sleep(0.4)
+            t0 = emu.board_time()
+            time.sleep(1.0)
+            t1 = emu.board_time()
+            st = emu.stats()
+        finally:
+            s.close()
+    if held:
+        assert t1 - t0 == 0 and st["tcp_unread"] > 0, (t0, t1)
+    else:
+        assert t1 - t0 > 10 * LEAD_US, (t0, t1)
+        assert st["tcp_trimmed"] >= 0
+
+
+# ---------------------------------------------------------------- resets
+
+STM32FLASH = shutil.which("stm32flash")
+
+
+@pytest.mark.skipif(STM32FLASH is None, reason="stm32flash not installed")
+@pytest.mark.parametrize("strict_wall", [True, False])
+def test_a_reboot_to_the_bootloader_drops_the_queued_telemetry(strict_wall: bool) -> None:
+    """The pty holds telemetry the host has not read when REBOOT arrives;
+    the ROM's first answer to stm32flash's 0x7F must be 0x79 (stm32flash
+    reads one byte in answer)."""
+    with sim.launch(rig="stand", seed=4, speed="real", strict_wall=strict_wall) as emu:
+        assert emu.pty is not None
+        ln = Link(emu.pty)
+        try:
+            ln.hello()
+            if strict_wall:
+                time.sleep(1.5)  # a host that reads nothing: telemetry piles up
+            ln.send("REBOOT", mode=1, magic=REBOOT_MAGIC)  # BOOTLOADER
+            t = emu.board_time()
+            while emu.truth()["mode"] != "bootloader":
+                emu.wait_board_time(t + 1000)
+                t = emu.board_time()
+        finally:
+            ln.close()
+        st = emu.stats()
+        res = subprocess.run([STM32FLASH, "-b", "115200", "-m", "8n1", emu.pty],
+                             capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "Device ID" in res.stdout and "0x0413" in res.stdout, res.stdout
+    assert st["bootloader_entries"] == 1
+    if strict_wall:
+        assert st["reset_dropped"] > 20_000, st  # what piled up was dropped, not replayed
+
+
+# ---------------------------------------------------------------- flow control
+
+@pytest.mark.parametrize("endpoint", ["tcp", "pty"])
+def test_100k_host_bytes_at_once_lose_nothing(endpoint: str) -> None:
+    """100,000 bytes of valid frames in one write, then a command: its ACK
+    comes, and the board's link queue dropped nothing (the emulator stopped
+    reading while the queue was full, as a UART with flow control)."""
+    enc = Encoder()
+    blob = b"".join(enc.encode("TIMESYNC_REQ", host_time_ns=i) for i in range(6300))
+    assert len(blob) >= 100_000
+    with sim.launch(rig="still", seed=5, speed="max") as emu:
+        url = emu.url if endpoint == "tcp" else emu.pty
+        assert url is not None
+        ln = Link(url)
+        try:
+            ln.hello()
+            before = emu.stats()
+            got: list[int] = []
+            reader = threading.Thread(target=lambda: got.append(len(ln.messages(0.0))))
+            reader.start()
+            ln.port.timeout = None
+            ln.port.write(blob)  # blocks while the emulator holds back
+            reader.join()
+            ack = ln.command("CONFIG_IMU", odr_hz=1000, timeout=60)
+            st = emu.stats()
+        finally:
+            ln.close()
+    assert ack.name == "ACK", ack
+    assert st["link_queue_dropped"] == before["link_queue_dropped"] == 0
+    assert st["link_bytes_in"] - before["link_bytes_in"] >= len(blob)
+    assert st["link_rx_held"] > before["link_rx_held"]
