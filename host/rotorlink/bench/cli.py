@@ -10,6 +10,10 @@
     rotorlink bench calibrate URL --mass 0.2 --channel 1 --arm 0.1
     rotorlink bench fit RUN.csv --temperature 20 --pressure 101325
     rotorlink bench profiles
+
+Exit status: 0 done, 1 error or aborted run (samples kept), 3 the run
+completed but its zero brackets disagree beyond the load cells' noise (the
+fit is refused; `bench fit --accept-zero-drift` fits it, flagged).
 """
 
 from __future__ import annotations
@@ -22,6 +26,10 @@ from typing import Any
 
 from rotorlink.bench.calibration import DEFAULT_PATH
 from rotorlink.bench.errors import BenchError, ProfileError
+
+ZERO_DISAGREES = 3
+"""Exit status of a run (or an accepted fit) whose zero brackets disagree:
+the files are written, the figures are not to be trusted as they are."""
 
 
 def _floats(text: str) -> list[float]:
@@ -142,6 +150,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--params", type=Path, help="emulator parameter file to write")
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--json", action="store_true", help="print the fit as JSON")
+    p.add_argument("--accept-zero-drift", action="store_true",
+                   help="fit a run whose zero brackets disagree (refused otherwise); the "
+                   "result is flagged and the exit status is 3")
     p.set_defaults(func=cmd_fit)
 
     p = sub.add_parser("profiles", help="list the shipped example profiles")
@@ -250,6 +261,15 @@ def _run(args: argparse.Namespace, profile: Any) -> int:
     for s in result.settle:
         state = f"settled in {s['settle_s']:.3f} s" if s["settled"] else "did NOT settle"
         print(f"  segment {s['segment']} step {s['step']} {s['throttle']}: {state}")
+    if not result.zero_ok:
+        from rotorlink.bench.record import describe_disagreement
+
+        assert result.zero_check is not None
+        print(f"rotorlink: warning: the zero brackets disagree beyond the load cells' noise: "
+              f"{describe_disagreement(result.zero_check)} (see {result.summary_path}); "
+              f"{'no fit: ' if args.fit else ''}`rotorlink bench fit` refuses this run unless "
+              "given --accept-zero-drift", file=sys.stderr)
+        return ZERO_DISAGREES
     if args.fit:
         from rotorlink.bench.fit import fit_run, format_fit
 
@@ -310,6 +330,6 @@ def cmd_fit(args: argparse.Namespace) -> int:
 
     r = fit_run(args.csv, temperature_c=args.temperature, pressure_pa=args.pressure,
                 diameter_m=args.diameter, out_dir=args.out, plots=not args.no_plots,
-                params_path=args.params)
+                params_path=args.params, accept_zero_drift=args.accept_zero_drift)
     print(json.dumps(r.to_dict(), indent=2) if args.json else format_fit(r))
-    return 0
+    return 0 if r.zero_ok else ZERO_DISAGREES

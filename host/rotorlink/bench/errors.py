@@ -4,7 +4,9 @@
     ├── ProfileError        a profile (TOML or CLI shortcut) that fails validation
     ├── CalibrationError    a calibration file that is missing, broken or lacks a cell
     ├── RunAborted          a run stopped on a limit, stall, lost link, Ctrl-C or error
-    └── NotABenchRun        a CSV that `bench fit` cannot read as a bench run
+    ├── NotABenchRun        a CSV that `bench fit` cannot read as a bench run
+    └── ZeroDisagrees       a run whose zero brackets disagree beyond the cells' noise:
+                            `bench fit` refuses it unless told to accept it (then flagged)
 """
 
 from __future__ import annotations
@@ -26,6 +28,18 @@ class CalibrationError(BenchError):
 
 class NotABenchRun(BenchError):
     """A file that is not a rotorlink bench CSV (or RCbenchmark-style export)."""
+
+
+class ZeroDisagrees(BenchError):
+    """The zero-throttle brackets of a run differ by more than the load
+    cells' noise allows, so drift correction would move every point by an
+    amount nobody measured: the fit is refused (`accept_zero_drift=True`,
+    `--accept-zero-drift` fits it anyway and flags it). `check` is the
+    agreement check (`record.zero_agreement`)."""
+
+    def __init__(self, message: str, check: dict[str, object]) -> None:
+        self.check = check
+        super().__init__(message)
 
 
 class RunAborted(BenchError):

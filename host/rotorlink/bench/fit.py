@@ -35,8 +35,15 @@ import numpy as np
 from scipy import stats
 
 from rotorlink.bench.calibration import G0
-from rotorlink.bench.errors import NotABenchRun
-from rotorlink.bench.record import RunData, read_run
+from rotorlink.bench.errors import NotABenchRun, ZeroDisagrees
+from rotorlink.bench.record import (
+    ZERO_TOLERANCE_NOISE,
+    RunData,
+    bracket_stat,
+    describe_disagreement,
+    read_run,
+    zero_agreement,
+)
 
 R_AIR = 287.05
 """Specific gas constant of dry air, J/(kg K)."""
@@ -153,10 +160,19 @@ class FitResult:
     plots: list[Path] = field(default_factory=list)
     params_path: Path | None = None
     json_path: Path | None = None
+    zero_check: dict[str, Any] | None = None
+    """record.zero_agreement of the run's brackets (None: fewer than two)."""
+    warnings: list[str] = field(default_factory=list)
+    """Why the fit should not be trusted as it is (a zero disagreement accepted)."""
+
+    @property
+    def zero_ok(self) -> bool:
+        return self.zero_check is None or bool(self.zero_check["ok"])
 
     def to_dict(self) -> dict[str, Any]:
         return {
             "format": "rotorlink-bench-fit", "version": 1, "csv": str(self.csv_path),
+            "warnings": self.warnings, "zero_check": self.zero_check,
             "air_density": self.rho,
             "rotors": {k: v.to_dict() for k, v in self.rotors.items()},
             "thrust_fit": self.thrust_fit.to_dict(), "torque_fit": self.torque_fit.to_dict(),
@@ -186,26 +202,53 @@ class Zero:
     var: np.ndarray
 
 
-def _drift_corrected(run: RunData, key: str) -> Zero:
-    t = np.asarray(run.columns["t"], float)
-    y = np.asarray(run.columns[key], float)
-    zero = np.array([p == "zero" for p in run.columns["phase"]])
-    bt: list[float] = []
-    by: list[float] = []
-    bv: list[float] = []
-    i, n = 0, len(t)
+def _zero_runs(run: RunData) -> list[tuple[int, int]]:
+    """Row ranges [i, j) of the zero brackets."""
+    zero = [p == "zero" for p in run.columns["phase"]]
+    out: list[tuple[int, int]] = []
+    i, n = 0, len(zero)
     while i < n:
         if zero[i]:
             j = i
             while j < n and zero[j]:
                 j += 1
-            seg = y[i:j]
-            bt.append(float(t[i:j].mean()))
-            by.append(float(seg.mean()))
-            bv.append(float(seg.var(ddof=1)) / len(seg) if len(seg) > 1 else 0.0)
+            out.append((i, j))
             i = j
         else:
             i += 1
+    return out
+
+
+def zero_check(run: RunData) -> dict[str, Any] | None:
+    """The agreement of consecutive zero brackets (record.zero_agreement) in
+    the run's load units, with the run's own tolerance (or the default)."""
+    spans = _zero_runs(run)
+    if len(spans) < 2:
+        return None
+    c = run.columns
+    stats_ = [bracket_stat(float(np.mean(c["t"][i:j])),
+                           list(zip(c["thrust"][i:j], c["torque"][i:j], strict=True)))
+              for i, j in spans]
+    k = float((run.meta.get("run") or {}).get("zero_tolerance_noise", ZERO_TOLERANCE_NOISE))
+    raw = bool(run.meta.get("raw"))
+    scale = (run.meta.get("calibration") or {}).get("scale")
+    floor = (1.0, 1.0) if raw else ((abs(scale[0]), abs(scale[1])) if scale else (0.0, 0.0))
+    units = ("counts", "counts") if raw else ("N", "N*m")
+    return zero_agreement(stats_, k, units, floor)
+
+
+def _drift_corrected(run: RunData, key: str) -> Zero:
+    t = np.asarray(run.columns["t"], float)
+    y = np.asarray(run.columns[key], float)
+    bt: list[float] = []
+    by: list[float] = []
+    bv: list[float] = []
+    n = len(t)
+    for i, j in _zero_runs(run):
+        seg = y[i:j]
+        bt.append(float(t[i:j].mean()))
+        by.append(float(seg.mean()))
+        bv.append(float(seg.var(ddof=1)) / len(seg) if len(seg) > 1 else 0.0)
     if not bt:
         return Zero(y, np.zeros((n, 0)), np.zeros(0))
     w = np.zeros((n, len(bt)))
@@ -362,10 +405,27 @@ def _widen(f: LinFit, rel_se: float) -> None:
 
 def fit_run(csv_path: str | Path, *, temperature_c: float = 15.0, pressure_pa: float = 101325.0,
             diameter_m: float | None = None, out_dir: str | Path | None = None,
-            plots: bool = True, params_path: str | Path | None = None) -> FitResult:
+            plots: bool = True, params_path: str | Path | None = None,
+            accept_zero_drift: bool = False) -> FitResult:
     """Fit a bench CSV; writes `<stem>.fit.json`, the PNG plots and the
-    emulator parameter file `<stem>.params.toml` (or `params_path`)."""
+    emulator parameter file `<stem>.params.toml` (or `params_path`).
+    Raises ZeroDisagrees when consecutive zero brackets differ beyond the
+    cells' noise (drift correction would then move every point by an
+    unmeasured amount), unless `accept_zero_drift`: then the result, its
+    JSON and its text carry the warning."""
     run = read_run(csv_path)
+    zc = zero_check(run)
+    warnings: list[str] = []
+    if zc is not None and not zc["ok"]:
+        what = (f"{run.path}: the zero brackets disagree beyond the load cells' noise: "
+                f"{describe_disagreement(zc)}")
+        if not accept_zero_drift:
+            raise ZeroDisagrees(
+                f"{what}. A rotor still turning, or a stand that moved, during a bracket "
+                "would scale every point; the fit is refused (re-run the test, or "
+                "--accept-zero-drift / accept_zero_drift=True to fit it anyway, flagged)", zc)
+        warnings.append(f"{what}; fitted anyway (accept_zero_drift): the drift correction "
+                        "may be wrong")
     rho = air_density(temperature_c, pressure_pa)
     zt = _drift_corrected(run, "thrust")
     zq = _drift_corrected(run, "torque")
@@ -433,7 +493,7 @@ def fit_run(csv_path: str | Path, *, temperature_c: float = 15.0, pressure_pa: f
         p["prop_g_per_W"] = p["thrust"] / G0 * 1000 / p_mech if p_mech > 0 else None
         p["overall_g_per_W"] = p["thrust"] / G0 * 1000 / p["p_el"] if p["p_el"] > 0 else None
     result = FitResult(run.path, out, fT, fQ, fT1, fQ1, pts, rho, _hysteresis(pts, active),
-                       _torque_balance(out, pts))
+                       _torque_balance(out, pts), zero_check=zc, warnings=warnings)
     od = Path(out_dir) if out_dir is not None else run.path.parent
     od.mkdir(parents=True, exist_ok=True)
     stem = run.path.stem
@@ -568,6 +628,7 @@ def _plots(result: FitResult, run: RunData, thrust: np.ndarray, torque: np.ndarr
 def format_fit(r: FitResult) -> str:
     """The fit as text, one rotor a block."""
     lines = [f"fit of {r.csv_path} ({len(r.points)} points, air density {r.rho:.4f} kg/m^3)"]
+    lines += [f"  WARNING: {w}" for w in r.warnings]
     for n, rf in r.rotors.items():
         lines.append(f"  rotor {n} (spin {rf.spin:+d}):")
         lines.append(f"    k_T = {rf.k_T.value:.6g} N*s^2  95% CI [{rf.k_T.ci95[0]:.6g}, "

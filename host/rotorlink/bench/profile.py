@@ -37,6 +37,9 @@ seconds. A profile file::
     stall_s = 0.5                  # RPM silent this long while commanded > stall_throttle_pct
     stall_throttle_pct = 5.0
     failsafe_ms = 300              # the board's own link-loss failsafe (hold: a third)
+    rest_rpm = 60.0                # a zero bracket is taken only with every rotor below this
+    rest_timeout_s = 10.0          #   (and the ESCs at zero, the thrust steady); wait this long
+    zero_tolerance_noise = 3.0     # consecutive brackets may differ by this x the cells' noise
 
     [[segment]]
     kind = "step"                  # step | ramp | grid | hold
@@ -192,6 +195,14 @@ class Run:
     stall_throttle_pct: float = 5.0
     failsafe_ms: int = 300
     """The board's link-loss failsafe (CONFIG_FAILSAFE; hold is a third of it)."""
+    rest_rpm: float = 60.0
+    """A zero bracket needs every rotor below this (the board's RPM reads 0
+    once no pulse came for its timeout) and every ESC at its zero value."""
+    rest_timeout_s: float = 10.0
+    """Board seconds a bracket waits for the rotors to come to rest; then the run aborts."""
+    zero_tolerance_noise: float = 3.0
+    """Consecutive brackets may differ by this many times the cells' noise
+    (record.zero_agreement); more and the run is reported as disagreeing."""
 
 
 @dataclass(frozen=True)
@@ -410,7 +421,7 @@ def _limits(c: _Checker, data: Mapping[str, Any]) -> Limits:
                        100.0 if k == "max_throttle_pct" else None, True) for k in keys]
     vibration = (c.number(lim, "vibration_ms2", "limits.vibration_ms2", d.vibration_ms2, 0.0,
                           None, True) if "vibration_ms2" in lim else d.vibration_ms2)
-    return Limits(*values, vibration)
+    return Limits(**dict(zip(keys, values, strict=True)), vibration_ms2=vibration)
 
 
 def _settle(c: _Checker, data: Mapping[str, Any], prefix: str, base: Settle) -> Settle:
@@ -528,11 +539,16 @@ def profile_from_dict(data: Mapping[str, Any], where: str = "<profile>",
     lim = _limits(c, data)
     settle = _settle(c, c.table(data, "settle", "settle"), "settle", Settle())
     run_t = c.table(data, "run", "run")
-    c.unknown(run_t, ("zero_s", "stall_s", "stall_throttle_pct", "failsafe_ms"), "run")
+    c.unknown(run_t, ("zero_s", "stall_s", "stall_throttle_pct", "failsafe_ms", "rest_rpm",
+                      "rest_timeout_s", "zero_tolerance_noise"), "run")
     run = Run(c.number(run_t, "zero_s", "run.zero_s", 1.0, 0.0, 600.0),
               c.number(run_t, "stall_s", "run.stall_s", 0.5, 0.05, 60.0),
               c.number(run_t, "stall_throttle_pct", "run.stall_throttle_pct", 5.0, 0.0, 100.0),
-              c.integer(run_t, "failsafe_ms", "run.failsafe_ms", 300, 30, 10000))
+              c.integer(run_t, "failsafe_ms", "run.failsafe_ms", 300, 30, 10000),
+              c.number(run_t, "rest_rpm", "run.rest_rpm", 60.0, 0.0, 100000.0),
+              c.number(run_t, "rest_timeout_s", "run.rest_timeout_s", 10.0, 0.0, 3600.0, True),
+              c.number(run_t, "zero_tolerance_noise", "run.zero_tolerance_noise", 3.0, 0.0,
+                       1e6, True))
     if run.zero_s and run.zero_s < settle.window_s:
         raise c.error("run.zero_s", f"must be 0 or at least settle.window_s "
                       f"({settle.window_s:g} s), got {run.zero_s:g}")

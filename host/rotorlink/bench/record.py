@@ -86,6 +86,72 @@ class Row:
         return self.voltage * self.current
 
 
+ZERO_TOLERANCE_NOISE = 3.0
+"""Default `run.zero_tolerance_noise`: two consecutive zero brackets may
+differ by this many times the load cell's noise (the scatter of single
+readings in a bracket) before the run is reported as disagreeing."""
+
+
+@dataclass
+class BracketStat:
+    """One zero bracket per load cell: mean, scatter of single readings
+    (standard deviation) and number of readings, in the run's load units."""
+
+    t_board_s: float
+    mean: tuple[float, float]
+    noise: tuple[float, float]
+    samples: int
+
+
+def bracket_stat(t_board_s: float, readings: Sequence[tuple[float, float]]) -> BracketStat:
+    n = len(readings)
+    means = tuple(sum(r[k] for r in readings) / n for k in (0, 1))
+    sds = tuple(math.sqrt(sum((r[k] - means[k]) ** 2 for r in readings) / (n - 1))
+                if n > 1 else 0.0 for k in (0, 1))
+    return BracketStat(t_board_s, (means[0], means[1]), (sds[0], sds[1]), n)
+
+
+def zero_agreement(brackets: Sequence[BracketStat], tolerance_noise: float,
+                   units: tuple[str, str], floor: tuple[float, float]) -> dict[str, Any]:
+    """Whether consecutive zero brackets agree. A pair disagrees on a cell
+    when their means differ by more than `tolerance_noise` times the larger
+    single-reading noise, and by more than 5 standard errors of the
+    difference (short brackets), and by more than `floor` (one count: a
+    cell whose readings do not scatter). Drift correction draws the zero
+    linearly between brackets; a bracket taken with a rotor still turning,
+    or a stand that moved, shows up here and must not be corrected silently."""
+    names = ("thrust", "torque")
+    out: list[dict[str, Any]] = []
+    for i in range(1, len(brackets)):
+        a, b = brackets[i - 1], brackets[i]
+        for k in (0, 1):
+            d = b.mean[k] - a.mean[k]
+            se = math.sqrt(a.noise[k] ** 2 / max(1, a.samples)
+                           + b.noise[k] ** 2 / max(1, b.samples))
+            noise = max(a.noise[k], b.noise[k])
+            limit = max(tolerance_noise * noise, 5 * se, floor[k])
+            if abs(d) > limit:
+                out.append({"brackets": [i - 1, i], "cell": names[k], "unit": units[k],
+                            "t_board_s": [a.t_board_s, b.t_board_s], "diff": d, "limit": limit,
+                            "noise": noise, "diff_over_noise": abs(d) / noise if noise else None})
+    return {"ok": not out, "brackets": len(brackets), "tolerance_noise": tolerance_noise,
+            "disagreements": out}
+
+
+def describe_disagreement(check: dict[str, Any]) -> str:
+    """One sentence per disagreeing pair, for messages."""
+    parts = []
+    for d in check["disagreements"]:
+        i, j = d["brackets"]
+        times = d["t_board_s"]
+        ratio = (f" ({d['diff_over_noise']:.1f}x its noise)" if d["diff_over_noise"] is not None
+                 else "")
+        parts.append(f"{d['cell']} zero of bracket {j} (board time {times[1]:.3f} s) is "
+                     f"{d['diff']:+.4g} {d['unit']} from bracket {i} ({times[0]:.3f} s){ratio}, "
+                     f"more than the {d['limit']:.3g} {d['unit']} allowed")
+    return "; ".join(parts)
+
+
 def check_output_path(path: str | Path) -> Path:
     """Refuse a CSV path the run could not write, before anything connects
     or moves: a directory, a folder that does not exist or is not writable,

@@ -40,7 +40,14 @@ from rotorlink.bench.calibration import (
 )
 from rotorlink.bench.errors import BenchError, RunAborted
 from rotorlink.bench.profile import Profile, Rotor, Segment, Settle
-from rotorlink.bench.record import Row, RunWriter, check_output_path
+from rotorlink.bench.record import (
+    BracketStat,
+    Row,
+    RunWriter,
+    bracket_stat,
+    check_output_path,
+    zero_agreement,
+)
 from rotorlink.board import enum_name
 from rotorlink.errors import RotorlinkError
 
@@ -51,6 +58,12 @@ STREAMS = {"LOADCELL": 80, "RPM": 200, "POWER": 100, "OUTPUTS": 400, "STATUS": 1
 GAP_S = 0.1
 """Board seconds without a LOADCELL sample while armed that count as a lost
 link (the board's own hold stage starts at 100 ms)."""
+FRESH_S = 0.05
+"""Board seconds within which OUTPUTS (400 Hz) and RPM (200 Hz) must have
+reported for a load sample to count as taken at rest."""
+ARM_SHOW_S = 0.5
+"""Board seconds of OUTPUTS received after ARM's ACK within which one must
+say armed (more than the board's transmit queue can hold)."""
 
 
 @dataclass
@@ -79,6 +92,13 @@ class RunResult:
     settle: list[dict[str, Any]]
     summary: dict[str, Any]
     aborted: dict[str, Any] | None = None
+    zero_check: dict[str, Any] | None = None
+    """record.zero_agreement of the brackets (None with fewer than two);
+    `zero_check["ok"]` False: the brackets disagree, the fit will refuse."""
+
+    @property
+    def zero_ok(self) -> bool:
+        return self.zero_check is None or bool(self.zero_check["ok"])
 
 
 VIBRATION_WINDOW_S = 0.25
@@ -181,7 +201,9 @@ class _Schedule:
         left = 0.0
         for j in range(self.k, len(self.tasks)):
             kind, seg, _ = self.tasks[j]
-            d = self.profile.run.zero_s + 0.5 if kind == "zero" else seg.board_seconds()  # type: ignore[union-attr]
+            # a bracket: spin-down (the RPM input's 0.5 s timeout), the rest window, the zero
+            d = (self.profile.run.zero_s + self.profile.settle.window_s + 0.5 if kind == "zero"
+                 else seg.board_seconds())  # type: ignore[union-attr]
             if j == self.k and self.t0 is not None:
                 d = max(0.0, d - (t - self.t0))
             left += d
@@ -197,21 +219,8 @@ class _Schedule:
                 self.t0 = t
             el = t - self.t0
             if kind == "zero":
-                # spin down until the thrust is steady, then measure the zero
-                if self.phase == "":
-                    self.phase, self.phase_t0 = "spindown", t
-                    self.window.clear()
-                if self.phase == "spindown":
-                    self.window.append((t, thrust, ()))
-                    st = self.profile_settle
-                    if self._steady(st, t) or t - self.phase_t0 >= st.timeout_s:
-                        self.phase, self.phase_t0 = "zero", t
-                    else:
-                        return {}, {}, si, 0, "spindown"
-                if t - self.phase_t0 < self.profile.run.zero_s:
-                    return {}, {}, si, 0, "zero"
-                self.next_task(t)
-                continue
+                # the runner's _Bracket decides when the zero is measured
+                return {}, {}, si, 0, "bracket"
             assert seg is not None
             if seg.kind in ("step", "grid"):
                 out = self._point(seg, si, t, thrust, rpm)
@@ -290,6 +299,92 @@ class _Schedule:
             if abs(b - a) > max(st.tolerance * abs(b), st.rpm_abs):
                 return False
         return True
+
+
+class _Bracket:
+    """One zero-throttle bracket. Its zero is measured only at rest: every
+    rotor below `run.rest_rpm`, every ESC at its zero value in the board's
+    own OUTPUTS, both fresh, and the thrust steady over `settle.window_s`
+    (a stop command that reaches the board late keeps the rotor turning,
+    and a zero read then would scale every point of the run). Rest lost
+    during the zero: the readings so far are discarded (kept in the CSV as
+    `spindown`) and the wait starts again. No rest within
+    `run.rest_timeout_s`: the run aborts (reason `bracket`)."""
+
+    def __init__(self, profile: Profile, index: int, t: float, writer: RunWriter) -> None:
+        self.profile = profile
+        self.writer = writer
+        self.index = index
+        self.t0 = t
+        self.phase = "spindown"
+        self.rest_since: float | None = None
+        self.window: deque[tuple[float, float]] = deque()
+        self.zero_t0 = 0.0
+        self.retries = 0
+        self.rows: list[Row] = []
+        self.readings: list[tuple[float, float]] = []
+        self.voltages: list[float] = []
+
+    def step(self, t: float, thrust: float, rest: str | None) -> str:
+        """The phase of the sample at `t` ("spindown", "zero" or "done");
+        `rest` is None at rest, else why not."""
+        run, st = self.profile.run, self.profile.settle
+        if self.phase == "zero":
+            if rest is not None:
+                self.retries += 1
+                self._wait()
+            elif t - self.zero_t0 >= run.zero_s:
+                return "done"
+            else:
+                return "zero"
+        if rest is not None:
+            self._wait()
+        else:
+            if self.rest_since is None:
+                self.rest_since = t
+            self.window.append((t, thrust))
+            while self.window and self.window[0][0] < t - st.window_s:
+                self.window.popleft()
+            if t - self.rest_since >= st.window_s and self._steady(st):
+                self.phase, self.zero_t0 = "zero", t
+                return "zero"
+        if t - self.t0 >= run.rest_timeout_s:
+            why = rest or "the thrust is not steady"
+            raise _Abort("bracket", f"zero bracket {self.index}: the stand did not come to rest "
+                         f"within {run.rest_timeout_s:g} s of board time ({why}) at board time "
+                         f"{t:.4f} s; no zero was taken",
+                         {"bracket": self.index, "why": why})
+        return "spindown"
+
+    def _wait(self) -> None:
+        self.phase = "spindown"
+        self.rest_since = None
+        self.window.clear()
+        self.readings.clear()
+        self.voltages.clear()
+        for r in self.rows:  # the readings so far were not at rest: kept, not as a zero
+            r.phase = "spindown"
+            self.writer.write(r)
+        self.rows.clear()
+
+    def _steady(self, st: Settle) -> bool:
+        w = self.window
+        if len(w) < 6:
+            return False
+        mid = (w[0][0] + w[-1][0]) / 2
+        first = [x[1] for x in w if x[0] < mid]
+        second = [x[1] for x in w if x[0] >= mid]
+        if len(first) < 3 or len(second) < 3:
+            return False
+        a, b = sum(first) / len(first), sum(second) / len(second)
+        # a change the cell's own scatter explains is no change (raw counts too)
+        se = math.sqrt(_var(first) / len(first) + _var(second) / len(second))
+        return abs(b - a) <= max(st.tolerance * abs(b), st.thrust_abs_n, 4 * se)
+
+
+def _var(x: list[float]) -> float:
+    m = sum(x) / len(x)
+    return sum((v - m) ** 2 for v in x) / (len(x) - 1)
 
 
 def configure_board(board: Any, profile: Profile) -> None:
@@ -381,6 +476,7 @@ def run_profile(
         "stand": {"name": profile.stand.name, "pwm_rate_hz": profile.stand.pwm_rate_hz,
                   "rotors": [vars(r) for r in rotors]},
         "limits": vars(profile.limits),
+        "run": vars(profile.run),
         "calibration": None if calibration is None else {
             "path": str(calibration.path),
             "scale": list(scales), "tare_offset_counts": list(offsets),
@@ -396,19 +492,20 @@ def run_profile(
     st = _State()
     lim = profile.limits
     brackets: list[dict[str, Any]] = []
-    zero_acc: list[tuple[int, int, float]] = []
+    bracket: _Bracket | None = None
     v_ref: float | None = None
     cmd_on: dict[str, float | None] = {r.name: None for r in rotors}
     last_rpm_ok: dict[str, float] = {r.name: -math.inf for r in rotors}
     aborted: dict[str, Any] | None = None
+    zero_check: dict[str, Any] | None = None
     t_first: float | None = None
     t_last = 0.0
-    t_armed = math.inf
     t_seen = 0.0  # the newest board time the host has seen
     host0 = time.time()
     throttle: dict[str, float] = {}
     pitch: dict[str, float] = {}
-    seg_id, step_id, phase = -1, 0, "zero"
+    seg_id, step_id, phase = -1, 0, "spindown"
+    arm = _ArmWatch()
 
     watch_vibration = math.isfinite(lim.vibration_ms2)
     streams = ["LOADCELL", "RPM", "POWER", "OUTPUTS"]
@@ -445,9 +542,9 @@ def run_profile(
             board.disarm(timeout=0.5)
         st.armed = False
 
-    def row(t: float, t_host: float, raw_c: tuple[int, int], thrust: float, torque: float,
-            settled: bool) -> None:
-        writer.write(Row(
+    def make_row(t: float, t_host: float, raw_c: tuple[int, int], thrust: float, torque: float,
+                 settled: bool) -> Row:
+        return Row(
             t, t_host, seg_id, step_id, phase,
             [throttle.get(n, 0.0) for n in names],
             [r.esc_us(throttle.get(r.name, 0.0)) for r in rotors],
@@ -456,7 +553,35 @@ def run_profile(
              for r in rotors],
             [st.rpm[r.rpm_channel] for r in rotors],
             thrust, torque, raw_c[0], raw_c[1],
-            st.voltage if math.isfinite(st.voltage) else 0.0, st.current, settled))
+            st.voltage if math.isfinite(st.voltage) else 0.0, st.current, settled)
+
+    def row(t: float, t_host: float, raw_c: tuple[int, int], thrust: float, torque: float,
+            settled: bool) -> None:
+        writer.write(make_row(t, t_host, raw_c, thrust, torque, settled))
+
+    def flush_bracket() -> None:
+        """Rows of an unfinished bracket go to the CSV as spin-down, not as a zero."""
+        if bracket is not None:
+            for r in bracket.rows:
+                r.phase = "spindown"
+                writer.write(r)
+            bracket.rows.clear()
+
+    def rest_state(t: float) -> str | None:
+        """None when the stand is at rest by the board's own readings, else why not."""
+        if st.outputs_t < t - FRESH_S:
+            return "no fresh OUTPUTS from the board"
+        for r in rotors:
+            if st.outputs[r.esc_channel] > r.esc_min_us:
+                return (f"the board drives ESC {r.esc_channel} at "
+                        f"{st.outputs[r.esc_channel]} us (zero is {r.esc_min_us} us)")
+        if st.rpm_t < t - FRESH_S:
+            return "no fresh RPM from the board"
+        for r in rotors:
+            if st.rpm[r.rpm_channel] > profile.run.rest_rpm:
+                return (f"rotor {r.name} turns at {st.rpm[r.rpm_channel]:.0f} rpm "
+                        f"(rest is below {profile.run.rest_rpm:g})")
+        return None
 
     def check_limits(t: float, thrust: float, torque: float) -> None:
         checks: list[tuple[str, float, float, str]] = [
@@ -495,10 +620,17 @@ def run_profile(
                              f"lost) at board time {t:.4f} s",
                              {"rotor": r.name, "silent_s": t - quiet_since})
 
+    def do_arm() -> None:
+        send(_zero_pulses(profile), t_seen, force=True)
+        arm.sent()
+        board.arm()
+        arm.acked(time.time_ns())
+        st.armed = True
+
+    stall_us = {r.name: r.esc_us(profile.run.stall_throttle_pct) for r in rotors}
+
     try:
         try:
-            done_zero0 = profile.run.zero_s <= 0
-            t_zero0: float | None = None
             while True:
                 s = next_sample(board, sub, keepalive, link_timeout_s)
                 if s is None:
@@ -537,11 +669,20 @@ def run_profile(
                 if name == "OUTPUTS":
                     st.outputs = tuple(s.msg.field("pulse_us"))
                     st.outputs_t = t
-                    if st.armed and t > t_armed + 0.05 and not s.msg.field("armed"):
-                        src = enum_name("output_source", s.msg.field("source"))
-                        raise _Abort("link" if src in ("HOLD", "FAILSAFE") else "board",
-                                     f"the board disarmed on its own at board time {t:.4f} s "
-                                     f"(outputs driven by {src})")
+                    board_armed = bool(s.msg.field("armed"))
+                    if st.armed:
+                        why = arm.check(t, board_armed, s.t_host_ns)
+                        if why is not None:
+                            src = enum_name("output_source", s.msg.field("source"))
+                            raise _Abort("link" if src in ("HOLD", "FAILSAFE") else "board",
+                                         f"{why} (outputs driven by {src})")
+                    # the stall clock starts when the board drives the ESC, not when the
+                    # host asked (a late command would otherwise read as a stall)
+                    for r in rotors:
+                        if not (board_armed and st.outputs[r.esc_channel] >= stall_us[r.name]):
+                            cmd_on[r.name] = None
+                        elif cmd_on[r.name] is None:
+                            cmd_on[r.name] = t
                     continue
                 if name != "LOADCELL":
                     continue
@@ -556,56 +697,52 @@ def run_profile(
                     raise _Abort("link", f"{t - t_last:.3f} s of board time without a sample "
                                  f"(link dropped) before board time {t:.4f} s")
                 t_last = t
-                if not done_zero0:
-                    # bracket 0, disarmed: zero and the reference voltage
-                    if t_zero0 is None:
-                        t_zero0 = t
-                    phase, seg_id = "zero", -1
-                    zero_acc.append((raw_c[0], raw_c[1], st.voltage))
-                    row(t, t_host, raw_c, thrust, torque, False)
-                    send(_zero_pulses(profile), t)
-                    if t - t_zero0 >= profile.run.zero_s:
-                        offsets, v_ref = _close_bracket(zero_acc, brackets, t, raw, offsets)
-                        zero_acc = []
-                        done_zero0 = True
-                        sched.k = 1  # bracket 0 done
-                        sched.t0 = None
-                        send(_zero_pulses(profile), t, force=True)
-                        board.arm()
-                        st.armed, t_armed = True, t
-                    continue
-                if not st.armed:
-                    if v_ref is None and math.isfinite(st.voltage):
-                        v_ref = st.voltage
-                    send(_zero_pulses(profile), t, force=True)
-                    board.arm()
-                    st.armed, t_armed = True, t
-                    continue
                 rpm_by = {r.name: st.rpm[r.rpm_channel] for r in rotors}
-                prev_phase = phase
-                cmd = sched.command(t, thrust, rpm_by)
-                if cmd is None:
-                    break
-                throttle, pitch, seg_id, step_id, phase = cmd
-                if prev_phase == "zero" and phase != "zero" and zero_acc:
-                    offsets, v_ref0 = _close_bracket(zero_acc, brackets, t, raw, offsets)
-                    v_ref = v_ref if v_ref is not None else v_ref0
-                    zero_acc = []
+                while True:
+                    cmd = sched.command(t, thrust, rpm_by)
+                    if cmd is None:
+                        break
+                    throttle, pitch, seg_id, step_id, phase = cmd
+                    if phase != "bracket":
+                        break
+                    if bracket is None:
+                        bracket = _Bracket(profile, len(brackets), t, writer)
+                    phase = bracket.step(t, thrust, rest_state(t))
+                    if phase != "done":
+                        break
+                    b = bracket
+                    for zrow in b.rows:
+                        writer.write(zrow)
+                    bracket = None
+                    brackets.append(_bracket_record(b, t, scales, offsets))
+                    offsets = list(brackets[-1]["offset_counts"])
+                    if v_ref is None and brackets[-1]["voltage"] is not None:
+                        v_ref = brackets[-1]["voltage"]
                     thrust = scales[0] * (raw_c[0] - offsets[0])
                     torque = scales[1] * (raw_c[1] - offsets[1])
-                if phase == "zero":
-                    zero_acc.append((raw_c[0], raw_c[1], st.voltage))
-                for r in rotors:
-                    on = throttle.get(r.name, 0.0) >= profile.run.stall_throttle_pct
-                    if not on:
-                        cmd_on[r.name] = None
-                    elif cmd_on[r.name] is None:
-                        cmd_on[r.name] = t
+                    st.thrust, st.torque = thrust, torque
+                    sched.next_task(t)
+                if cmd is None:
+                    break
+                if not st.armed and phase not in ("spindown", "zero"):
+                    # bracket 0 is done (or there is none): arm, then the first command
+                    if v_ref is None and math.isfinite(st.voltage):
+                        v_ref = st.voltage
+                    do_arm()
                 try:
-                    check_limits(t, thrust, torque)
-                    check_stall(t)
+                    if st.armed:
+                        check_limits(t, thrust, torque)
+                        check_stall(t)
                 finally:  # the breaching sample is kept too
-                    row(t, t_host, raw_c, thrust, torque, phase == "sample" and sched.settled)
+                    r_ = make_row(t, t_host, raw_c, thrust, torque,
+                                  phase == "sample" and sched.settled)
+                    if phase == "zero" and bracket is not None:
+                        bracket.rows.append(r_)  # written once the bracket holds
+                        bracket.readings.append((float(raw_c[0]), float(raw_c[1])))
+                        if math.isfinite(st.voltage):
+                            bracket.voltages.append(st.voltage)
+                    else:
+                        writer.write(r_)
                 send(_pulses(profile, throttle, pitch), t)
                 if progress is not None:
                     progress(Progress(
@@ -613,8 +750,6 @@ def run_profile(
                         sched.time_left(t), dict(throttle), thrust, torque, rpm_by,
                         st.voltage, st.current,
                         _margins(lim, thrust, torque, st, rpm_by, v_ref, raw), writer.rows))
-            if zero_acc:
-                offsets, _ = _close_bracket(zero_acc, brackets, t_last, raw, offsets)
             stop_motors()
         except KeyboardInterrupt as exc:
             raise _Abort("interrupt", "interrupted (Ctrl-C)") from exc
@@ -624,6 +759,7 @@ def run_profile(
     except _Abort as ab:
         t_breach = max(t_seen, t_last)  # when the host knew (the sample may be older)
         stop_motors()
+        flush_bracket()
         phase = "abort"
         throttle, pitch = {}, {}
         aborted = {"reason": ab.reason, "detail": ab.detail, "t_board_s": t_breach,
@@ -636,6 +772,7 @@ def run_profile(
                                                          - aborted["t_board_s"])
     except BaseException:
         stop_motors()
+        flush_bracket()
         raise
     finally:
         sub.close()
@@ -643,15 +780,27 @@ def run_profile(
         if st.armed:
             stop_motors()
 
+    if len(brackets) >= 2:
+        zero_check = zero_agreement(
+            [BracketStat(b["t_board_s"], (b["offset_counts"][0], b["offset_counts"][1]),
+                         (b["noise_counts"][0], b["noise_counts"][1]), b["samples"])
+             for b in brackets],
+            profile.run.zero_tolerance_noise, ("counts", "counts"), (1.0, 1.0))
+        if scales != (1.0, 1.0):  # say it in the run's units too
+            for d in zero_check["disagreements"]:
+                k = 0 if d["cell"] == "thrust" else 1
+                d["diff_load"] = d["diff"] * scales[k]
+                d["load_unit"] = ("N", "N*m")[k]
     summary = {
         "format": "rotorlink-bench-summary", "version": 1, **meta, "finished": _iso(),
         "csv": str(csv_path), "rows": writer.rows,
         "board_seconds": (t_last - t_first) if t_first is not None else 0.0,
-        "settle": sched.settle_log, "brackets": brackets, "aborted": aborted,
-        "board_counters": board.board_counters,
+        "settle": sched.settle_log, "brackets": brackets, "zero_check": zero_check,
+        "aborted": aborted, "board_counters": board.board_counters,
     }
     summary_path.write_text(json.dumps(summary, indent=2, default=str) + "\n", encoding="utf-8")
-    result = RunResult(csv_path, summary_path, writer.rows, sched.settle_log, summary, aborted)
+    result = RunResult(csv_path, summary_path, writer.rows, sched.settle_log, summary, aborted,
+                       zero_check)
     if aborted is not None:
         err = RunAborted(aborted["reason"], aborted["detail"], str(csv_path))
         err.result = result  # type: ignore[attr-defined]
@@ -659,15 +808,56 @@ def run_profile(
     return result
 
 
-def _close_bracket(acc: list[tuple[int, int, float]], brackets: list[dict[str, Any]], t: float,
-                   raw: bool, offsets: list[float]) -> tuple[list[float], float | None]:
-    n = len(acc)
-    o0 = sum(a[0] for a in acc) / n
-    o1 = sum(a[1] for a in acc) / n
-    vs = [a[2] for a in acc if math.isfinite(a[2])]
-    v = sum(vs) / len(vs) if vs else None
-    brackets.append({"t_board_s": t, "offset_counts": [o0, o1], "voltage": v, "samples": n})
-    return [o0, o1], v
+class _ArmWatch:
+    """Whether the board disarmed on its own, judged on the board's clock.
+    The ARM takes effect at a board time the host cannot see in the ACK (it
+    carries none), and OUTPUTS frames generated before it may arrive after
+    the ACK (replies leave ahead of queued telemetry; a slow link delays
+    both). So the arm time is that of the first OUTPUTS frame that says
+    armed: a disarmed frame before it was sent before the ARM took effect;
+    one after it is a disarm. A board that never shows armed is caught once
+    frames received after the ACK span ARM_SHOW_S of board time."""
+
+    def __init__(self) -> None:
+        self.t_armed: float | None = None  # board time of the first armed OUTPUTS
+        self.ack_ns = 0
+        self.t_after_ack: float | None = None  # first OUTPUTS received after the ACK
+
+    def sent(self) -> None:
+        self.t_armed = None
+        self.t_after_ack = None
+        self.ack_ns = 1 << 62  # until the ACK: no frame counts as after it
+
+    def acked(self, host_ns: int) -> None:
+        self.ack_ns = host_ns
+
+    def check(self, t: float, armed: bool, host_ns: int) -> str | None:
+        if armed:
+            if self.t_armed is None:
+                self.t_armed = t
+            return None
+        if self.t_armed is not None:
+            if t > self.t_armed:
+                return (f"the board disarmed on its own at board time {t:.4f} s (armed at "
+                        f"{self.t_armed:.4f} s)")
+            return None
+        if host_ns >= self.ack_ns:
+            if self.t_after_ack is None:
+                self.t_after_ack = t
+            elif t - self.t_after_ack > ARM_SHOW_S:
+                return (f"the board acknowledged ARM but its OUTPUTS still say disarmed at "
+                        f"board time {t:.4f} s ({ARM_SHOW_S:g} s of frames after the ACK)")
+        return None
+
+
+def _bracket_record(b: _Bracket, t: float, scales: tuple[float, float],
+                    offsets: list[float]) -> dict[str, Any]:
+    stat = bracket_stat(t, b.readings)
+    v = sum(b.voltages) / len(b.voltages) if b.voltages else None
+    return {"t_board_s": t, "t_start_s": b.t0, "t_zero_s": b.zero_t0,
+            "waited_s": b.zero_t0 - b.t0, "retries": b.retries,
+            "offset_counts": list(stat.mean), "noise_counts": list(stat.noise),
+            "voltage": v, "samples": stat.samples}
 
 
 def _tail(board: Any, sub: Any, profile: Profile, writer: RunWriter, row: Any, st: _State,
