@@ -9,7 +9,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 CLI = [sys.executable, "-m", "rotorlink.cli"]
 
@@ -55,6 +55,21 @@ class UdpListener:
         self._stop.set()
         self._thread.join(timeout=1.0)
         self.sock.close()
+
+
+GUARD_S = 60.0
+"""How long a test waits for something that must happen before it calls it a
+hang. Not a speed requirement: a loaded machine only makes the wait longer,
+and no assertion depends on how long it took."""
+
+
+def wait_until(cond: Callable[[], bool], what: str, guard_s: float = GUARD_S) -> None:
+    """Poll `cond` until it holds; fail naming `what` only if it never does."""
+    end = time.monotonic() + guard_s
+    while not cond():
+        if time.monotonic() > end:
+            raise AssertionError(f"{what}: not seen within {guard_s:.0f} s (a hang)")
+        time.sleep(0.01)
 
 
 def free_udp_port() -> int:

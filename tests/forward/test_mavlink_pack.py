@@ -1,4 +1,5 @@
-"""The fast MAVLink 2 packer writes exactly the bytes pymavlink writes,
+"""The fast MAVLink 2 packer writes exactly the bytes pymavlink writes
+(signed too), the translator's HEARTBEAT, COMMAND_ACK and GPS_RAW_INT.eph,
 and the attitude filter's numbers."""
 
 from __future__ import annotations
@@ -8,8 +9,11 @@ import random
 
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
+from rotorlink.board import Sample
 from rotorlink.forward.attitude import Mahony
-from rotorlink.forward.mavlink import FastPack
+from rotorlink.forward.mavlink import UINT16_MAX, FastPack, MavlinkTranslator
+from rotorlink.protocol.catalogue import ENUMS, message_spec
+from rotorlink.protocol.codec import DecodeError, decode_frame, encode_frame
 
 
 def _value(rng: random.Random, ftype: str) -> float:
@@ -79,3 +83,81 @@ def test_mahony_skips_gaps() -> None:
     m.update(0, 0.0, 0.0, -G, 0.0, 0.0, 0.0)
     m.update(1_000_000, 0.0, 0.0, -G, 0.0, 0.0, 10.0)  # a 1 s gap: not integrated
     assert abs(m.euler()[2]) < 1e-9
+
+
+@pytest.mark.parametrize("cls", [mavlink.MAVLink_scaled_imu_message,
+                                 mavlink.MAVLink_attitude_message])
+def test_fast_pack_signs_as_pymavlink_does(cls: type[mavlink.MAVLink_message]) -> None:
+    key = bytes(range(32))
+    rng = random.Random(7)
+    ours = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    ref = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    for m in (ours, ref):
+        m.signing.secret_key = key
+        m.signing.sign_outgoing = True
+        m.signing.link_id = 3
+        m.signing.timestamp = 123_456_789
+    fp = FastPack(cls, ours)
+    check = mavlink.MAVLink(None)
+    check.signing.secret_key = key  # a receiver that set up signing: rejects bad signatures
+    for _ in range(200):
+        vals = {f: _value(rng, t) for f, t in zip(cls.fieldnames, cls.fieldtypes, strict=True)}
+        want = cls(**vals).pack(ref)
+        ref.seq = (ref.seq + 1) & 0xFF
+        got = fp.pack(*(vals[f] for f in cls.ordered_fieldnames))
+        assert got == want
+        (msg,) = check.parse_buffer(got) or []
+        assert msg.get_type() == cls.msgname
+    assert ours.signing.timestamp == ref.signing.timestamp == 123_456_789 + 200
+    assert check.signing.goodsig_count == 200
+
+
+def _sample(name: str, **fields: object) -> Sample:
+    spec = message_spec(name)
+    values = {f.name: (0,) * f.count if f.is_array else (b"" if f.is_tail else 0)
+              for f in spec.fields}
+    values.update(fields)
+    msg = decode_frame(encode_frame(name, 0, **values))
+    assert not isinstance(msg, DecodeError)
+    return Sample(msg, 1_000_000, 0)
+
+
+def _one(packed: list[tuple[str, bytes]], name: str) -> object:
+    parser = mavlink.MAVLink(None)
+    (msg,) = [m for n, b in packed if n == name for m in parser.parse_buffer(b) or []]
+    return msg
+
+
+def test_gps_eph_is_hdop_or_unknown() -> None:
+    """GPS_RAW_INT.eph is HDOP x 100 (common.xml): the NMEA fallback's value is
+    HDOP; a NAV-PVT's is PDOP, so HDOP is unknown (UINT16_MAX)."""
+    tr = MavlinkTranslator()
+    src = ENUMS["gps_source"]
+    fix = {"fix_type": ENUMS["fix_type"]["FIX_3D"], "num_sv": 9, "lat": 473977418,
+           "lon": 85455938, "hmsl": 500000, "h_acc": 1200}
+    ubx = _one(tr.translate(_sample("GPS", source=src["UBX"], pdop=130, **fix),
+                            lambda _n: True, 0), "GPS_RAW_INT")
+    nmea = _one(tr.translate(_sample("GPS", source=src["NMEA"], pdop=90, **fix),
+                             lambda _n: True, 0), "GPS_RAW_INT")
+    assert ubx.eph == UINT16_MAX and ubx.h_acc == 1200  # type: ignore[attr-defined]
+    assert nmea.eph == 90  # type: ignore[attr-defined]
+    assert ubx.epv == nmea.epv == UINT16_MAX  # type: ignore[attr-defined]
+
+
+def test_heartbeat_needs_no_status_and_shares_the_sequence() -> None:
+    tr = MavlinkTranslator(system_id=9)
+    parser = mavlink.MAVLink(None)
+    hb0 = parser.parse_buffer(tr.heartbeat())[0]
+    assert hb0.system_status == mavlink.MAV_STATE_BOOT and hb0.type == mavlink.MAV_TYPE_COAXIAL
+    st = _sample("STATUS", arm_state=ENUMS["arm_state"]["ARMED"], output_source=2)
+    packed = tr.translate(st, lambda _n: True, 0)
+    assert [n for n, _ in packed] == ["SYS_STATUS"]  # STATUS itself sends no HEARTBEAT
+    hb1 = parser.parse_buffer(tr.heartbeat())[0]
+    assert hb1.system_status == mavlink.MAV_STATE_ACTIVE and hb1.custom_mode == 2
+    assert hb1.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    ack = parser.parse_buffer(tr.command_ack(mavlink.MAV_CMD_DO_SET_SERVO,
+                                             mavlink.MAV_RESULT_ACCEPTED, 255, 190))[0]
+    assert (ack.target_system, ack.target_component) == (255, 190)
+    sys_status = parser.parse_buffer(packed[0][1])[0]
+    assert [m.get_seq() for m in (hb0, sys_status, hb1, ack)] == [0, 1, 2, 3]
+    assert {m.get_srcSystem() for m in (hb0, sys_status, hb1, ack)} == {9}

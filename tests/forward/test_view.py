@@ -31,21 +31,28 @@ def test_view_renders_forwarded_stream(coaxial: Any, tmp_path: Path, fmt: str) -
     port = free_udp_port()
     png = tmp_path / f"view-{fmt}.png"
     viewer = start_cli(["view", "--listen", f"127.0.0.1:{port}", "--png", str(png),
-                        "--duration", "4"])
+                        "--duration", "10"])
     try:
-        time.sleep(0.8)
+        # forward only once the viewer listens (its start-up takes what the machine allows);
+        # its 10 s leave the forwarder's start-up and 2.5 s of forwarding room on a busy one
+        assert viewer.stderr is not None
+        head = ""
+        while f"listening on 127.0.0.1:{port}" not in head:
+            line = viewer.stderr.readline()
+            assert line, f"the viewer exited: {head}"
+            head += line
         r = run_cli(["forward", coaxial.url, "--to", f"127.0.0.1:{port}", "--format", fmt,
                      "--duration", "2.5"])
         assert r.returncode == 0, r.stderr
-        _, err = viewer.communicate(timeout=30)
+        _, err = viewer.communicate(timeout=60)
     finally:
         viewer.kill()
     assert viewer.returncode == 0, err
-    assert f"listening on 127.0.0.1:{port}" in err
     line = next(ln for ln in err.splitlines() if "datagrams" in ln)
-    n_datagrams = int(line.split("view: ")[1].split()[0])
+    n_messages = int(line.split("datagrams, ")[1].split()[0])
     lost = int(line.split("messages, ")[1].split()[0])
-    assert n_datagrams > 1000 and lost == 0, line
+    # a stream, every message of it (how many depends on the board's pace, not checked here)
+    assert n_messages > 200 and lost == 0, line
     assert png.exists()
     png_has_content(png)
 

@@ -17,11 +17,25 @@ the last accepted one (else *replay*; a sender starts at any value and
 counts up).
 
 MAVLink 2 (`--format mavlink`): the message must be signed (incompat flag
-0x01) with the same key (MAVLink 2 message signing: SHA-256 over key, the
-frame and the link id and timestamp, first 48 bits). Its 48-bit timestamp
-(10 µs units since 2015-01-01 00:00 UTC) must be within `window_s` of the
-receiver's clock (else stale) and above the last accepted one of its
-(link id, system, component) stream (else replay).
+0x01) with the same key, and is judged by the MAVLink 2 signing rules
+(mavlink.io, "Message Signing", "Accepting Signed Packets"), which is what
+pymavlink's `setup_signing`, MAVProxy and Mission Planner implement:
+
+- the signature (first 48 bits of SHA-256 over key, the frame and the
+  link id and timestamp) must match (else *bad_signature*);
+- a *link* is the (link id, system id, component id) of the sender; its
+  48-bit timestamps (10 µs units since 2015-01-01 00:00 UTC) must increase
+  strictly (else *replayed*). Signers advance the timestamp by one unit per
+  message and resync to their clock only now and then, so an established
+  link's timestamp may fall far behind the wall clock: that is normal, and
+  only the order is checked;
+- a link not seen before is accepted only if its timestamp is within
+  NEW_LINK_WINDOW_S (one minute) of this PC's clock, either way (else
+  *stale*): a capture older than that cannot be replayed to a freshly
+  started forwarder.
+
+The signature is checked before any timestamp is recorded, so a forged
+message cannot advance a link's timestamp and lock its sender out.
 """
 
 from __future__ import annotations
@@ -42,8 +56,12 @@ _RAW_HEAD = struct.Struct("<4sQQ")
 RAW_HEAD_SIZE = _RAW_HEAD.size
 HMAC_SIZE = 32
 DEFAULT_WINDOW_S = 2.0
-"""Largest accepted clock difference between sender and forwarder: NTP keeps
-two PCs on a LAN within milliseconds; two seconds covers a PC without it."""
+"""Raw commands: largest accepted clock difference between sender and
+forwarder (our own format stamps every datagram with the sender's clock): NTP
+keeps two PCs on a LAN within milliseconds; two seconds covers a PC without it."""
+NEW_LINK_WINDOW_S = 60.0
+"""MAVLink: how far from this PC's clock a new link's first timestamp may be
+(the signing spec's one minute, 6,000,000 units of 10 µs)."""
 MAVLINK_EPOCH_S = 1420070400
 """2015-01-01 00:00:00 UTC, the MAVLink 2 signing timestamp's epoch."""
 _SIG_LEN = 13
@@ -155,15 +173,19 @@ def mavlink_now() -> int:
 
 
 class MavlinkVerifier:
-    """Checks the MAVLink 2 signature of one whole message buffer."""
+    """Checks the MAVLink 2 signature of one whole message buffer (the rules
+    are in the module docstring)."""
 
-    def __init__(self, key: bytes, window_s: float = DEFAULT_WINDOW_S) -> None:
+    def __init__(self, key: bytes, new_link_window_s: float = NEW_LINK_WINDOW_S) -> None:
         self.key = key
-        self.window = int(window_s * 100_000)
+        self.new_link_window = int(new_link_window_s * 100_000)
         self.streams: dict[tuple[int, int, int], int] = {}
+        """Last accepted timestamp per link (link id, system, component)."""
         self.counters = AuthCounters()
 
     def verify(self, msgbuf: bytes, now: int | None = None) -> bool:
+        """True if `msgbuf` (one whole MAVLink 2 message) is signed with our key,
+        in order on its link; `now` is the local signing time (default: the clock)."""
         c = self.counters
         if len(msgbuf) < 12 or msgbuf[0] != 0xFD or not msgbuf[2] & _INCOMPAT_SIGNED:
             c.unsigned += 1
@@ -178,12 +200,14 @@ class MavlinkVerifier:
         if not hmac.compare_digest(digest, msgbuf[-6:]):
             c.bad_signature += 1
             return False
-        t_now = mavlink_now() if now is None else now
-        if abs(t_now - ts) > self.window:
-            c.stale += 1
-            return False
         stream = (link_id, msgbuf[5], msgbuf[6])
-        if ts <= self.streams.get(stream, -1):
+        last = self.streams.get(stream)
+        if last is None:
+            t_now = mavlink_now() if now is None else now
+            if abs(t_now - ts) > self.new_link_window:
+                c.stale += 1
+                return False
+        elif ts <= last:
             c.replayed += 1
             return False
         self.streams[stream] = ts

@@ -51,7 +51,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--allow-arm", action="store_true",
                    help="with --allow-commands: accept ARM from the network too")
     p.add_argument("--window", type=float, default=DEFAULT_WINDOW_S,
-                   help="seconds a command's timestamp may differ from this PC's clock")
+                   help="raw commands: seconds a datagram's timestamp may differ from this "
+                   "PC's clock (MAVLink follows the signing rules: a new link within a "
+                   "minute, then strictly increasing timestamps)")
     p.add_argument("--duration", type=float, help="stop after S seconds")
     p.add_argument("--stats-interval", type=float, default=0.0,
                    help="print the counters every S seconds (stderr)")

@@ -2,13 +2,28 @@
 turned on) authenticated commands back.
 
 Forwarding runs inside the Board's reader thread, right where the bytes
-arrive: no queue, no extra thread, no waiting. Raw: the complete frames of
-each chunk read from the link go out as one datagram (split at frame
-boundaries to stay under MAX_DATAGRAM). MAVLink: the forwarder decodes the
-chunk's frames itself (so it knows where the chunk ends), translates and
-packs each message once, and sends each destination the messages it wants
-now, batched into as few datagrams as fit. A send never blocks: a full socket buffer
-drops the datagram, an ICMP unreachable is counted, both per destination.
+arrive: no queue, no extra thread, no waiting, and the work is per chunk
+read from the link, not per frame, so a reader that was starved and then
+reads a large chunk catches up in one pass instead of building a backlog.
+Raw: the complete frames of each chunk go out as one datagram per
+destination (split at frame boundaries to stay under MAX_DATAGRAM); only
+per-stream rate limits look at single frames. MAVLink: the forwarder decodes
+the chunk's frames itself (so it knows where the chunk ends), translates the
+whole chunk into one list of packed messages (each packed once), cuts it
+into as few datagrams as fit, and sends the same datagrams to every
+destination (with rate limits: each destination the messages it wants
+now). A send never blocks: a full socket buffer drops the datagram, an ICMP
+unreachable is counted, both per destination.
+
+MAVLink output has one sequence counter: telemetry, the 1 Hz HEARTBEAT (a
+timer in the inbound thread, not tied to STATUS) and every COMMAND_ACK are
+packed on the same MAVLink object under one lock, held until the datagrams
+are sent, so each destination sees the sequence in order and without gaps
+(except where its own rate limits drop messages). A COMMAND_ACK is
+addressed (target_system, target_component) to the command's sender and
+sent to every destination like the rest of the stream, so no ground station
+sees a gap where another one's ACK went. With a key, every outgoing
+MAVLink message is signed.
 
 Inbound datagrams (a ground station's HEARTBEAT, a viewer's nothing) are
 read by one small thread. Without `allow_commands` every one is dropped
@@ -40,8 +55,8 @@ from rotorlink.forward.dest import (
     parse_rates,
 )
 from rotorlink.forward.errors import BadDestination
+from rotorlink.forward.mavlink import HEARTBEAT_PERIOD_NS, MavlinkTranslator, Packed
 from rotorlink.forward.mavlink import STREAMS as MAVLINK_STREAMS
-from rotorlink.forward.mavlink import MavlinkTranslator
 from rotorlink.protocol.catalogue import MESSAGES, MESSAGES_BY_ID
 from rotorlink.protocol.codec import DecodeError, StreamDecoder, decode_frame
 
@@ -105,6 +120,7 @@ class ForwarderStats:
     destinations: dict[str, dict[str, int]]
     inbound: dict[str, Any]
     auth: dict[str, int]
+    heartbeats: int = 0
 
 
 class Forwarder:
@@ -168,13 +184,16 @@ class Forwarder:
         """With record_latency: per chunk, ns from its read to its last datagram sent."""
         self.busy_ns = 0
         """With record_latency: ns spent forwarding (the cost the forwarder adds)."""
-        self.translator = MavlinkTranslator(system_id=system_id, imu=imu) if fmt == "mavlink" \
-            else None
+        self.translator = MavlinkTranslator(
+            system_id=system_id, imu=imu, signing_key=key) if fmt == "mavlink" else None
+        self._now_ns = 0
+        self._tx = threading.Lock()
+        """Held while MAVLink messages are packed and sent: one sequence, in order."""
+        self._next_heartbeat_ns: int | None = None
+        self.heartbeats = 0
         self.inbound = InboundCounters()
         self.raw_verifier = RawVerifier(key, window_s) if key is not None else None
-        self.mav_verifier = MavlinkVerifier(key, window_s) if key is not None else None
-        self._reply = mavlink.MAVLink(None, srcSystem=system_id,
-                                      srcComponent=mavlink.MAV_COMP_ID_AUTOPILOT1)
+        self.mav_verifier = MavlinkVerifier(key) if key is not None else None
         self.system_id = system_id
         self.reset_seen = threading.Event()
         self._stop = threading.Event()
@@ -205,11 +224,13 @@ class Forwarder:
                 anchor = board.clock.to_board_us(time.time_ns())
             self._unwrap = _Unwrap(anchor)
             self._detach.append(board.add_tap(self._on_chunk_mavlink, frames=False))
+            self._next_heartbeat_ns = time.monotonic_ns()  # announce ourselves at once
         hello = board.subscribe("HELLO", callback=self._on_hello)
         self._detach.append(hello.close)
         return self
 
     def detach(self) -> None:
+        self._next_heartbeat_ns = None  # no board, no vehicle: the GCS sees the link lost
         for undo in self._detach:
             with contextlib.suppress(Exception):
                 undo()
@@ -295,46 +316,79 @@ class Forwarder:
         tr = self.translator
         assert tr is not None
         now = time.monotonic_ns()
-        dests = self.destinations
-        batches: list[list[bytes]] = [[] for _ in dests]
-
-        def want(name: str) -> bool:
-            for d in dests:
-                lim = d.limits.get(name)
-                if lim is None or lim.ready(now):
-                    return True
-            return False
-
+        self._now_ns = now
+        want = self._want if self._limited else _want_all
         unwrap = self._unwrap
-        for ev in events:
-            if isinstance(ev, DecodeError):
-                if self._synced:
-                    self.decode_errors += 1
-                continue
-            self._synced = True
-            self.frames += 1
-            tf = _TIME_FIELD.get(ev.name)
-            t_board = unwrap(ev.field(tf)) if tf is not None else None
-            try:
-                packed = tr.translate(Sample(ev, t_board, t_host_ns), want, now)
-            except Exception as exc:  # a bad value must not stop the board's reader
-                self.translate_errors += 1
-                if self.translate_errors == 1:
-                    self.on_event(f"cannot translate {ev.name} to MAVLink: {exc!r}")
-                continue
-            self.messages += len(packed)
-            for name, msg in packed:
-                for i, d in enumerate(dests):
-                    if d.allow(name, now):
-                        batches[i].append(msg)
-        for d, batch in zip(dests, batches, strict=True):
-            if batch:
-                for part in _pack_datagrams(batch):
-                    d.send(part)
+        out: Packed = []
+        frames = 0
+        with self._tx:
+            tr.begin()
+            for ev in events:
+                if type(ev) is DecodeError:
+                    if self._synced:
+                        self.decode_errors += 1
+                    continue
+                self._synced = True
+                frames += 1
+                tf = _TIME_FIELD.get(ev.name)
+                t_board = unwrap(ev[tf]) if tf is not None else None
+                try:
+                    tr.translate_into(Sample(ev, t_board, t_host_ns), want, now, out)
+                except Exception as exc:  # a bad value must not stop the board's reader
+                    self.translate_errors += 1
+                    if self.translate_errors == 1:
+                        self.on_event(f"cannot translate {ev.name} to MAVLink: {exc!r}")
+            self.frames += frames
+            if out:
+                self.messages += len(out)
+                self._send_packed(out, now)
         if self.latency_ns is not None:
             done = time.time_ns()
             self.latency_ns.append(done - t_host_ns)
             self.busy_ns += done - t_in
+
+    def _want(self, name: str) -> bool:
+        """Does any destination take `name` now (asked before a message is built)?"""
+        now = self._now_ns
+        for d in self.destinations:
+            lim = d.limits.get(name)
+            if lim is None or lim.ready(now):
+                return True
+        return False
+
+    def _send_packed(self, out: Packed, now: int) -> None:
+        """One batch of packed MAVLink messages to every destination (called with _tx held)."""
+        if not self._limited:
+            parts = _pack_datagrams([m for _, m in out])
+            for d in self.destinations:
+                for part in parts:
+                    d.send(part)
+            return
+        for d in self.destinations:
+            keep = [m for name, m in out if d.allow(name, now)]
+            if keep:
+                for part in _pack_datagrams(keep):
+                    d.send(part)
+
+    def _heartbeat_due(self) -> float:
+        """Send the HEARTBEAT if its time has come; seconds until the next one
+        (a steady 1 Hz on the monotonic clock: no drift, no burst after a stall)."""
+        due = self._next_heartbeat_ns
+        tr = self.translator
+        if due is None or tr is None:
+            return 0.2
+        now = time.monotonic_ns()
+        if now < due:
+            return (due - now) / 1e9
+        with self._tx:
+            if self._next_heartbeat_ns is None:  # detached meanwhile
+                return 0.2
+            self._send_packed([("HEARTBEAT", tr.heartbeat())], now)
+            self.heartbeats += 1
+            self.messages += 1
+            nxt = due + HEARTBEAT_PERIOD_NS
+            self._next_heartbeat_ns = nxt if nxt > now else now + HEARTBEAT_PERIOD_NS
+            return (self._next_heartbeat_ns - now) / 1e9
 
     def _on_hello(self, sample: Sample) -> None:
         # a HELLO with the session closed, after ours was open, is the one a
@@ -354,8 +408,9 @@ class Forwarder:
     def _inbound_loop(self) -> None:
         sel = self._selector
         while not self._stop.is_set():
+            wait = min(0.2, self._heartbeat_due())
             try:
-                events = sel.select(timeout=0.2)
+                events = sel.select(timeout=wait)
             except (OSError, ValueError):
                 return
             for key, _ in events:
@@ -469,11 +524,14 @@ class Forwarder:
         else:
             inb.unknown_messages += 1
             return
-        if dest is not None:
-            result = mavlink.MAV_RESULT_ACCEPTED if ok else mavlink.MAV_RESULT_DENIED
-            reply = self._reply
-            dest.send(bytes(reply.command_ack_encode(m.command, result).pack(reply)))
-            reply.seq = (reply.seq + 1) & 0xFF
+        result = mavlink.MAV_RESULT_ACCEPTED if ok else mavlink.MAV_RESULT_DENIED
+        tr = self.translator
+        assert tr is not None
+        with self._tx:  # the telemetry's own sequence, and in order with it
+            ack = tr.command_ack(m.command, result, m.get_srcSystem(), m.get_srcComponent())
+            self.messages += 1
+            for d in self.destinations:
+                d.send(ack)
 
     # ---------------------------------------------------------- counters
 
@@ -494,7 +552,12 @@ class Forwarder:
             destinations={str(d.spec): asdict(d.counters) for d in self.destinations},
             inbound=asdict(self.inbound),
             auth=auth,
+            heartbeats=self.heartbeats,
         )
+
+
+def _want_all(name: str) -> bool:
+    return True
 
 
 def _pack_datagrams(msgs: list[bytes]) -> list[bytes]:
@@ -537,8 +600,10 @@ class _Unwrap:
 
 
 _TIME_FIELD = {
-    spec.name: f for spec in MESSAGES.values() for f in ("t_us", "t0_us") if f in spec.by_name
+    spec.name: spec.by_name[f].index
+    for spec in MESSAGES.values() for f in ("t_us", "t0_us") if f in spec.by_name
 }
+"""Position of each message's board time (t_us or t0_us) in the decoded tuple."""
 
 
 def _split_frames(out: bytes) -> list[bytes]:

@@ -6,7 +6,8 @@ the forwarder sends the same bytes to every destination:
 
 | board message | MAVLink |
 |---|---|
-| STATUS (+ POWER) | HEARTBEAT (MAV_TYPE_COAXIAL, 1 Hz), SYS_STATUS |
+| STATUS (+ POWER) | SYS_STATUS; its state feeds HEARTBEAT |
+| (a 1 Hz timer) | HEARTBEAT (MAV_TYPE_COAXIAL): `heartbeat()` |
 | IMU, IMU_BATCH | SCALED_IMU or HIGHRES_IMU, ATTITUDE (Mahony estimate) |
 | GPS | GPS_RAW_INT, GLOBAL_POSITION_INT |
 | RANGE | DISTANCE_SENSOR (ultrasound, facing down) |
@@ -17,10 +18,24 @@ the forwarder sends the same bytes to every destination:
 
 Units follow the MAVLink message definitions (common.xml): mG and
 mrad/s for SCALED_IMU, cdegC, mV, cA, cm, cm/s, cdeg, degE7, mm.
+
+Every message, COMMAND_ACK included (`command_ack()`), is packed on one
+`MAVLink` object, so the sequence number a ground station sees has no gaps.
+With a `signing_key`, every message is signed (MAVLink 2 signing, link id
+0, timestamps that never go backwards and never lag this PC's clock): a
+ground station that set up signing drops unsigned messages.
+
+GPS_RAW_INT.eph is HDOP x 100 by its definition. The board's GPS message has
+one dilution field, `pdop`: PDOP from a u-blox NAV-PVT (which carries no
+HDOP), HDOP from the NMEA fallback (GGA carries no PDOP). So eph is that
+value for NMEA solutions and UINT16_MAX ("unknown", as common.xml says) for
+UBX ones; PDOP is never passed off as HDOP (PDOP >= HDOP, often by 1.5x).
+The horizontal accuracy itself is in h_acc (mm) for UBX solutions.
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
 import struct
 from collections.abc import Callable
@@ -31,6 +46,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from rotorlink.board import Sample
 from rotorlink.forward.attitude import Mahony
+from rotorlink.forward.auth import mavlink_now
 from rotorlink.protocol.catalogue import ENUMS, message_spec
 
 G = 9.80665
@@ -72,6 +88,8 @@ _RANGE_OK = ENUMS["range_status"]["OK"]
 _RC_NONE = ENUMS["rc_signal"]["NONE"]
 _ARMED = ENUMS["arm_state"]["ARMED"]
 _FAILSAFE_NONE = ENUMS["failsafe_state"]["NONE"]
+_GPS_NMEA = ENUMS["gps_source"]["NMEA"]
+_SIGN_HEAD = struct.Struct("<BQ")
 
 IMU_FORMATS = ("SCALED_IMU", "HIGHRES_IMU")
 HIGHRES_FIELDS = 0b111111 | 0x1000
@@ -120,14 +138,24 @@ class FastPack:
         self._mav = mav
 
     def pack(self, *wire_values: float) -> bytes:
-        """Values in pymavlink's wire order (`ordered_fieldnames`)."""
+        """Values in pymavlink's wire order (`ordered_fieldnames`); signed as
+        pymavlink signs when the MAVLink object's signing is on."""
         payload = self._payload.pack(*wire_values).rstrip(b"\x00") or b"\x00"
         mav = self._mav
-        body = bytes((len(payload), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent)) + \
-            self._id3 + payload
+        sg = mav.signing
+        signed = sg.sign_outgoing
+        body = bytes((len(payload), 1 if signed else 0, 0, mav.seq, mav.srcSystem,
+                      mav.srcComponent)) + self._id3 + payload
         mav.seq = (mav.seq + 1) & 0xFF
         crc = crc16.mcrf4xx(body + self._crc_extra)
-        return b"\xfd" + body + _CRC.pack(crc)
+        frame = b"\xfd" + body + _CRC.pack(crc)
+        if not signed:
+            return frame
+        # pymavlink's sign_packet: link id and 48-bit timestamp, then the
+        # first 6 bytes of SHA-256(key + everything before the signature)
+        frame += _SIGN_HEAD.pack(sg.link_id, sg.timestamp)[:7]
+        sg.timestamp += 1
+        return frame + hashlib.sha256(sg.secret_key + frame).digest()[:6]
 
 
 _CRC = struct.Struct("<H")
@@ -141,14 +169,21 @@ class MavlinkTranslator:
     on every IMU sample)."""
 
     def __init__(self, system_id: int = 1, component_id: int = mavlink.MAV_COMP_ID_AUTOPILOT1,
-                 imu: str = "SCALED_IMU") -> None:
+                 imu: str = "SCALED_IMU", signing_key: bytes | None = None) -> None:
         if imu not in IMU_FORMATS:
             raise ValueError(f"imu must be one of {IMU_FORMATS}, got {imu!r}")
         self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        if signing_key is not None:
+            sg = self.mav.signing
+            sg.secret_key = signing_key
+            sg.sign_outgoing = True
+            sg.link_id = 0
+            sg.timestamp = mavlink_now()
         self.imu = imu
         self.attitude = Mahony()
         self._battery: tuple[int, int] | None = None
-        self._last_heartbeat_ns = -HEARTBEAT_PERIOD_NS
+        self._state: tuple[int, int, int] | None = None
+        """From the latest STATUS: HEARTBEAT's base_mode, custom_mode, system_status."""
         self._home_hmsl_mm: int | None = None
         self._yaw_cdeg = UINT16_MAX
         self._now_ns = 0
@@ -174,13 +209,51 @@ class MavlinkTranslator:
         self.attitude.reset()
         self._home_hmsl_mm = None
 
+    def begin(self) -> None:
+        """Before a batch: a signing timestamp never lags this PC's clock (a
+        receiver accepts a new link only within a minute of its own clock)."""
+        sg = self.mav.signing
+        if sg.sign_outgoing:
+            now = mavlink_now()
+            if now > sg.timestamp:
+                sg.timestamp = now
+
     def translate(self, sample: Sample, want: Callable[[str], bool], now_ns: int) -> Packed:
         out: Packed = []
+        self.translate_into(sample, want, now_ns, out)
+        return out
+
+    def translate_into(self, sample: Sample, want: Callable[[str], bool], now_ns: int,
+                       out: Packed) -> None:
+        """`translate`, appending to `out` (one list for a whole batch)."""
         handler = self._handlers.get(sample.msg.name)
         if handler is not None:
             self._now_ns = now_ns
             handler(sample, want, out)
-        return out
+
+    def heartbeat(self) -> bytes:
+        """One HEARTBEAT (the forwarder sends it at 1 Hz from a timer) with the
+        state of the latest STATUS; MAV_STATE_BOOT before the first one."""
+        self.begin()
+        if self._state is None:
+            base, custom, state = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 0, \
+                mavlink.MAV_STATE_BOOT
+        else:
+            base, custom, state = self._state
+        msg = self.mav.heartbeat_encode(mavlink.MAV_TYPE_COAXIAL, mavlink.MAV_AUTOPILOT_GENERIC,
+                                        base, custom, state)
+        out: Packed = []
+        self._pack(out, "HEARTBEAT", msg)
+        return out[0][1]
+
+    def command_ack(self, command: int, result: int, target_system: int,
+                    target_component: int) -> bytes:
+        """A COMMAND_ACK addressed to the command's sender, on the shared sequence."""
+        self.begin()
+        msg = self.mav.command_ack_encode(command, result, 0, 0, target_system, target_component)
+        out: Packed = []
+        self._pack(out, "COMMAND_ACK", msg)
+        return out[0][1]
 
     def _pack(self, out: Packed, name: str, msg: mavlink.MAVLink_message) -> None:
         mav = self.mav
@@ -197,19 +270,14 @@ class MavlinkTranslator:
     def _status(self, s: Sample, want: Callable[[str], bool], out: Packed) -> None:
         m: Any = s.msg
         armed = m.field("arm_state") == _ARMED
-        if self._now_ns - self._last_heartbeat_ns >= HEARTBEAT_PERIOD_NS * 0.95:
-            self._last_heartbeat_ns = self._now_ns
-            if want("HEARTBEAT"):
-                base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-                if armed:
-                    base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-                if m.field("failsafe") != _FAILSAFE_NONE:
-                    state = mavlink.MAV_STATE_CRITICAL
-                else:
-                    state = mavlink.MAV_STATE_ACTIVE if armed else mavlink.MAV_STATE_STANDBY
-                self._pack(out, "HEARTBEAT", self.mav.heartbeat_encode(
-                    mavlink.MAV_TYPE_COAXIAL, mavlink.MAV_AUTOPILOT_GENERIC, base,
-                    m.field("output_source"), state))
+        base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if armed:
+            base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        if m.field("failsafe") != _FAILSAFE_NONE:
+            state = mavlink.MAV_STATE_CRITICAL
+        else:
+            state = mavlink.MAV_STATE_ACTIVE if armed else mavlink.MAV_STATE_STANDBY
+        self._state = (base, m.field("output_source"), state)
         if want("SYS_STATUS"):
             present = _sensor_mask(m.field("sensors_present"))
             healthy = _sensor_mask(m.field("sensors_healthy"))
@@ -277,8 +345,11 @@ class MavlinkTranslator:
         speed_mm = math.hypot(vn, ve)
         cog = int(math.degrees(math.atan2(ve, vn)) * 100.0) % 36000 if speed_mm > 0 else UINT16_MAX
         if want("GPS_RAW_INT"):
+            # eph is HDOP: the NMEA fallback's `pdop` holds HDOP, NAV-PVT's is PDOP
+            # (unknown HDOP: UINT16_MAX); see the module docstring
+            eph = min(m.pdop, UINT16_MAX - 1) if m.source == _GPS_NMEA else UINT16_MAX
             self._pack(out, "GPS_RAW_INT", self.mav.gps_raw_int_encode(
-                s.t_board_us or 0, fix, m.lat, m.lon, m.hmsl, min(m.pdop, UINT16_MAX - 1),
+                s.t_board_us or 0, fix, m.lat, m.lon, m.hmsl, eph,
                 UINT16_MAX, min(int(speed_mm / 10.0), UINT16_MAX - 1), cog, m.num_sv,
                 m.height, min(m.h_acc, 0xFFFFFFFF), m.v_acc, m.s_acc, 0, 0))
         if fix >= mavlink.GPS_FIX_TYPE_3D_FIX and self._home_hmsl_mm is None:
