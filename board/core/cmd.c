@@ -268,6 +268,7 @@ static uint8_t run_command(uint8_t id, const proto_msg_t *m, uint64_t t_us, uint
         core.reboot_mode = m->reboot.mode;
         core.reboot_t0_us = t_us;
         core.reboot_drained = false;
+        link_tlm_stop(); /* only replies between the ACK and the reset */
         core_text(PROTO_SEVERITY_NOTICE, m->reboot.mode ? "rebooting to the ROM bootloader" : "rebooting");
         return 0;
     default:

@@ -42,10 +42,24 @@
 #ifndef CFG_LINK_CAN_TLM_QUEUE
 #define CFG_LINK_CAN_TLM_QUEUE 128
 #endif
-/* Transmit space kept free by telemetry, so replies (ACK, NACK, HELLO)
+/* CAN ring space kept free by telemetry, so replies (ACK, NACK, HELLO)
  * still fit when telemetry fills the ring. */
 #ifndef CFG_LINK_TX_RESERVE
 #define CFG_LINK_TX_RESERVE 96
+#endif
+/* Most telemetry bytes in the USART transmit ring: a reply waits behind at
+ * most this much (160 B = 1.74 ms at 921600 baud, 10 bits a byte). It must
+ * hold the largest telemetry frame (IMU_BATCH, 112 B on the wire) and keep
+ * the line busy between two passes that refill it (the emulator passes
+ * every 250 us, 23 B of line time; the chip's loop much more often). */
+#ifndef CFG_LINK_UART_TLM_QUEUE
+#define CFG_LINK_UART_TLM_QUEUE 160
+#endif
+/* Core queue of USART telemetry waiting for the ring (unencoded, 2 bytes
+ * of header per message): absorbs a pass in which every stream is due at
+ * once (about 400 B at the catalogue rates); 1024 B = 11 ms of line. */
+#ifndef CFG_LINK_TLM_BUF
+#define CFG_LINK_TLM_BUF 1024
 #endif
 
 /* ---- arming and failsafe --------------------------------------------------- */

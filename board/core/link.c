@@ -10,6 +10,11 @@ typedef struct {
     uint64_t last_valid_us;
 } link_state;
 
+_Static_assert(CFG_LINK_UART_TLM_QUEUE >= PROTO_FRAME_WIRE_SIZE(PROTO_MAXLEN_IMU_BATCH),
+               "CFG_LINK_UART_TLM_QUEUE must hold the largest telemetry frame");
+_Static_assert(CFG_LINK_TLM_BUF >= 2u * (2u + PROTO_MAXLEN_IMU_BATCH),
+               "CFG_LINK_TLM_BUF must hold two of the largest telemetry messages");
+
 static struct {
     link_state l[LINK_COUNT];
     uint8_t rxbuf[CFG_LINK_RX_BUDGET];
@@ -18,7 +23,15 @@ static struct {
     size_t can_head; /* next byte to send */
     size_t can_used;
     size_t uart_tx_cap; /* largest tx_free() seen: the ring's size */
-    uint32_t tx_dropped;
+    /* USART telemetry waiting for the UART ring, unencoded (id, length,
+     * payload per message), so that its sequence number is taken when it
+     * enters the ring and the wire order stays the sequence order. */
+    uint8_t tlm[CFG_LINK_TLM_BUF];
+    size_t tlm_head; /* oldest message */
+    size_t tlm_used;
+    bool tlm_stopped; /* a reboot is pending: telemetry is over */
+    uint32_t tlm_dropped;
+    uint32_t reply_dropped;
     uint32_t can_tx_frames;
     uint32_t tx_frames;
     size_t rx_left;   /* USART bytes this pass may still take */
@@ -36,7 +49,11 @@ void link_init(void)
     s.l[LINK_UART].active = true;
     s.can_head = 0;
     s.can_used = 0;
-    s.tx_dropped = 0;
+    s.tlm_head = 0;
+    s.tlm_used = 0;
+    s.tlm_stopped = false;
+    s.tlm_dropped = 0;
+    s.reply_dropped = 0;
     s.can_tx_frames = 0;
     s.tx_frames = 0;
     link_pass_begin();
@@ -111,8 +128,68 @@ static void can_put(const uint8_t *p, size_t n)
     s.can_used += n;
 }
 
+/* Bytes in the USART transmit ring (not yet taken by the ISR or DMA). */
+static size_t uart_queued(const hal_stream *h, size_t *space)
+{
+    *space = h->tx_free(h);
+    if (*space > s.uart_tx_cap)
+        s.uart_tx_cap = *space;
+    return s.uart_tx_cap - *space;
+}
+
+static uint8_t tlm_at(size_t i) { return s.tlm[(s.tlm_head + i) % sizeof s.tlm]; }
+
+/* Moves queued telemetry into the USART ring while the ring holds less than
+ * CFG_LINK_UART_TLM_QUEUE bytes, so a reply written now waits behind at
+ * most that much. Called whenever the link is served, and on every send. */
+static void uart_tlm_pump(void)
+{
+    const hal_stream *h = hal_stream_host();
+    link_state *l = &s.l[LINK_UART];
+    while (s.tlm_used > 0) {
+        uint8_t id = tlm_at(0);
+        size_t n = tlm_at(1);
+        size_t space;
+        size_t queued = uart_queued(h, &space);
+        size_t len = PROTO_FRAME_WIRE_SIZE(n);
+        if (queued + len > CFG_LINK_UART_TLM_QUEUE || space < len)
+            return;
+        uint8_t payload[PROTO_MAX_PAYLOAD];
+        for (size_t i = 0; i < n; i++)
+            payload[i] = tlm_at(2 + i);
+        s.tlm_head = (s.tlm_head + 2 + n) % sizeof s.tlm;
+        s.tlm_used -= 2 + n;
+        size_t w = proto_encode_frame(s.wire, sizeof s.wire, l->tx_seq, id, payload, n);
+        l->tx_seq++;
+        if (w == 0 || h->write(h, s.wire, w) != w) /* cannot happen on a sane port */
+            s.tlm_dropped++;
+    }
+}
+
+/* Queues one telemetry message for the USART; false (dropped, counted, its
+ * sequence number spent so the host sees a gap) if the queue is full. */
+static bool uart_tlm_put(uint8_t id, const uint8_t *payload, size_t n)
+{
+    if (s.tlm_stopped)
+        return false;
+    if (n > PROTO_MAX_PAYLOAD || sizeof s.tlm - s.tlm_used < 2 + n) {
+        s.tlm_dropped++;
+        s.l[LINK_UART].tx_seq++;
+        return false;
+    }
+    size_t tail = (s.tlm_head + s.tlm_used) % sizeof s.tlm;
+    s.tlm[tail] = id;
+    s.tlm[(tail + 1) % sizeof s.tlm] = (uint8_t)n;
+    for (size_t i = 0; i < n; i++)
+        s.tlm[(tail + 2 + i) % sizeof s.tlm] = payload[i];
+    s.tlm_used += 2 + n;
+    uart_tlm_pump();
+    return true;
+}
+
 void link_flush(void)
 {
+    uart_tlm_pump();
     while (s.can_used > 0) {
         hal_can_frame f;
         f.id = PROTO_CAN_ID_BOARD_TO_HOST;
@@ -129,37 +206,45 @@ void link_flush(void)
     }
 }
 
+static void count_drop(link_class cls)
+{
+    if (cls == LINK_TLM)
+        s.tlm_dropped++;
+    else
+        s.reply_dropped++;
+}
+
 bool link_send(link_id to, link_class cls, uint8_t id, const uint8_t *payload, size_t n)
 {
     link_state *l = &s.l[to];
     s.tx_frames++;
+    if (to == LINK_UART && cls == LINK_TLM)
+        return uart_tlm_put(id, payload, n);
+    if (cls == LINK_TLM && s.tlm_stopped)
+        return false;
     size_t len = proto_encode_frame(s.wire, sizeof s.wire, l->tx_seq, id, payload, n);
     l->tx_seq++;
     if (len == 0) {
-        s.tx_dropped++;
+        count_drop(cls);
         return false;
     }
-    size_t reserve = cls == LINK_TLM ? CFG_LINK_TX_RESERVE : 0;
     if (to == LINK_UART) {
+        /* A reply goes straight into the ring, ahead of the telemetry still
+         * waiting in the core's queue. */
         const hal_stream *h = hal_stream_host();
-        size_t space = h->tx_free(h);
-        if (space > s.uart_tx_cap)
-            s.uart_tx_cap = space;
-        if (space < len + reserve) {
-            s.tx_dropped++;
-            return false;
-        }
-        size_t put = h->write(h, s.wire, len);
-        if (put != len) { /* the ring changed size under us: cannot happen on a sane port */
-            s.tx_dropped++;
+        size_t space;
+        (void)uart_queued(h, &space);
+        if (space < len || h->write(h, s.wire, len) != len) {
+            count_drop(cls);
             return false;
         }
         return true;
     }
     /* Telemetry never queues more than CFG_LINK_CAN_TLM_QUEUE bytes, so a
      * reply waits behind at most that much on the slow bus. */
+    size_t reserve = cls == LINK_TLM ? CFG_LINK_TX_RESERVE : 0;
     if (can_free() < len + reserve || (cls == LINK_TLM && s.can_used + len > CFG_LINK_CAN_TLM_QUEUE)) {
-        s.tx_dropped++;
+        count_drop(cls);
         return false;
     }
     can_put(s.wire, len);
@@ -175,13 +260,17 @@ void link_send_tlm(uint8_t id, const uint8_t *payload, size_t n)
     }
 }
 
+void link_tlm_stop(void)
+{
+    s.tlm_stopped = true;
+    s.tlm_used = 0;
+}
+
 bool link_tx_idle(void)
 {
-    const hal_stream *h = hal_stream_host();
-    size_t space = h->tx_free(h);
-    if (space > s.uart_tx_cap)
-        s.uart_tx_cap = space;
-    return space >= s.uart_tx_cap && s.can_used == 0;
+    size_t space;
+    size_t queued = uart_queued(hal_stream_host(), &space);
+    return queued == 0 && s.tlm_used == 0 && s.can_used == 0;
 }
 
 bool link_active(link_id l) { return s.l[l].active; }
@@ -203,7 +292,9 @@ void link_counters_get(link_counters *c)
         c->decode_errors += k->cobs_errors + k->too_short + k->oversize + k->unknown_id + k->bad_length;
     }
     c->rx_overruns = hal_stream_rx_overruns(hal_stream_host());
-    c->tx_dropped = s.tx_dropped;
+    c->tlm_dropped = s.tlm_dropped;
+    c->reply_dropped = s.reply_dropped;
+    c->tx_dropped = s.tlm_dropped + s.reply_dropped;
     c->can_tx_frames = s.can_tx_frames;
 }
 

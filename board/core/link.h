@@ -9,9 +9,22 @@
  * frames cannot starve the loop (the rest waits in the rings; what does
  * not fit there is counted by the port as rx overruns).
  *
- * Sending never waits: a frame that does not fit in the transmit ring (the
- * USART's, or the core's CAN byte ring) is dropped and counted (tx_dropped).
- * Telemetry also leaves CFG_LINK_TX_RESERVE bytes free for replies.
+ * Sending never waits, and replies (ACK, NACK, HELLO, TIMESYNC, TEXT) go out
+ * ahead of queued telemetry:
+ *  - USART: a reply is written straight into the UART's transmit ring.
+ *    Telemetry waits in a core queue (CFG_LINK_TLM_BUF bytes, unencoded)
+ *    and enters the ring only while the ring holds at most
+ *    CFG_LINK_UART_TLM_QUEUE bytes (160 B = 1.74 ms at 921600 baud), so a
+ *    reply waits behind at most that much. Its sequence number is taken
+ *    when it enters the ring, so the wire order is the sequence order. The
+ *    queue absorbs the bursts of a pass (every stream due at once); when
+ *    the line cannot carry the configured rates the queue fills and new
+ *    telemetry is dropped and counted (tlm_dropped), its sequence number
+ *    spent, so the host sees the loss as a gap.
+ *  - CAN: one byte ring; telemetry queues at most CFG_LINK_CAN_TLM_QUEUE
+ *    bytes in it and leaves CFG_LINK_TX_RESERVE bytes free for replies.
+ * A reply that does not fit is dropped and counted too (reply_dropped);
+ * tx_dropped is the sum.
  */
 #ifndef LINK_H
 #define LINK_H
@@ -43,7 +56,9 @@ typedef struct {
     uint32_t seq_gaps;
     uint32_t decode_errors; /* COBS, TOO_SHORT, OVERSIZE, UNKNOWN_ID, BAD_LENGTH */
     uint32_t rx_overruns;   /* USART ring overruns */
-    uint32_t tx_dropped;
+    uint32_t tx_dropped;    /* tlm_dropped + reply_dropped (STATUS.tx_dropped) */
+    uint32_t tlm_dropped;   /* telemetry not sent: queue full */
+    uint32_t reply_dropped; /* replies not sent: transmit ring full */
     uint32_t can_tx_frames;
     uint32_t wrong_version;
 } link_counters;
@@ -62,10 +77,15 @@ bool link_send(link_id to, link_class cls, uint8_t id, const uint8_t *payload, s
 /* Telemetry to every active link (USART always; CAN once a valid frame came
  * over CAN). */
 void link_send_tlm(uint8_t id, const uint8_t *payload, size_t n);
-/* Moves queued CAN bytes into CAN frames while mailboxes are free. */
+/* Moves queued telemetry into the USART ring (within its bound) and queued
+ * CAN bytes into CAN frames while mailboxes are free. */
 void link_flush(void);
+/* A reboot is pending: queued telemetry is discarded (never encoded, so no
+ * sequence number is spent) and no more is taken until link_init, so only
+ * the replies already in the ring stand between the ACK and the reset. */
+void link_tlm_stop(void);
 /* True when nothing is left to send (USART ring back to its full free size,
- * CAN ring empty). */
+ * no telemetry queued, CAN ring empty). */
 bool link_tx_idle(void);
 bool link_active(link_id l);
 /* Board time of the last valid frame on a link (0 if none). */

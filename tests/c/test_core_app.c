@@ -16,6 +16,8 @@
 #include "proto_frame.h"
 #include "test_core_util.h"
 #include "arm.h"
+#include "gps_ublox.h"
+#include "link.h"
 #include "out.h"
 
 /* Bitwise CRC-32/ISO-HDLC (what zlib.crc32 computes), independent of the
@@ -1217,6 +1219,216 @@ static void test_tx_full(void)
     CHECK_EQ(host_rx.counters.seq_gaps % 256u, s.tx_dropped % 256u);
 }
 
+/* ---- reply priority on a line paced at 921600 baud (issue 12 item 2) --------------- */
+
+/* The host UART sends at its line rate (host_port.h, paced transmission):
+ * bytes leave the ring only as fast as 921600 8N1 carries them. */
+static void line_paced(void)
+{
+    const hal_stream *h = hp_stream(HP_STREAM_HOST);
+    h->configure(h, 921600u, HAL_PARITY_NONE, 1);
+    hp_stream_pace(HP_STREAM_HOST, true);
+}
+
+static uint64_t fine_next_ms;
+static uint32_t fine_gps_itow;
+static bool fine_gps, fine_sonar;
+
+/* Runs us of board time in 100 us steps, a pass and a read of the line in
+ * each (a host that reads in time); the sensors tick every 1 ms (IMU, RC),
+ * 50 ms (sonar) and 100 ms (a NAV-PVT) when switched on. */
+static void run_fine(uint64_t us)
+{
+    for (uint64_t t = 0; t < us && last_run == HP_RUN_RETURNED; t += 100) {
+        (void)hp_time_advance(100);
+        uint64_t now = hp_time_now();
+        if (now >= fine_next_ms) {
+            fine_next_ms = now + 1000;
+            imu_tick();
+            rc_tick();
+            uint64_t ms = now / 1000;
+            if (fine_sonar && ms % 50 == 0)
+                (void)hp_stream_inject(HP_STREAM_SONAR, (const uint8_t *)"R123\r", 5);
+            if (fine_gps && ms % 100 == 0) {
+                uint8_t p[92], f[100];
+                memset(p, 0, sizeof p);
+                fine_gps_itow += 100;
+                for (int i = 0; i < 4; i++)
+                    p[i] = (uint8_t)(fine_gps_itow >> (8 * i));
+                p[4] = 0xEA, p[5] = 0x07, p[6] = 6, p[7] = 1, p[11] = 0x07, p[20] = 3, p[21] = 1;
+                size_t n = gps_ubx_frame(1, 7, p, 92, f, sizeof f);
+                (void)hp_stream_inject(HP_STREAM_GPS, f, n);
+            }
+        }
+        poll_once();
+    }
+}
+
+static void streams_at(uint16_t rate)
+{
+    proto_msg_t m;
+    for (uint8_t id = 0x10; id <= 0x19; id++) {
+        m.config_streams.msg_id = id;
+        m.config_streams.rate_hz = id == PROTO_ID_IMU_BATCH && rate > 0 ? 4000 : rate;
+        CHECK_ACK(command(PROTO_ID_CONFIG_STREAMS, &m));
+    }
+}
+
+/* Sends a command on the paced line and returns the board time from the
+ * pass that decoded it to the host's read of its answer (want: ACK for a
+ * command, TIMESYNC for TIMESYNC_REQ). */
+static uint64_t reply_latency_us(uint8_t id, const proto_msg_t *m)
+{
+    size_t from = rxn;
+    uint8_t seq = send_msg(id, m);
+    uint64_t t_pass = hp_time_now() + 100; /* the next step's pass decodes it */
+    for (int i = 0; i < 500; i++) {
+        run_fine(100);
+        for (size_t k = from; k < rxn; k++) {
+            bool ack = rxm[k].id == PROTO_ID_ACK && rxm[k].m.ack.msg_id == id && rxm[k].m.ack.seq == seq;
+            bool ts = id == PROTO_ID_TIMESYNC_REQ && rxm[k].id == PROTO_ID_TIMESYNC &&
+                      rxm[k].m.timesync.host_time_ns == m->timesync_req.host_time_ns;
+            if (ack || ts)
+                return rxm[k].t_us - t_pass;
+        }
+    }
+    return UINT64_MAX;
+}
+
+static int cmp_u64(const void *a, const void *b)
+{
+    uint64_t x = *(const uint64_t *)a, y = *(const uint64_t *)b;
+    return x < y ? -1 : x > y;
+}
+
+/* Every stream at its maximum rate (far beyond what 921600 baud carries):
+ * an ACK or a TIMESYNC waits behind at most CFG_LINK_UART_TLM_QUEUE bytes
+ * of telemetry plus itself; telemetry is what is dropped, and counted, and
+ * the host's sequence gaps are exactly those drops. */
+static void test_reply_latency_under_full_telemetry(void)
+{
+    boot_with_imu();
+    open_session();
+    streams_at(1000);
+    line_paced();
+    fine_next_ms = 0;
+    run_fine(300000);
+    uint64_t lat[40];
+    proto_msg_t m;
+    for (int i = 0; i < 40; i++) {
+        if (i % 2) {
+            m.timesync_req.host_time_ns = 1000u + (uint64_t)i;
+            lat[i] = reply_latency_us(PROTO_ID_TIMESYNC_REQ, &m);
+        } else {
+            m.config_streams.msg_id = PROTO_ID_STATUS;
+            m.config_streams.rate_hz = 1000;
+            lat[i] = reply_latency_us(PROTO_ID_CONFIG_STREAMS, &m);
+        }
+        run_fine(300 + 700 * (uint64_t)(i % 5)); /* different phases against the telemetry */
+    }
+    qsort(lat, 40, sizeof lat[0], cmp_u64);
+    printf("  reply latency under full telemetry (board time): median %llu us, max %llu us\n",
+           (unsigned long long)lat[20], (unsigned long long)lat[39]);
+    /* 160 B of telemetry + the 10-byte ACK at 10.85 us a byte = 1.85 ms, plus
+     * the 100 us step at which this host reads */
+    CHECK(lat[39] <= 1950);
+    link_counters c;
+    link_counters_get(&c);
+    printf("  telemetry dropped %u, replies dropped %u\n", (unsigned)c.tlm_dropped,
+           (unsigned)c.reply_dropped);
+    CHECK(c.tlm_dropped > 500);
+    CHECK_EQ(c.reply_dropped, 0);
+    CHECK_EQ(hp_stream_line_lost(HP_STREAM_HOST), 0);
+    /* streams off, the line drains; one more reply shows every gap */
+    for (uint8_t id = 0x10; id <= 0x19; id++) {
+        m.config_streams.msg_id = id;
+        m.config_streams.rate_hz = 0;
+        CHECK(reply_latency_us(PROTO_ID_CONFIG_STREAMS, &m) <= 1950);
+    }
+    run_fine(50000);
+    m.timesync_req.host_time_ns = 7;
+    CHECK(reply_latency_us(PROTO_ID_TIMESYNC_REQ, &m) <= 400); /* idle line: its own 24 B */
+    link_counters_get(&c);
+    CHECK_EQ(host_rx.counters.seq_gaps % 256u, c.tx_dropped % 256u);
+}
+
+/* The catalogue's rates with every sensor talking (IMU 1 kHz, GPS 10 Hz,
+ * sonar 20 Hz, S.BUS, and the periodic streams, all due together every
+ * 100 ms): on a host that reads in time nothing is dropped. */
+static void test_nominal_rates_no_drops(void)
+{
+    boot_with_imu();
+    open_session();
+    line_paced();
+    rcx.on = true;
+    for (int i = 0; i < 16; i++)
+        rcx.us[i] = 1500;
+    fine_gps = fine_sonar = true;
+    fine_gps_itow = 0;
+    fine_next_ms = 0;
+    run_fine(200000); /* GPS and sonar become healthy */
+    size_t from = rxn;
+    uint32_t gaps0 = host_rx.counters.seq_gaps;
+    run_fine(2000000);
+    fine_gps = fine_sonar = false;
+    size_t nimu = count_id(PROTO_ID_IMU, from), gps = count_id(PROTO_ID_GPS, from);
+    size_t range = count_id(PROTO_ID_RANGE, from), rc = count_id(PROTO_ID_RC_INPUT, from);
+    printf("  nominal rates, 2 s: IMU %zu, GPS %zu, RANGE %zu, RC_INPUT %zu, STATUS %zu\n", nimu, gps,
+           range, rc, count_id(PROTO_ID_STATUS, from));
+    CHECK(nimu >= 1995);
+    CHECK(gps >= 19);
+    CHECK(range >= 39);
+    CHECK(rc >= 99);
+    link_counters c;
+    link_counters_get(&c);
+    CHECK_EQ(c.tx_dropped, 0);
+    CHECK_EQ(host_rx.counters.seq_gaps - gaps0, 0);
+    CHECK_EQ(hp_stream_line_lost(HP_STREAM_HOST), 0);
+}
+
+/* REBOOT while every stream runs at its maximum: the ACK is on the host's
+ * side of the line before the reset, and the reset follows within the
+ * telemetry bound, the TEXT and the ACK, plus the grace for the last byte. */
+static void test_reboot_ack_before_reset_under_load(void)
+{
+    for (int mode = 0; mode < 2; mode++) {
+        boot_with_imu();
+        open_session();
+        streams_at(1000);
+        line_paced();
+        fine_next_ms = 0;
+        run_fine(100000);
+        proto_msg_t m;
+        m.reboot.mode = mode ? PROTO_REBOOT_MODE_BOOTLOADER : PROTO_REBOOT_MODE_NORMAL;
+        m.reboot.magic = PROTO_REBOOT_MAGIC;
+        size_t from = rxn;
+        uint8_t seq = send_msg(PROTO_ID_REBOOT, &m);
+        uint64_t t_pass = hp_time_now() + 100;
+        hp_run_result r = HP_RUN_RETURNED;
+        size_t seen_before_reset = 0;
+        for (int i = 0; i < 1000 && r == HP_RUN_RETURNED; i++) {
+            seen_before_reset = rxn;
+            (void)hp_time_advance(100);
+            r = hp_run0(app_poll);
+            if (r == HP_RUN_RETURNED)
+                drain();
+        }
+        CHECK_EQ(r, mode ? HP_RUN_BOOTLOADER : HP_RUN_REBOOT);
+        uint64_t t_reset = hp_time_now();
+        bool acked = false;
+        for (size_t k = from; k < seen_before_reset; k++)
+            acked |= rxm[k].id == PROTO_ID_ACK && rxm[k].m.ack.msg_id == PROTO_ID_REBOOT && rxm[k].m.ack.seq == seq;
+        CHECK(acked);
+        /* nothing the board sent is left on the line at the reset */
+        CHECK_EQ(hp_stream_tx_pending(HP_STREAM_HOST), 0);
+        printf("  REBOOT mode %d under full telemetry: reset %llu us after the pass that took it\n",
+               mode, (unsigned long long)(t_reset - t_pass));
+        /* 160 B of telemetry, the TEXT (42 B) and the ACK (10 B): 2.3 ms, then the grace */
+        CHECK(t_reset - t_pass <= 2400 + CFG_REBOOT_GRACE_US + 200);
+        last_run = HP_RUN_RETURNED;
+    }
+}
+
 static void test_imu_batch_and_forwarding(void)
 {
     boot_with_imu();
@@ -1356,6 +1568,9 @@ int main(void)
     RUN(test_image);
     RUN(test_streams);
     RUN(test_tx_full);
+    RUN(test_reply_latency_under_full_telemetry);
+    RUN(test_nominal_rates_no_drops);
+    RUN(test_reboot_ack_before_reset_under_load);
     RUN(test_load_and_loop_time);
     RUN(test_imu_batch_and_forwarding);
     RUN(test_random_commands);
