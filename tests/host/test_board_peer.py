@@ -339,20 +339,29 @@ def test_real_ctrl_c_in_a_script_disarms_and_closes() -> None:
         assert names.index("DISARM") > names.index("SET_OUTPUTS")
 
 
-@pytest.mark.flaky(reruns=2, reruns_delay=1)  # drift fitted over wall-clock seconds
 def test_clock_fit_tracks_a_board_clock_that_runs_fast() -> None:
+    # On a loaded host some round trips take milliseconds; each one's error
+    # is bounded by half its rtt, and the fit weights by that bound and
+    # states what it allows for the skew: the truth must lie inside it.
+    true_ppm = 1e6 / 1.002 - 1e6  # -1996 ppm
     with PtyPeer(clock_rate=1.002) as peer:  # 2000 ppm fast
         board = rotorlink.connect(peer.path, sync_interval=0.1)
         try:
-            assert board.clock is not None and board.clock.skew_ppm == 0.0
-            time.sleep(2.5)
-            clock = board.clock
-            assert clock.rounds >= 3  # enough for a fit; load may drop slow rounds
-            assert clock.skew_ppm == pytest.approx(1e6 / 1.002 - 1e6, abs=300)  # -1996 ppm
+            assert board.clock.skew_ppm == 0.0 and board.clock.skew_bound_ppm == 0.0
+            start = peer.board_us()
+            for _ in range(600):  # until 2.5 s of board time hold fitted rounds
+                time.sleep(0.1)
+                clock = board.clock
+                if clock.skew_bound_ppm > 0 and peer.board_us() - start >= 2_500_000:
+                    break
+            assert clock.rounds >= 3
+            assert abs(clock.skew_ppm - true_ppm) <= clock.skew_bound_ppm + 1.0
+            assert clock.skew_bound_ppm < 1000  # a bound that says something
             t0 = time.time_ns()
             mapped = clock.to_host_ns(peer.board_us())
             t1 = time.time_ns()
-            slack = clock.uncertainty_ns + 2_000_000
+            elapsed_us = peer.board_us() - clock.board_time_us
+            slack = clock.uncertainty_ns + clock.skew_bound_ppm * elapsed_us / 1000 + 1_000_000
             assert t0 - slack <= mapped <= t1 + slack
             assert clock.to_board_us(clock.to_host_ns(7_000_000_123)) == 7_000_000_123
         finally:
