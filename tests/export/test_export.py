@@ -74,7 +74,8 @@ def test_mcap_matches_the_rlog_decode_field_by_field(run_log: Path, tmp_path: Pa
     dst = tmp_path / "run.mcap"
     rec = log_to_mcap(run_log, dst)
     capture = decode_log(run_log)
-    assert rec.messages == len(capture) and rec.decode_errors == 0
+    assert rec.messages == len(capture)
+    assert rec.decode_errors == len(capture.errors)  # the same frames rejected (a torn first one)
     topics = _mcap_messages(dst)
     assert set(topics) >= {TOPIC_PREFIX + n for n in capture.names()}
     for name in capture.names():

@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import struct
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -62,36 +63,29 @@ def test_a_websocket_client_gets_the_channels_and_the_values(tmp_path: Path) -> 
         assert "unit: m/s^2" in imu["schema"]
         ws.send(json.dumps({"op": "subscribe",
                             "subscriptions": [{"id": 7, "channelId": imu["id"]}]}))
-        # The server takes the subscription asynchronously (the protocol has no reply to
-        # it): feed the run until the first message arrives; from then on every IMU
-        # message must arrive, in order, with the board's values.
-        expect = [r.obj for r in _imu_records(records)]
-        got_objs: list[dict[str, object]] = []
-        stamps: list[int] = []
-
-        def take(timeout: float) -> bool:
-            try:
-                frame = ws.recv(timeout=timeout)
-            except TimeoutError:
-                return False
-            if isinstance(frame, bytes):
-                assert frame[0] == 0x01  # message data
-                sub_id, t_ns = struct.unpack_from("<IQ", frame, 1)
-                assert sub_id == 7
-                got_objs.append(json.loads(frame[13:]))
-                stamps.append(t_ns)
-            return True
-
+        # the server takes the subscription asynchronously; it says when it holds
+        while feed.subscriptions.get(TOPIC_PREFIX + "IMU", 0) < 1:
+            time.sleep(0.01)
         for r in records:
             feed.feed(r.data, r.t_ns)
-            while take(0 if got_objs else 0.01):
-                pass
-        while take(5):
-            pass
+        imu_records = _imu_records(records)
+        expect = [r.obj for r in imu_records]
+        got_objs: list[dict[str, object]] = []
+        stamps: list[int] = []
+        while len(got_objs) < len(expect):
+            frame = ws.recv(timeout=60)  # a silent server fails here, it is never slow
+            if isinstance(frame, str):
+                continue
+            assert frame[0] == 0x01  # message data
+            sub_id, t_ns = struct.unpack_from("<IQ", frame, 1)
+            assert sub_id == 7
+            got_objs.append(json.loads(frame[13:]))
+            stamps.append(t_ns)
     assert len(expect) == len(capture["IMU"])
-    assert len(got_objs) > len(expect) // 2
-    assert got_objs == expect[len(expect) - len(got_objs):]
-    assert stamps == sorted(stamps) and stamps[0] > 1_600_000_000 * 10**9  # host clock, ns
+    assert got_objs == expect
+    # each message stamped with its board time on the host clock (ns since the epoch)
+    assert stamps == [r.publish_ns for r in imu_records]
+    assert stamps[0] > 1_600_000_000 * 10**9
 
 
 def _imu_records(records: list) -> list:

@@ -13,6 +13,7 @@ It binds 127.0.0.1 unless told otherwise, as the UDP destinations do.
 from __future__ import annotations
 
 import json
+import threading
 from typing import Any
 
 from rotorlink.protocol.catalogue import MESSAGES, message_spec
@@ -22,6 +23,23 @@ from .mcapfile import GPS_FIX_TOPIC, LOCATION_FIX_SCHEMA, TOPIC_PREFIX, location
 from .schema import MessageStream, schema_bytes
 
 DEFAULT_PORT = 8765
+#: Messages queued per client before the oldest is dropped (about 3 s of every stream at
+#: its default rate): a stalled viewer loses old data, it never holds the board's link.
+DEFAULT_BACKLOG = 4096
+
+
+class _Listener:
+    """The SDK's server callbacks: only subscriptions are of interest (nothing a client
+    sends is acted on: the feed advertises no capability that takes input)."""
+
+    def __init__(self, feed: FoxgloveFeed) -> None:
+        self._feed = feed
+
+    def on_subscribe(self, client: Any, channel: Any) -> None:
+        self._feed._on_subscribe(client.id, channel.id, True)
+
+    def on_unsubscribe(self, client: Any, channel: Any) -> None:
+        self._feed._on_subscribe(client.id, channel.id, False)
 
 
 def parse_address(spec: str) -> tuple[str, int]:
@@ -45,14 +63,18 @@ class FoxgloveFeed:
     from the link, ``close()`` stops the server. Port 0 picks a free port (see ``port``)."""
 
     def __init__(self, host: str = "127.0.0.1", port: int = DEFAULT_PORT,
-                 name: str = "rotorlink") -> None:
+                 name: str = "rotorlink", backlog: int = DEFAULT_BACKLOG) -> None:
         import foxglove
 
         self._fg = foxglove
         self._context = foxglove.Context()
+        self._lock = threading.Lock()
+        self._subscribed: dict[int, set[int]] = {}  # client id -> channel ids
         try:
             self._server = foxglove.start_server(name=name, host=host, port=port,
-                                                 capabilities=[], context=self._context)
+                                                 capabilities=[], context=self._context,
+                                                 server_listener=_Listener(self),
+                                                 message_backlog_size=backlog)
         except Exception as e:  # the SDK raises its own error types for bind failures
             raise ExportError(f"cannot serve Foxglove on {host}:{port}: {e}") from e
         self.host = host
@@ -64,6 +86,28 @@ class FoxgloveFeed:
         for spec in MESSAGES.values():
             if spec.direction == "board_to_host":
                 self._message_channel(spec.name)
+
+    def _on_subscribe(self, client_id: int, channel_id: int, on: bool) -> None:
+        with self._lock:
+            chans = self._subscribed.setdefault(client_id, set())
+            if on:
+                chans.add(channel_id)
+            else:
+                chans.discard(channel_id)
+                if not chans:
+                    del self._subscribed[client_id]
+
+    @property
+    def subscriptions(self) -> dict[str, int]:
+        """Subscribed clients per topic, as the server has taken them."""
+        with self._lock:
+            ids = [c for chans in self._subscribed.values() for c in chans]
+        topics = {ch.id(): t for t, ch in self._channels.items()}
+        out: dict[str, int] = {}
+        for cid in ids:
+            if cid in topics:
+                out[topics[cid]] = out.get(topics[cid], 0) + 1
+        return out
 
     @property
     def port(self) -> int:
@@ -108,4 +152,4 @@ class FoxgloveFeed:
         self.close()
 
 
-__all__ = ["DEFAULT_PORT", "FoxgloveFeed", "parse_address"]
+__all__ = ["DEFAULT_BACKLOG", "DEFAULT_PORT", "FoxgloveFeed", "parse_address"]

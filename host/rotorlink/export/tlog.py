@@ -12,7 +12,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from rotorlink.board import Sample
-from rotorlink.forward.mavlink import MavlinkTranslator
+from rotorlink.forward.mavlink import HEARTBEAT_PERIOD_NS, MavlinkTranslator
 from rotorlink.protocol.codec import DecodeError, StreamDecoder
 from rotorlink.protocol.log import LogReader
 
@@ -47,11 +47,20 @@ def log_to_tlog(src: str | os.PathLike[str], dst: str | os.PathLike[str], raw: b
     last32: dict[str, int] = {}
     high: dict[str, int] = {}
     packets = 0
+    next_heartbeat: int | None = None
     with out:
         try:
             for t_ns, data in records:
                 stamp = _T.pack(max(0, t_ns) // 1000)
                 chunk = bytearray()
+                # HEARTBEAT at 1 Hz of host time, as the forwarder's timer sends it
+                if next_heartbeat is None or t_ns >= next_heartbeat:
+                    next_heartbeat = (t_ns if next_heartbeat is None else next_heartbeat) \
+                        + HEARTBEAT_PERIOD_NS
+                    if want("HEARTBEAT"):
+                        chunk += stamp
+                        chunk += translator.heartbeat()
+                        packets += 1
                 for ev in decoder.feed(data):
                     if isinstance(ev, DecodeError):
                         continue
