@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import importlib
 import os
 import signal
 import sys
@@ -172,7 +171,9 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
         if c.name in sub.choices:
             continue  # registered by its module together with another command
         if chosen is not None and c.module == chosen.module:
-            importlib.import_module(c.module).register(sub)
+            # the import statement's machinery (not importlib.import_module), so
+            # that `python -X importtime` reports the module itself too
+            __import__(c.module, fromlist=["register"]).register(sub)
             if c.name in sub.choices:
                 continue
         # listed only: this command is not the one being run
