@@ -3,7 +3,8 @@
 The core install (protocol, transports, Board, CLI, emulator, forwarder,
 flasher) needs no scientific stack. The bench fits need scipy, and every
 plot needs matplotlib: they come with the extras ``rotorlink[bench]``,
-``rotorlink[fly]``, ``rotorlink[view]``, or all at once ``rotorlink[full]``.
+``rotorlink[fly]``, ``rotorlink[view]``; MCAP, Parquet and the live Foxglove
+feed need ``rotorlink[export]``; all at once: ``rotorlink[full]``.
 
     >>> from rotorlink.extras import require
     >>> stats = require("scipy.stats", "bench")   # doctest: +SKIP
@@ -24,9 +25,11 @@ EXTRAS: dict[str, tuple[str, ...]] = {
     "bench": ("scipy", "matplotlib"),
     "fly": ("matplotlib",),
     "view": ("matplotlib",),
+    "export": ("mcap", "pyarrow", "foxglove"),
 }
 #: The extra each subcommand's optional imports come from.
-COMMAND_EXTRA = {"bench": "bench", "fly": "fly", "view": "view"}
+COMMAND_EXTRA = {"bench": "bench", "fly": "fly", "view": "view", "decode": "export",
+                 "forward": "export", "log": "export"}
 
 
 class MissingExtra(RotorlinkError):
