@@ -27,6 +27,7 @@ static struct {
      * payload per message), so that its sequence number is taken when it
      * enters the ring and the wire order stays the sequence order. */
     uint8_t tlm[CFG_LINK_TLM_BUF];
+    uint8_t tlm_payload[PROTO_MAX_PAYLOAD]; /* the message being encoded (static: small stack) */
     size_t tlm_head; /* oldest message */
     size_t tlm_used;
     bool tlm_stopped; /* a reboot is pending: telemetry is over */
@@ -139,9 +140,11 @@ static size_t uart_queued(const hal_stream *h, size_t *space)
 
 static uint8_t tlm_at(size_t i) { return s.tlm[(s.tlm_head + i) % sizeof s.tlm]; }
 
-/* Moves queued telemetry into the USART ring while the ring holds less than
- * CFG_LINK_UART_TLM_QUEUE bytes, so a reply written now waits behind at
- * most that much. Called whenever the link is served, and on every send. */
+/* Moves queued telemetry into the USART ring, oldest first, while the ring
+ * with the next frame holds at most CFG_LINK_UART_TLM_QUEUE bytes, so a
+ * reply written at any moment waits behind at most that much. Called on
+ * every telemetry send and whenever the link is served (link_flush: each
+ * link_poll and the end of each pass). */
 static void uart_tlm_pump(void)
 {
     const hal_stream *h = hal_stream_host();
@@ -154,12 +157,11 @@ static void uart_tlm_pump(void)
         size_t len = PROTO_FRAME_WIRE_SIZE(n);
         if (queued + len > CFG_LINK_UART_TLM_QUEUE || space < len)
             return;
-        uint8_t payload[PROTO_MAX_PAYLOAD];
         for (size_t i = 0; i < n; i++)
-            payload[i] = tlm_at(2 + i);
+            s.tlm_payload[i] = tlm_at(2 + i);
         s.tlm_head = (s.tlm_head + 2 + n) % sizeof s.tlm;
         s.tlm_used -= 2 + n;
-        size_t w = proto_encode_frame(s.wire, sizeof s.wire, l->tx_seq, id, payload, n);
+        size_t w = proto_encode_frame(s.wire, sizeof s.wire, l->tx_seq, id, s.tlm_payload, n);
         l->tx_seq++;
         if (w == 0 || h->write(h, s.wire, w) != w) /* cannot happen on a sane port */
             s.tlm_dropped++;
