@@ -856,6 +856,8 @@ class Board(Commands):
                 return
             if data:
                 self._idle_since = None
+                if self._flush_req.is_set():
+                    continue  # read before the handshake asked: part of the backlog
             now_ns = time.time_ns()
             try:
                 if data:

@@ -1,0 +1,224 @@
+"""The Board on a busy host (issue 12): a reader that reads late still gets
+its ACK (no deadline runs while bytes wait unread), a truly silent link
+still fails; the handshake discards a backlog; socket:// sets TCP_NODELAY
+and names a busy endpoint; a board reset mid-session is reported with its
+cause (watchdog, brown-out on the real emulator)."""
+
+from __future__ import annotations
+
+import os
+import socket
+import threading
+import time
+from collections.abc import Iterator
+from typing import Any
+
+import pytest
+import rotorlink
+from peer import PtyPeer
+from rotorlink.errors import BoardReset, CommandTimeout, PortBusy
+from rotorlink.rx import RxBatch
+from rotorlink.transport import open_transport
+
+
+class _LateReader:
+    """Makes the Board's reader sleep `delay` s before each of its next
+    `count` reads, or inside its batch callbacks: a host starved of CPU."""
+
+    def __init__(self, board: rotorlink.Board, delay: float) -> None:
+        self.delay = delay
+        self.count = 0
+        self.slept = 0.0
+        self.sleeping = threading.Event()
+        t = board.transport
+        orig = t._read_chunk
+
+        def late() -> bytes:
+            if self.count > 0:
+                self.count -= 1
+                self.sleeping.set()
+                time.sleep(self.delay)
+                self.slept += self.delay
+            return orig()
+
+        t._read_chunk = late  # type: ignore[method-assign]
+
+
+def test_ack_arrives_while_the_reader_reads_late() -> None:
+    with PtyPeer() as peer, rotorlink.connect(peer.path, timeout=0.2) as board:
+        late = _LateReader(board, 0.6)  # three times the command timeout
+        late.count = 3
+        assert late.sleeping.wait(5.0)  # the reader sleeps now, before its next read
+        t0 = time.monotonic()
+        board.configure_failsafe(100, 300)  # ACK waits in the pty while the reader sleeps
+        took = time.monotonic() - t0
+        assert took >= 0.3  # the reply waited unread past the 0.2 s timeout
+        names = [m.name for m in peer.received]
+        assert "CONFIG_FAILSAFE" in names
+
+
+def test_ack_arrives_while_a_tap_holds_the_reader() -> None:
+    with PtyPeer() as peer, rotorlink.connect(peer.path, timeout=0.2) as board:
+        slow = {"n": 0}
+
+        def tap(batch: RxBatch) -> None:
+            if slow["n"] < 2 and batch.messages:
+                slow["n"] += 1
+                time.sleep(0.5)  # the reader works through a read: no time passes
+
+        board.add_batch_tap(tap)
+        peer.send("RANGE", t_us=1, distance=1, quality=1, status=0)
+        board.configure_failsafe(100, 300)
+        assert slow["n"] >= 1
+
+
+def test_a_silent_link_still_times_out_with_the_clear_error() -> None:
+    with PtyPeer(ignore=frozenset({"CONFIG_FAILSAFE"})) as peer, \
+            rotorlink.connect(peer.path, timeout=0.3) as board:
+        with pytest.raises(CommandTimeout, match=r"CONFIG_FAILSAFE \(seq \d+\) got no ACK or "
+                           r"NACK within 300 ms"):
+            board.configure_failsafe(100, 300)
+        assert board.transport.in_waiting() == 0
+
+
+def test_handshake_discards_the_backlog_on_the_line() -> None:
+    with PtyPeer() as peer:
+        board = rotorlink.Board(open_transport(peer.path), timeout=0.5, handshake=False)
+        try:
+            late = _LateReader(board, 0.5)
+            late.count = 1
+            assert late.sleeping.wait(5.0)
+            # the line fills while the host does not read, as a board
+            # streaming into a busy host's port does; the peer then only answers
+            os.set_blocking(peer.master, False)
+            frame = peer.encoder.encode("IMU", t_us=5, accel=[1, 2, 3], gyro=[4, 5, 6], temp=7)
+            queued = 0
+            try:
+                while queued < 1 << 20:
+                    queued += os.write(peer.master, frame)
+            except BlockingIOError:
+                pass
+            os.set_blocking(peer.master, True)
+            for _ in range(500):  # the pty hands bytes to the reader side asynchronously
+                if board.transport.in_waiting() >= 100 * len(frame):
+                    break
+                time.sleep(0.01)
+            assert board.transport.in_waiting() >= 100 * len(frame), queued  # the backlog
+            info = board.handshake()
+            assert info.firmware == "1.2.3"
+            # nothing of what was queued before HELLO_REQ was taken for telemetry
+            assert board.counters.by_message.get("IMU", 0) == 0
+            assert board.counters.by_message["HELLO"] == 1
+        finally:
+            board.close()
+
+
+# ------------------------------------------------------------------- TCP
+
+
+@pytest.fixture
+def tcp_server() -> Iterator[tuple[socket.socket, list[socket.socket]]]:
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(4)
+    conns: list[socket.socket] = []
+    yield srv, conns
+    for c in conns:
+        c.close()
+    srv.close()
+
+
+def test_socket_links_set_tcp_nodelay(tcp_server: Any) -> None:
+    srv, conns = tcp_server
+    port = srv.getsockname()[1]
+    accepted = threading.Thread(target=lambda: conns.append(srv.accept()[0]))
+    accepted.start()
+    t = open_transport(f"socket://127.0.0.1:{port}")
+    try:
+        accepted.join()
+        sock = t._sock  # type: ignore[attr-defined]
+        assert sock.getsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY) == 1
+        conns[0].sendall(b"\x01\x02\x00")
+        deadline = time.monotonic() + 5
+        while t.in_waiting() < 3 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert t.in_waiting() == 3
+        assert t.read() == b"\x01\x02\x00"
+    finally:
+        t.close()
+
+
+def test_a_busy_tcp_endpoint_is_reported_as_in_use(still: Any) -> None:
+    first = rotorlink.connect(still.url)
+    try:
+        with pytest.raises(PortBusy, match="is in use: it accepted the connection and closed "
+                                           "it at once"):
+            rotorlink.connect(still.url)
+        first.configure_failsafe(100, 300)  # the first client is untouched
+    finally:
+        first.close()
+
+
+# ------------------------------------------------------------------ resets
+
+
+def _wait_reset(board: rotorlink.Board, limit_s: float = 30.0) -> BoardReset:
+    end = time.monotonic() + limit_s  # a bound for a broken build, not a timing
+    while time.monotonic() < end:
+        try:
+            board.check()
+        except BoardReset as exc:
+            return exc
+        time.sleep(0.02)
+    raise AssertionError("no BoardReset")
+
+
+@pytest.mark.parametrize(("fault", "cause"), [("brownout", "BROWNOUT"),
+                                              ("loop_hang", "WATCHDOG")])
+def test_a_reset_mid_session_raises_board_reset_with_its_cause(fault: str, cause: str) -> None:
+    from rotorlink import sim
+
+    with sim.launch(rig="still", seed=31, speed="real") as emu, \
+            rotorlink.connect(emu.url) as board:
+        board.configure_failsafe(100, 300)
+        if fault == "loop_hang":  # the watchdog must be armed first (STATUS flags bit3)
+            sub = board.subscribe("STATUS")
+            while (s := sub.get(timeout=5.0)) is not None and not s.msg.flags & 8:
+                pass
+            sub.close()
+        emu.fault(fault)
+        err = _wait_reset(board)
+        assert err.cause == cause and err.cause_code == {"BROWNOUT": 3, "WATCHDOG": 1}[cause]
+        assert not err.reopened and "reset mid-session" in str(err)
+        assert board.counters.board_resets == 1
+        with pytest.raises(BoardReset):
+            board.set_outputs({0: 1500})  # nothing more goes into a closed session
+        with pytest.raises(BoardReset):
+            board.configure_failsafe(100, 300)
+        assert emu.truth()["boots"] == 2
+
+
+def test_reopen_on_reset_opens_a_new_session_once() -> None:
+    from rotorlink import sim
+
+    with sim.launch(rig="still", seed=32, speed="real") as emu, \
+            rotorlink.connect(emu.url, reopen_on_reset=True) as board:
+        board.configure_failsafe(100, 300)
+        emu.fault("brownout")
+        err = _wait_reset(board)
+        assert err.reopened and err.cause == "BROWNOUT"
+        board.check()  # raised once; the new session works
+        board.configure_failsafe(100, 300)
+        assert board.info.reset_cause == "BROWNOUT"
+        assert board.counters.board_resets == 1
+
+
+def test_a_requested_reboot_is_no_board_reset() -> None:
+    from rotorlink import sim
+
+    with sim.launch(rig="still", seed=33, speed="real") as emu, \
+            rotorlink.connect(emu.url) as board:
+        board.reboot("NORMAL")
+        emu.wait_board_time(emu.board_time() + 300_000)
+        board.check()  # our own REBOOT: the session ended, nothing to report
+        assert board.counters.board_resets == 0
