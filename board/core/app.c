@@ -14,9 +14,11 @@
  *      the drivers' work does not wait for the next pass;
  *   4. outputs decided again if step 3 changed what they depend on
  *      (takeover, fresh pilot channels, a sensor fault);
- *   5. telemetry: each stream due or each fresh sample sent, or dropped and
- *      counted when the transmit ring is short; nothing waits;
- *   6. a pending REBOOT waits for the rings to drain, then resets;
+ *   5. telemetry: each stream due or each fresh sample queued behind the
+ *      replies (link.h: a reply waits behind at most 160 B of telemetry),
+ *      or dropped and counted when the queue is full; nothing waits;
+ *   6. a pending REBOOT (telemetry stopped and discarded when it was
+ *      accepted) waits for the rings to drain, then resets;
  *   7. loop timing; the watchdog is kicked only if this pass was healthy.
  */
 #include "app.h"
@@ -420,6 +422,12 @@ static void send_samples(uint32_t fresh, uint64_t now_us)
 
 /* ---- reboot ---------------------------------------------------------------------- */
 
+/* The HAL has no "transmission complete" query, so after the ring is empty
+ * (the last byte handed to the UART's data register) the board waits
+ * CFG_REBOOT_GRACE_US (1 ms: 92 character times at 921600 baud, for the
+ * 2 characters in the data and shift registers, and the CAN mailboxes'
+ * 3 frames of 130 us) before the reset. The drain itself is bounded
+ * (CFG_REBOOT_FLUSH_MAX_US) so a stuck line cannot keep the board up. */
 static void reboot_step(uint64_t now_us)
 {
     if (!core.reboot_pending)
