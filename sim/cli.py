@@ -26,6 +26,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--host-wait-s", type=float, default=5.0,
                    help="host-paced mode: a link client that reads nothing for this long (wall) "
                         "while bytes wait counts as gone and the board runs on (default 5)")
+    p.add_argument("--lockstep-ms", type=float, default=0.0, metavar="PERIOD",
+                   help="lockstep: each host frame lets board time run exactly PERIOD ms past "
+                        "where the last step ended (T0 + k PERIOD), and board time holds there "
+                        "until the next frame for as long as the host stays linked (no timeout); "
+                        "replaces --pace-lead-ms; default 0 = off")
     p.add_argument("--pace-lead-ms", type=float, default=20.0,
                    help="fast modes: board time runs at most this far ahead of the host's last "
                         "frame while the host is sending (default 20; 0 = off)")
@@ -94,6 +99,9 @@ def options_from_args(args: argparse.Namespace) -> object:
         raise ParamsError(f"--pace-lead-ms must be >= 0, got {args.pace_lead_ms}")
     if not 0 < args.pace_wait_s <= 3600:
         raise ParamsError(f"--pace-wait-s must be in (0, 3600] s, got {args.pace_wait_s}")
+    if not 0 <= args.lockstep_ms <= 10_000 or 0 < args.lockstep_ms < 0.25:
+        raise ParamsError(f"--lockstep-ms must be 0 (off) or in [0.25, 10000] ms, "
+                          f"got {args.lockstep_ms}")
     if not 0.25 <= args.host_lead_ms <= 10_000:
         raise ParamsError(f"--host-lead-ms must be in [0.25, 10000] ms, got {args.host_lead_ms}")
     if not 0 < args.host_wait_s <= 3600:
@@ -104,6 +112,7 @@ def options_from_args(args: argparse.Namespace) -> object:
                    pty=not args.no_pty, can=args.can, pace_lead_ms=args.pace_lead_ms,
                    pace_wait_s=args.pace_wait_s, strict_wall=args.strict_wall,
                    host_lead_ms=args.host_lead_ms, host_wait_s=args.host_wait_s,
+                   lockstep_ms=args.lockstep_ms,
                    duration_s=args.duration, image=img, flash_file=args.flash, record=args.record,
                    wait_client=args.wait_client, build=not args.no_build, pilot=pilot,
                    exit_with_parent=args.exit_with_parent)

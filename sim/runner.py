@@ -52,6 +52,7 @@ class Options:
     strict_wall: bool = False  # board time follows the wall clock, read or not
     host_lead_ms: float = 20.0  # host-paced: board time past the host's oldest unread byte
     host_wait_s: float = 5.0  # host-paced: a reader that reads nothing this long is gone
+    lockstep_ms: float = 0.0  # > 0: each host frame lets board time run exactly this far
     duration_s: float | None = None
     image: bytes | None = None
     flash_file: str | None = None  # --flash FILE: the flash kept in FILE across runs
@@ -186,6 +187,9 @@ class Emulator:
         self.rom = BoardRom(self.eng, self.flash_file.write if self.flash_file else None)
         self.last_frame_us = 0
         self.last_frame_wall = -1e9
+        self.lock_until: int | None = None  # lockstep: where board time holds next
+        self.lock_steps = 0
+        self.lock_prev_byte = 0
         self.schedule: list[tuple[int, bool, Fault]] = []
         self.active: dict[str, Fault] = {}
         for f in opts.faults:
@@ -268,6 +272,18 @@ class Emulator:
             # when the frame reaches the firmware (later under a latency fault; now if dropped)
             self.last_frame_us = max(self.eng.link_rx_done_us(), self.eng.time_us())
             self.last_frame_wall = time.monotonic()
+        if self.opts.lockstep_ms > 0:
+            # one step per frame (a delimiter after a non-delimiter), from where the
+            # last step ended (or from now, once the board is past it): the steps end
+            # at T0 + k * period however the host's frames fall into reads
+            prev = self.lock_prev_byte
+            frames = sum(1 for i, b in enumerate(data)
+                         if b == 0 and (data[i - 1] if i else prev) != 0)
+            self.lock_prev_byte = data[-1]
+            if frames:
+                base = max(self.lock_until or 0, self.eng.time_us())
+                self.lock_until = base + frames * round(self.opts.lockstep_ms * 1000)
+                self.lock_steps += frames
 
     def _board_bytes(self, data: bytes, t_us: int | None = None) -> None:
         if not data:
@@ -415,6 +431,8 @@ class Emulator:
         s["tcp_trimmed"] = self.tcp.trimmed
         s["link_rx_held"] = self.rx_held
         s["reset_dropped"] = self.reset_dropped
+        s["lockstep_steps"] = self.lock_steps
+        s["lockstep_until_us"] = -1 if self.lock_until is None else self.lock_until
         s["rom_bytes_in"] = self.rom_bytes_in
         s["rom_bytes_out"] = self.rom_bytes_out
         s["board_time_us"] = self.eng.time_us()
@@ -487,6 +505,10 @@ class Emulator:
                                                and time.monotonic() - self.pty.reader_seen < 0.5)
 
     # ---- resets and host pacing ---------------------------------------------------------
+    def _lock_linked(self) -> bool:
+        """Lockstep holds while a TCP link client is connected or a pty reader is there."""
+        return self.tcp.client is not None or (self.pty is not None and self.pty.present())
+
     def _resets(self) -> int:
         """Boots plus bootloader entries: changes whenever the board resets.
         (The raw stats call: the dict of Engine.stats() costs half a 1 ms chunk.)"""
@@ -582,7 +604,18 @@ class Emulator:
                 self._poll_io(0.002)
                 continue
             # pacing on the host's frames: stay within lead_us of the last one
-            if lead_us > 0 and fast and time.monotonic() - self.last_frame_wall < opts.pace_wait_s:
+            if self.lock_until is not None:
+                # lockstep: hold at the step's end for as long as the host stays linked
+                if not self._lock_linked():
+                    self.lock_until = None
+                elif now >= self.lock_until:
+                    self.stalls += 1
+                    self._poll_io(0.0005)
+                    continue
+                else:
+                    chunk = min(chunk, self.lock_until - now)
+            elif lead_us > 0 and fast and opts.lockstep_ms <= 0 \
+                    and time.monotonic() - self.last_frame_wall < opts.pace_wait_s:
                 limit = self.last_frame_us + lead_us
                 if now >= limit:
                     self.stalls += 1

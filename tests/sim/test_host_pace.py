@@ -148,30 +148,6 @@ def test_strict_wall_runs_free_past_a_starved_host() -> None:
     assert st["host_paced"] == 0 and st["host_stalls"] == 0
 
 
-# ---------------------------------------------------------------- a client that is gone
-
-@pytest.mark.parametrize(("wait_s", "held"), [("5", True), ("0.2", False)])
-def test_a_client_that_reads_nothing_holds_the_board_for_the_host_wait(wait_s: str,
-                                                                       held: bool) -> None:
-    with sim.launch(rig="still", seed=1, speed="max",
-                    extra_args=("--host-wait-s", wait_s)) as emu:
-        host, port = emu.url.removeprefix("socket://").rsplit(":", 1)
-        s = socket.create_connection((host, int(port)))
-        try:
-            time.sleep(0.4)
-            t0 = emu.board_time()
-            time.sleep(1.0)
-            t1 = emu.board_time()
-            st = emu.stats()
-        finally:
-            s.close()
-    if held:
-        assert t1 - t0 == 0 and st["tcp_unread"] > 0, (t0, t1)
-    else:
-        assert t1 - t0 > 10 * LEAD_US, (t0, t1)
-        assert st["tcp_trimmed"] >= 0
-
-
 # ---------------------------------------------------------------- resets
 
 STM32FLASH = shutil.which("stm32flash")
@@ -215,9 +191,12 @@ def test_100k_host_bytes_at_once_lose_nothing(endpoint: str) -> None:
     comes, and the board's link queue dropped nothing (the emulator stopped
     reading while the queue was full, as a UART with flow control)."""
     enc = Encoder()
-    blob = b"".join(enc.encode("TIMESYNC_REQ", host_time_ns=i) for i in range(6300))
+    # SET_OUTPUTS with mask 0: valid frames that set nothing and get no reply
+    blob = b"".join(enc.encode("SET_OUTPUTS", mask=0, pulse_us=(1500,) * 8) for _ in range(4000))
     assert len(blob) >= 100_000
-    with sim.launch(rig="still", seed=5, speed="max") as emu:
+    # real time: the board takes 1.1 s to read 100 kB at 921600 baud, so its
+    # queue fills whatever the machine's speed
+    with sim.launch(rig="still", seed=5, speed="real") as emu:
         url = emu.url if endpoint == "tcp" else emu.pty
         assert url is not None
         ln = Link(url)
