@@ -13,6 +13,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+import serial
 
 HERE = Path(__file__).resolve().parent
 CC = "arm-none-eabi-gcc"
@@ -238,3 +239,44 @@ def _close_pair(*socks: socket.socket) -> None:
     for s in socks:
         with contextlib.suppress(OSError):
             s.shutdown(socket.SHUT_RDWR)
+
+
+class CutAt:
+    """A PtyBootloader ``line_fault`` that, once ``limit`` host bytes have
+    reached the ROM, calls ``action`` (kill or interrupt the flasher) from the
+    ROM's own thread and drops every later byte until ``release()``: the flash
+    stops at that byte count however late the test process gets the CPU."""
+
+    def __init__(self, limit: int) -> None:
+        self.limit = limit
+        self.action: Callable[[], None] | None = None
+        self.seen = 0
+        self.cut = threading.Event()
+        self._dropping = False
+
+    def __call__(self, chunk: bytes) -> bytes:
+        if self._dropping:
+            return b""
+        room = self.limit - self.seen
+        self.seen += len(chunk)
+        if room > len(chunk):
+            return chunk
+        self._dropping = True
+        if self.action is not None:
+            self.action()
+        self.cut.set()
+        return chunk[: max(room, 0)]
+
+    def release(self) -> None:
+        self._dropping = False
+        self.limit = 1 << 62
+
+
+def read_exactly(port: serial.SerialBase, n: int, limit_s: float = 30.0) -> bytes:
+    """``n`` bytes from ``port``; the generous limit only stops a broken run
+    (a loaded machine may take long to deliver, never to be wrong)."""
+    end = time.monotonic() + limit_s
+    got = bytearray()
+    while len(got) < n and time.monotonic() < end:
+        got += port.read(n - len(got))
+    return bytes(got)

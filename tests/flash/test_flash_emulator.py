@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 import rotorlink.board as rb
-from flash_helpers import OnlyFirst, RebootLine, SlowProxy, double_flip
+from flash_helpers import CutAt, OnlyFirst, RebootLine, SlowProxy, double_flip
 from rotorlink.errors import RotorlinkError
 from rotorlink.flash import BoardArmedError, NoSyncError, PostFlashError, VerifyError
 from rotorlink.flash.flasher import flash_image
@@ -105,19 +105,18 @@ def test_killed_flash_leaves_bootloader_and_rerun_completes(
     emu: EmulatorProcess, firmware
 ) -> None:
     elf = firmware(version=(5, 0, 1), fill=60_000)
-    line = SlowProxy(emu.url, rate=20_000)  # about a 230400-baud line, host to board
+    # about a 230400-baud line, host to board, killed (and cut) at 20000 bytes
+    cut = CutAt(20_000)
+    line = SlowProxy(emu.url, rate=20_000, fault=cut)
     try:
         cmd = [PY, "-m", "rotorlink.flash", str(elf), line.url, "-q"]
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-        deadline = time.monotonic() + 120
-        while line.forwarded < 20_000 and proc.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.01)
-        assert proc.poll() is None, proc.communicate()
-        proc.send_signal(signal.SIGKILL)
-        proc.wait()
+        cut.action = lambda: proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=300)
+        assert cut.cut.is_set(), proc.communicate()
+        assert proc.returncode == -signal.SIGKILL
     finally:
         line.close()
-    time.sleep(0.3)
     assert emu.truth()["mode"] == "bootloader"  # no GO: the board waits in its ROM
     with pytest.raises(RotorlinkError):
         rb.connect(emu.url, timeout=0.3)  # and the firmware is not running

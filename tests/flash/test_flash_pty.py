@@ -11,13 +11,12 @@ import signal
 import subprocess
 import sys
 import threading
-import time
 import tty
 from pathlib import Path
 
 import pytest
 import serial
-from flash_helpers import OnlyFirst, double_flip, objcopy
+from flash_helpers import CutAt, OnlyFirst, double_flip, objcopy, read_exactly
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from rotorlink.flash import (
@@ -97,8 +96,7 @@ def test_recovers_a_rom_stuck_inside_write_memory(rom: PtyBootloader, firmware) 
         x ^= b
     port.write(b"\x7f" + bytes([0x31, 0xCE]) + addr + bytes([x, 0xFF]) + b"\x00" * 100)
     port.flush()
-    time.sleep(0.1)
-    assert port.read(16) == b"\x79\x79\x79"  # sync, command, address: now inside the data
+    assert read_exactly(port, 3) == b"\x79\x79\x79"  # sync, command, address: in the data
     port.close()
     elf = firmware(version=(1, 0, 9), fill=3000)
     img = load_image(elf)
@@ -111,16 +109,15 @@ def test_interrupted_flash_then_rerun_completes(firmware, tmp_path: Path) -> Non
     """Kill the flasher process mid-write; the same command again finishes the job."""
     elf = firmware(version=(3, 3, 3), fill=20000)
     img = load_image(elf)
-    with PtyBootloader(baud=115200) as server:  # paced like a real 115200 8E1 line
+    cut = CutAt(6000)  # the flasher is killed when the ROM has had 6000 bytes
+    with PtyBootloader(baud=115200, line_fault=cut) as server:  # paced like 115200 8E1
         cmd = [PY, "-m", "rotorlink.flash", str(elf), server.pty, "--no-confirm", "-q"]
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-        deadline = time.monotonic() + 60
-        while server.bytes_in < 6000 and proc.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.02)
-        assert proc.poll() is None, proc.communicate()
-        proc.send_signal(signal.SIGKILL)
-        proc.wait()
-        time.sleep(0.2)
+        cut.action = lambda: proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=120)
+        assert cut.cut.is_set(), proc.communicate()
+        assert proc.returncode == -signal.SIGKILL
+        cut.release()
         written = bytes(server.flash.data[: img.span])
         assert written != img.contiguous(), "the flash finished before the kill"
         assert server.go_addresses == []  # still in the bootloader
@@ -337,15 +334,15 @@ def test_rotorlink_flash_cli_end_to_end(rom: PtyBootloader, firmware) -> None:
 def test_ctrl_c_leaves_the_rom_ready_for_a_rerun(firmware) -> None:
     elf = firmware(version=(6, 2, 0), fill=20000)
     img = load_image(elf)
-    with PtyBootloader(baud=115200) as server:
+    cut = CutAt(4000)  # Ctrl-C when the ROM has had 4000 bytes, the line cut there too
+    with PtyBootloader(baud=115200, line_fault=cut) as server:
         cmd = [PY, "-m", "rotorlink.flash", str(elf), server.pty, "--no-confirm", "-q"]
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        deadline = time.monotonic() + 60
-        while server.bytes_in < 4000 and proc.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.02)
-        proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=60)
-        assert proc.returncode == 130
+        cut.action = lambda: proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+        assert cut.cut.is_set()
+        cut.release()
+        assert proc.returncode == 130, err
         assert "run the same command again" in err
         assert server.go_addresses == []
         again = subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False)
@@ -481,8 +478,7 @@ def test_recovers_a_rom_stuck_reading_an_erase_list(rom: PtyBootloader, firmware
     port = open_bootloader_port(rom.pty)
     port.write(b"\x7f\x44\xbb")  # EXTENDED ERASE accepted, its sector list never sent
     port.flush()
-    time.sleep(0.1)
-    assert port.read(8) == b"\x79\x79"
+    assert read_exactly(port, 2) == b"\x79\x79"
     port.close()
     elf = firmware(version=(1, 0, 10), fill=3000)
     img = load_image(elf)
