@@ -208,3 +208,29 @@ def test_week_rollover_wraps_itow_to_zero(harness: Path) -> None:
     k = next(i for i in range(1, len(itows)) if itows[i] < itows[i - 1])
     assert itows[k] == 0 or itows[k] < 100  # first epoch of the new week
     assert itows[k - 1] >= 604_800_000 - 100
+
+
+def test_board_gps_telemetry_carries_consistent_time() -> None:
+    """End to end: the firmware's GPS messages from the emulator (model, real
+    driver, core, link) keep iTOW and the UTC fields consistent."""
+    from rotorlink.protocol import CATALOGUE_HASH, PROTOCOL_VERSION, Encoder, StreamDecoder
+    from rotorlink.sim import image as image_mod
+    from rotorlink.sim.lib import Engine
+
+    eng = Engine()
+    eng.start("stand", 3)
+    eng.flash_load(image_mod.default_image())
+    enc, dec = Encoder(), StreamDecoder()
+    eng.run(100_000)
+    eng.link_rx(b"\0" + enc.encode("HELLO_REQ", proto_version=PROTOCOL_VERSION,
+                                   catalogue_hash=CATALOGUE_HASH))
+    gps = []
+    for _ in range(200):  # 4 s of board time
+        eng.run(20_000)
+        gps += [m for m in dec.feed(eng.link_tx()) if getattr(m, "name", "") == "GPS"]
+    ubx = [m for m in gps if m.source == 0 and m.valid & 0x03 == 0x03]
+    assert len(ubx) >= 20, f"{len(gps)} GPS messages, {len(ubx)} from NAV-PVT with date and time"
+    for m in ubx:
+        utc = dt.datetime(m.year, m.month, m.day, m.hour, m.minute, m.second)
+        _, itow = _gps_week_itow(utc)
+        assert m.itow_ms // 1000 == itow // 1000, (utc.isoformat(), m.itow_ms, itow)
