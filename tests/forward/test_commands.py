@@ -347,29 +347,31 @@ def test_pymavlink_signer_for_longer_than_two_seconds(coaxial: Any, key: bytes,
                 wait_until(lambda n=n: len(acks()) == n, f"the ACK of command {n}")
             lag = mavlink_now() - gcs.mav.signing.timestamp
             pulses = [s.msg.field("pulse_us")[SERVO] for s in outputs.drain()]
-            # a replay of the station's last message, then a fresh command: the
-            # fresh one's ACK means the replay was handled (one socket, in order)
+            # a command, its replay, then a fresh command: the fresh one's ACK
+            # means the replay was handled (one socket, read in order)
             last = bytes(gcs.mav.command_long_encode(
                 1, 1, mavlink.MAV_CMD_DO_SET_SERVO, 0, SERVO + 1, 1700, 0, 0, 0, 0, 0
             ).pack(gcs.mav))
             gcs.mav.seq = (gcs.mav.seq + 1) & 0xFF
             gcs.write(last)
             gcs.write(last)
-            wait_until(lambda: len(acks()) == sent + 1, "the ACK after the replay")
+            gcs.mav.command_long_send(1, 1, mavlink.MAV_CMD_DO_SET_SERVO, 0, SERVO + 1,
+                                      1700, 0, 0, 0, 0, 0)
+            wait_until(lambda: len(acks()) == sent + 2, "the ACK after the replay")
             st = fwd.stats()
             heartbeats = fwd.heartbeats
     finally:
         gcs.close()
     # the station's signing time fell seconds behind: a 2 s window would refuse it
-    assert gcs.mav.signing.timestamp - start_ts == sent + 1
+    assert gcs.mav.signing.timestamp - start_ts == sent + 2
     assert lag > 250_000, lag
-    assert st.auth["accepted"] == sent + 1
+    assert st.auth["accepted"] == sent + 2
     assert st.auth["replayed"] == 1
     assert st.auth["stale"] == st.auth["bad_signature"] == st.auth["unsigned"] == 0
-    assert st.inbound["by_name"]["SET_OUTPUTS"] == sent + 1
+    assert st.inbound["by_name"]["SET_OUTPUTS"] == sent + 2
     assert 1700 in pulses
     ack_msgs = [m for m in got if m.get_type() == "COMMAND_ACK"]
-    assert len(ack_msgs) == sent + 1
+    assert len(ack_msgs) == sent + 2
     assert all(a.result == mavlink.MAV_RESULT_ACCEPTED and a.target_system == 255
                and a.target_component == mavlink.MAV_COMP_ID_MISSIONPLANNER for a in ack_msgs)
     # everything the station got is signed with the key and from the board's system

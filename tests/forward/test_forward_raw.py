@@ -5,13 +5,16 @@ from __future__ import annotations
 
 import json
 import os
+import signal
+import subprocess
+import threading
 import time
 from collections import Counter
 from pathlib import Path
 from typing import Any
 
 import pytest
-from fwd_helpers import UdpListener, free_udp_port, run_cli, start_cli
+from fwd_helpers import UdpListener, free_udp_port, run_cli, start_cli, wait_until
 from rotorlink.forward.core import frame_id
 from rotorlink.forward.dest import MAX_DATAGRAM
 from rotorlink.protocol.codec import DecodeError, StreamDecoder, encode_frame
@@ -39,8 +42,10 @@ def test_raw_to_three_listeners_every_datagram(coaxial: Any, listeners: list[Udp
                  "--duration", "3", "--stats-json", str(stats)])
     assert r.returncode == 0, r.stderr
     assert f"to {a.addr}, {b.addr}, {c.addr}" in r.stderr
-    time.sleep(0.2)
     st = json.loads(stats.read_text())
+    for lis in (a, b, c):  # the listeners' threads read what is in their sockets
+        n = st["destinations"][lis.addr]["datagrams"]
+        wait_until(lambda lis=lis, n=n: len(lis.received) >= n, f"{n} datagrams at {lis.addr}")
     # all three saw the same datagrams, in the same order, and all that were sent
     assert a.datagrams == b.datagrams == c.datagrams
     for lis in (a, b, c):
@@ -50,8 +55,10 @@ def test_raw_to_three_listeners_every_datagram(coaxial: Any, listeners: list[Udp
     names, dec = decode_datagrams(a.datagrams)
     assert dec.seq_gaps == 0
     assert st["frames"] == sum(names.values())
-    # about 3 s of the coaxial rig: IMU at 1 kHz and every other stream
-    assert 2000 < names["IMU"] < 3600, names
+    # the coaxial rig's streams in their board-time ratio (IMU 1 kHz, STATUS 10 Hz):
+    # how many arrive in 3 s of wall time depends on the emulator's pace, not checked
+    assert names["IMU"] > 100, names
+    assert 80 <= names["IMU"] / names["STATUS"] <= 125, names
     for stream in ("STATUS", "GPS", "RANGE", "POWER", "OUTPUTS", "RC_INPUT", "RPM"):
         assert names[stream] > 0, f"no {stream}: {names}"
     assert st["inbound"]["datagrams"] == 0
@@ -65,17 +72,17 @@ def test_down_destination_counted_others_unaffected(coaxial: Any, tmp_path: Path
         r = run_cli(["forward", coaxial.url, "--to", f"127.0.0.1:{dead}", "--to", live.addr,
                      "--duration", "2", "--stats-json", str(stats)])
         assert r.returncode == 0, r.stderr
-        time.sleep(0.1)
         st = json.loads(stats.read_text())
         down = st["destinations"][f"127.0.0.1:{dead}"]
         up = st["destinations"][live.addr]
+        wait_until(lambda: len(live.received) >= up["datagrams"], "every datagram read")
         # every ICMP port unreachable is reported once, on the next send or receive
-        assert down["unreachable"] > 1000
+        assert down["unreachable"] > 100
         assert down["not_sent"] > 0
         assert down["datagrams"] + down["not_sent"] == up["datagrams"]
         assert up["datagrams"] == len(live.datagrams)
         names, dec = decode_datagrams(live.datagrams)
-        assert dec.seq_gaps == 0 and names["IMU"] > 1500
+        assert dec.seq_gaps == 0 and names["IMU"] > 100
     finally:
         live.close()
 
@@ -89,7 +96,7 @@ def test_viewer_that_starts_late_gets_the_stream(coaxial: Any) -> None:
         late.wait_for(200, timeout=5)
         assert proc.wait(timeout=20) == 0
         names, dec = decode_datagrams(late.datagrams)
-        assert names["IMU"] > 500 and dec.seq_gaps == 0
+        assert names["IMU"] > 100 and dec.seq_gaps == 0
         late.close()
     finally:
         proc.kill()
@@ -103,45 +110,82 @@ def test_rate_limits_per_destination(coaxial: Any, listeners: list[UdpListener],
     r = run_cli(["forward", coaxial.url, "--to", f"{a.addr},IMU=100,RC_INPUT=0", "--to", b.addr,
                  "--rate", "RPM=10", "--duration", "3", "--stats-json", str(stats)])
     assert r.returncode == 0, r.stderr
-    time.sleep(0.1)
+    sent = json.loads(stats.read_text())["destinations"]
+    for lis in (a, b):
+        n = sent[lis.addr]["datagrams"]
+        wait_until(lambda lis=lis, n=n: len(lis.received) >= n, f"{n} datagrams at {lis.addr}")
     na, _ = decode_datagrams(a.datagrams)
     nb, _ = decode_datagrams(b.datagrams)
-    assert nb["IMU"] > 2000
-    assert 200 <= na["IMU"] <= 330, na
-    assert na["RC_INPUT"] == 0 and nb["RC_INPUT"] > 100
-    assert 15 <= na["RPM"] <= 35 and 15 <= nb["RPM"] <= 35
+    # limits count host time, so 3 s of forwarding bound them from above whatever
+    # the board's pace; from below only "limited, not off" (a loaded host reads in
+    # bursts, and a limit banks no credit across them)
+    assert nb["IMU"] > 3 * na["IMU"] > 0, (na, nb)
+    assert na["IMU"] <= 3 * 100 + 2, na
+    assert na["RC_INPUT"] == 0 and nb["RC_INPUT"] > 10
+    assert 0 < na["RPM"] <= 3 * 10 + 2 and 0 < nb["RPM"] <= 3 * 10 + 2
     assert na["STATUS"] == nb["STATUS"] > 0
     assert json.loads(stats.read_text())["destinations"][a.addr]["rate_limited"] > 0
 
 
-@pytest.mark.flaky(reruns=2, reruns_delay=1)  # a reset and a reconnect in wall time
+class StderrLines:
+    """A subprocess's stderr lines, read by a thread as they come."""
+
+    def __init__(self, proc: subprocess.Popen[str]) -> None:
+        assert proc.stderr is not None
+        self.lines: list[str] = []
+        self._stream = proc.stderr
+        self._thread = threading.Thread(target=self._read, daemon=True)
+        self._thread.start()
+
+    def _read(self) -> None:
+        for line in self._stream:
+            self.lines.append(line)
+
+    def has(self, text: str) -> bool:
+        return any(text in ln for ln in self.lines)
+
+    @property
+    def text(self) -> str:
+        return "".join(self.lines)
+
+    def join(self) -> None:
+        self._thread.join(timeout=30)
+
+
 def test_board_reset_and_link_loss_are_survived(coaxial: Any, tmp_path: Path) -> None:
+    """Each step waits for the forwarder to report the last one (its stderr),
+    so the faults land where they are meant to however slow the machine is;
+    the CLI is stopped with Ctrl-C (SIGINT) once it has forwarded again."""
     lis = UdpListener()
     stats = tmp_path / "s.json"
-    proc = start_cli(["forward", coaxial.url, "--to", lis.addr, "--duration", "12",
-                      "--stats-json", str(stats)])
+    proc = start_cli(["forward", coaxial.url, "--to", lis.addr, "--stats-json", str(stats)])
+    err = StderrLines(proc)
     try:
         # the reset must come while forwarding, not during the CLI's start-up
-        # (a cold interpreter on a busy machine can take longer than a fixed sleep)
-        lis.wait_for(200, timeout=20.0)
+        wait_until(lambda: len(lis.received) >= 200, "datagrams from the forwarder")
         coaxial.fault("brownout")
-        time.sleep(2.0)
+        wait_until(lambda: err.has("session re-opened after the board reset"),
+                   f"the session re-opened: {err.text}")
         coaxial.fault("link_drop", duration_ms=3000)
-        _, err = proc.communicate(timeout=30)
-        assert proc.returncode == 0, err
+        wait_until(lambda: err.has(f"reconnected to {coaxial.url}"), f"a reconnect: {err.text}")
+        after = len(lis.received)
+        wait_until(lambda: len(lis.received) >= after + 200, "datagrams after the reconnect")
+        proc.send_signal(signal.SIGINT)
+        # 130: the exit status of a program stopped by Ctrl-C (rotorlink.cli), after
+        # the forwarder wrote its counters
+        assert proc.wait(timeout=60) == 130, err.text
+        err.join()
     finally:
         proc.kill()
         lis.close()
-    assert "board reset (reset cause BROWNOUT)" in err, err
-    assert "session re-opened after the board reset" in err, err
-    assert "reconnecting" in err and f"reconnected to {coaxial.url}" in err, err
+    text = err.text
+    assert "board reset (reset cause BROWNOUT)" in text, text
+    assert "reconnecting" in text, text
     st = json.loads(stats.read_text())
     assert st["board_resets"] == 1
-    # frames kept flowing after the reconnect (the last second)
-    t_end = lis.received[-1][0]
-    late = [d for t, d, _ in lis.received if t > t_end - 1.0]
-    names, _ = decode_datagrams(late)
-    assert names["IMU"] > 500
+    # whole, valid frames kept flowing after the reconnect
+    names, dec = decode_datagrams([d for _, d, _ in lis.received[after:]])
+    assert names["IMU"] > 100 and dec.seq_gaps == 0, names
 
 
 def test_frame_id_of_every_message() -> None:

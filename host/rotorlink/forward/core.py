@@ -45,6 +45,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from rotorlink.board import ARM_MAGIC as _ARM_MAGIC
 from rotorlink.board import Board, Sample, enum_name
+from rotorlink.errors import RotorlinkError
 from rotorlink.forward.auth import DEFAULT_WINDOW_S, MavlinkVerifier, RawVerifier
 from rotorlink.forward.dest import (
     MAX_DATAGRAM,
@@ -142,6 +143,7 @@ class Forwarder:
         sndbuf: int | None = None,
         on_event: Callable[[str], None] | None = None,
         record_latency: bool = False,
+        low_latency: bool = True,
     ) -> None:
         names = streams_of(fmt)
         specs = [d if isinstance(d, DestinationSpec) else parse_destination(d, names)
@@ -160,6 +162,10 @@ class Forwarder:
         if allow_arm and not allow_commands:
             raise BadDestination("--allow-arm needs --allow-commands")
         self.format = fmt
+        self.low_latency = low_latency
+        """While attached, the Board reads without coalescing (its rx_coalesce
+        is 0): each read is forwarded as soon as it arrives. False keeps the
+        Board's coalescing (fewer wake-ups, up to rx_coalesce more latency)."""
         self.allow_commands = allow_commands
         self.allow_arm = allow_arm
         self.on_event = on_event or (lambda _text: None)
@@ -214,17 +220,33 @@ class Forwarder:
         # a byte stream opened mid-frame: what comes before its first
         # delimiter is the tail of a frame sent before we listened
         self._align = not board.transport.aligned
+        batches = hasattr(board, "add_batch_tap")
         if self.format == "raw":
-            self._detach.append(board.add_tap(self._on_chunk, frames=False))
+            if batches:  # the Board's bulk intake: whole frames of each read, decoded once
+                self._detach.append(board.add_batch_tap(self._on_batch_raw))
+            else:
+                self._detach.append(board.add_tap(self._on_chunk, frames=False))
         else:
-            self._decoder = StreamDecoder()
             self._synced = board.transport.aligned
-            anchor = None
-            if board.clock is not None:
-                anchor = board.clock.to_board_us(time.time_ns())
-            self._unwrap = _Unwrap(anchor)
-            self._detach.append(board.add_tap(self._on_chunk_mavlink, frames=False))
+            if batches:
+                self._detach.append(board.add_batch_tap(self._on_batch_mavlink))
+            else:
+                self._decoder = StreamDecoder()
+                clock = _known(board, "clock")
+                anchor = clock.to_board_us(time.time_ns()) if clock is not None else None
+                self._unwrap = _Unwrap(anchor)
+                self._detach.append(board.add_tap(self._on_chunk_mavlink, frames=False))
             self._next_heartbeat_ns = time.monotonic_ns()  # announce ourselves at once
+        coalesce = getattr(board, "rx_coalesce", None)
+        if self.low_latency and coalesce:
+            # the Board may let bytes gather between reads to save wake-ups; a
+            # forwarder is there for latency: every read goes out as it arrives
+            board.rx_coalesce = 0.0
+
+            def restore(b: Any = board, c: float = coalesce) -> None:
+                b.rx_coalesce = c
+
+            self._detach.append(restore)
         hello = board.subscribe("HELLO", callback=self._on_hello)
         self._detach.append(hello.close)
         return self
@@ -308,37 +330,56 @@ class Forwarder:
                 for part in _split_frames(b"".join(keep)):
                     d.send(part)
 
+    def _on_batch_raw(self, batch: Any) -> None:
+        self._on_chunk(batch.data, batch.t_host_ns)
+
+    def _on_batch_mavlink(self, batch: Any) -> None:
+        """One read of the link, decoded once by the Board (rotorlink.rx.RxBatch)."""
+        t_in = time.time_ns() if self.latency_ns is not None else 0
+        if batch.errors and self._synced:
+            self.decode_errors += len(batch.errors)
+        if batch.messages:
+            self._synced = True
+            self._forward_samples(batch.samples(), batch.t_host_ns, t_in)
+
     def _on_chunk_mavlink(self, data: bytes, t_host_ns: int) -> None:
+        """One read of the link as bytes (a Board without the batch API)."""
         t_in = time.time_ns() if self.latency_ns is not None else 0
         events = self._decoder.feed(data)
         if not events:
             return
+        unwrap = self._unwrap
+        samples: list[Sample] = []
+        for ev in events:
+            if type(ev) is DecodeError:
+                if self._synced:
+                    self.decode_errors += 1
+                continue
+            self._synced = True
+            tf = _TIME_FIELD.get(ev.name)
+            samples.append(Sample(ev, unwrap(ev[tf]) if tf is not None else None, t_host_ns))
+        if samples:
+            self._forward_samples(samples, t_host_ns, t_in)
+
+    def _forward_samples(self, samples: Sequence[Sample], t_host_ns: int, t_in: int) -> None:
+        """Translate a whole read's samples into one list of packed messages,
+        then send it: the per-message work is the translation alone."""
         tr = self.translator
         assert tr is not None
         now = time.monotonic_ns()
         self._now_ns = now
         want = self._want if self._limited else _want_all
-        unwrap = self._unwrap
         out: Packed = []
-        frames = 0
         with self._tx:
             tr.begin()
-            for ev in events:
-                if type(ev) is DecodeError:
-                    if self._synced:
-                        self.decode_errors += 1
-                    continue
-                self._synced = True
-                frames += 1
-                tf = _TIME_FIELD.get(ev.name)
-                t_board = unwrap(ev[tf]) if tf is not None else None
+            for sample in samples:
                 try:
-                    tr.translate_into(Sample(ev, t_board, t_host_ns), want, now, out)
+                    tr.translate_into(sample, want, now, out)
                 except Exception as exc:  # a bad value must not stop the board's reader
                     self.translate_errors += 1
                     if self.translate_errors == 1:
-                        self.on_event(f"cannot translate {ev.name} to MAVLink: {exc!r}")
-            self.frames += frames
+                        self.on_event(f"cannot translate {sample.msg.name} to MAVLink: {exc!r}")
+            self.frames += len(samples)
             if out:
                 self.messages += len(out)
                 self._send_packed(out, now)
@@ -393,7 +434,8 @@ class Forwarder:
     def _on_hello(self, sample: Sample) -> None:
         # a HELLO with the session closed, after ours was open, is the one a
         # board sends at boot; the reply to our HELLO_REQ has session_open = 1
-        if self._board is None or self._board.info is None or sample.msg.field("session_open"):
+        if self._board is None or _known(self._board, "info") is None \
+                or sample.msg.field("session_open"):
             return
         self.board_resets += 1
         if self.translator is not None:
@@ -554,6 +596,15 @@ class Forwarder:
             auth=auth,
             heartbeats=self.heartbeats,
         )
+
+
+def _known(board: Board, attr: str) -> Any:
+    """board.info / board.clock, or None before the handshake (a Board may
+    raise NotConnected for them then instead of returning None)."""
+    try:
+        return getattr(board, attr)
+    except RotorlinkError:
+        return None
 
 
 def _want_all(name: str) -> bool:

@@ -3,15 +3,26 @@ resets and lost links (what `rotorlink forward` runs)."""
 
 from __future__ import annotations
 
+import inspect
 import time
 from collections.abc import Callable
 
+from rotorlink import errors
 from rotorlink.board import Board, connect
 from rotorlink.errors import RotorlinkError
 from rotorlink.forward.core import Forwarder, ForwarderStats
 
 RECONNECT_INTERVAL_S = 0.5
 POLL_S = 0.05
+_BOARD_RESET: type[Exception] | None = getattr(errors, "BoardReset", None)
+_BOARD_REOPENS = "reopen_on_reset" in inspect.signature(connect).parameters
+"""A Board that re-opens the session after a reset itself (and says so once
+from check() with BoardReset(reopened=True)); an older one leaves it to us."""
+
+
+def _connect(url: str, timeout: float, baudrate: int, link_timeout: float) -> Board:
+    extra = {"reopen_on_reset": True} if _BOARD_REOPENS else {}
+    return connect(url, timeout=timeout, baudrate=baudrate, link_timeout=link_timeout, **extra)
 
 
 def serve(
@@ -32,7 +43,7 @@ def serve(
     re-opens the session. The first connection's failure is raised."""
     deadline = None if duration is None else time.monotonic() + duration
     next_stats = time.monotonic() + stats_interval if stats_interval > 0 else None
-    first = connect(url, timeout=timeout, baudrate=baudrate, link_timeout=link_timeout)
+    first = _connect(url, timeout, baudrate, link_timeout)
     forwarder.attach(first)
     board: Board | None = first
     say(f"forwarding {url} as {forwarder.format} to "
@@ -48,13 +59,18 @@ def serve(
                 try:
                     board.check()
                 except RotorlinkError as exc:
+                    if _BOARD_RESET is not None and isinstance(exc, _BOARD_RESET) \
+                            and getattr(exc, "reopened", False):
+                        forwarder.reset_seen.clear()
+                        say("session re-opened after the board reset")
+                        continue
                     say(f"{exc}; reconnecting")
                     forwarder.detach()
                     board.close(disarm=False)
                     board = None
                     lost_since = time.monotonic()
                     continue
-                if forwarder.reset_seen.is_set():
+                if forwarder.reset_seen.is_set() and not _BOARD_REOPENS:
                     forwarder.reset_seen.clear()
                     try:
                         board.handshake()
@@ -66,8 +82,7 @@ def serve(
                 continue
             lost_since = time.monotonic()
             try:
-                board = connect(url, timeout=timeout, baudrate=baudrate,
-                                link_timeout=link_timeout)
+                board = _connect(url, timeout, baudrate, link_timeout)
             except RotorlinkError:
                 board = None
                 continue
