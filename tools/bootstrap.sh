@@ -29,8 +29,10 @@ fi
 stamp=.venv/.rotorlink-deps
 # The editable install maps the top-level packages it found when it ran, so a
 # new package (a folder with __init__.py) needs a re-install as much as a
-# changed pyproject.toml does.
-want=$( { cat pyproject.toml; ls -d host/*/__init__.py host/rotorlink/*/__init__.py 2>/dev/null; } \
+# changed pyproject.toml or setup.py (the package map) does. The editable
+# install builds no C: in the checkout `make sim-lib` builds the emulator
+# library when it is first used.
+want=$( { cat pyproject.toml setup.py; ls -d host/*/__init__.py host/rotorlink/*/__init__.py 2>/dev/null; } \
         | sha256sum | cut -d' ' -f1)
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
     echo "bootstrap: installing Python dependencies into .venv"
