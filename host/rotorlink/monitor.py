@@ -3,7 +3,11 @@
 One row per message type seen: rate, count, age and the last values in SI
 units (enums by name); then sensor health and the link counters, host side
 and board side (STATUS). `--duration S` stops after S seconds, `--once`
-collects for a second and prints one snapshot (for scripts and tests)."""
+collects for a second and prints one snapshot (for scripts and tests).
+
+A board that resets while monitored (watchdog, brown-out) is an alert at
+the top of the dashboard, with the reset cause and when; the monitor opens
+a new session and goes on showing what the board sends."""
 
 from __future__ import annotations
 
@@ -20,6 +24,7 @@ from rich.table import Table
 
 from rotorlink.board import Board, Sample, enum_name
 from rotorlink.cliutil import add_connection_args, open_session
+from rotorlink.errors import BoardReset
 from rotorlink.protocol.catalogue import ENUMS
 from rotorlink.protocol.message import Message
 
@@ -79,6 +84,8 @@ class StreamStats:
 
     def __init__(self) -> None:
         self.streams: dict[str, StreamState] = {}
+        self.alerts: list[Alert] = []
+        """Board resets seen while monitoring (filled when monitor() returns)."""
         self._lock = threading.Lock()
 
     def feed(self, sample: Sample) -> None:
@@ -113,9 +120,19 @@ class StreamStats:
             }
 
 
-def render(board: Board, stats: StreamStats) -> Group:
+@dataclass(frozen=True)
+class Alert:
+    t_host_ns: int
+    text: str
+
+
+def render(board: Board, stats: StreamStats, alerts: list[Alert] | None = None) -> Group:
     """The dashboard as a rich renderable."""
     now_ns = time.time_ns()
+    parts: list[Any] = []
+    for a in alerts or ():
+        when = time.strftime("%H:%M:%S", time.localtime(a.t_host_ns / 1e9))
+        parts.append(f"[bold white on red] ALERT {when} [/] [red]{a.text}[/]")
     streams = Table(title=f"rotorlink monitor: {board.transport.url}", expand=True)
     streams.add_column("stream")
     streams.add_column("rate Hz", justify="right")
@@ -136,8 +153,8 @@ def render(board: Board, stats: StreamStats) -> Group:
     health = Table(title="board", expand=True, show_header=False)
     health.add_column("what")
     health.add_column("value", overflow="fold")
-    info = board.info
-    if info is not None:
+    if board.connected:
+        info = board.info
         health.add_row(
             "identity",
             f"0x{info.board_id:04x} #{info.board_serial} {info.platform} firmware "
@@ -172,9 +189,9 @@ def render(board: Board, stats: StreamStats) -> Group:
         f"frames_ok {c.frames_ok} seq_gaps {c.seq_gaps} {errs} queue_drops {c.queue_drops} "
         f"in {c.bytes_in} B out {c.bytes_out} B",
     )
-    if board.clock is not None:
+    if board.connected:
         health.add_row("clock", f"aligned +-{board.clock.uncertainty_ns / 1000:.0f} us")
-    return Group(streams, health)
+    return Group(*parts, streams, health)
 
 
 def monitor(
@@ -187,6 +204,17 @@ def monitor(
     Without `live` (or on a non-terminal) it prints one final snapshot."""
     console = console or Console()
     stats = StreamStats()
+    alerts: list[Alert] = []
+    board.reopen_on_reset = True  # a reset is an alert, then a new session
+
+    def check() -> None:
+        try:
+            board.check()
+        except BoardReset as exc:
+            alerts.append(Alert(time.time_ns(), str(exc)))
+            if not exc.reopened:
+                raise
+
     sub = board.subscribe("*", callback=stats.feed)
     deadline = None if duration is None else time.monotonic() + duration
     try:
@@ -194,19 +222,20 @@ def monitor(
             with Live(render(board, stats), console=console, refresh_per_second=REFRESH_HZ) as lv:
                 while deadline is None or time.monotonic() < deadline:
                     time.sleep(1 / REFRESH_HZ)
-                    board.check()
+                    check()
                     stats.update_rates()
-                    lv.update(render(board, stats))
+                    lv.update(render(board, stats, alerts))
         else:
             try:
                 while deadline is None or time.monotonic() < deadline:
                     time.sleep(0.05)
-                    board.check()
+                    check()
             finally:
                 stats.average_rates()
-                console.print(render(board, stats))
+                console.print(render(board, stats, alerts))
     finally:
         sub.close()
+    stats.alerts = alerts
     return stats
 
 

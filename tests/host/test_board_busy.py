@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import socket
+import subprocess
 import threading
 import time
 from collections.abc import Iterator
@@ -15,6 +16,7 @@ from typing import Any
 
 import pytest
 import rotorlink
+from conftest import CLI
 from peer import PtyPeer
 from rotorlink.errors import BoardReset, CommandTimeout, PortBusy
 from rotorlink.rx import RxBatch
@@ -222,3 +224,50 @@ def test_a_requested_reboot_is_no_board_reset() -> None:
         emu.wait_board_time(emu.board_time() + 300_000)
         board.check()  # our own REBOOT: the session ended, nothing to report
         assert board.counters.board_resets == 0
+
+
+def test_monitor_shows_a_reset_as_an_alert_and_goes_on() -> None:
+    import io
+
+    from rich.console import Console
+    from rotorlink import sim
+    from rotorlink.monitor import monitor
+
+    with sim.launch(rig="still", seed=34, speed="real") as emu, \
+            rotorlink.connect(emu.url) as board:
+        emu.fault("brownout")
+        for _ in range(1500):  # until the reader saw it (a bound for a broken build)
+            if board.counters.board_resets:
+                break
+            time.sleep(0.02)
+        out = io.StringIO()
+        stats = monitor(board, duration=1.0, console=Console(file=out, width=200), live=False)
+        text = out.getvalue()
+        assert "ALERT" in text and "reset cause BROWNOUT" in text
+        assert len(stats.alerts) == 1
+        assert "STATUS" in stats.streams  # it went on showing the board
+        board.configure_failsafe(100, 300)  # in the new session
+
+
+def test_log_records_a_reset_as_an_event_and_goes_on(tmp_path: Any) -> None:
+    from rotorlink import sim
+    from rotorlink.protocol.batch import decode_log
+
+    path = tmp_path / "reset.rlog"
+    with sim.launch(rig="still", seed=35, speed="real") as emu:
+        proc = subprocess.Popen([*CLI, "log", emu.url, "-o", str(path), "--duration", "4"],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        for _ in range(1500):  # recording has started: the log has a block
+            if path.exists() and path.stat().st_size > 32:
+                break
+            time.sleep(0.02)
+        emu.fault("brownout")
+        out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err
+    assert "event: the board on" in err and "reset cause BROWNOUT" in err
+    assert "1 board reset(s)" in out
+    cap = decode_log(path)
+    hellos = cap["HELLO"]
+    # the session's HELLO, the boot HELLO (reset cause 3), the new session's
+    assert list(hellos["reset_cause"]).count(3) >= 2 and len(hellos) >= 3
+    assert len(cap["STATUS"]) > 10
