@@ -36,6 +36,9 @@ static void check_samples(void)
     REQUIRE(g_gps.sample.source <= 1u);
     REQUIRE(g_gps.nmea_n <= CFG_GPS_NMEA_MAX);
     REQUIRE(g_gps.frame_n <= sizeof g_gps.frame);
+    /* the rescan never needs more than a frame and its checksum */
+    REQUIRE(g_gps.rs_p <= g_gps.rs_n && g_gps.rs_n < sizeof g_gps.rescan);
+    REQUIRE(g_gps.in_p <= g_gps.in_n && g_gps.in_n <= sizeof g_gps.in);
     REQUIRE(g_rc.sample.count <= RC_MAX_CHANNELS);
     REQUIRE(g_rc.sample.signal <= 3u);
     REQUIRE(g_rc.sbus_n < RC_SBUS_FRAME_LEN);

@@ -636,6 +636,135 @@ static void test_backlog_every_solution(void)
     CHECK_EQ(g_d.cnt.ubx_bad_checksum, 1);
 }
 
+/* ---- property: the driver finds exactly the frames a reference finds ---------------- */
+
+static uint32_t g_rng = 1;
+static uint32_t rnd(void)
+{
+    g_rng ^= g_rng << 13;
+    g_rng ^= g_rng >> 17;
+    g_rng ^= g_rng << 5;
+    return g_rng;
+}
+
+/* An independent statement of the resync rule: scanning left to right, a
+ * whole valid frame (sync pair, length within the buffer and right for
+ * its class and id, good checksum) is consumed; anything else moves the
+ * scan on by one byte. The NAV-PVT iTOWs found, in order. */
+static int ref_decode(const uint8_t *b, size_t n, uint32_t *itows, int cap)
+{
+    int k = 0;
+    size_t i = 0;
+    while (i + 8 <= n) {
+        if (b[i] == 0xB5 && b[i + 1] == 0x62) {
+            uint8_t cls = b[i + 2], id = b[i + 3];
+            size_t len = (size_t)b[i + 4] | ((size_t)b[i + 5] << 8);
+            bool pvt = cls == 1 && id == 7, ack = cls == 5 && (id == 0 || id == 1);
+            bool len_ok = len <= CFG_GPS_UBX_MAX_PAYLOAD && (!pvt || len == 92) && (!ack || len == 2);
+            if (len_ok && i + 8 + len <= n) {
+                uint8_t a = 0, c = 0;
+                for (size_t j = i + 2; j < i + 6 + len; j++) {
+                    a = (uint8_t)(a + b[j]);
+                    c = (uint8_t)(c + a);
+                }
+                if (a == b[i + 6 + len] && c == b[i + 7 + len]) {
+                    if (pvt && k < cap) {
+                        const uint8_t *q = b + i + 6;
+                        itows[k++] = (uint32_t)q[0] | ((uint32_t)q[1] << 8) | ((uint32_t)q[2] << 16) |
+                                     ((uint32_t)q[3] << 24);
+                    }
+                    i += 8 + len;
+                    continue;
+                }
+            }
+        }
+        i++;
+    }
+    return k;
+}
+
+static const uint8_t biased[] = {0xB5, 0x62, 0x01, 0x07, 0x5C, 0x00, '$', '\r', '\n', 0x05, 0x02};
+
+/* Random streams of whole and cut NAV-PVT (payloads of random bytes, sync
+ * pairs and '$' included), whole and cut GGA sentences, long frames, ACKs
+ * and noise biased towards sync and header bytes, fed in random chunks: the
+ * driver reports exactly the NAV-PVT the reference finds, in order. */
+static void test_resync_matches_reference(void)
+{
+    static uint8_t st[6000];
+    static const char gga[] = "$GPGGA,123519,4807.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,*47\r\n";
+    int mismatches = 0, total = 0;
+    for (uint32_t seed = 1; seed <= 400; seed++) {
+        g_rng = seed * 2654435761u;
+        size_t n = 0;
+        uint32_t itow = 100;
+        while (n < sizeof st - 600) {
+            uint32_t kind = rnd() % 8;
+            uint8_t f[512];
+            size_t fl = 0;
+            if (kind <= 2) { /* NAV-PVT, whole (2 of 3) or cut */
+                uint8_t p[92];
+                for (int i = 0; i < 92; i++)
+                    p[i] = (rnd() % 4 == 0) ? biased[rnd() % sizeof biased] : (uint8_t)rnd();
+                put32(p, itow += 100);
+                fl = gps_ubx_frame(1, 7, p, 92, f, sizeof f);
+                if (kind == 2)
+                    fl = 1 + rnd() % (fl - 1);
+            } else if (kind == 3) { /* GGA, whole or cut */
+                fl = sizeof gga - 1;
+                if (rnd() % 2)
+                    fl = 1 + rnd() % (fl - 1);
+                memcpy(f, gga, fl);
+            } else if (kind == 4) { /* a long frame: cannot be stored */
+                uint8_t p[400];
+                uint16_t len = (uint16_t)(101 + rnd() % 300);
+                for (int i = 0; i < len; i++)
+                    p[i] = (rnd() % 4 == 0) ? biased[rnd() % sizeof biased] : (uint8_t)rnd();
+                fl = gps_ubx_frame((uint8_t)rnd(), (uint8_t)rnd(), p, len, f, sizeof f);
+            } else if (kind == 5) { /* an ACK, sometimes with a wrong length */
+                uint8_t p[3] = {6, 0x8A, 0};
+                fl = gps_ubx_frame(5, 1, p, (uint16_t)(rnd() % 8 == 0 ? 3 : 2), f, sizeof f);
+            } else { /* noise */
+                fl = rnd() % 24;
+                for (size_t i = 0; i < fl; i++)
+                    f[i] = (rnd() % 2) ? biased[rnd() % sizeof biased] : (uint8_t)rnd();
+            }
+            memcpy(st + n, f, fl);
+            n += fl;
+        }
+        uint32_t want[64], got[64];
+        int nw = ref_decode(st, n, want, 64);
+        start(GPS_GEN_NONE);
+        int ng = 0;
+        size_t off = 0;
+        while (off < n) {
+            size_t c = 1 + rnd() % 300;
+            if (c > n - off)
+                c = n - off;
+            CHECK_EQ(hp_stream_inject(HP_STREAM_GPS, st + off, c), c);
+            off += c;
+            for (int i = 0; i < 100; i++) {
+                bool more = hp_stream_rx_pending(HP_STREAM_GPS) > 0 || gps_backlog(&g_d) > 0;
+                if (gps_poll(&g_d, hal_time_us())) {
+                    if (g_d.sample.source == GPS_SRC_UBX && ng < 64)
+                        got[ng++] = g_d.sample.itow_ms;
+                } else if (!more) {
+                    break;
+                }
+            }
+        }
+        total += nw;
+        bool same = ng == nw;
+        for (int i = 0; same && i < nw; i++)
+            same = got[i] == want[i];
+        if (!same && mismatches++ < 3)
+            fprintf(stderr, "  seed %u: reference %d NAV-PVT, driver %d\n", seed, nw, ng);
+    }
+    CHECK_EQ(mismatches, 0);
+    CHECK(total > 400 * 5);
+    printf("  resync property: 400 streams, %d NAV-PVT, %d mismatches\n", total, mismatches);
+}
+
 static void test_loss(void)
 {
     start(GPS_GEN_NONE);
@@ -711,6 +840,7 @@ int main(void)
     RUN(test_truncated_with_nmea);
     RUN(test_long_frame_payload_is_quiet);
     RUN(test_backlog_every_solution);
+    RUN(test_resync_matches_reference);
     RUN(test_nmea);
     RUN(test_ubx_preferred_over_nmea);
     RUN(test_loss);
