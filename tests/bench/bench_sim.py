@@ -9,6 +9,11 @@
    reaches 6-10x).
 2. Determinism: two runs with one seed give the same telemetry bytes
    (SHA-256 compared); a different seed gives different bytes.
+3. Host-paced time: a client process that reads in bulk (TCP and pty) at
+   --speed max, host-paced (the default) and --strict-wall: board seconds
+   per wall second, how often and how long the board waited for the reader,
+   and the largest lead past the oldest unread byte (bound: 20 ms); the cost
+   of one exact TCP read-count lookup (sock_diag).
 """
 
 from __future__ import annotations
@@ -74,6 +79,61 @@ def digest(rig: str, seed: int, seconds: float, tmp: Path) -> str:
     return hashlib.sha256(out.read_bytes()).hexdigest()
 
 
+_READER = """
+import os, sys, time, serial
+port = serial.serial_for_url(sys.argv[1], timeout=0.05, baudrate=921600)
+end = time.monotonic() + float(sys.argv[2])
+n = 0
+while time.monotonic() < end:
+    n += len(port.read(65536))
+print(n)
+"""
+
+
+def paced_speed(endpoint: str, strict: bool, seconds: float = 3.0) -> str:
+    """A bulk reader in its own process for `seconds` of wall time."""
+    from rotorlink import sim
+
+    extra = ("--no-build",)
+    with sim.launch(rig="stand", seed=1, speed="max", strict_wall=strict,
+                    extra_args=extra) as emu:
+        url = emu.url if endpoint == "tcp" else emu.pty
+        assert url is not None
+        b0 = emu.board_time()
+        t0 = time.perf_counter()
+        res = subprocess.run([sys.executable, "-c", _READER, url, str(seconds)],
+                             capture_output=True, text=True, timeout=120)
+        wall = time.perf_counter() - t0
+        st = emu.stats()
+        b1 = emu.board_time()
+    got = int(res.stdout.strip() or 0)
+    return (f"{(b1 - b0) / 1e6 / wall:6.1f}x real time, read {got / wall / 1e6:5.2f} MB/s, "
+            f"board waited {st['host_stalls']} times / {st['host_stall_s']:.2f} s wall, "
+            f"lead max {st['host_lead_max_us'] / 1000:.1f} ms")
+
+
+def diag_cost(n: int = 2000) -> float:
+    """Microseconds per sock_diag lookup of a loopback peer's read count."""
+    import socket
+
+    from rotorlink.sim.link import PeerReadCounter
+
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(1)
+    cli = socket.create_connection(srv.getsockname())
+    conn, peer = srv.accept()
+    counter = PeerReadCounter(peer, conn.getsockname())
+    t0 = time.perf_counter()
+    for _ in range(n):
+        counter.read_bytes()
+    dt = (time.perf_counter() - t0) / n * 1e6
+    counter.close()
+    for s in (cli, conn, srv):
+        s.close()
+    return dt
+
+
 def main() -> int:
     build(strict=True)
     eng = Engine(build_first=False)
@@ -92,6 +152,12 @@ def main() -> int:
                   f"{px:.0f}x per wall s, {pc:.0f}x per CPU s; vs PX4 SITL ~10x: {run / 10:.1f}x")
         print(f"bench-sim: load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs "
               "(wall figures fall with the machine's load; CPU figures do not)")
+        for endpoint in ("tcp", "pty"):
+            for strict in (False, True):
+                mode = "--strict-wall" if strict else "host-paced  "
+                print(f"bench-sim: bulk reader on {endpoint}, --speed max, {mode}: "
+                      f"{paced_speed(endpoint, strict)}")
+        print(f"bench-sim: exact TCP read count (sock_diag lookup): {diag_cost():.1f} us")
         a = digest("stand", 7, 5.0, tmp)
         b = digest("stand", 7, 5.0, tmp)
         c = digest("stand", 8, 5.0, tmp)
