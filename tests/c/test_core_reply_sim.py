@@ -25,6 +25,7 @@ from rotorlink.protocol import (
     StreamDecoder,
     message_spec,
 )
+from rotorlink.protocol import messages as msgs
 from rotorlink.sim import image as image_mod
 from rotorlink.sim.lib import MODE_BOOTLOADER, MODE_FIRMWARE, Engine
 
@@ -71,7 +72,7 @@ class Host:
     def command(self, name: str, **fields: object) -> Message:
         mid = message_spec(name).msg_id
         self.send(name, **fields)
-        _, m = self.wait(lambda m: m.name in ("ACK", "NACK") and m.msg_id_ == mid)
+        _, m = self.wait(lambda m: isinstance(m, msgs.ACK | msgs.NACK) and m.msg_id_ == mid)
         return m
 
 
@@ -84,7 +85,7 @@ def host() -> Host:
     h.step(400)  # 100 ms: boot, sensors up
     h.eng.link_rx(b"\0")
     h.send("HELLO_REQ", proto_version=PROTOCOL_VERSION, catalogue_hash=CATALOGUE_HASH)
-    h.wait(lambda m: m.name == "HELLO" and m.session_open == 1)
+    h.wait(lambda m: isinstance(m, msgs.HELLO) and m.session_open == 1)
     return h
 
 
@@ -99,7 +100,11 @@ def _timesync_latencies(h: Host, n: int) -> list[int]:
     for i in range(n):
         tag = 5000 + i
         h.send("TIMESYNC_REQ", host_time_ns=tag)
-        t, m = h.wait(lambda m, tag=tag: m.name == "TIMESYNC" and m.host_time_ns == tag)
+        def is_reply(m: Message, tag: int = tag) -> bool:
+            return isinstance(m, msgs.TIMESYNC) and m.host_time_ns == tag
+
+        t, m = h.wait(is_reply)
+        assert isinstance(m, msgs.TIMESYNC)
         out.append(t - m.board_time_us)
         h.step(3 + i % 7)  # different phases against the telemetry
     return out
@@ -114,14 +119,14 @@ def test_timesync_waits_behind_at_most_the_telemetry_bound(host: Host) -> None:
     # telemetry bound + the 24-byte TIMESYNC, + one pass before the engine
     # moves its bytes and one for this host's read
     assert max(lat) <= TLM_QUEUE_US + 24 * BYTE_US + 2 * TICK_US
-    st = [m for _, m in host.got if m.name == "STATUS"]
+    st = [m for _, m in host.got if isinstance(m, msgs.STATUS)]
     assert st and st[-1].tx_dropped > 0  # telemetry is what was dropped
 
 
 def test_catalogue_rates_drop_nothing(host: Host) -> None:
     gaps0 = host.dec.seq_gaps
     host.step(8000)  # 2 s at the catalogue's rates
-    st = [m for _, m in host.got if m.name == "STATUS"]
+    st = [m for _, m in host.got if isinstance(m, msgs.STATUS)]
     assert len(st) >= 19
     assert st[-1].tx_dropped == 0
     assert host.dec.seq_gaps == gaps0
@@ -147,7 +152,7 @@ def test_reboot_ack_reaches_the_link_before_the_reset(host: Host, mode: int) -> 
         assert host.eng.mode() == MODE_FIRMWARE
     assert reset_at is not None, "no reset within 100 ms"
     assert host.eng.mode() == (MODE_BOOTLOADER if mode else MODE_FIRMWARE)
-    acks = [t for t, m in host.got[start:] if m.name == "ACK" and m.msg_id_ == mid]
+    acks = [t for t, m in host.got[start:] if isinstance(m, msgs.ACK) and m.msg_id_ == mid]
     assert len(acks) == 1, "the REBOOT's ACK did not reach the link"
     assert acks[0] <= reset_at
     print(f"REBOOT mode {mode} in the emulator under full telemetry: ACK read "

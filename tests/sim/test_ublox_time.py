@@ -214,6 +214,7 @@ def test_board_gps_telemetry_carries_consistent_time() -> None:
     """End to end: the firmware's GPS messages from the emulator (model, real
     driver, core, link) keep iTOW and the UTC fields consistent."""
     from rotorlink.protocol import CATALOGUE_HASH, PROTOCOL_VERSION, Encoder, StreamDecoder
+    from rotorlink.protocol import messages as msgs
     from rotorlink.sim import image as image_mod
     from rotorlink.sim.lib import Engine
 
@@ -224,10 +225,10 @@ def test_board_gps_telemetry_carries_consistent_time() -> None:
     eng.run(100_000)
     eng.link_rx(b"\0" + enc.encode("HELLO_REQ", proto_version=PROTOCOL_VERSION,
                                    catalogue_hash=CATALOGUE_HASH))
-    gps = []
+    gps: list[msgs.GPS] = []
     for _ in range(200):  # 4 s of board time
         eng.run(20_000)
-        gps += [m for m in dec.feed(eng.link_tx()) if getattr(m, "name", "") == "GPS"]
+        gps += [m for m in dec.feed(eng.link_tx()) if isinstance(m, msgs.GPS)]
     ubx = [m for m in gps if m.source == 0 and m.valid & 0x03 == 0x03]
     assert len(ubx) >= 20, f"{len(gps)} GPS messages, {len(ubx)} from NAV-PVT with date and time"
     for m in ubx:
