@@ -66,6 +66,7 @@ class PtyPeer:
         self.ignore = ignore
         self.clock_rate = clock_rate
         self.drop_timesync = drop_timesync  # leave this many TIMESYNC_REQ unanswered
+        self.write_lock = threading.Lock()
         self.received: list[Message] = []
         self.errors: list[DecodeError] = []
         self.encoder = Encoder(first_seq=200)
@@ -80,7 +81,16 @@ class PtyPeer:
         return round(elapsed_us) + 5_000_000_000
 
     def send(self, name: str, **fields: object) -> None:
-        os.write(self.master, self.encoder.encode(name, **fields))
+        with self.write_lock:  # a flood thread may write too: whole frames only
+            data = self.encoder.encode(name, **fields)
+            while data:
+                data = data[os.write(self.master, data):]
+
+    def write_raw(self, data: bytes) -> None:
+        """Whole encoded frames, written between the peer's own replies."""
+        with self.write_lock:
+            while data:
+                data = data[os.write(self.master, data):]
 
     def _run(self) -> None:
         import select
@@ -99,7 +109,7 @@ class PtyPeer:
                     continue
                 self.received.append(ev)
                 if self.garbage:
-                    os.write(self.master, self.garbage)
+                    self.write_raw(self.garbage)
                 if self.answer and ev.name not in self.ignore:
                     self._respond(ev)
 

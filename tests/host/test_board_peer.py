@@ -299,10 +299,13 @@ def test_stream_opened_mid_frame_is_skipped_not_an_error() -> None:
     with PtyPeer() as peer:
         t = open_transport(peer.path)
         frame = peer.encoder.encode("RANGE", t_us=1, distance=1, quality=1, status=0)
-        os.write(peer.master, frame[5:])  # the tail of a frame sent before we listened
-        time.sleep(0.05)
-        board = Board(t)
+        # the handshake discards what the line holds when it starts; a reader
+        # listening before it meets the tail of a frame sent before it listened
+        board = Board(t, handshake=False)
         try:
+            os.write(peer.master, frame[5:])
+            wait_for(lambda: t.bytes_in >= len(frame) - 5)
+            board.handshake()
             c = board.counters
             assert c.decode_errors == {}
             assert c.bytes_skipped == len(frame) - 5
