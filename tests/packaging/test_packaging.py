@@ -254,7 +254,25 @@ def test_monitor_once(venv: Venv) -> None:
     assert snap["streams"]["IMU"]["count"] > 0 and snap["streams"]["IMU"]["rate_hz"] > 0
 
 
+CALIBRATE = """
+from rotorlink import sim
+from rotorlink.bench.calibration import DEFAULT_PATH, G0, calibrate, tare
+from rotorlink.board import connect
+
+# the emulated stand of `--sim stand` (same seed), with known masses on its cells
+with sim.launch(rig="stand", seed=1, speed=20, extra_args=("--pace-lead-ms", "5")) as emu:
+    with connect(emu.url, timeout=5.0) as board:
+        tare(board, DEFAULT_PATH, seconds=1.0)
+        calibrate(board, 0.2, 0, DEFAULT_PATH, ready=lambda m: emu.load(0.2 * G0, 0.0))
+        calibrate(board, 0.05, 1, DEFAULT_PATH, arm_m=0.1,
+                  ready=lambda m: emu.load(0.0, 0.05 * G0 * 0.1))
+print(DEFAULT_PATH)
+"""
+
+
 def test_bench_step_with_fit(venv: Venv) -> None:
+    cal = venv.python(CALIBRATE)
+    assert (venv.home / cal).is_file()
     r = venv.run("rotorlink", "bench", "step", "-", "--sim", "stand", "--yes", "--fit",
                  "--levels", "30,40,50", "-o", "step.csv")
     assert r.returncode == 0, r.stdout + r.stderr
