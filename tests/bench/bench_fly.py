@@ -22,20 +22,21 @@ import time
 from pathlib import Path
 
 from rotorlink import sim
-from rotorlink.fly import FlyConfig, fly, load_mission, lockstep_lead_ms
+from rotorlink.fly import FlyConfig, fly, load_mission, site_params
+from rotorlink.fly.simfly import START_AT_S, sim_options
 
-from tests.fly.conftest import short_mission, site_params
+from tests.fly.conftest import short_mission
 
 
 def _one(mode: str, tmp: Path) -> None:
     mpath = short_mission(tmp, f"{mode}.waypoints")
     m = load_mission(mpath)
     lock = mode == "lockstep"
-    cfg = FlyConfig(lockstep=lock, start_at_s=3.0 if lock else None)
-    extra = ["--no-pty"] + (["--wait-client", "--pace-lead-ms", lockstep_lead_ms()] if lock
-                            else [])
-    with sim.launch(rig="coaxial", seed=1, speed="max" if lock else "real",
-                    params=site_params(m), extra_args=extra) as emu:
+    cfg = FlyConfig(lockstep=lock, start_at_s=START_AT_S if lock else None)
+    # real time is about the wall clock: a board that does not wait for the host
+    opts = sim_options(cfg) if lock else {"speed": "real", "strict_wall": True,
+                                          "extra_args": ["--no-pty"]}
+    with sim.launch(rig="coaxial", seed=1, params=site_params(m), **opts) as emu:
         w0 = time.monotonic()
         r = fly(emu.url, m, tmp / mode, config=cfg)
         wall = time.monotonic() - w0

@@ -1,34 +1,22 @@
 """Shared helpers of the flight tests: fly a mission on the emulator's
-coaxial rig in lockstep, with the rig's GPS origin at the mission's home."""
+coaxial rig in lockstep (`rotorlink.fly.fly_sim`: the rig's GPS site at the
+mission's home, board time paced on the host's frames, waiting for them as
+long as the host takes). Nothing here waits on the wall clock: a loaded
+machine makes a flight slower, never different."""
 
 from __future__ import annotations
 
+import bisect
 import csv
 import math
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from rotorlink import sim
-from rotorlink.fly import FlightResult, FlyConfig, Mission, fly, load_mission, lockstep_lead_ms
+from rotorlink.fly import FlightResult, FlyConfig, fly_sim, load_mission, reference_mission
 from rotorlink.fly.control import Controller
 
-HERE = Path(__file__).parent
-REFERENCE = HERE / "reference_mission.waypoints"
-START_AT_S = 3.0
-TOLERANT = FlyConfig(lockstep=False, failsafe_ms=3000)
-TOLERANT_SPEED = 2
-"""For the flights whose checks are not about reproducibility or the failsafe:
-the emulator at 2x real time without pacing (a board that does not wait for
-the host, as a real one), the host stepping on the board's data (no
-lockstep; late steps are skipped and counted), the board holding the last
-outputs up to 3 s (not 0.3 s) when the host stalls. (Paced, the emulator runs
-past a stalled host by the stall and stays that far ahead, a standing
-latency; at --speed max with lockstep, a stall longer than the pacing's
-0.25 s wall loses the flight: docs/requests/fly.md.)"""
-
-
-def site_params(m: Mission) -> dict[str, Any]:
-    return {"site": {"lat": m.home_lat, "lon": m.home_lon, "height": m.home_alt}}
+REFERENCE = reference_mission()
 
 
 def lapsed(result: FlightResult) -> list[str]:
@@ -36,43 +24,17 @@ def lapsed(result: FlightResult) -> list[str]:
 
 
 def fly_on_emulator(mission_path: Path, log_dir: Path, *, seed: int = 1,
-                    faults: tuple[str, ...] = (), controller: Controller | None = None,
-                    config: FlyConfig | None = None, speed: str | float = "max",
-                    attempts: int = 2) -> tuple[FlightResult, dict[str, Any]]:
-    """Fly on a fresh emulator; returns the result and the final truth.
-
-    The emulator waits for the host's next frame only 0.25 s (wall); on a
-    loaded machine a host step can take longer, the emulator runs free and
-    the run shows a `lockstep_lapse` event (docs/requests/fly.md asks the sim
-    for a longer wait). Such a run says nothing about the code under test, so
-    it is flown again on a fresh emulator, up to `attempts` times."""
-    for attempt in range(attempts):
-        d = log_dir if attempt == 0 else log_dir.with_name(f"{log_dir.name}-retry{attempt}")
-        result, final = _fly_once(mission_path, d, seed, faults, controller, config, speed)
-        if not lapsed(result):
-            break
-    return result, final
-
-
-def _fly_once(mission_path: Path, log_dir: Path, seed: int, faults: tuple[str, ...],
-              controller: Controller | None, config: FlyConfig | None,
-              speed: str | float) -> tuple[FlightResult, dict[str, Any]]:
-    m = load_mission(mission_path)
-    if controller is not None:
-        controller.reset()
-    cfg = config or FlyConfig(lockstep=True, start_at_s=START_AT_S)
-    extra = ["--wait-client", "--no-pty", "--pace-lead-ms",
-             lockstep_lead_ms(cfg.period_ms) if cfg.lockstep else "0"]
-    if cfg.lockstep:
-        # wait up to 2 s (wall) for a host step held up by a loaded machine,
-        # instead of the default 0.25 s after which board time runs free
-        extra += ["--pace-wait-s", "2"]
-    with sim.launch(rig="coaxial", seed=seed, speed=speed, params=site_params(m), faults=faults,
-                    extra_args=extra) as emu:
-        result = fly(emu.url, m, log_dir, controller=controller, config=cfg, truth=emu.truth)
-        emu.wait_board_time(emu.board_time() + 500_000)
-        final = emu.truth()
-    return result, final
+                    faults: Sequence[str] = (), controller: Controller | None = None,
+                    config: FlyConfig | None = None) -> tuple[FlightResult, dict[str, Any]]:
+    """One lockstep flight on a fresh emulator; the result and the
+    emulator's state when it ended. A lockstep lapse (the emulator ran past
+    or stopped short of the step the host expected) or a late start fails
+    the test: with the emulator waiting for the host, neither can happen."""
+    result = fly_sim(mission_path, log_dir, seed=seed, faults=faults, controller=controller,
+                     config=config)
+    assert not lapsed(result), lapsed(result)[0]
+    assert result.truth_final is not None
+    return result, result.truth_final
 
 
 def read_csv(path: Path) -> list[dict[str, str]]:
@@ -99,6 +61,26 @@ def short_mission(tmp: Path, name: str = "short.waypoints") -> Path:
     home = (ref.home_lat, ref.home_lon, ref.home_alt)
     return write_mission(tmp / name, [(22, 0, 0, 0, 5), (16, 3, lat, lon, 6), (20, 0, 0, 0, 0),
                                       (21, 0, 0, 0, 0)], home)
+
+
+def held_height_errors(d: Path) -> dict[str, list[float]]:
+    """From a flight's log: true height minus reference height at each truth
+    sample taken while holding at a waypoint, by leg (an independent
+    reading of flight.csv and truth.csv, to check the figures fly reports)."""
+    rows = read_csv(d / "flight.csv")
+    times = [int(r["t_us"]) for r in rows]
+    by_leg: dict[str, list[float]] = {}
+    for t in read_csv(d / "truth.csv"):
+        # the step in force at the truth's own board time
+        i = max(0, bisect.bisect_right(times, int(t["truth_t_us"])) - 1)
+        r = rows[i]
+        if r["phase"] == "hold" and rows[min(i + 1, len(rows) - 1)]["phase"] == "hold":
+            by_leg.setdefault(r["leg"], []).append(-float(t["down"]) + float(r["ref_down"]))
+    return by_leg
+
+
+def rms(v: Sequence[float]) -> float:
+    return math.sqrt(sum(e * e for e in v) / len(v))
 
 
 def horizontal(a: list[float]) -> float:

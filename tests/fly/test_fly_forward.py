@@ -7,14 +7,13 @@ import socket
 import threading
 from pathlib import Path
 
-from rotorlink import sim
-from rotorlink.fly import FlyConfig, fly, load_mission, lockstep_lead_ms
+from rotorlink.fly import fly_sim
 from rotorlink.fly.control import Command, PidController, Reference
 from rotorlink.fly.estimator import State
 from rotorlink.protocol import StreamDecoder
 from rotorlink.protocol.message import Message
 
-from tests.fly.conftest import START_AT_S, short_mission, site_params
+from tests.fly.conftest import short_mission
 
 
 class StopsAfterTwoSeconds:
@@ -52,15 +51,9 @@ def test_fly_forwards_its_own_link(tmp_path: Path) -> None:
 
     t = threading.Thread(target=listen, daemon=True)
     t.start()
-    m = load_mission(short_mission(tmp_path))
-    cfg = FlyConfig(lockstep=True, start_at_s=START_AT_S)
-    extra = ["--wait-client", "--no-pty", "--pace-lead-ms", lockstep_lead_ms(cfg.period_ms),
-             "--pace-wait-s", "2"]
     try:
-        with sim.launch(rig="coaxial", seed=2, speed="max", params=site_params(m),
-                        extra_args=extra) as emu:
-            result = fly(emu.url, m, tmp_path / "log", controller=StopsAfterTwoSeconds(),
-                         config=cfg, truth=emu.truth,
+        result = fly_sim(short_mission(tmp_path), tmp_path / "log", seed=2,
+                         controller=StopsAfterTwoSeconds(),
                          forward_to=[f"127.0.0.1:{rx.getsockname()[1]}"])
     finally:
         stop.set()

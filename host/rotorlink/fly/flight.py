@@ -14,7 +14,13 @@ last frame (sim/README.md). With the lead set to `lockstep_lead_ms(period)`
 frame lets the emulator run exactly one period and stop, and the host sends
 the next frame only once it has that period's data: every frame reaches the
 board at a board time fixed by the data alone, and the same seed gives the
-same flight, bit for bit (`FlightResult.flight_sha256`).
+same flight, bit for bit (`FlightResult.flight_sha256`). Nothing in it
+depends on the wall clock: the step clock starts from the board's own stamp
+on a TIMESYNC_REQ (`sync`), every set-up command waits for its ACK (which
+the emulator sends only from the run that ends at its stall, so the next
+frame lands at the stall), and the wall-clock waits (`lockstep_wait_s`) are
+hang guards. `rotorlink.fly.simfly` starts the emulator for it
+(`sim_options()` lists its options and why).
 
 Faults end the run safely and are logged (`events.jsonl`): GPS lost (no 3D
 fix for `gps_timeout_s`) -> level attitude and a blind descent until the
@@ -34,7 +40,9 @@ board sent, `rotorlink decode` reads it) and the plots (rotorlink.fly.plots).
 
 from __future__ import annotations
 
+import bisect
 import contextlib
+import csv
 import gc
 import hashlib
 import itertools
@@ -67,6 +75,10 @@ BYTE_NS = 10_000_000_000 // LINK_BAUD
 SONAR_MIN_M = 0.2
 """MB1240 minimum range: nearer targets read 20 cm (MaxBotix MB1240 datasheet,
 "range" section; the emulator's model reports them OUT_OF_RANGE at 200 mm)."""
+BOARD_PASS_US = 250
+"""The firmware's loop pass on the emulator (engine.tick_us): the link is
+polled at least once per pass, so a frame is taken at most this long after
+its last byte arrived."""
 SET_OUTPUTS_WIRE = 25
 """Wire bytes of one SET_OUTPUTS frame (2 + 17 + 4, COBS +1, delimiter)."""
 
@@ -95,6 +107,12 @@ class FlyConfig:
     failsafe_ms: int = 300
     gps_timeout_s: float = 1.0
     link_timeout_s: float = 0.5
+    """Outside lockstep: no telemetry for this long (wall) is a lost link."""
+    lockstep_wait_s: float = 30.0
+    """In lockstep the emulator waits for our frame and we for its period's
+    data: this long (wall) without it means the emulator is gone. A hang
+    guard, not a timing check: generous, because a loaded machine may starve
+    the emulator for seconds, which in lockstep only slows the flight."""
     command_timeout_s: float = 3.0
     """ACK wait of the set-up commands (generous: a loaded host or emulator)"""
     max_flight_s: float = 600.0
@@ -116,6 +134,18 @@ class FlightResult:
     events: list[dict[str, Any]]
     timing: dict[str, Any]
     plots: list[str]
+    landed_from_home_m: float | None = None
+    """Horizontal distance from the mission's home where the flight ended
+    (the emulator's true position when a `truth` callable was given, else
+    the estimate); None without a single step."""
+    height_rms_m: list[float | None] = field(default_factory=list)
+    """One per NAV_WAYPOINT, in mission order: RMS of true (else estimated)
+    height minus the reference height while holding there; None for a
+    waypoint the flight never held at."""
+    figures_from: str = "estimate"
+    """"truth" or "estimate": where the two figures above come from."""
+    truth_final: dict[str, Any] | None = None
+    """The emulator's state when the flight ended (with a `truth` callable)."""
 
 
 LOG_FILES = ("flight.csv", "timing.csv", "truth.csv", "events.jsonl", "summary.json",
@@ -155,9 +185,16 @@ class _Run:
         self.failsafe_seen: dict[str, int] = {}
         self.last_cmd_t: int | None = None
         self.t_armed: int | None = None
+        self.board_armed = False
+        self.frames_lost = False
+        """the board reports HOLD/FAILSAFE while we send it outputs"""
+        self.commands_stopped = False
+        """an OUTPUTS sample after our ARM said armed"""
         self.period_us = round(cfg.period_ms * 1000)
-        self.sub = board.subscribe(["IMU", "GPS", "RANGE", "OUTPUTS", "STATUS", "TEXT"],
-                                   maxlen=200_000)
+        self.sub = board.subscribe(["IMU", "GPS", "RANGE", "OUTPUTS", "STATUS", "TEXT",
+                                    "TIMESYNC"], maxlen=200_000)
+        self.sync_token = 0
+        self.timesyncs: dict[int, int] = {}
         self.pre: list[tuple[int, str, tuple[float, ...]]] = []
         self.wall_send: list[int] = []
         self.compute_ns: list[int] = []
@@ -194,6 +231,11 @@ class _Run:
             return
         if s.name == "STATUS":
             return
+        if s.name == "TIMESYNC":
+            echo = int(s.msg.field("host_time_ns"))
+            if echo == self.sync_token:  # not the keep-alives of a stopped controller
+                self.timesyncs[echo] = int(s.msg.field("board_time_us"))
+            return
         if s.name == "IMU" and s.t_board_us is not None:
             self.newest_imu = max(self.newest_imu, s.t_board_us)
         self.pending.append(s)
@@ -208,9 +250,18 @@ class _Run:
         self._note_frames(self.b.transport.bytes_out - before)
 
     def _note_frames(self, nbytes: int) -> None:
-        if self.stall_us is not None:
-            self.stall_us += frame_time_us(nbytes) + self._lead_us()
+        self._advance(nbytes)
         self.wall_send.append(time.monotonic_ns())
+
+    def _advance(self, nbytes: int) -> None:
+        """Lockstep: where the emulator stops after our frame of `nbytes`: one
+        lead after its arrival, or after the board time it was read if the
+        board is not getting our frames (the board says so: HOLD/FAILSAFE
+        while we command; the emulator then drops them, and paces without
+        their wire time)."""
+        if self.stall_us is not None:
+            wire = 0 if self.frames_lost else frame_time_us(nbytes)
+            self.stall_us += wire + self._lead_us()
 
     def _lead_us(self) -> int:
         return self.period_us - frame_time_us(SET_OUTPUTS_WIRE)
@@ -218,8 +269,7 @@ class _Run:
     def _command(self, fn: Callable[[], None]) -> None:
         before = self.b.transport.bytes_out
         fn()
-        if self.stall_us is not None:
-            self.stall_us += frame_time_us(self.b.transport.bytes_out - before) + self._lead_us()
+        self._advance(self.b.transport.bytes_out - before)
 
     # ----------------------------------------------------------- sample feed
     def _feed(self, cutoff: int) -> None:
@@ -266,8 +316,12 @@ class _Run:
     def _outputs(self, t: int, m: Any) -> None:
         src = enum_name("output_source", m.field("source"))
         armed = bool(m.field("armed"))
-        if self.t_armed is None or t <= self.t_armed + 25_000:
+        if not self.board_armed:
+            # Until the board itself reports armed, its OUTPUTS describe the time
+            # before our ARM reached it (the ARM's ACK may come well after the
+            # step that sent it, in board time): nothing it did on its own yet.
             self.outputs_source = src
+            self.board_armed = self.armed and armed
             return
         if src != self.outputs_source:
             self.event(t, "board_outputs", f"board output source {self.outputs_source} -> {src}"
@@ -276,6 +330,7 @@ class _Run:
                        source=src, pulses=list(m.field("pulse_us")), armed=armed)
             if src in ("HOLD", "FAILSAFE") and src not in self.failsafe_seen:
                 self.failsafe_seen[src] = t
+            self.frames_lost = src in ("HOLD", "FAILSAFE") and not self.commands_stopped
             self.outputs_source = src
         if self.armed and not armed and "disarmed" not in self.failsafe_seen:
             self.failsafe_seen["disarmed"] = t
@@ -295,27 +350,46 @@ class _Run:
         b.configure_arming(cfg.arming_sensors)
 
     def sync(self, pulses: dict[int, int] | None = None) -> int:
-        """Start the step clock with one SET_OUTPUTS (`pulses`, default the
-        disarmed values); returns the first step's board time."""
-        self._send(pulses if pulses is not None else self.mix.disarmed())
-        if not self._pull(0, 2.0):
+        """Start the step clock; returns the first step's board time.
+
+        Outside lockstep: one SET_OUTPUTS (`pulses`, default the disarmed
+        values), then the first step is one period after the newest IMU
+        sample. In lockstep: one TIMESYNC_REQ. The board stamps the board
+        time it took the request (at most one 250 us pass after its last
+        byte arrived), and the emulator, paced on our frames, stops one lead
+        after that arrival: the stall is known from board data alone, never
+        from how long the line stayed quiet on the wall clock."""
+        if not self.cfg.lockstep:
+            self._send(pulses if pulses is not None else self.mix.disarmed())
+            if not self._pull(0, self._wait_s()):
+                raise FlightAborted("link_lost",
+                                    "no IMU data from the board (is the IMU stream on?)")
+            return self.newest_imu + self.period_us
+        self.sync_token += 1
+        token = self.sync_token
+        before = self.b.transport.bytes_out
+        self.b.send("TIMESYNC_REQ", host_time_ns=token)
+        self.wall_send.append(time.monotonic_ns())
+        self.bytes_out += self.b.transport.bytes_out - before
+        deadline = time.monotonic() + self._wait_s()
+        while token not in self.timesyncs:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise FlightAborted("link_lost", f"no TIMESYNC answer from the board in "
+                                    f"{self._wait_s():.0f} s (wall)")
+            s = self.sub.get(timeout=min(left, 0.05))
+            if s is not None:
+                self._queue(s)
+        took = self.timesyncs.pop(token)
+        self.stall_us = took - BOARD_PASS_US + self._lead_us()
+        # that stall's data (the emulator runs to it in one call after taking the frame)
+        if not self._pull(self.stall_us - 3000, self._wait_s()):
             raise FlightAborted("link_lost", "no IMU data from the board (is the IMU stream on?)")
-        if self.cfg.lockstep:
-            # the emulator stops one lead after our frame: wait for that, take its data
-            t0 = self.newest_imu
-            self._pull(t0 + 10_000, 1.0)
-            quiet_from = time.monotonic()
-            last = self.newest_imu
-            while time.monotonic() - quiet_from < 0.05:
-                s = self.sub.get(timeout=0.01)
-                if s is not None:
-                    self._queue(s)
-                if self.newest_imu != last:
-                    last = self.newest_imu
-                    quiet_from = time.monotonic()
-            self.stall_us = self.newest_imu
-            return self.stall_us
-        return self.newest_imu + self.period_us
+        return self.stall_us
+
+    def _wait_s(self) -> float:
+        return self.cfg.lockstep_wait_s if self.cfg.lockstep else max(self.cfg.link_timeout_s,
+                                                                       2.0)
 
     def run(self) -> FlightResult:
         cfg = self.cfg
@@ -340,8 +414,11 @@ class _Run:
                 if lock:
                     assert self.stall_us is not None
                     t_step = self.stall_us
-                    wait_until, cutoff = t_step - 3000, t_step - 4000
-                    timeout = max(cfg.link_timeout_s, 1.0)
+                    # wait for the stall's lower bound: a frame the emulator drops (a link
+                    # fault) paces board time from when it was read, without its wire time
+                    wait_until = t_step - 3000 - frame_time_us(SET_OUTPUTS_WIRE)
+                    cutoff = t_step - 4000
+                    timeout = cfg.lockstep_wait_s
                 else:
                     # the same margins: an emulator paced on our frames stops one lead
                     # after the last one, and the newest bytes may still be on the wire
@@ -354,8 +431,8 @@ class _Run:
                 elif lock and got and self.newest_imu > t_step + 2000:
                     lapse = "ran past"
                 if lapse is not None:
-                    # the emulator's pacing gave up waiting for us (0.25 s wall) and ran
-                    # free for a while: its stall is no longer where we expect it
+                    # the emulator's pacing gave up waiting for us (its --pace-wait-s, wall)
+                    # and ran free for a while: its stall is no longer where we expect it
                     self.lapses += 1
                     self.event(t_step, "lockstep_lapse", f"the emulator {lapse} board time "
                                f"{t_step / 1e6:.3f} s (newest sample {self.newest_imu / 1e6:.3f} "
@@ -478,6 +555,7 @@ class _Run:
                                "board's failsafe", traceback=traceback.format_exc(limit=4))
                     outcome = "controller_error"
                     stopped_at = self.last_cmd_t if self.last_cmd_t is not None else cutoff
+                    self.commands_stopped = True
                     self._send(None)
                     continue
                 self.compute_ns.append(time.monotonic_ns() - c0)
@@ -612,9 +690,9 @@ class _Run:
 
     def _finish(self, outcome: str) -> FlightResult:
         d = self.dir
-        csv = ",".join(CSV_COLS) + "\n" + "\n".join(self.rows) + "\n"
-        (d / "flight.csv").write_text(csv)
-        digest = hashlib.sha256(csv.encode()).hexdigest()
+        text = ",".join(CSV_COLS) + "\n" + "\n".join(self.rows) + "\n"
+        (d / "flight.csv").write_text(text)
+        digest = hashlib.sha256(text.encode()).hexdigest()
         ws = self.wall_send
         (d / "timing.csv").write_text("wall_send_ns\n" + "\n".join(str(w - ws[0]) for w in ws)
                                       + "\n" if ws else "wall_send_ns\n")
@@ -623,13 +701,80 @@ class _Run:
                                          "on_ground\n" + "\n".join(self.truth_rows) + "\n")
         with open(d / "events.jsonl", "w") as f:
             for e in self.events:
-                f.write(json.dumps(e) + "\n")
+                f.write(json.dumps(strict_json(e), allow_nan=False) + "\n")
+        final = None
+        if self.truth is not None:
+            with contextlib.suppress(Exception):  # an emulator already gone: no final state
+                final = self.truth()
+        figures = flight_figures(self.m, _read_rows(d / "flight.csv"),
+                                 _read_rows(d / "truth.csv") if self.truth_rows else None, final)
         from rotorlink.fly.plots import plot_flight
         plots = plot_flight(d, self.m)
         result = FlightResult(outcome == "completed", outcome, str(d), len(self.rows), digest,
-                              self.events, self.timing, plots)
-        (d / "summary.json").write_text(json.dumps(asdict(result), indent=1))
+                              self.events, self.timing, plots,
+                              landed_from_home_m=figures["landed_from_home_m"],
+                              height_rms_m=figures["height_rms_m"],
+                              figures_from=figures["figures_from"], truth_final=final)
+        (d / "summary.json").write_text(json.dumps(strict_json(asdict(result)), indent=1,
+                                                   allow_nan=False))
         return result
+
+
+def strict_json(obj: Any) -> Any:
+    """`obj` for strict JSON: a non-finite number becomes None (null)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: strict_json(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [strict_json(v) for v in obj]
+    return obj
+
+
+def _read_rows(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def flight_figures(mission: Mission, flight: Sequence[dict[str, str]],
+                   truth: Sequence[dict[str, str]] | None = None,
+                   final: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The flight's two figures from its log rows (`flight.csv`, `truth.csv`
+    as dicts): `landed_from_home_m` and `height_rms_m` (one per NAV_WAYPOINT;
+    a settled hold: the rows whose step and the next step both hold there),
+    and `figures_from` ("truth" when the emulator's truth is given)."""
+    waypoints = [str(i) for i, leg in enumerate(mission.legs) if leg.command == "NAV_WAYPOINT"]
+    errs: dict[str, list[float]] = {w: [] for w in waypoints}
+    times = [int(r["t_us"]) for r in flight]
+
+    def holding(i: int) -> str | None:
+        r = flight[i]
+        nxt = flight[min(i + 1, len(flight) - 1)]
+        return r["leg"] if r["phase"] == "hold" and nxt["phase"] == "hold" else None
+
+    if truth:
+        for t in truth:
+            # the step in force at the truth's own board time (the emulator may be ahead)
+            i = bisect.bisect_right(times, int(t["truth_t_us"])) - 1
+            leg = holding(i) if i >= 0 else None
+            if leg in errs:
+                errs[leg].append(float(flight[i]["ref_down"]) - float(t["down"]))
+    else:
+        for i, r in enumerate(flight):
+            leg = holding(i)
+            if leg in errs:
+                errs[leg].append(float(r["ref_down"]) - float(r["down"]))
+    rms = [math.sqrt(math.fsum(e * e for e in v) / len(v)) if v else None
+           for v in (errs[w] for w in waypoints)]
+    landed: float | None = None
+    if final is not None:
+        landed = math.hypot(final["position"][0], final["position"][1])
+    elif truth:
+        landed = math.hypot(float(truth[-1]["north"]), float(truth[-1]["east"]))
+    elif flight:
+        landed = math.hypot(float(flight[-1]["north"]), float(flight[-1]["east"]))
+    return {"landed_from_home_m": landed, "height_rms_m": rms,
+            "figures_from": "truth" if (truth or final is not None) else "estimate"}
 
 
 def _connect(url: str, cfg: FlyConfig, attempts: int = 3) -> Board:
@@ -638,6 +783,10 @@ def _connect(url: str, cfg: FlyConfig, attempts: int = 3) -> Board:
     under megabytes of telemetry in the socket; a new connection starts clean."""
     for attempt in range(attempts):
         try:
+            if cfg.lockstep:
+                # an emulator that waits for us: every wait is a hang guard only
+                return connect(url, timeout=max(cfg.command_timeout_s, cfg.lockstep_wait_s),
+                               sync_interval=1e9, link_timeout=cfg.lockstep_wait_s)
             return connect(url, timeout=cfg.command_timeout_s, sync_interval=1e9,
                            link_timeout=max(2.0, cfg.link_timeout_s * 4))
         except (NoBoardAnswer, CommandTimeout) as exc:
