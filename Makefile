@@ -54,7 +54,7 @@ test-c: bootstrap
 	@set -e; for t in $(C_TESTS); do echo "== $$t"; $$t; done
 	$(if $(strip $(TEST_TARGETS)),@$(MAKE) --no-print-directory $(TEST_TARGETS) </dev/null)
 
-test-py: bootstrap
+test-py: bootstrap sim-lib
 	@$(PY) -m pytest -q tests
 
 test: bootstrap check-generated test-c test-py lint

@@ -1,8 +1,18 @@
-"""Options shared by every suite.
+"""Options and set-up shared by every suite.
 
 Hardware tests are opt-in, never required: `pytest -m hardware --hardware
 /dev/ttyUSB0` runs them against a real board; without the option they skip.
+
+The emulator library is built once, here, before any test runs (and before
+any pytest-xdist worker starts: workers skip this): a first build takes a
+minute or more, which inside a test would count against that test's
+timeout, and two processes building into the shared build/ at once race.
+`sim.launch()` still runs `make sim-lib` once per process, then a no-op.
 """
+
+from __future__ import annotations
+
+import sys
 
 import pytest
 
@@ -14,3 +24,19 @@ def pytest_addoption(parser: pytest.Parser) -> None:
         default=None,
         help="run the hardware-marked tests against the board at URL (e.g. /dev/ttyUSB0)",
     )
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    if hasattr(config, "workerinput"):  # an xdist worker: the controller built it
+        return
+    if config.option.collectonly or config.option.help:
+        return
+    try:
+        from rotorlink.sim.lib import build
+    except ImportError as exc:  # the emulator tests will say so; the others still run
+        print(f"conftest: the emulator package does not import ({exc})", file=sys.stderr)
+        return
+    try:
+        build(quiet=True, strict=True)
+    except Exception as exc:  # a broken build fails the emulator tests, not the collection
+        print(f"conftest: building the emulator library failed: {exc}", file=sys.stderr)
