@@ -239,8 +239,43 @@ def monitor(
     return stats
 
 
+def _json_value(msg: Message, name: str) -> Any:
+    """One field as JSON: SI units, enums by name, a bytes tail as text."""
+    f = msg.spec.by_name[name]
+    if f.is_tail:
+        return msg.field(name).decode("utf-8", "replace")
+    if f.enum:
+        return enum_name(f.enum, msg.field(name))
+    value = msg.scaled(name) if (f.scale != 1.0 or f.offset != 0.0) else msg.field(name)
+    return list(value) if isinstance(value, tuple) else value
+
+
+def snapshot(board: Board, stats: StreamStats) -> dict[str, Any]:
+    """What the dashboard shows, as a dict for `--json`: the board (as `rotorlink
+    info --json` reports it), and per stream its rate, count, age and last
+    values in SI units (`units` names each field's unit)."""
+    from rotorlink.info import board_report
+
+    now_ns = time.time_ns()
+    streams: dict[str, Any] = {}
+    for name, st in stats.snapshot().items():
+        assert st.last is not None
+        msg = st.last.msg
+        streams[name] = {
+            "rate_hz": st.rate_hz,
+            "count": st.count,
+            "age_ms": (now_ns - st.last.t_host_ns) / 1e6,
+            "last": {f.name: _json_value(msg, f.name) for f in msg.spec.fields},
+            "units": {f.name: f.unit for f in msg.spec.fields if f.unit},
+        }
+    return {"board": board_report(board, wait_status=0.0), "streams": streams,
+            "alerts": [{"t_host_ns": a.t_host_ns, "text": a.text} for a in stats.alerts]}
+
+
 def run(args: argparse.Namespace) -> int:
     duration = ONCE_SECONDS if args.once else args.duration
+    if args.json:
+        return _run_json(args, duration)
     console = Console(width=args.width) if args.width else Console()
     # Ctrl-C is the normal way to leave a live dashboard (the board still
     # gets disarmed and the port closed: suppress sits inside the session)
@@ -255,12 +290,31 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run_json(args: argparse.Namespace, duration: float | None) -> int:
+    import io
+
+    from rotorlink.errors import RotorlinkError
+    from rotorlink.forward import forward_from_args
+    from rotorlink.jsonutil import dumps
+
+    if duration is None:
+        raise RotorlinkError("--json prints one snapshot: give --once or --duration S")
+    with open_session(args) as board, forward_from_args(board, args):
+        stats = monitor(board, duration, Console(file=io.StringIO()), live=False)
+        report = snapshot(board, stats)
+    print(dumps(report, indent=2))
+    return 0
+
+
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("monitor", help="live dashboard of every stream")
     add_connection_args(p, url_required=False)
     p.add_argument("--duration", type=float, help="stop after this many seconds")
     p.add_argument("--once", action="store_true", help="collect 1 s, print one snapshot, exit")
     p.add_argument("--width", type=int, help="terminal width for the table")
+    p.add_argument("--json", action="store_true",
+                   help="with --once or --duration: print the snapshot as JSON (strict: null "
+                        "for no value) instead of the table")
     from rotorlink.forward import add_forward_args
 
     add_forward_args(p)
