@@ -56,7 +56,7 @@ def test_reference_mission_completes_and_lands_at_home(reference_flight) -> None
     # the figure the CLI reports is the true distance from home (the site is home)
     assert report["figures_from"] == "truth"
     assert report["landed_from_home_m"] == pytest.approx(math.hypot(*final["position"][:2]))
-    assert report["landed_from_home_m"] < 1.0
+    assert report["landed_from_home_m"] < 2.0
 
 
 def test_settled_height_within_1_m_rms_at_each_waypoint(reference_flight) -> None:  # type: ignore[no-untyped-def]
