@@ -137,9 +137,23 @@ def record(
     )
 
 
+def open_writer(path: Path, fmt: str | None = None, append: bool = False) -> LogWriter:
+    """The writer for `path`: a rotorlink log, or MCAP (`fmt` "mcap", or a .mcap name)
+    through rotorlink.export (same loss guarantees, chunk by chunk; see its docs)."""
+    fmt = fmt or ("mcap" if path.suffix.lower() == ".mcap" else "rlog")
+    if fmt == "mcap":
+        if append:
+            raise RotorlinkError("--append works with rotorlink logs only: an MCAP file is "
+                                 "complete once closed (record to a new file)")
+        from rotorlink.export.mcapfile import McapRecorder
+
+        return McapRecorder(path)  # type: ignore[return-value]  # LogWriter's interface
+    return LogWriter(path, append=append)
+
+
 def run(args: argparse.Namespace) -> int:
     path = Path(args.output)
-    writer = LogWriter(path, append=args.append)
+    writer = open_writer(path, args.format, args.append)
     try:
         if args.sim:
             from rotorlink import sim
@@ -186,6 +200,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     add_connection_args(p, url_required=False)
     p.add_argument("-o", "--output", required=True, metavar="FILE", help="log file to write")
     p.add_argument("--append", action="store_true", help="continue an existing log")
+    p.add_argument("--format", choices=("rlog", "mcap"),
+                   help="rlog (every byte, the default) or mcap (decoded messages for Foxglove "
+                        "and PlotJuggler); default from FILE's suffix")
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
     p.add_argument("--progress", type=float, metavar="S", help="report every S seconds")
     from rotorlink.forward import add_forward_args

@@ -5,8 +5,10 @@ message by message against the batch decode of the same `.rlog`."""
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
+import time
 from collections import Counter, defaultdict
 from pathlib import Path
 from typing import Any
@@ -198,3 +200,57 @@ def test_decode_cli_writes_each_format(run_log: Path, tmp_path: Path) -> None:
         assert proc.returncode == 0, proc.stderr
         assert (out / suffix).stat().st_size > 0
         assert str(out / suffix.split(".")[0]) in proc.stdout
+
+
+def _start_mcap_log(path: Path) -> subprocess.Popen[str]:
+    return subprocess.Popen([ROTORLINK, "log", "--sim", "stand", "-o", str(path)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _wait_for_chunks(proc: subprocess.Popen[str], path: Path, size: int) -> None:
+    """Until the file holds `size` bytes (whole chunks are flushed every 0.25 s)."""
+    while not path.exists() or path.stat().st_size < size:
+        assert proc.poll() is None, proc.communicate()
+        time.sleep(0.05)
+
+
+def test_log_format_mcap_killed_by_sigkill_reads_up_to_its_last_chunk(tmp_path: Path) -> None:
+    path = tmp_path / "live.mcap"
+    proc = _start_mcap_log(path)
+    _wait_for_chunks(proc, path, 200_000)
+    proc.kill()
+    proc.wait(timeout=60)
+    topics: Counter[str] = Counter()
+    with open(path, "rb") as f, pytest.raises(EndOfFile):
+        for schema, channel, message in NonSeekingReader(f).iter_messages(
+                log_time_order=False):
+            assert schema is not None
+            jsonschema.validate(json.loads(message.data), json.loads(schema.data))
+            topics[channel.topic] += 1
+    assert topics[TOPIC_PREFIX + "IMU"] > 500
+    assert topics[TOPIC_PREFIX + "HELLO"] >= 1  # from the handshake on
+
+
+def test_log_format_mcap_stopped_by_ctrl_c_is_complete(tmp_path: Path) -> None:
+    path = tmp_path / "live.mcap"
+    proc = _start_mcap_log(path)
+    _wait_for_chunks(proc, path, 30_000)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "stopped by Ctrl-C" in out
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics is not None
+        assert summary.statistics.message_count == sum(
+            1 for _ in reader.iter_messages(log_time_order=False))
+
+
+def test_log_format_mcap_refuses_append(tmp_path: Path) -> None:
+    proc = subprocess.run([ROTORLINK, "log", "--sim", "stand", "-o", str(tmp_path / "a.mcap"),
+                           "--append", "--duration", "1"], capture_output=True, text=True,
+                          timeout=120, check=False)
+    assert proc.returncode != 0
+    assert "--append works with rotorlink logs only" in proc.stderr
+    assert "Traceback" not in proc.stderr

@@ -35,6 +35,7 @@ from mcap.writer import CompressionType, Writer
 
 from rotorlink import __version__
 from rotorlink.protocol.catalogue import CATALOGUE_HASH, PROTOCOL_VERSION, message_spec
+from rotorlink.protocol.errors import LogWriteError
 from rotorlink.protocol.log import LogReader
 
 from .errors import ExportError
@@ -83,11 +84,17 @@ def location_fix(r: Record) -> dict[str, Any] | None:
             "position_covariance_type": 2}
 
 
+class McapWriteError(ExportError, LogWriteError):
+    """Writing the MCAP file failed (a full disk, ...): what was flushed stays readable."""
+
+
 class McapRecorder:
     """Decodes link bytes as they arrive and writes them as MCAP.
 
     ``feed(data, t_ns)`` takes each read from the link with its host receive
     time (ns); ``close()`` finishes the file. Refuses to overwrite a file.
+    ``write``, ``records``, ``bytes_logged`` and ``path`` make it a drop-in
+    for :class:`rotorlink.protocol.log.LogWriter` in :func:`rotorlink.log.record`.
     """
 
     def __init__(self, path: str | os.PathLike[str], *, max_delay_s: float = 0.25,
@@ -113,6 +120,10 @@ class McapRecorder:
         self._chunk_t0: float | None = None
         self.messages = 0
         """Messages written so far."""
+        self.records = 0
+        """Reads from the link fed so far."""
+        self.bytes_logged = 0
+        """Bytes of those reads."""
         self._guard(self._start)
 
     # ---- writing ----------------------------------------------------------------------------
@@ -129,14 +140,14 @@ class McapRecorder:
 
     def _guard(self, fn: Any, *args: Any) -> Any:
         if self._failed is not None:
-            raise ExportError(f"{self.path}: an earlier write failed ({self._failed}); the file "
-                              "is readable up to its last whole chunk")
+            raise McapWriteError(f"{self.path}: an earlier write failed ({self._failed}); the "
+                                 "file is readable up to its last whole chunk")
         try:
             return fn(*args)
         except OSError as e:
             self._failed = e.strerror or str(e)
-            raise ExportError(f"{self.path}: write failed: {self._failed}; the file is readable "
-                              "up to its last whole chunk") from e
+            raise McapWriteError(f"{self.path}: write failed: {self._failed}; the file is "
+                                 "readable up to its last whole chunk") from e
 
     def _channel(self, name: str) -> int:
         ch = self._channels.get(name)
@@ -182,8 +193,12 @@ class McapRecorder:
     def feed(self, data: bytes, t_ns: int) -> None:
         """Decode one read from the link (host receive time ``t_ns``) and write its messages."""
         if self._closed:
-            raise ExportError(f"{self.path}: write to a closed MCAP file")
+            raise McapWriteError(f"{self.path}: write to a closed MCAP file")
         self._guard(self._feed, data, t_ns)
+        self.records += 1
+        self.bytes_logged += len(data)
+
+    write = feed
 
     def flush(self) -> None:
         """Close the open chunk and hand it to the file (the recorder does it by itself at
@@ -253,5 +268,6 @@ def read_mcap(path: str | os.PathLike[str]) -> Iterator[tuple[str, int, int, dic
             return
 
 
-__all__ = ["GPS_FIX_TOPIC", "TOPIC_PREFIX", "ExportError", "McapRecorder", "log_to_mcap",
+__all__ = ["GPS_FIX_TOPIC", "TOPIC_PREFIX", "ExportError", "McapRecorder", "McapWriteError",
+           "log_to_mcap",
            "read_mcap"]
