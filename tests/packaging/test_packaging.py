@@ -254,6 +254,14 @@ def test_monitor_once(venv: Venv) -> None:
     assert snap["streams"]["IMU"]["count"] > 0 and snap["streams"]["IMU"]["rate_hz"] > 0
 
 
+def test_bench_profiles_are_packaged(venv: Venv) -> None:
+    r = venv.run("rotorlink", "bench", "profiles")
+    assert r.returncode == 0, r.stderr
+    names = {ln.split()[0]: ln for ln in r.stdout.splitlines() if ln.strip()}
+    assert {"step", "ramp", "grid", "coaxial"} <= set(names), r.stdout
+    assert str(venv.path) in names["step"]  # read from the installed package
+
+
 CALIBRATE = """
 from rotorlink import sim
 from rotorlink.bench.calibration import DEFAULT_PATH, G0, calibrate, tare
