@@ -25,6 +25,7 @@ import contextlib
 import socket
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 
 
@@ -79,6 +80,17 @@ class PacedLine:
                 threading.Thread(target=self._pump, args=(src, dst, d), daemon=True).start()
 
     def _pump(self, src: socket.socket, dst: socket.socket, direction: int) -> None:
+        # The reader stamps each chunk when it arrives and works out, at the
+        # baud in force then, when the simulated UART finishes it; a writer
+        # delivers at that time. Bytes the board sent at 921600 before a
+        # reboot into the ROM therefore stay 921600 bytes, however long they
+        # wait behind others (paced at the ROM's rate they trickled in for
+        # seconds, as no real line would deliver them).
+        queue: deque[tuple[float, bytes] | None] = deque()
+        ready = threading.Condition()
+        writer = threading.Thread(target=self._deliver, args=(queue, ready, dst, direction),
+                                  name="paced-line-out", daemon=True)
+        writer.start()
         line_free = 0.0  # when the simulated UART finishes its current byte
         try:
             src.settimeout(None)
@@ -87,18 +99,40 @@ class PacedLine:
                 if not data:
                     break
                 baud = self._baud() if callable(self._baud) else self._baud
-                now = time.monotonic()
-                line_free = max(now, line_free) + len(data) * self.bits_per_byte / baud
-                delay = line_free - time.monotonic()
-                if delay > 0:
-                    time.sleep(delay)
-                dst.sendall(data)
-                self.bytes[direction] += len(data)
+                line_free = max(time.monotonic(), line_free) + len(data) * self.bits_per_byte / baud
+                with ready:
+                    queue.append((line_free, data))
+                    ready.notify()
         except OSError:
             pass
         finally:
+            with ready:
+                queue.append(None)
+                ready.notify()
+            writer.join()
             for s in (src, dst):
                 with contextlib.suppress(OSError):
                     s.shutdown(socket.SHUT_RDWR)
                 with contextlib.suppress(OSError):
                     s.close()
+
+    def _deliver(self, queue: deque[tuple[float, bytes] | None], ready: threading.Condition,
+                 dst: socket.socket, direction: int) -> None:
+        while True:
+            with ready:
+                while not queue:
+                    ready.wait()
+                item = queue.popleft()
+            if item is None:
+                return
+            due, data = item
+            delay = due - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            try:
+                dst.sendall(data)
+            except OSError:
+                with ready:  # the other side is gone: drop the rest
+                    queue.clear()
+                return
+            self.bytes[direction] += len(data)

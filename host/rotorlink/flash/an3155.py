@@ -314,9 +314,10 @@ class Bootloader:
         raise NoSyncError(ENTER_ADVICE)
 
     def resync(self) -> None:
+        """Back to the prompt after a failed command: what is still arriving
+        (late answers, stray bytes) is read away first, then :meth:`sync`."""
         self.resyncs += 1
-        time.sleep(0.05)
-        self.port.reset_input_buffer()
+        self.drain(0.05, 2.0)
         self.sync()
 
     # ------------------------------------------------------------ commands
