@@ -38,7 +38,8 @@ API (everything else is private):
   (rotorlink.commands).
 - `set_outputs({channel: pulse_us})` and `send(name, **raw_fields)` are
   unacknowledged.
-- `subscribe(name_or_names, callback=None, maxlen=10000) -> Subscription`:
+- `subscribe(name_or_names, callback=None, maxlen=10000, low_latency=False)
+  -> Subscription`:
   `Sample`s of the given messages ("*" for every message). Without a
   callback, samples queue (oldest dropped and counted when full): `get()`,
   `drain()`, iteration. With a callback, it is called in the reader thread.
@@ -70,7 +71,8 @@ Intake: the reader decodes each read in bulk (rotorlink.rx). When nobody
 waits for an answer or a sample, it lets `rx_coalesce` seconds of bytes
 gather between reads (one wake-up per 5 ms instead of per emulator write:
 the cost per frame then is a few hundred ns); a pending command, TIMESYNC,
-handshake or a `get()` waiting on an empty queue wakes it at once.
+or handshake wakes it at once, and so does a `get()` waiting on a
+`subscribe(..., low_latency=True)` queue. `rx_coalesce=0` turns it off.
 
 A reset the host did not ask for (a boot HELLO, a STATUS whose uptime went
 back or whose session flag cleared) raises BoardReset with the board's
@@ -759,13 +761,15 @@ class Board(Commands):
         names: str | Iterable[str],
         callback: Callable[[Sample], None] | None = None,
         maxlen: int = 10000,
+        low_latency: bool = False,
     ) -> Subscription:
-        """Samples of the named messages ("*" for all)."""
+        """Samples of the named messages ("*" for all); see Subscription for
+        `low_latency`."""
         wanted = frozenset([names] if isinstance(names, str) else names)
         for n in wanted:
             if n != "*":
                 message_spec(n)
-        sub = Subscription(self, wanted, callback, maxlen)
+        sub = Subscription(self, wanted, callback, maxlen, low_latency)
         with self._lock:
             self._subs = [*self._subs, sub]
             self._rx.set_subs(self._subs)

@@ -489,7 +489,11 @@ class _Source(Protocol):
 
 class Subscription:
     """Samples of some messages. Without a callback they queue here, a
-    read's worth at a time; `get()` builds each `Sample` as it hands it out."""
+    read's worth at a time; `get()` builds each `Sample` as it hands it out.
+    Samples arrive a read at a time, so at most the Board's `rx_coalesce`
+    (5 ms) after the board sent them; `low_latency=True` makes a waiting
+    get() wake the reader at once (for a control loop that needs the
+    newest sample sooner, at the cost of a wake-up per write)."""
 
     def __init__(
         self,
@@ -497,9 +501,13 @@ class Subscription:
         names: frozenset[str],
         callback: Callable[[Sample], None] | None,
         maxlen: int,
+        low_latency: bool = False,
     ) -> None:
         self.names = names
         self.callback = callback
+        self.low_latency = low_latency
+        """While get() waits, the reader reads as soon as bytes arrive instead
+        of letting rx_coalesce seconds gather (costs a wake-up per write)."""
         self.dropped = 0
         self.received = 0
         self._board = board
@@ -576,7 +584,9 @@ class Subscription:
                 return self._take()
         deadline = None if timeout is None else time.monotonic() + timeout
         board = self._board
-        board._want_data(1)
+        urgent = self.low_latency
+        if urgent:
+            board._want_data(1)  # the reader reads at once while we wait
         try:
             with self._cond:
                 while not self._queued:
@@ -589,7 +599,8 @@ class Subscription:
                     self._cond.wait(0.1 if remaining is None else min(remaining, 0.1))
                 return self._take()
         finally:
-            board._want_data(-1)
+            if urgent:
+                board._want_data(-1)
 
     def drain(self) -> list[Sample]:
         """Every queued sample, oldest first, without waiting."""

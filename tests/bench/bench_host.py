@@ -1,36 +1,57 @@
-"""Host benchmarks (issue 5), run by `make bench` (target bench-host).
+"""Host benchmarks (issues 5 and 12), run by `make bench` (target bench-host).
 
-1. Command round trip: CONFIG_FAILSAFE (a SET answered by ACK) through the
-   Board client to the emulator on a pty, median and p99, against the raw
-   pty round trip (32 bytes to an echo process and back) measured in the
-   same run; the ratio is the cost of the client + emulator. Measured with
-   the default telemetry flowing and again with every stream off, since an
-   ACK queues behind telemetry on a 921600-baud link.
-2. Telemetry intake at full stream rates (IMU 1 kHz, load cells 80 Hz,
-   sonar 20 Hz, GPS and STATUS 10 Hz, and the rig's other default streams)
-   on the stand rig: host CPU share (process CPU time / wall time) of the
-   Board client receiving every sample through a subscription, and the drops
-   (host sequence gaps, decode errors, queue drops, board tx_dropped), whose
-   goal is zero; then again with the IMU at 4 kHz, sent as IMU_BATCH.
+1. Command round trip: SET_OUTPUTS then CONFIG_FAILSAFE (a SET answered by
+   ACK), through the Board client to the emulator, over a pty and over TCP,
+   with full telemetry on and with every stream off, interleaved in one
+   run (blocks of rounds cycling through the four cases, so a load change
+   hits them all alike): median and p99, beside the raw pty round trip (32
+   bytes to an echo process and back). Over TCP the SET_OUTPUTS before the
+   command is what Nagle would hold for ~40 ms without TCP_NODELAY.
+2. Intake through `Board` with every stream on (FULL: about 72 % of the
+   921600-baud line, no board drops; SATURATED: every stream at 1 kHz, the
+   line full), the emulator on the wall clock (--strict-wall): host CPU per
+   MB and per frame, for a batch-tap consumer (the forwarder's and log's
+   path) and a `subscribe("*")` consumer taking every Sample by get().
+3. The highest rate a host held to 10 % of one core sustains: a scripted
+   peer floods a pty with telemetry at 1x .. 32x the line rate while the
+   Board process runs under a SIGSTOP/SIGCONT duty cycle of 10 % (2 ms of
+   every 20 ms; cgroups are not available here, and a duty cycle caps the
+   process's share whatever else runs); a rate is sustained when the peer's
+   writes (blocking, so a host that falls behind slows them) reach 98 % of
+   the target. Reported as bytes/s and as a ratio to the line rate.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import select
 import statistics
 import subprocess
 import sys
+import threading
 import time
+from pathlib import Path
 
-import rotorlink
-from rotorlink import sim
-from rotorlink.protocol.catalogue import MESSAGES
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent / "host"))
 
-ROUNDS = 2000
-WARMUP = 100
+import rotorlink  # noqa: E402
+from intake_probe import FULL_RATES, SATURATED_RATES, duty_cycle  # noqa: E402
+from peer import PtyPeer  # noqa: E402
+from rotorlink import sim  # noqa: E402
+from rotorlink.errors import CommandTimeout  # noqa: E402
+from rotorlink.protocol.catalogue import MESSAGES  # noqa: E402
+
+LINE_RATE = 92_160  # bytes/s at 921600 baud 8N1
+BLOCK = 50
+REPEATS = 8
+WARMUP = 20
+RAW_ROUNDS = 1000
 RAW_BYTES = 32
-INTAKE_SECONDS = 10.0
+INTAKE_SECONDS = 8.0
+LIMIT_SECONDS = 4.0
+PROBE = HERE.parent / "host" / "intake_probe.py"
 
 _ECHO = r"""
 import os, sys, tty
@@ -71,9 +92,8 @@ def raw_pty_round_trip(rounds: int) -> list[float]:
             while len(got) < RAW_BYTES:
                 select.select([master], [], [], 1.0)
                 got += os.read(master, 4096)
-            dt = time.perf_counter() - t0
             if i >= WARMUP:
-                times.append(dt)
+                times.append(time.perf_counter() - t0)
     finally:
         proc.kill()
         proc.wait()
@@ -82,86 +102,177 @@ def raw_pty_round_trip(rounds: int) -> list[float]:
     return times
 
 
-def _round_trips(b: rotorlink.Board, rounds: int) -> list[float]:
+def _set_telemetry(b: rotorlink.Board, on: bool) -> None:
+    for name, spec in MESSAGES.items():
+        if spec.rate_hz or name in FULL_RATES:
+            b.configure_stream(name, FULL_RATES.get(name, 0) if on else 0)
+    time.sleep(0.2)
+
+
+TIMEOUTS: list[str] = []
+
+
+def _round_trips(b: rotorlink.Board, n: int) -> list[float]:
     times = []
-    for i in range(rounds + WARMUP):
+    for _ in range(n):
         t0 = time.perf_counter()
-        b.configure_failsafe(100, 300)
-        dt = time.perf_counter() - t0
-        if i >= WARMUP:
-            times.append(dt)
+        b.set_outputs({0: 1000})
+        try:
+            b.configure_failsafe(100, 300)
+        except CommandTimeout as exc:  # reported with what the link showed, not hidden
+            c = b.counters
+            TIMEOUTS.append(f"{b.transport.url}: {exc} after {time.perf_counter() - t0:.2f} s "
+                            f"wall; reads {c.reads}, frames {c.frames_ok}, in_waiting "
+                            f"{b.transport.in_waiting()}")
+            continue
+        times.append(time.perf_counter() - t0)
     return times
 
 
-def command_round_trip(rounds: int) -> tuple[list[float], list[float]]:
-    """Round trips with the default telemetry flowing, then with every
-    stream off (the ACK then never queues behind telemetry on the link)."""
-    with sim.launch(rig="still", seed=1, speed="real") as emu, rotorlink.connect(emu.pty) as b:
-        busy = _round_trips(b, rounds)
-        for name, spec in MESSAGES.items():
-            if spec.rate_hz:
-                b.configure_stream(name, 0)
-        time.sleep(0.3)
-        quiet = _round_trips(b, rounds)
-        return busy, quiet
+def command_round_trips() -> dict[tuple[str, str], list[float]]:
+    """Round trips for (pty|tcp, on|off), interleaved block by block."""
+    out: dict[tuple[str, str], list[float]] = {}
+    with sim.launch(rig="stand", seed=1, speed="real") as e1, \
+            sim.launch(rig="stand", seed=2, speed="real") as e2:
+        assert e1.pty is not None
+        boards = {"pty": rotorlink.connect(e1.pty), "tcp": rotorlink.connect(e2.url)}
+        try:
+            for b in boards.values():
+                _round_trips(b, WARMUP)
+            for _ in range(REPEATS):
+                for tel in ("on", "off"):
+                    for b in boards.values():
+                        _set_telemetry(b, tel == "on")
+                    for link, b in boards.items():
+                        out.setdefault((link, tel), []).extend(_round_trips(b, BLOCK))
+        finally:
+            for b in boards.values():
+                b.close()
+    return out
 
 
-def intake(seconds: float, imu_odr: int | None = None) -> None:
-    label = "intake" if imu_odr is None else f"intake, IMU at {imu_odr} Hz as IMU_BATCH"
-    with sim.launch(rig="stand", seed=1, speed="real") as emu, rotorlink.connect(emu.pty) as b:
-        for name, hz in (("IMU", 1000), ("LOADCELL", 80), ("RANGE", 20), ("GPS", 10),
-                         ("STATUS", 10)):
-            b.configure_stream(name, hz)
-        if imu_odr is not None:
-            b.configure_imu(imu_odr)
-        time.sleep(0.5)
-        sub = b.subscribe("*", maxlen=1_000_000)
-        sub.drain()
-        st0 = b.status
-        c0 = b.counters
-        w0, p0 = time.perf_counter(), time.process_time()
-        received = 0
-        by_name: dict[str, int] = {}
-        end = w0 + seconds
-        while time.perf_counter() < end:
-            s = sub.get(timeout=0.5)
-            if s is None:
-                continue
-            received += 1
-            by_name[s.name] = by_name.get(s.name, 0) + 1
-        wall, cpu = time.perf_counter() - w0, time.process_time() - p0
-        c1 = b.counters
-        st1 = b.status
-        sub.close()
-    assert st0 is not None and st1 is not None
-    gaps = c1.seq_gaps - c0.seq_gaps
-    errors = c1.errors - c0.errors
-    qdrops = c1.queue_drops - c0.queue_drops
-    tx_drop = (st1.tx_dropped - st0.tx_dropped) & 0xFFFF
-    drops = gaps + errors + qdrops + tx_drop
-    rates = ", ".join(f"{n} {v / wall:.0f}/s" for n, v in sorted(by_name.items()))
-    imu_per_s = (by_name.get("IMU", 0) + 8 * by_name.get("IMU_BATCH", 0)) / wall
-    print(f"{label}: {received / wall:.0f} messages/s ({imu_per_s:.0f} IMU samples/s) over "
-          f"{wall:.1f} s ({rates})")
-    print(f"{label}: host CPU {100 * cpu / wall:.1f} % of one core "
-          f"({cpu / max(received, 1) * 1e6:.1f} us per message)")
-    print(f"{label}: drops {drops} (seq gaps {gaps}, decode errors {errors}, queue drops "
-          f"{qdrops}, board tx_dropped {tx_drop}); goal 0: {'met' if drops == 0 else 'MISSED'}")
+def run_probe(url: str, seconds: float, mode: str, rates: dict[str, int],
+              share: float | None = None, period: float = 0.1) -> dict[str, float]:
+    proc = subprocess.Popen([sys.executable, str(PROBE), url, str(seconds), mode,
+                             json.dumps(rates)], stdout=subprocess.PIPE, text=True)
+    assert proc.stdout is not None
+    assert proc.stdout.readline().strip() == "ready"
+    if share is None:
+        line = proc.stdout.readline()
+    else:
+        with duty_cycle(proc.pid, share, period):
+            line = proc.stdout.readline()
+    proc.wait()
+    result: dict[str, float] = json.loads(line)
+    return result
+
+
+def intake() -> None:
+    with sim.launch(rig="stand", seed=1, speed="real", extra_args=["--strict-wall"]) as emu:
+        assert emu.pty is not None
+        for label, rates in (("FULL", FULL_RATES), ("SATURATED", SATURATED_RATES)):
+            for mode in ("batch", "sub"):
+                r = run_probe(emu.pty, INTAKE_SECONDS, mode, rates)
+                mb = r["bytes"] / 1e6
+                rate = r["bytes"] / r["wall_s"]
+                share = r["cpu_s"] / r["wall_s"]
+                at_line = r["cpu_s"] / mb * LINE_RATE / 1e6
+                print(f"intake {label} ({mode}): {rate / 1000:.1f} kB/s ({rate / LINE_RATE:.0%} "
+                      f"of the line), {r['frames'] / r['wall_s']:.0f} frames/s, "
+                      f"{r['frames'] / max(r['reads'], 1):.1f} frames per read; host CPU "
+                      f"{share:.2%} of a core = {r['cpu_s'] / mb:.3f} s per MB, "
+                      f"{r['cpu_s'] / max(r['frames'], 1) * 1e6:.2f} us per frame; at the full "
+                      f"line rate {at_line:.2%} of a core (goal <= 2 %); seq gaps "
+                      f"{r['seq_gaps']:.0f}, decode errors {r['errors']:.0f}, board tx_dropped "
+                      f"{r['tx_dropped']:.0f}")
+
+
+def _flood(peer: PtyPeer, rate: float, seconds: float, sent: list[int],
+           go: threading.Event) -> None:
+    """Write telemetry at `rate` bytes/s in 5 ms slices for `seconds`."""
+    from rotorlink.protocol.codec import Encoder
+
+    enc = Encoder()
+    frames = b"".join(
+        enc.encode("IMU", t_us=i * 1000, accel=[i % 100, 2, 3], gyro=[4, 5, 6], temp=7)
+        if i % 4 else
+        enc.encode("OUTPUTS", t_us=i * 1000, pulse_us=[1500] * 8, source=1, armed=0,
+                   clamped_mask=0)
+        for i in range(256))
+    go.wait()
+    t0 = time.monotonic()
+    total = 0
+    pos = 0
+    while True:
+        elapsed = time.monotonic() - t0
+        if elapsed >= seconds:
+            break
+        due = int(rate * elapsed) - total
+        if due <= 0:
+            time.sleep(0.005)
+            continue
+        # whole frames only, about `due` bytes
+        end = frames.find(0, min(pos + due, len(frames) - 1)) + 1
+        chunk = frames[pos:end]
+        peer.write_raw(chunk)
+        total += len(chunk)
+        pos = end % len(frames)
+    sent.append(total)
+    sent.append(int((time.monotonic() - t0) * 1e6))
+
+
+def limited_rate() -> None:
+    best = 0.0
+    for factor in (1, 2, 4, 8, 16, 32):
+        target = LINE_RATE * factor
+        with PtyPeer() as peer:
+            sent: list[int] = []
+            go = threading.Event()
+            t = threading.Thread(target=_flood, args=(peer, target, LIMIT_SECONDS, sent, go))
+            t.start()
+            proc = subprocess.Popen([sys.executable, str(PROBE), peer.path,
+                                     str(LIMIT_SECONDS + 1.0), "batch", "{}"],
+                                    stdout=subprocess.PIPE, text=True)
+            assert proc.stdout is not None
+            assert proc.stdout.readline().strip() == "ready"
+            with duty_cycle(proc.pid, 0.1, period=0.02):
+                go.set()
+                t.join()
+                line = proc.stdout.readline()
+            proc.wait()
+        r = json.loads(line)
+        achieved = sent[0] / (sent[1] / 1e6)
+        ok = achieved >= 0.98 * target
+        if ok:
+            best = max(best, achieved)
+        print(f"10 % of a core, offered {factor}x the line ({target / 1000:.0f} kB/s): "
+              f"sustained {achieved / 1000:.0f} kB/s ({achieved / target:.0%} of offered), "
+              f"host CPU {r['cpu_s'] / r['wall_s']:.2%} of a core, "
+              f"{r['frames'] / max(r['reads'], 1):.0f} frames per read, decode errors "
+              f"{r['errors']:.0f}: {'kept up' if ok else 'fell behind'}")
+        if not ok:
+            break
+    print(f"highest rate sustained with 10 % of a core: {best / 1000:.0f} kB/s = "
+          f"{best / LINE_RATE:.1f}x the 921600-baud line rate")
 
 
 def main() -> int:
-    raw = raw_pty_round_trip(ROUNDS)
-    busy, quiet = command_round_trip(ROUNDS)
+    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+    raw = raw_pty_round_trip(RAW_ROUNDS)
     raw_med, raw_p99 = statistics.median(raw), percentile(raw, 99)
     print(f"raw pty round trip ({RAW_BYTES} B, echo process): median {raw_med * 1e6:.0f} us, "
           f"p99 {raw_p99 * 1e6:.0f} us")
-    for label, cmd in (("telemetry on", busy), ("telemetry off", quiet)):
-        cmd_med, cmd_p99 = statistics.median(cmd), percentile(cmd, 99)
-        print(f"CONFIG_FAILSAFE + ACK via Board to the emulator on a pty ({label}): median "
-              f"{cmd_med * 1e6:.0f} us, p99 {cmd_p99 * 1e6:.0f} us; ratio to raw pty: median "
-              f"{cmd_med / raw_med:.1f}x, p99 {cmd_p99 / raw_p99:.1f}x")
-    intake(INTAKE_SECONDS)
-    intake(INTAKE_SECONDS, imu_odr=4000)
+    rt = command_round_trips()
+    for (link, tel), times in sorted(rt.items()):
+        med, p99 = statistics.median(times), percentile(times, 99)
+        print(f"SET_OUTPUTS + CONFIG_FAILSAFE -> ACK via Board over {link}, telemetry {tel}: "
+              f"median {med * 1e6:.0f} us, p99 {p99 * 1e6:.0f} us ({len(times)} rounds; "
+              f"median {med / raw_med:.1f}x the raw pty round trip)")
+    print(f"command timeouts: {len(TIMEOUTS)}")
+    for t in TIMEOUTS:
+        print(f"  {t}")
+    intake()
+    limited_rate()
     return 0
 
 

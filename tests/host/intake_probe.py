@@ -97,7 +97,8 @@ def probe(url: str, seconds: float, mode: str, rates: dict[str, int]) -> dict[st
         if sub is not None:
             got[0] += len(sub.drain())  # what arrived in the window, not taken yet
         st1 = b.status
-        assert st0 is not None and st1 is not None
+        tx_dropped = 0 if st0 is None or st1 is None else \
+            (st1.tx_dropped - st0.tx_dropped) & 0xFFFF  # a scripted peer sends no STATUS
         return {
             "bytes": c1.bytes_in - c0.bytes_in,
             "frames": c1.frames_ok - c0.frames_ok,
@@ -106,7 +107,7 @@ def probe(url: str, seconds: float, mode: str, rates: dict[str, int]) -> dict[st
             "seq_gaps": c1.seq_gaps - c0.seq_gaps,
             "errors": c1.errors - c0.errors,
             "queue_drops": c1.queue_drops - c0.queue_drops,
-            "tx_dropped": (st1.tx_dropped - st0.tx_dropped) & 0xFFFF,
+            "tx_dropped": tx_dropped,
             "cpu_s": cpu,
             "wall_s": wall,
         }
