@@ -81,8 +81,15 @@ class _Interrupts:
         self.reported = False
 
     def install(self) -> None:
+        self._previous: Any = None
         with contextlib.suppress(ValueError):  # not the main thread (main() from a thread)
-            signal.signal(signal.SIGINT, self._handler)
+            self._previous = signal.signal(signal.SIGINT, self._handler)
+
+    def restore(self) -> None:
+        """Puts back the handler there was (for main() called from Python)."""
+        if self._previous is not None and not self.reported:
+            with contextlib.suppress(ValueError):
+                signal.signal(signal.SIGINT, self._previous)
 
     def _handler(self, signum: int, frame: FrameType | None) -> None:
         self.count += 1
@@ -245,7 +252,11 @@ def _run(argv: list[str], interrupts: _Interrupts) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the `rotorlink` console script and `python -m rotorlink`."""
+    """Entry point of the `rotorlink` console script and `python -m rotorlink`
+    (argv None: the program's own arguments). As the program it keeps its
+    SIGINT handler to the end, so a Ctrl-C while the interpreter shuts down
+    is quiet too; called with an explicit `argv` from Python, it puts the
+    caller's handler back when it returns."""
     args_list = list(sys.argv[1:] if argv is None else argv)
     interrupts = _Interrupts()
     interrupts.install()
@@ -259,6 +270,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return 1
+    finally:
+        if argv is not None:
+            interrupts.restore()
 
 
 if __name__ == "__main__":

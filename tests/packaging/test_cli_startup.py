@@ -87,6 +87,20 @@ def test_debug_is_accepted_anywhere() -> None:
 # ------------------------------------------------------------------- Ctrl-C
 
 
+def test_main_from_python_puts_the_callers_sigint_handler_back(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    def mine(signum: int, frame: object) -> None:
+        raise AssertionError("not called")
+
+    before = signal.signal(signal.SIGINT, mine)
+    try:
+        assert cli.main(["info", "/dev/ttyNOPE0"]) == 1
+        assert signal.getsignal(signal.SIGINT) is mine
+    finally:
+        signal.signal(signal.SIGINT, before)
+    assert "rotorlink: error: no such port" in capsys.readouterr().err
+
+
 class Cli:
     """`python -X importtime -m rotorlink ARGS` in its own process group."""
 
