@@ -162,14 +162,18 @@ class RebootLine:
     byte on that connection is dropped (the ACK and the telemetry behind it);
     ``lose="reboot"``: the chunk carrying the REBOOT frame is not forwarded, so
     the firmware never sees it. Host bytes are decoded before they are
-    forwarded, so the board's answer can never slip through first."""
+    forwarded, so the board's answer can never slip through first.
+    ``stray``: bytes sent to the board at the start of every connection
+    opened after the REBOOT, ahead of anything from the host (a 0x7F leaves
+    the ROM already synced when the flasher first talks to it)."""
 
-    def __init__(self, upstream: str, lose: str) -> None:
+    def __init__(self, upstream: str, lose: str, stray: bytes = b"") -> None:
         if lose not in ("ack", "reboot"):
             raise ValueError(f"lose must be 'ack' or 'reboot', not {lose!r}")
         host, port = upstream.removeprefix("socket://").rsplit(":", 1)
         self._upstream = (host, int(port))
         self.lose = lose
+        self.stray = stray
         self.reboots = 0  # REBOOT frames seen from the host
         self.dropped = 0  # bytes not forwarded
         self._server = socket.create_server(("127.0.0.1", 0))
@@ -190,6 +194,8 @@ class RebootLine:
             board = socket.create_connection(self._upstream)
             for s in (client, board):
                 s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            if self.reboots and self.stray:
+                board.sendall(self.stray)
             rebooted = threading.Event()
             threading.Thread(target=self._host_to_board, args=(client, board, rebooted),
                              daemon=True).start()

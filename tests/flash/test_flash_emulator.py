@@ -175,12 +175,16 @@ def test_enter_modes_against_running_firmware(emu: EmulatorProcess, firmware) ->
     assert done.board is not None and done.board.fw_version == (8, 0, 0)
 
 
-def test_lost_reboot_ack_still_flashes_on_the_first_try(emu: EmulatorProcess, firmware) -> None:
+@pytest.mark.parametrize("stray", [b"", b"\x7f"], ids=["fresh-rom", "synced-rom"])
+def test_lost_reboot_ack_still_flashes_on_the_first_try(
+    emu: EmulatorProcess, firmware, stray: bytes
+) -> None:
     """Issue 14.5: the board enters its ROM but the REBOOT's ACK never reaches
-    the host. The flasher looks for the ROM before it gives up, finds it and
-    completes the flash in the same run."""
+    the host. The flasher looks for the ROM before it gives up, finds it (at
+    its autobaud, or already synced by a stray 0x7F: AN3155's NACK to the
+    second 0x7F) and completes the flash in the same run."""
     elf = firmware(version=(6, 1, 0), fill=8000)
-    line = RebootLine(emu.url, lose="ack")
+    line = RebootLine(emu.url, lose="ack", stray=stray)
     try:
         result = flash_image(elf, line.url)
     finally:
