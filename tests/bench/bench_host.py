@@ -13,12 +13,14 @@
    MB and per frame, for a batch-tap consumer (the forwarder's and log's
    path) and a `subscribe("*")` consumer taking every Sample by get().
 3. The highest rate a host held to 10 % of one core sustains: a scripted
-   peer floods a pty with telemetry at 1x .. 32x the line rate while the
-   Board process runs under a SIGSTOP/SIGCONT duty cycle of 10 % (2 ms of
-   every 20 ms; cgroups are not available here, and a duty cycle caps the
-   process's share whatever else runs); a rate is sustained when the peer's
-   writes (blocking, so a host that falls behind slows them) reach 98 % of
-   the target. Reported as bytes/s and as a ratio to the line rate.
+   peer floods a TCP link with telemetry at 1x .. 32x the line rate while
+   the Board process runs under a SIGSTOP/SIGCONT duty cycle of 10 % (10 ms
+   of every 100 ms; cgroups are not available here, and a duty cycle caps
+   the process's share whatever else runs); a rate is sustained when the
+   peer's writes (blocking, so a host that falls behind slows them) reach
+   98 % of the target. TCP, because its socket buffers hold what arrives
+   while the host is stopped (a pty holds 4 KB: it, not the CPU, would set
+   the limit). Reported as bytes/s and as a ratio to the line rate.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from __future__ import annotations
 import json
 import os
 import select
+import socket
 import statistics
 import subprocess
 import sys
@@ -223,19 +226,25 @@ def _flood(peer: PtyPeer, rate: float, seconds: float, sent: list[int],
 
 def limited_rate() -> None:
     best = 0.0
+    cost_per_byte = 0.0
     for factor in (1, 2, 4, 8, 16, 32):
         target = LINE_RATE * factor
-        with PtyPeer() as peer:
+        srv = socket.socket()
+        srv.bind(("127.0.0.1", 0))
+        srv.listen(1)
+        url = f"socket://127.0.0.1:{srv.getsockname()[1]}"
+        proc = subprocess.Popen([sys.executable, str(PROBE), url, str(LIMIT_SECONDS + 1.0),
+                                 "batch", "{}"], stdout=subprocess.PIPE, text=True)
+        conn, _ = srv.accept()
+        srv.close()
+        with PtyPeer(fd=conn.detach()) as peer:  # the peer owns and closes the fd
             sent: list[int] = []
             go = threading.Event()
             t = threading.Thread(target=_flood, args=(peer, target, LIMIT_SECONDS, sent, go))
             t.start()
-            proc = subprocess.Popen([sys.executable, str(PROBE), peer.path,
-                                     str(LIMIT_SECONDS + 1.0), "batch", "{}"],
-                                    stdout=subprocess.PIPE, text=True)
             assert proc.stdout is not None
             assert proc.stdout.readline().strip() == "ready"
-            with duty_cycle(proc.pid, 0.1, period=0.02):
+            with duty_cycle(proc.pid, 0.1, period=0.1):
                 go.set()
                 t.join()
                 line = proc.stdout.readline()
@@ -243,17 +252,23 @@ def limited_rate() -> None:
         r = json.loads(line)
         achieved = sent[0] / (sent[1] / 1e6)
         ok = achieved >= 0.98 * target
-        if ok:
-            best = max(best, achieved)
-        print(f"10 % of a core, offered {factor}x the line ({target / 1000:.0f} kB/s): "
-              f"sustained {achieved / 1000:.0f} kB/s ({achieved / target:.0%} of offered), "
-              f"host CPU {r['cpu_s'] / r['wall_s']:.2%} of a core, "
-              f"{r['frames'] / max(r['reads'], 1):.0f} frames per read, decode errors "
-              f"{r['errors']:.0f}: {'kept up' if ok else 'fell behind'}")
+        if ok and achieved > best:
+            best = achieved
+            cost_per_byte = r["cpu_s"] / max(r["bytes"], 1)
+        print(f"10 % of a core (10 ms of every 100 ms), offered {factor}x the line "
+              f"({target / 1000:.0f} kB/s over TCP): sustained {achieved / 1000:.0f} kB/s "
+              f"({achieved / target:.0%} of offered), host CPU {r['cpu_s'] / r['wall_s']:.2%} "
+              f"of a core, {r['frames'] / max(r['reads'], 1):.0f} frames per read, decode "
+              f"errors {r['errors']:.0f}: {'kept up' if ok else 'fell behind'}")
         if not ok:
+            if r["cpu_s"] / r["wall_s"] < 0.08:
+                print("  (the host used less than its 10 %: the flood writer or the socket "
+                      "buffers set this limit, not the host's CPU)")
             break
     print(f"highest rate sustained with 10 % of a core: {best / 1000:.0f} kB/s = "
-          f"{best / LINE_RATE:.1f}x the 921600-baud line rate")
+          f"{best / LINE_RATE:.1f}x the 921600-baud line rate"
+          + (f"; CPU per byte there {cost_per_byte * 1e6:.3f} s/MB, so 10 % of a core "
+             f"covers {0.1 / cost_per_byte / LINE_RATE:.0f}x the line" if cost_per_byte else ""))
 
 
 def main() -> int:

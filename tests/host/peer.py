@@ -53,11 +53,17 @@ class PtyPeer:
         ignore: frozenset[str] = frozenset(),
         clock_rate: float = 1.0,
         drop_timesync: int = 0,
+        fd: int | None = None,
     ) -> None:
-        self.master, self.slave = os.openpty()
-        tty.setraw(self.master)
-        tty.setraw(self.slave)
-        self.path = os.ttyname(self.slave)
+        if fd is None:
+            self.master, self.slave = os.openpty()
+            tty.setraw(self.master)
+            tty.setraw(self.slave)
+            self.path = os.ttyname(self.slave)
+        else:  # any byte stream: a connected socket's fd (the host side opened it)
+            self.master = fd
+            self.slave = os.dup(fd)
+            self.path = ""
         self.answer = answer
         self.catalogue_hash = catalogue_hash
         self.version = version
