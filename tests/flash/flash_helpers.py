@@ -161,15 +161,17 @@ class RebootLine:
     ``lose="ack"``: once a connection's host side has sent REBOOT, every board
     byte on that connection is dropped (the ACK and the telemetry behind it);
     ``lose="reboot"``: the chunk carrying the REBOOT frame is not forwarded, so
-    the firmware never sees it. Host bytes are decoded before they are
-    forwarded, so the board's answer can never slip through first.
+    the firmware never sees it; ``lose="all"``: after the REBOOT no board byte
+    reaches the host on any connection (a board that resets and is silent).
+    Host bytes are decoded before they are forwarded, so the board's answer
+    can never slip through first.
     ``stray``: bytes sent to the board at the start of every connection
     opened after the REBOOT, ahead of anything from the host (a 0x7F leaves
     the ROM already synced when the flasher first talks to it)."""
 
     def __init__(self, upstream: str, lose: str, stray: bytes = b"") -> None:
-        if lose not in ("ack", "reboot"):
-            raise ValueError(f"lose must be 'ack' or 'reboot', not {lose!r}")
+        if lose not in ("ack", "reboot", "all"):
+            raise ValueError(f"lose must be 'ack', 'reboot' or 'all', not {lose!r}")
         host, port = upstream.removeprefix("socket://").rsplit(":", 1)
         self._upstream = (host, int(port))
         self.lose = lose
@@ -226,7 +228,7 @@ class RebootLine:
                        rebooted: threading.Event) -> None:
         try:
             while data := src.recv(65536):
-                if rebooted.is_set():
+                if rebooted.is_set() or (self.lose == "all" and self.reboots):
                     self.dropped += len(data)
                     continue
                 dst.sendall(data)

@@ -219,3 +219,19 @@ def test_lost_reboot_says_the_firmware_still_runs(emu: EmulatorProcess, firmware
     assert emu.truth()["mode"] == "firmware"
     assert emu.stats()["bootloader_entries"] == 0
     assert hello(emu.url).fw_version != (6, 2, 0)
+
+
+def test_silent_board_after_reboot_is_named(emu: EmulatorProcess, firmware) -> None:
+    """No ACK and no answer to the sync at all: the error says the line went
+    silent (nothing answered as a fresh or as a synced ROM)."""
+    line = RebootLine(emu.url, lose="all")
+    try:
+        with pytest.raises(NoSyncError) as err:
+            flash_image(firmware(version=(6, 3, 0), fill=2000), line.url, timeout=0.5)
+    finally:
+        line.close()
+    text = str(err.value)
+    assert "REBOOT to bootloader got no ACK" in text
+    assert "went silent and no ROM bootloader answered the 0x7F sync" in text
+    assert "BOOT0" in text  # the three ways in follow
+    assert emu.truth()["mode"] == "bootloader"  # (the ROM was there, the line deaf)
