@@ -153,8 +153,10 @@ def test_corruption_the_checksum_misses_is_caught(emu: EmulatorProcess, firmware
     assert hello(emu.url).image_state == "INVALID"  # it booted the bad image, and says so
     line = SlowProxy(emu.url, fault=OnlyFirst(double_flip))
     try:
-        with pytest.raises(VerifyError, match=r"verify failed at 0x08000009"):
-            flash_image(elf, line.url)  # readback: block 0 byte 9 (frame byte 10 = N + 9)
+        # readback: the first block written is the header's (0x200), its byte 9
+        # (frame byte 10 = N + 9)
+        with pytest.raises(VerifyError, match=r"verify failed at 0x08000209"):
+            flash_image(elf, line.url)
     finally:
         line.close()
     result = flash_image(elf, emu.url)  # a clean line: the same command completes

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 import rotorlink.board as rb
 from rotorlink.errors import CommandRefused, RotorlinkError
-from rotorlink.flash.flasher import blocks_for, flash_image
+from rotorlink.flash.flasher import blocks_for, flash_image, write_order
 from rotorlink.flash.image import load_image
 from rotorlink.info import board_report
 from rotorlink.sim.client import EmulatorProcess, launch
@@ -110,6 +110,34 @@ def test_power_cut_during_write_is_reported_and_reflash_completes(
     assert result.board is not None and result.board.fw_version == (9, 1, 0)
     assert result.board.image_state == "VALID"
     assert emu.stats()["bootloader_entries"] == 2
+
+
+def written_blocks(elf: Path, n: int) -> list[int]:
+    """Addresses of the first ``n`` blocks in the order the flasher writes them."""
+    img = load_image(elf)
+    return [b.address for b in write_order(img, blocks_for(img))[:n]]
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 40])
+def test_a_cut_after_any_block_never_leaves_an_image_that_may_arm(
+    emu: EmulatorProcess, firmware, n: int
+) -> None:
+    """Cut after the n-th block written: the header's block goes first, so
+    the board either has no vector table yet (nothing starts: the ROM) or
+    has a header whose CRC fails (INVALID, arming refused); never an erased
+    header over a started image, which the firmware would take for an
+    unstamped build (UNCHECKED, allowed to arm)."""
+    elf = firmware(version=(9, 6, 0), fill=12_000)
+    assert written_blocks(elf, 2) == [0x0800_0200, 0x0800_0000]
+    cut_flash(emu, elf, ("write", n))
+    if n == 1:  # the header only: vectors still erased
+        assert emu.stats()["empty_flash_boots"] == 1
+        assert emu.truth()["mode"] == "bootloader"
+    else:
+        assert_refuses_to_arm(emu.url)
+    result = flash_image(elf, emu.url)
+    assert result.board is not None and result.board.image_state == "VALID"
+    assert result.board.fw_version == (9, 6, 0)
 
 
 def test_power_cut_after_erase_comes_up_in_the_rom(emu: EmulatorProcess, firmware) -> None:

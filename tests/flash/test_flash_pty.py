@@ -377,7 +377,8 @@ def test_the_real_firmware_image_flashes(rom: PtyBootloader, tmp_path: Path) -> 
 def test_readback_catches_what_the_xor_checksum_misses(firmware) -> None:
     elf = firmware(fill=5000)
     with PtyBootloader(line_fault=OnlyFirst(double_flip)) as server:
-        with pytest.raises(VerifyError, match="verify failed at 0x08000009"):
+        # the first full block written is the header's, at 0x200 (write_order)
+        with pytest.raises(VerifyError, match="verify failed at 0x08000209"):
             flash_image(elf, server.pty, enter="bootloader", confirm=False)
         assert server.rom.nacks == 0  # the bootloader itself saw nothing wrong
         assert server.go_addresses == []

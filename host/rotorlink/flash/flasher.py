@@ -18,8 +18,10 @@ Entering the bootloader (``enter=``):
   = BOOT0 high / NRST low; ``invert_lines`` for the opposite wiring);
 * ``"bootloader"``: the board is already in its ROM bootloader.
 
-The flash is written in 256-byte blocks; blocks that are all 0xFF are not
-sent (the sector erase left them so) but are verified like every other.
+The flash is written in 256-byte blocks, the one holding the image header
+first (see :func:`write_order`: what a power cut mid-flash leaves); blocks
+that are all 0xFF are not sent (the sector erase left them so) but are
+verified like every other.
 Only the sectors the image touches are erased.
 """
 
@@ -51,6 +53,7 @@ from rotorlink.flash.errors import (
 )
 from rotorlink.flash.image import (
     FLASH_BASE,
+    HEADER_OFFSET,
     FirmwareImage,
     ImageHeader,
     check_image,
@@ -428,6 +431,23 @@ def _no_rom_after_reboot(url: str, reboot: Reboot, rom: Bootloader, seen: int) -
     return NoSyncError(f"{sent} on {url}; {found}. " + ENTER_ADVICE)
 
 
+def write_order(image: FirmwareImage, blocks: list[Block]) -> list[Block]:
+    """The blocks in the order they are written: the header's block first.
+
+    A power cut can stop a flash after any block. The firmware's self-check
+    (img.c) calls an erased header "no header" (UNCHECKED, as an unstamped
+    development build, which may arm), but a header whose CRC does not match
+    the bytes INVALID (arming refused). With the header first, every cut
+    leaves either an erased vector table (nothing starts: the ROM, with BOOT0
+    on the chip) or a header over an incomplete image (INVALID, reported in
+    HELLO, REBOOT to bootloader still works); never an image that looks like
+    an unstamped build. After it the rest goes in address order.
+    """
+    header_at = image.base + HEADER_OFFSET
+    first = [b for b in blocks if b.address <= header_at < b.address + len(b.data)]
+    return first + [b for b in blocks if b not in first]
+
+
 def write_and_verify(
     rom: Bootloader,
     image: FirmwareImage,
@@ -453,7 +473,7 @@ def write_and_verify(
 
     sent = 0
     done = 0
-    for block in blocks:
+    for block in write_order(image, blocks):
         if block.data.count(0xFF) != len(block.data):
             rom.write_memory(block.address, block.data)
             sent += len(block.data)
