@@ -179,7 +179,9 @@ CATALOGUE: dict[str, Any] = {'enum': {'arm_state': {'ARMED': 1, 'DISARMED': 0},
                          {'doc': 'bytes lost because the receive ring was full',
                           'name': 'rx_overruns',
                           'type': 'u16'},
-                         {'doc': 'telemetry frames not sent because the transmit ring was full',
+                         {'doc': "frames not sent: telemetry the core's queue could not take (the "
+                                 'link is slower than the streams) plus replies the transmit ring '
+                                 'could not take; each spends its seq',
                           'name': 'tx_dropped',
                           'type': 'u16'},
                          {'doc': 'SET_OUTPUTS channel values (one per channel in the mask, not '
