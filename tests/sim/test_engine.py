@@ -7,6 +7,7 @@ from __future__ import annotations
 import hashlib
 
 import pytest
+from rotorlink.sim.image import default_image
 from rotorlink.sim.lib import Engine, build
 
 
@@ -18,6 +19,7 @@ def engine() -> Engine:
 
 def _stream(eng: Engine, rig: str, seed: int, chunk_us: int, total_us: int = 2_000_000) -> str:
     eng.start(rig, seed)
+    eng.flash_load(default_image())  # as the runner does: an empty flash boots into the ROM
     h = hashlib.sha256()
     while eng.time_us() < total_us:
         eng.run(min(chunk_us, total_us - eng.time_us()))
