@@ -1,0 +1,122 @@
+"""A seed's bytes, pinned: the telemetry byte stream of each rig for a fixed
+scenario, hashed and compared with a golden SHA-256 committed here.
+
+The scenario runs the C engine in this process (no pty, no wall clock, no
+host pacing: board time moves only by sim_run), so the stream depends on the
+seed, the image and the firmware alone. It covers idle stretches (the main
+loop sleeping between events), a host session (HELLO_REQ), outputs commanded
+and then abandoned (the link-loss hold at 100 ms and failsafe at 300 ms after
+the last SET_OUTPUTS) and ARM on the rigs with motors.
+
+The golden hashes are to be regenerated deliberately, and only when the
+firmware's output legitimately changes (a new field, a new message, a changed
+default rate, a model fix): run this file with ROTORLINK_PRINT_GOLDEN=1 (the
+test then prints the new digests and still fails), paste them below, and say
+in the commit why the bytes changed. An optimisation of the main loop or of
+the emulator (the idle wait, skipped idle passes) must never need that.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+
+import pytest
+from rotorlink.protocol import CATALOGUE_HASH, PROTOCOL_VERSION, Encoder, StreamDecoder
+from rotorlink.sim import image
+from rotorlink.sim.lib import Engine, build
+
+ARM_MAGIC = 0x214D5241
+CHUNK_US = 250  # observe the stream at the pass grid, so event times are exact
+
+GOLDEN = {
+    "still": "56f1b66a08ab282b6ecdaf729e2a49af08aabbe1f3023f0bdc13539d749c0519",
+    "stand": "27d20558c3793a1ded2ba64f21bc438faede6a10872b82d1ccecd5d308dbc192",
+    "coaxial": "ca3287a091a5549ea23c1c8fc313aa77acb67bb427d63cb0d368c29c5e59520c",
+}
+GOLDEN_EVENTS: dict[str, dict[str, int]] = {
+    "still": {"status_stage0": 0, "hold": 102500, "status_stage1": 900, "failsafe": 302500,
+              "status_stage2": 1100},
+    "stand": {"status_stage0": 0, "ACK": 600350, "hold": 102350, "status_stage1": 900,
+              "failsafe": 302600, "status_stage2": 1100},
+    "coaxial": {"status_stage0": 0, "ACK": 600500, "hold": 102500, "status_stage1": 900,
+                "failsafe": 302500, "status_stage2": 1100},
+}
+
+
+@pytest.fixture(scope="module")
+def engine() -> Engine:
+    build()
+    return Engine(build_first=False)
+
+
+def _scenario(eng: Engine, rig: str, seed: int) -> tuple[str, dict[str, int]]:
+    """(SHA-256 of every board-to-host byte, board times of the events)."""
+    eng.start(rig, seed)
+    eng.flash_load(image.default_image())
+    enc = Encoder()
+    dec = StreamDecoder()
+    h = hashlib.sha256()
+    events: dict[str, int] = {}
+    sent_outputs_last = 605_000 + 19 * 5000  # the last SET_OUTPUTS of the plan
+    neutral = (1000, 1000, 1500, 1500, 1500, 1500, 1500, 1500)
+    # board time (us) -> frames the host sends then
+    plan: dict[int, list[bytes]] = {
+        200_000: [b"\0" + enc.encode("HELLO_REQ", proto_version=PROTOCOL_VERSION,
+                                     catalogue_hash=CATALOGUE_HASH)],
+    }
+    for k in range(40):  # 40 SET_OUTPUTS 5 ms apart, then ARM, then 20 more
+        plan.setdefault(400_000 + k * 5000, []).append(
+            enc.encode("SET_OUTPUTS", mask=0xFF, pulse_us=neutral))
+    if rig != "still":
+        plan.setdefault(600_000, []).append(enc.encode("ARM", magic=ARM_MAGIC))
+    for k in range(20):
+        plan.setdefault(605_000 + k * 5000, []).append(
+            enc.encode("SET_OUTPUTS", mask=0xFF, pulse_us=neutral))
+    end_us = 2_500_000
+    while eng.time_us() < end_us:
+        now = eng.time_us()
+        for t in sorted(k for k in plan if k <= now):  # a pass's bit-banging may overrun the grid
+            for f in plan.pop(t):
+                eng.link_rx(f)
+        eng.run(CHUNK_US)
+        data = eng.link_tx()
+        h.update(data)
+        for m in dec.feed(data):
+            name = getattr(m, "name", "")
+            if name == "TEXT":
+                text = bytes(m.text).decode(errors="replace") if not isinstance(m.text, str) \
+                    else m.text
+                key = ("hold" if "holding" in text else "failsafe" if "failsafe outputs" in text
+                       else None)
+                if key and key not in events:
+                    events[key] = eng.time_us() - sent_outputs_last
+            elif name in ("ACK", "NACK") and name not in events:
+                events[name] = eng.time_us()
+            elif name == "STATUS" and f"status_stage{m.failsafe}" not in events:
+                events[f"status_stage{m.failsafe}"] = m.uptime_ms
+    return h.hexdigest(), events
+
+
+@pytest.mark.parametrize("rig", ["still", "stand", "coaxial"])
+def test_a_seed_gives_the_golden_bytes(engine: Engine, rig: str) -> None:
+    digest, events = _scenario(engine, rig, 1)
+    if os.environ.get("ROTORLINK_PRINT_GOLDEN"):
+        print(f"\n    {rig!r}: {digest!r},  events {events}")
+        pytest.fail("ROTORLINK_PRINT_GOLDEN is set: digests printed, not checked")
+    # link loss: the hold 100 ms and the failsafe 300 ms after the last
+    # SET_OUTPUTS, as the host sees the TEXT arrive (after the telemetry
+    # queued ahead of it and its own time on the wire)
+    if "hold" in events:
+        assert 100_000 <= events["hold"] <= 104_000, events
+        assert 300_000 <= events["failsafe"] <= 304_000, events
+    assert events == GOLDEN_EVENTS[rig], events
+    assert digest == GOLDEN[rig], f"{rig}: the bytes of seed 1 changed ({digest})"
+
+
+def test_run_to_run_and_seed_to_seed(engine: Engine) -> None:
+    a, ev_a = _scenario(engine, "stand", 7)
+    b, ev_b = _scenario(engine, "stand", 7)
+    c, _ = _scenario(engine, "stand", 8)
+    assert a == b and ev_a == ev_b
+    assert c != a
