@@ -190,9 +190,11 @@ def _record_url(url: str, writer: LogWriter, args: argparse.Namespace) -> LogSum
     from rotorlink.forward import forward_from_args
 
     with board, contextlib.ExitStack() as stack:
-        # the forwarder attaches once the session is open (it reads the clock)
-        return record(board, writer, args.duration, args.progress,
-                      on_ready=lambda: stack.enter_context(forward_from_args(board, args)))
+        def attach_forwarder() -> None:
+            # once the session is open: the forwarder reads the board's clock
+            stack.enter_context(forward_from_args(board, args))
+
+        return record(board, writer, args.duration, args.progress, on_ready=attach_forwarder)
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
