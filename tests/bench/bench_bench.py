@@ -38,8 +38,11 @@ def main() -> int:
     d = abort_profile()
     out = Path(tempfile.mkdtemp(prefix="bench-bench-"))
     params = {"rotor.lower.present": 0}
+    # the abort latency is the runner's reaction in board time: the board
+    # waits for the runner's frames (5 ms lead), however long a loaded host takes
     with sim.launch(rig="stand", seed=1, speed=20, params=params,
-                    extra_args=("--pace-lead-ms", "5", "--no-pty")) as emu:
+                    extra_args=("--pace-lead-ms", "5", "--pace-wait-s", "60",
+                                "--no-pty")) as emu:
         board = connect(emu.url, timeout=5.0)
         with board:
             cal = out / "cal.json"
@@ -71,6 +74,11 @@ def main() -> int:
           f"{statistics.mean(settles) / max(settles):.2f}")
     print(f"  abort latency (breach -> motor at zero) max {max(lat) * 1000:.1f} ms over "
           f"{len(lat)} aborts; ratio to the 12.5 ms goal: {max(lat) / GOAL_ABORT_S:.2f}")
+    waits = [b["waited_s"] for b in res.summary["brackets"]]
+    print(f"  zero brackets: waited for rest {', '.join(f'{w:.3f}' for w in waits)} s "
+          f"(the RPM input's 0.5 s timeout and the {prof.settle.window_s:g} s steady window "
+          f"after the stop); ratio of the longest to that floor: "
+          f"{max(waits) / (0.5 + prof.settle.window_s):.2f}")
     print(f"  k_T {fit.k_T.value:.5g} (truth {TRUTH_KT:.4g}): error {err * 100:+.4f} %, "
           f"95 % half-width {half * 100:.3f} %; ratio of the error to the 1 % goal: "
           f"{abs(err) / 0.01:.3f}")

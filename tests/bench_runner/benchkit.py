@@ -5,7 +5,10 @@ cells, and profiles built from dicts.
 The emulator runs at 20x real time with the host pacing its clock
 (`--pace-lead-ms 5`: board time runs at most 5 ms ahead of the host's last
 frame), so a 10 s profile takes about a second and the runner's reaction
-time in board time stays under one 12.5 ms sample period."""
+time in board time stays under one 12.5 ms sample period. The pacing holds
+through a host that is silent for up to a minute (`--pace-wait-s 60`: a
+loaded machine may stop the test process for a second), so the board's
+default 300 ms failsafe only ever sees board time the host took part in."""
 
 from __future__ import annotations
 
@@ -19,10 +22,9 @@ from rotorlink import sim
 from rotorlink.bench.calibration import G0, Calibration, calibrate, tare
 from rotorlink.bench.profile import Profile, profile_from_dict
 from rotorlink.board import Board, connect
-from rotorlink.errors import BoardError
 
 SPEED = 20
-LEAD = ("--pace-lead-ms", "5", "--no-pty")
+LEAD = ("--pace-lead-ms", "5", "--pace-wait-s", "60", "--no-pty")
 THRUST_SCALE = 42000.0  # counts per N of the emulated thrust cell (set below)
 TORQUE_SCALE = 1.0e6  # counts per N*m
 ONE_ROTOR = {"rotor.lower.present": 0, "loadcell.thrust.scale": THRUST_SCALE,
@@ -39,10 +41,7 @@ BASE: dict[str, Any] = {
     "limits": {"thrust_n": 8.0, "torque_nm": 0.4, "current_a": 20.0, "power_w": 200.0,
                "rpm": 6000.0, "voltage_sag_v": 1.5, "max_throttle_pct": 80.0},
     "settle": {"window_s": 0.2, "timeout_s": 2.0},
-    # at 20x a 100 ms hiccup of the host (a loaded machine) is 2 s of board
-    # time once the emulator stops pacing (it does after 0.25 s without a host
-    # frame): the board's failsafe gets 3 s here, 300 ms by default
-    "run": {"zero_s": 0.3, "failsafe_ms": 3000},
+    "run": {"zero_s": 0.3},  # the board's failsafe: the default 300 ms
     "segment": [{"kind": "step", "levels": [30, 40, 50, 60], "sample_s": 0.5}],
 }
 LOWER = {"name": "lower", "esc_channel": 1, "pitch_channel": 3, "rpm_channel": 1,
@@ -62,27 +61,23 @@ def make_profile(segments: list[dict[str, Any]] | None = None, coaxial: bool = F
 
 
 def connect_to(emu: sim.EmulatorProcess) -> Board:
-    """A session on the emulator. Under a loaded machine the emulator's
-    first telemetry burst can delay the handshake's TIMESYNC past the
-    timeout (reported to host/sim); a second attempt then succeeds."""
-    for attempt in range(3):
-        try:
-            return connect(emu.url, timeout=5.0)
-        except BoardError:
-            if attempt == 2:
-                raise
-    raise AssertionError("unreachable")
+    """A session on the emulator (one attempt: the handshake discards what
+    the board queued before it, and its deadlines count only link time)."""
+    return connect(emu.url, timeout=5.0)
 
 
 @contextlib.contextmanager
 def stand(seed: int = 1, coaxial: bool = False, faults: tuple[str, ...] = (),
-          params: dict[str, Any] | None = None) -> Iterator[tuple[sim.EmulatorProcess, Board]]:
+          params: dict[str, Any] | None = None,
+          pace_lead_ms: float = 5.0) -> Iterator[tuple[sim.EmulatorProcess, Board]]:
+    """`pace_lead_ms`: a link with latency L needs more than 2 L, or a reply
+    (delayed L) would wait for a host frame that waits for the reply."""
     p = dict(ONE_ROTOR)
     if coaxial:
         del p["rotor.lower.present"]
     p.update(params or {})
     with sim.launch(rig="stand", seed=seed, speed=SPEED, params=p, faults=faults,
-                    extra_args=LEAD) as emu:
+                    extra_args=(*LEAD, "--pace-lead-ms", f"{pace_lead_ms:g}")) as emu:
         board = connect_to(emu)
         try:
             yield emu, board

@@ -35,7 +35,6 @@ max_throttle_pct = 80.0
 window_s = 0.2
 [run]
 zero_s = 0.3
-failsafe_ms = 3000
 """
 
 

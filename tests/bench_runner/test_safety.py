@@ -105,27 +105,46 @@ def test_stalled_motor_rpm_silent_while_commanded_aborts(tmp_path: Path) -> None
     assert run.columns["phase"].count("hold") > 100
 
 
-@pytest.mark.flaky(reruns=2, reruns_delay=1)  # a link loss in wall time against the emulator
 def test_lost_link_aborts_and_the_board_failsafe_stops_the_motor(tmp_path: Path) -> None:
+    """The link drops both ways for 1 s of board time in the middle of a
+    hold. Neither side hears the other, so the board's own failsafe (300 ms,
+    the default) must stop the motor: judged in board time, as the board
+    does. (This test was once flaky: a 3 s drop against a 3 s failsafe and a
+    check 100 ms after the drop raced the spin-down; now the failsafe acts
+    inside the drop and the check waits for the spin-down.) The host reports
+    `link` either way it notices: no sample for `link_timeout_s`, or the
+    board-time gap it finds when the link returns."""
     prof = make_profile([{"kind": "hold", "throttle": 45, "duration_s": 8.0}])
     with stand(seed=13) as (emu, board):
         cal = calibrate_with_masses(emu, board, tmp_path / "cal.json")
+        # the host's own wall-clock silence watch is not under test: while the
+        # link is down the board only moves on as this test sends frames
+        board.link_timeout = 120.0
         dropped: dict[str, Any] = {}
 
         def progress(p: Progress) -> None:
             if not dropped and p.t_board_s > 1.5:
-                dropped.update(emu.fault("link_drop", duration_ms=3000))
+                dropped.update(emu.fault("link_drop", duration_ms=1000))
 
         with pytest.raises(RunAborted) as exc:
             run_profile(board, prof, tmp_path / "link.csv", calibration=cal, confirm=True,
                         progress=progress, link_timeout_s=1.0)
-        assert exc.value.reason == "link"
-        end_us = dropped["board_time_us"] + 3_000_000
-        deadline = time.monotonic() + 30
-        while emu.board_time() < end_us + 100_000 and time.monotonic() < deadline:
-            time.sleep(0.05)
+        assert exc.value.reason == "link", exc.value
+        # board time follows the host's frames (pacing): harmless ones carry it
+        # past the drop and 0.5 s of spin-down (100 time constants of the ESC)
+        target = dropped["board_time_us"] + 1_000_000 + 500_000
+        hang_guard = time.monotonic() + 120
+        def status_us() -> int:
+            return -1 if board.status is None else board.status.field("uptime_ms") * 1000
+
+        while emu.board_time() < target or status_us() < target:  # a STATUS from after it
+            assert time.monotonic() < hang_guard, "the emulator stopped advancing"
+            board.send("TIMESYNC_REQ", host_time_ns=time.time_ns())
+            time.sleep(0.001)
         assert_motor_stopped(emu)
         assert emu.truth()["rotors"][0]["omega"] < 1.0
+        # the board's failsafe did it: nothing the host sent got through the drop
+        assert board.board_counters["failsafe_events"] >= 1
     rows = read_run(tmp_path / "link.csv")
     assert rows.columns["phase"].count("hold") > 50
     summary = json.loads((tmp_path / "link.json").read_text())

@@ -3,7 +3,10 @@ fault delays every link byte in board time, both ways, so a stop command
 reaches the board late and OUTPUTS frames generated before the ARM arrive
 after it. Zero brackets are taken only at rest, brackets that disagree are
 reported (the fit refused), and pre-ARM frames are no disarm, while a real
-disarm still is one."""
+disarm still is one. Where the runner waits for a reply under latency L
+(the ARM), the emulator's pacing lead covers the round trip: board time may
+run 2 L past the host's last frame, so the reply is never held back waiting
+for a frame that waits for it."""
 
 from __future__ import annotations
 
@@ -20,13 +23,16 @@ from rotorlink.bench.fit import fit_run
 from rotorlink.bench.record import BracketStat, read_run, zero_agreement
 from rotorlink.bench.runner import Progress, run_profile
 
-LATENCY_MS = 300.0  # each way: the stop reaches the board 0.6 s of board time after the host saw
+# each way: the stop reaches the board 0.3 s of board time after the host saw
+# the sample it answers, more than the 0.2 s steady window. (The onset is a
+# 150 ms gap in what the board receives: its hold stage, not its 300 ms failsafe.)
+LATENCY_MS = 150.0
 STEP = [{"kind": "step", "levels": [30, 40, 50, 60], "sample_s": 0.5}]
 
 
 def test_a_late_stop_does_not_contaminate_the_zero(tmp_path: Path) -> None:
     """Before: the end bracket was read with the rotor still at 60 %
-    (offset 21,600 counts against 8,000) and k_T came out 53 % low as a
+    (offset 33,500 counts against 8,000) and k_T came out 45 % low as a
     completed fit. Now the bracket waits for rest; the fit is right."""
     prof = make_profile(STEP)
     csv_path = tmp_path / "late.csv"
@@ -34,8 +40,8 @@ def test_a_late_stop_does_not_contaminate_the_zero(tmp_path: Path) -> None:
         cal = calibrate_with_masses(emu, board, tmp_path / "cal.json")
         slowed: dict[str, Any] = {}
 
-        def progress(p: Progress) -> None:
-            if not slowed and p.t_board_s > 0.5:
+        def progress(p: Progress) -> None:  # armed, in the first step
+            if not slowed and p.throttle.get("upper", 0.0) > 0:
                 slowed.update(emu.fault("latency", ms=LATENCY_MS))
 
         result = run_profile(board, prof, csv_path, calibration=cal, confirm=True,
@@ -44,7 +50,7 @@ def test_a_late_stop_does_not_contaminate_the_zero(tmp_path: Path) -> None:
     assert result.zero_ok and result.zero_check is not None
     assert result.zero_check["brackets"] == 2 and not result.zero_check["disagreements"]
     first, last = result.summary["brackets"]
-    # the end bracket waited out the round trip (2 x 0.3 s) and the RPM input's
+    # the end bracket waited out the round trip (2 x 0.15 s) and the RPM input's
     # 0.5 s timeout before its zero
     assert last["waited_s"] > 2 * LATENCY_MS / 1000
     for k, noise in enumerate(first["noise_counts"]):
@@ -126,7 +132,7 @@ def test_outputs_from_before_the_arm_arriving_late_are_no_disarm(tmp_path: Path)
     Before: `the board disarmed on its own ... (outputs driven by HOST)`.
     Now the arm time is the board's own (its first armed OUTPUTS)."""
     prof = make_profile([{"kind": "hold", "throttle": 30, "duration_s": 1.0}])
-    with stand(seed=22) as (emu, board):
+    with stand(seed=22, pace_lead_ms=220) as (emu, board):
         cal = calibrate_with_masses(emu, board, tmp_path / "cal.json")
         emu.fault("latency", ms=100.0)
         result = run_profile(board, prof, tmp_path / "pre.csv", calibration=cal, confirm=True)
@@ -151,7 +157,7 @@ def test_a_real_disarm_is_still_caught(tmp_path: Path) -> None:
             run_profile(board, prof, tmp_path / "dis.csv", calibration=cal, confirm=True,
                         progress=progress)
         assert emu.truth()["rotors"][0]["throttle"] == 0.0
-    assert exc.value.reason == "board"
+    assert exc.value.reason == "board", exc.value
     assert "the board disarmed on its own at board time" in str(exc.value)
     assert "(armed at " in str(exc.value)  # the board's own arm time, before the disarm
 

@@ -178,7 +178,7 @@ def read_counts(board: Any, channels: Sequence[int], seconds: float = 1.0,
         raise CalibrationError(f"measuring time must be > 0 s, got {seconds}")
     vals: dict[int, list[float]] = {ch: [] for ch in channels}
     keepalive = timesync_keepalive(board)
-    with board.subscribe(["LOADCELL", "TIMESYNC"]) as sub:
+    with board.subscribe(["LOADCELL", "TIMESYNC"], low_latency=True) as sub:
         # a marker round trip: samples before the board answered it may be
         # older than the load (a backlog on the link), so they do not count
         marker = time.time_ns()
@@ -219,14 +219,43 @@ def next_sample(board: Any, sub: Any, keepalive: Callable[[], None], timeout: fl
     up with the board), `keepalive()` sends one frame first and the wait
     begins. An emulator faster than real time paces its clock on the host's
     frames, so it never runs more than its lead ahead of what was read; a
-    board ignores the extra frames. None after `timeout` s of silence."""
+    board ignores the extra frames. None after `timeout` s of link time
+    without a sample: time in which received bytes waited unread on the
+    transport does not count (a starved host is late, the board is not
+    silent), and the Board's own link watchdog (BoardLost) ends it early."""
     s = sub.get(timeout=0)
     if s is None:
         s = sub.get(timeout=0.002)
         if s is None:
             keepalive()
-            s = sub.get(timeout=timeout)
+            left = timeout
+            last = time.monotonic()
+            while True:
+                s = sub.get(timeout=max(0.0, min(left, WAIT_SLICE_S)))
+                if s is not None:
+                    break
+                board.check()
+                now = time.monotonic()
+                if _unread(board) > 0:
+                    last = now
+                    continue
+                left -= now - last
+                last = now
+                if left <= 0:
+                    return None
     return s
+
+
+WAIT_SLICE_S = 0.05
+"""How often a wait for a sample looks at the link (unread bytes, lost board)."""
+
+
+def _unread(board: Any) -> int:
+    """Bytes waiting unread on the board's transport (0 if it cannot say)."""
+    try:
+        return int(board.transport.in_waiting())
+    except (AttributeError, OSError, TypeError, ValueError):
+        return 0
 
 
 def timesync_keepalive(board: Any) -> Callable[[], None]:

@@ -24,18 +24,7 @@ from rotorlink.bench.runner import run_profile
 
 TRUTH = {"k_T": 2.26e-5, "k_Q": 9.97e-7}
 """The stand rig's default upper rotor (sim/README.md)."""
-
-
-def _connect(connect: Any, url: str) -> Any:
-    """A session on the emulator; one more attempt if the handshake's
-    TIMESYNC times out behind the emulator's first telemetry burst (seen on
-    a loaded machine, reported to host/sim)."""
-    from rotorlink.errors import BoardError
-
-    try:
-        return connect(url, timeout=5.0)
-    except BoardError:
-        return connect(url, timeout=5.0)
+DEMO_ARGS: tuple[str, ...] = ("--no-pty",)
 
 
 def run_demo(out_dir: str | Path = "bench-demo", seed: int = 1, speed: str | float = 20,
@@ -51,10 +40,9 @@ def run_demo(out_dir: str | Path = "bench-demo", seed: int = 1, speed: str | flo
     params = {"rotor.lower.present": 0}
     cal_path = out / "calibration.json"
     with sim.launch(rig="stand", seed=seed, speed=speed, params=params,
-                    extra_args=("--pace-lead-ms", "5", "--no-pty")) as emu:
+                    extra_args=DEMO_ARGS) as emu:
         console.print(f"emulated thrust stand on {emu.url}")
-        board = _connect(connect, emu.url)
-        with board:
+        with connect(emu.url, timeout=5.0) as board:
             tare(board, cal_path, seconds=1.0)
             calibrate(board, 0.2, 0, cal_path, ready=lambda msg: emu.load(0.2 * G0, 0.0))
             cal = calibrate(board, 0.05, 1, cal_path, arm_m=0.1,

@@ -6,8 +6,9 @@ feeds the steady-state detector, is checked against every limit and written
 to the CSV, and answers with one SET_OUTPUTS (so the stream never stops while
 armed, and the board's link-loss failsafe backs the host up). There is no
 wall-clock sleep: a run on the emulator at any speed is the same run. The
-only wall-clock figure is the link watchdog (`link_timeout_s` without a
-sample: the link is lost).
+only wall-clock figure is the link watchdog (`link_timeout_s` of link time
+without a sample: the link is lost; time in which bytes waited unread does
+not count, and the Board's own watchdog may say so first).
 
 Order of a run: configure outputs (ESCs as MOTOR with the profile's max
 throttle as the channel's max, so the board clamps too), RPM, streams ->
@@ -511,7 +512,9 @@ def run_profile(
     streams = ["LOADCELL", "RPM", "POWER", "OUTPUTS"]
     if watch_vibration:  # 1 kHz more to read: only when the profile sets the limit
         streams += ["IMU", "IMU_BATCH"]
-    sub = board.subscribe(streams, maxlen=100000)
+    # a closed loop: the reader wakes for every read while the runner waits (no
+    # 5 ms coalescing; a paced emulator moves one lead per round trip)
+    sub = board.subscribe(streams, maxlen=100000, low_latency=True)
     vib = VibrationMeter()
 
     sent_t = [-math.inf]
@@ -641,7 +644,15 @@ def run_profile(
                 if s.t_board_us is None:
                     continue
                 t = s.t_board_us / 1e6
+                if st.armed and t - t_seen > GAP_S:
+                    # any stream: the first frame after a link that came back
+                    raise _Abort("link", f"{t - t_seen:.3f} s of board time without a frame "
+                                 f"(link dropped) before board time {t:.4f} s")
                 t_seen = max(t_seen, t)
+                if st.armed and t_last > 0 and t - t_last > 2 * GAP_S:
+                    # the link works (other streams arrive) but the sample clock stopped
+                    raise _Abort("board", f"no LOADCELL sample for {t - t_last:.3f} s of board "
+                                 f"time while other telemetry arrives (at board time {t:.4f} s)")
                 if name == "RPM":
                     st.rpm = list(s.msg.field("rpm"))
                     st.rpm_stale = s.msg.field("stale")
