@@ -13,7 +13,7 @@ from typing import Any
 
 from rotorlink.fly.control import Controller, PidController, PidGains
 from rotorlink.fly.errors import ConfigError, ControllerError
-from rotorlink.fly.flight import FlightResult, FlyConfig, fly, lockstep_lead_ms, strict_json
+from rotorlink.fly.flight import FlightResult, FlyConfig, fly, strict_json
 from rotorlink.fly.mission import load_mission
 from rotorlink.fly.mixer import DEFAULT_MIXER, load_mixer
 
@@ -115,8 +115,12 @@ def _run(args: argparse.Namespace) -> int:
                          forward_format=args.forward_format)
     else:
         if lockstep:
-            print(f"lockstep: the emulator must run with --pace-lead-ms "
-                  f"{lockstep_lead_ms(args.period_ms)}", file=sys.stderr)
+            from rotorlink.fly.simfly import sim_options
+
+            opts = sim_options(cfg)
+            print("lockstep: the emulator must run with --speed max --strict-wall "
+                  + " ".join(a for a in opts["extra_args"] if a != "--no-pty"),
+                  file=sys.stderr)
         result = fly(args.url, mission, log_dir, controller=controller, mixer=mixer, config=cfg,
                      overwrite=args.force, forward_to=args.forward,
                      forward_format=args.forward_format)
