@@ -588,16 +588,21 @@ class Subscription:
         if urgent:
             board._want_data(1)  # the reader reads at once while we wait
         try:
-            with self._cond:
-                while not self._queued:
+            while True:
+                # check() runs outside the lock: with reopen_on_reset it opens
+                # a new session, whose HELLO the reader may route to us
+                board.check()
+                with self._cond:
+                    if self._queued:
+                        return self._take()
                     if self._closed:
                         return None
-                    board.check()
                     remaining = None if deadline is None else deadline - time.monotonic()
                     if remaining is not None and remaining <= 0:
                         return None
                     self._cond.wait(0.1 if remaining is None else min(remaining, 0.1))
-                return self._take()
+                    if self._queued:
+                        return self._take()
         finally:
             if urgent:
                 board._want_data(-1)

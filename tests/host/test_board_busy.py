@@ -271,3 +271,24 @@ def test_log_records_a_reset_as_an_event_and_goes_on(tmp_path: Any) -> None:
     # the session's HELLO, the boot HELLO (reset cause 3), the new session's
     assert list(hellos["reset_cause"]).count(3) >= 2 and len(hellos) >= 3
     assert len(cap["STATUS"]) > 10
+
+
+def test_a_waiting_get_sees_the_reset_and_goes_on_in_the_new_session() -> None:
+    from rotorlink import sim
+
+    with sim.launch(rig="still", seed=36, speed="real") as emu, \
+            rotorlink.connect(emu.url, reopen_on_reset=True) as board:
+        sub = board.subscribe(["HELLO", "STATUS"], maxlen=100_000)
+        sub.drain()
+        emu.fault("brownout")
+        seen: list[BoardReset] = []
+        for _ in range(3000):  # a bound for a broken build, not a timing
+            try:
+                s = sub.get(timeout=0.05)
+            except BoardReset as exc:  # raised once, after the new session opened
+                seen.append(exc)
+                continue
+            if seen and s is not None and s.name == "STATUS" and s.msg.flags & 2:
+                break  # a STATUS of the new session reached the waiting reader
+        assert len(seen) == 1 and seen[0].reopened
+        board.configure_failsafe(100, 300)
