@@ -191,7 +191,8 @@ def test_nack_is_retried_then_bounded(firmware) -> None:
         return chunk
 
     with PtyBootloader(line_fault=flip_always) as server:
-        with pytest.raises(NackError, match=r"WRITE MEMORY at 0x08000000.*after 3 attempts"):
+        # the first block written is the header's (write_order)
+        with pytest.raises(NackError, match=r"WRITE MEMORY at 0x08000200.*after 3 attempts"):
             flash_image(elf, server.pty, enter="bootloader", confirm=False, retries=2)
         server.line_fault = None  # the fault goes away: the same command completes
         flash_image(elf, server.pty, confirm=False)
