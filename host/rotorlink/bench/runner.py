@@ -639,7 +639,7 @@ def run_profile(
                 if s is None:
                     board.check()
                     raise _Abort("link", f"no sample from the board for {link_timeout_s:g} s "
-                                 "(link lost)")
+                                 "of link time (nothing unread: link lost)")
                 name = s.name
                 if s.t_board_us is None:
                     continue
