@@ -1,19 +1,26 @@
-"""Benchmark of the telemetry forwarder (issue 7).
+"""Benchmark of the telemetry forwarder (issues 7, 12, 15).
 
-1. Added latency, from a chunk's arrival on the link (the Board reader's
-   timestamp) to the last of its datagrams leaving for the 4th destination,
-   median and p99, with the emulator streaming its full telemetry in real
-   time (IMU at 1 kHz plus STATUS, GPS, RANGE, RPM, POWER, OUTPUTS,
-   RC_INPUT); raw and MAVLink. Goal: p99 <= 250 us. Also the CPU share of
-   this process (the Board reader with the forwarder in it) at that rate.
-   The CPU share is printed twice: the whole process (the Board's own
-   reading and decoding included, which the control loop pays anyway) and
-   the time spent inside the forwarder's tap.
-2. Maximum sustained forward rate without loss, 4 destinations: a "board"
-   subprocess streams IMU frames over TCP at a stepped rate, 4 receiver
-   subprocesses count what arrives. The same SCALED_IMU stream, as MAVLink
-   datagrams, goes through MAVProxy (--master udpin, --out to a receiver) in
-   the same run. Goal: >= 20x MAVProxy's rate.
+1. Added latency, end to end, measured, in one run, quiet and with two CPU
+   burners (`while :; do :; done`) running beside it, interleaved case by
+   case: a producer process plays a board over TCP (what the emulator's
+   link is) and stamps every frame's board time with the host's
+   CLOCK_MONOTONIC microseconds at the moment it writes it; a forwarder
+   process (`Board(handshake=False)` with the Forwarder in its reader, the
+   code `rotorlink forward` runs) forwards to 4 destinations in a receiver
+   process, which reads the stamp back (raw: the IMU frame's t_us; MAVLink:
+   HIGHRES_IMU.time_usec, the one IMU message with microseconds) and
+   subtracts it from its own clock. So the figure is everything the forwarder
+   adds: the TCP hop, the Board's intake, translation, the UDP hop to the
+   4th destination, and any backlog. Two loads: IMU frames at 1,000/s, and
+   full telemetry (the coaxial rig's streams at their catalogue rates,
+   1,200 frames/s). Median, p99, max, and whether latency grows over the
+   run (last third against first third: a backlog would). Also the
+   forwarder process's CPU per forwarded message (its whole process: the
+   Board's intake included) and the in-process share (read -> last send).
+   Goal (issue 15): p99 <= 250 us for raw and for MAVLink at full telemetry
+   on a quiet machine.
+2. Maximum sustained forward rate without loss, 4 destinations, against
+   MAVProxy (1 destination) in the same run. Goal: >= 20x MAVProxy's rate.
 
 Run: `make bench-forward` (or `.venv/bin/python tests/bench/bench_forward.py`).
 """
@@ -31,10 +38,10 @@ import sys
 import tempfile
 import textwrap
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
-import rotorlink
 from rotorlink.board import Board
 from rotorlink.errors import RotorlinkError
 from rotorlink.forward import Forwarder
@@ -174,34 +181,216 @@ def pct(values: list[int], q: float) -> float:
     return s[min(len(s) - 1, int(q * len(s)))] / 1000.0
 
 
-def latency(seconds: float) -> dict[str, dict[str, float]]:
-    from rotorlink import sim
+STAMP_PRODUCER = textwrap.dedent("""
+    import socket, sys, time
+    from rotorlink.protocol import Encoder
+    from rotorlink.protocol.catalogue import message_spec
+    mix, seconds = sys.argv[1], float(sys.argv[2])
+    # the coaxial rig's streams at their catalogue rates (full telemetry), or IMU alone
+    rates = {"IMU": 1000}
+    if mix == "full":
+        rates.update(STATUS=10, GPS=10, RANGE=20, RPM=50, POWER=10, OUTPUTS=50, RC_INPUT=50)
+    zeros = {}
+    for name in rates:
+        spec = message_spec(name)
+        zeros[name] = {f.name: (0,) * f.count if f.is_array else (b"" if f.is_tail else 0)
+                       for f in spec.fields}
+    zeros["IMU"].update(accel=(12, -7, -2048), gyro=(3, -2, 1), temp=300)
+    if "GPS" in zeros:
+        zeros["GPS"].update(fix_type=3, num_sv=12, lat=473977418, lon=85455938, hmsl=500000)
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0)); srv.listen(1)
+    print(srv.getsockname()[1], flush=True)
+    conn, _ = srv.accept()
+    conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    conn.sendall(b"\\x00")  # a lone delimiter: the stream starts on a frame boundary
+    enc = Encoder()
+    time.sleep(0.3)
+    t0 = time.monotonic(); due = {n: 0 for n in rates}; sent = 0
+    while True:
+        now = time.monotonic() - t0
+        if now >= seconds:
+            break
+        out = []
+        for name, hz in rates.items():
+            k = int(now * hz) - due[name]
+            if k > 0:
+                due[name] += k
+                stamp = (time.time_ns() // 1000) & 0xFFFFFFFF
+                fields = dict(zeros[name])
+                if "t_us" in fields:
+                    fields["t_us"] = stamp
+                out.extend(enc.encode(name, **fields) for _ in range(k))
+        if out:
+            conn.sendall(b"".join(out))
+            sent += len(out)
+        time.sleep(0.0002)
+    print(sent, flush=True)
+    time.sleep(1.0)
+    conn.close()
+""")
 
-    out: dict[str, dict[str, float]] = {}
-    for fmt in ("raw", "mavlink"):
-        rx = _py(RECEIVER, "4", "count", "1.0")
-        assert rx.stdout is not None
+STAMP_RECEIVER = textwrap.dedent("""
+    import json, selectors, socket, struct, sys, time
+    from rotorlink.protocol.codec import StreamDecoder
+    fmt, n, quiet_s = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
+    SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)  # Linux socket(7)
+    socks = []
+    for _ in range(n):
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20)
+        s.bind(("127.0.0.1", 0)); s.setblocking(False)
+        socks.append(s)
+    print(" ".join(str(s.getsockname()[1]) for s in socks), flush=True)
+    # latency to the 4th destination (the last one served), by the kernel's
+    # arrival time of each datagram: this process's own scheduling is not counted
+    last = socks[-1]
+    last.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+    sel = selectors.DefaultSelector()
+    sel.register(last, selectors.EVENT_READ)
+    lat = []; seen = None
+    dec = StreamDecoder()
+    if fmt == "mavlink":
+        from pymavlink.dialects.v20 import common as mavlink
+        mav = mavlink.MAVLink(None)
+    while True:
+        ev = sel.select(timeout=0.2)
+        if not ev:
+            if seen is not None and time.monotonic() - seen > quiet_s:
+                break
+            continue
+        seen = time.monotonic()
+        while True:
+            try:
+                d, anc, _, _ = last.recvmsg(65535, 64)
+            except BlockingIOError:
+                break
+            now = None
+            for level, kind, value in anc:
+                if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS:
+                    sec, nsec = struct.unpack("qq", value[:16])
+                    now = ((sec * 1_000_000_000 + nsec) // 1000) & 0xFFFFFFFF
+            if now is None:
+                now = (time.time_ns() // 1000) & 0xFFFFFFFF
+            if fmt == "raw":
+                for m in dec.feed(d):
+                    if getattr(m, "name", "") == "IMU":
+                        lat.append((now - m.t_us) & 0xFFFFFFFF)
+            else:
+                for m in mav.parse_buffer(d) or []:
+                    if m.get_type() == "HIGHRES_IMU":
+                        lat.append((now - m.time_usec) & 0xFFFFFFFF)
+    for s in socks:
+        s.close()
+    print(json.dumps(lat), flush=True)
+""")
+
+STAMP_FORWARDER = textwrap.dedent("""
+    import json, resource, sys, time
+    from rotorlink.board import Board
+    from rotorlink.forward import Forwarder
+    from rotorlink.transport import open_transport
+    port, fmt, dests = int(sys.argv[1]), sys.argv[2], sys.argv[3].split(",")
+    def cpu():
+        r = resource.getrusage(resource.RUSAGE_SELF); return r.ru_utime + r.ru_stime
+    board = Board(open_transport(f"socket://127.0.0.1:{port}"), handshake=False,
+                  link_timeout=600.0)
+    fwd = Forwarder([f"127.0.0.1:{p}" for p in dests], fmt, imu="HIGHRES_IMU",
+                    record_latency=True)
+    c0 = cpu()
+    fwd.attach(board)
+    sys.stdin.readline()  # the producer is done
+    last = -1
+    while fwd.frames != last:  # let the reader finish what is still in the pipe
+        last = fwd.frames
+        time.sleep(0.3)
+    c1 = cpu()
+    fwd.close()
+    board.close(disarm=False)
+    lat = sorted(fwd.latency_ns or [0])
+    print(json.dumps({"cpu_s": c1 - c0, "frames": fwd.frames, "messages": fwd.messages,
+                      "inproc_p50_us": lat[len(lat) // 2] / 1e3,
+                      "inproc_p99_us": lat[min(len(lat) - 1, int(0.99 * len(lat)))] / 1e3,
+                      "busy_s": fwd.busy_ns / 1e9}), flush=True)
+""")
+
+
+@contextmanager
+def burners(n: int) -> Iterator[list[int]]:
+    """`n` CPU-bound shells (`while :; do :; done`), killed by PID on exit."""
+    procs = [subprocess.Popen(["sh", "-c", "while :; do :; done"]) for _ in range(n)]
+    try:
+        yield [p.pid for p in procs]
+    finally:
+        for p in procs:
+            p.kill()
+            p.wait()
+
+
+def end_to_end(fmt: str, mix: str, seconds: float) -> dict[str, float]:
+    """One measured run (see the module docstring, part 1)."""
+    rx = _py(STAMP_RECEIVER, fmt, "4", "1.5")
+    prod = _py(STAMP_PRODUCER, mix, str(seconds))
+    fwd: subprocess.Popen[str] | None = None
+    try:
+        assert rx.stdout is not None and prod.stdout is not None
         ports = rx.stdout.readline().split()
-        with sim.launch(rig="coaxial", seed=1, speed="real") as emu, \
-                rotorlink.connect(emu.url) as board:
-            fwd = Forwarder([f"127.0.0.1:{p}" for p in ports], fmt, record_latency=True)
-            fwd.attach(board)
-            time.sleep(0.5)
-            assert fwd.latency_ns is not None
-            fwd.latency_ns.clear()
-            fwd.busy_ns = 0
-            c0, t0 = _cpu(), time.monotonic()
-            time.sleep(seconds)
-            wall = time.monotonic() - t0
-            cpu = (_cpu() - c0) / wall
-            busy = fwd.busy_ns / 1e9 / wall
-            lat = list(fwd.latency_ns)
-            st = fwd.stats()
-            fwd.close()
-        rx.wait(timeout=10)
-        rate = (st.frames if fmt == "raw" else st.messages) / (seconds + 0.5)
-        out[fmt] = {"median_us": pct(lat, 0.5), "p99_us": pct(lat, 0.99), "n": len(lat),
-                    "cpu_share": cpu, "forwarder_share": busy, "msgs_per_s": rate}
+        port = prod.stdout.readline().strip()
+        fwd = _py(STAMP_FORWARDER, port, fmt, ",".join(ports), stdin=subprocess.PIPE)
+        assert fwd.stdin is not None and fwd.stdout is not None
+        sent = int(prod.stdout.readline())
+        prod.wait(timeout=30)
+        fwd.stdin.write("done\n")
+        fwd.stdin.flush()
+        f = json.loads(fwd.stdout.readline())
+        fwd.wait(timeout=30)
+        lat = json.loads(rx.communicate(timeout=60)[0])
+    except (ValueError, subprocess.TimeoutExpired) as exc:
+        raise BenchError(f"{fmt}/{mix}: a helper process failed ({exc})") from exc
+    finally:
+        for proc in (rx, prod, fwd):
+            if proc is not None and proc.poll() is None:
+                proc.kill()
+                proc.wait()
+    if not lat:
+        raise BenchError(f"{fmt}/{mix}: nothing reached the receiver")
+    skip = len(lat) // 10  # the first tenth: start-up
+    body = lat[skip:]
+    third = max(1, len(body) // 3)
+    first, last = sorted(body[:third]), sorted(body[-third:])
+    srt = sorted(body)
+    return {
+        "sent": sent, "measured": len(body),
+        "median_us": float(srt[len(srt) // 2]), "p99_us": float(srt[int(0.99 * len(srt))]),
+        "max_us": float(srt[-1]),
+        "growth_us": float(last[len(last) // 2] - first[len(first) // 2]),
+        "cpu_us_per_msg": 1e6 * f["cpu_s"] / max(1, f["messages"] if fmt == "mavlink"
+                                                    else f["frames"]),
+        "cpu_share": f["cpu_s"] / (seconds + 1.0),
+        "inproc_p50_us": f["inproc_p50_us"], "inproc_p99_us": f["inproc_p99_us"],
+        "per_s": (f["messages"] if fmt == "mavlink" else f["frames"]) / seconds,
+    }
+
+
+def latency(seconds: float) -> dict[str, dict[str, float]]:
+    out: dict[str, dict[str, float]] = {}
+    for mix in ("imu1000", "full"):
+        for fmt in ("raw", "mavlink"):
+            for load in ("quiet", "loaded"):
+                if load == "quiet":
+                    r = end_to_end(fmt, mix, seconds)
+                else:
+                    with burners(2):
+                        r = end_to_end(fmt, mix, seconds)
+                r["loadavg_1min"] = os.getloadavg()[0]
+                out[f"{mix}/{fmt}/{load}"] = r
+                print(f"  {mix:8s} {fmt:8s} {load:7s} {r['per_s']:6.0f} msgs/s  "
+                      f"median {r['median_us']:6.0f} us  p99 {r['p99_us']:6.0f} us  "
+                      f"max {r['max_us']:7.0f} us  growth {r['growth_us']:+6.0f} us  "
+                      f"CPU {r['cpu_us_per_msg']:5.1f} us/msg ({100 * r['cpu_share']:.1f} % "
+                      f"of a core)  in-process p50/p99 {r['inproc_p50_us']:.0f}/"
+                      f"{r['inproc_p99_us']:.0f} us  (load {r['loadavg_1min']:.1f})",
+                      flush=True)
     return out
 
 
@@ -304,25 +493,35 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=3.0)
     ap.add_argument("--json", help="also write the figures here")
+    ap.add_argument("--latency-only", action="store_true", help="skip the maximum-rate part")
     args = ap.parse_args()
     figures: dict[str, object] = {}
-    print("== bench-forward: added latency at full telemetry rate, 4 destinations")
+    print(f"bench-forward: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at "
+          "start (other work on the machine counts as load: 'quiet' means no burners of ours)")
+    print("== bench-forward: added latency, measured end to end (producer stamp -> 4th "
+          "destination), 4 destinations;")
+    print("   each case quiet, then with 2 CPU burners; goal: p99 <= "
+          f"{GOAL_P99_US:.0f} us at full telemetry, quiet (issue 15)", flush=True)
     lat = latency(args.seconds)
-    for fmt, f in lat.items():
-        print(f"  {fmt:8s} {f['msgs_per_s']:7.0f} msgs/s  median {f['median_us']:6.1f} us  "
-              f"p99 {f['p99_us']:6.1f} us  (goal p99 <= {GOAL_P99_US:.0f} us: "
-              f"{GOAL_P99_US / f['p99_us']:.2f}x the goal)")
-        print(f"  {'':8s} CPU: whole process (Board reader included) {100 * f['cpu_share']:.1f} %,"
-              f" forwarding itself {100 * f['forwarder_share']:.1f} % of a core")
+    for fmt in ("raw", "mavlink"):
+        f = lat[f"full/{fmt}/quiet"]
+        verdict = "meets" if f["p99_us"] <= GOAL_P99_US else "MISSES"
+        print(f"  full telemetry, {fmt}, quiet: p99 {f['p99_us']:.0f} us {verdict} the goal "
+              f"({f['p99_us'] / GOAL_P99_US:.2f}x of {GOAL_P99_US:.0f} us)")
     figures["latency"] = lat
-    print("== bench-forward: maximum sustained rate without loss, 4 destinations")
+    if args.latency_only:
+        if args.json:
+            Path(args.json).write_text(json.dumps(figures, indent=1))
+        return 0
+    print("== bench-forward: maximum sustained rate without loss, 4 destinations (measured in "
+          "this run, ours and MAVProxy alike, 2 tries per rate each)")
     rates = [10000.0, 20000, 40000, 60000, 80000, 100000, 120000]
     res = {}
     for fmt in ("raw", "mavlink"):
         def run(r: float, s: float, fmt: str = fmt) -> tuple[int, list[int], str]:
             sent, got, cpu = ours_at(r, s, fmt)
             return sent, got, f"CPU {100 * cpu:.0f} %"
-        best, lines = max_rate(run, rates, 2.0)
+        best, lines = max_rate(run, rates, 2.0, tries=2)
         print(f"  ours {fmt}: {best:.0f} msgs/s")
         print("\n".join(lines))
         res[fmt] = best
@@ -342,8 +541,8 @@ def main() -> int:
         print("\n".join(lines))
         for fmt, best in res.items():
             if mp_best:
-                print(f"  ours {fmt} (4 destinations) / MAVProxy (1): {best / mp_best:.1f}x "
-                      f"(goal >= {GOAL_RATIO:.0f}x)")
+                print(f"  ours {fmt} (4 destinations) / MAVProxy (1), both measured here: "
+                      f"{best / mp_best:.1f}x (goal >= {GOAL_RATIO:.0f}x)")
             else:
                 print(f"  ours {fmt}: no ratio, MAVProxy lost messages even at "
                       f"{mp_rates[0]:.0f}/s in this run")

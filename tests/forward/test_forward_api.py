@@ -10,6 +10,7 @@ import pytest
 import rotorlink
 from fwd_helpers import UdpListener, free_udp_port
 from rotorlink import forward
+from rotorlink.forward.dest import BURST_S
 from rotorlink.protocol.codec import DecodeError, StreamDecoder
 
 
@@ -24,16 +25,18 @@ def test_forward_from_args(coaxial: Any) -> None:
                 assert none is None
             args = parser.parse_args(["--forward", f"{lis.addr},IMU=200",
                                       "--forward-format", "raw"])
+            t0 = time.monotonic()
             with forward.forward_from_args(board, args) as fwd:
                 assert fwd is not None
                 time.sleep(1.5)
+            span = time.monotonic() - t0
             assert fwd.destinations[0].sock.fileno() == -1  # closed with the block
         time.sleep(0.1)
         dec = StreamDecoder()
         names = [ev.name for d in lis.datagrams for ev in dec.feed(d)
                  if not isinstance(ev, DecodeError)]
-        # IMU=200 over 1.5 s of host time: at most 301 whatever the board's pace
-        assert 0 < names.count("IMU") <= 302
+        # IMU=200 over `span` s of host time: at most 200 * (span + BURST_S) + 1
+        assert 0 < names.count("IMU") <= 200 * (span + BURST_S) + 1
         assert names.count("STATUS") >= 1
     finally:
         lis.close()

@@ -20,7 +20,7 @@ import rotorlink
 from fwd_helpers import UdpListener, free_udp_port, start_cli, wait_until
 from pymavlink.dialects.v20 import common as mavlink
 from rotorlink import forward
-from rotorlink.forward.dest import MAX_DATAGRAM
+from rotorlink.forward.dest import BURST_S, MAX_DATAGRAM
 
 G = 9.80665
 
@@ -141,9 +141,11 @@ def test_highres_imu_and_bench_values(stand: Any) -> None:
     try:
         with rotorlink.connect(stand.url) as board:
             sub = board.subscribe(["IMU", "LOADCELL"], maxlen=100000)
+            t0 = time.monotonic()
             with forward.attach(board, [f"{lis.addr},ATTITUDE=20"], "mavlink",
                                 imu="HIGHRES_IMU") as fwd:
                 time.sleep(2.0)
+            span = time.monotonic() - t0
             samples = sub.drain()
         n = fwd.stats().destinations[lis.addr]["datagrams"]
         wait_until(lambda: len(lis.received) >= n, f"{n} datagrams read")
@@ -153,8 +155,8 @@ def test_highres_imu_and_bench_values(stand: Any) -> None:
     hi = [m for m in msgs if m.get_type() == "HIGHRES_IMU"]
     att = [m for m in msgs if m.get_type() == "ATTITUDE"]
     assert len(hi) > 100
-    # limited to 20 Hz of host time for this destination: at most 41 in 2 s
-    assert 0 < len(att) <= 2 * 20 + 2 and len(att) < len(hi) / 5
+    # limited to 20 Hz of host time for this destination
+    assert 0 < len(att) <= 20 * (span + BURST_S) + 1 and len(att) < len(hi) / 5
     by_t = {s.t_board_us: s.msg for s in samples if s.name == "IMU"}
     for m in hi[-100:]:
         b = by_t[m.time_usec]

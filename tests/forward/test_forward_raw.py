@@ -16,7 +16,7 @@ from typing import Any
 import pytest
 from fwd_helpers import UdpListener, free_udp_port, run_cli, start_cli, wait_until
 from rotorlink.forward.core import frame_id
-from rotorlink.forward.dest import MAX_DATAGRAM
+from rotorlink.forward.dest import BURST_S, MAX_DATAGRAM
 from rotorlink.protocol.codec import DecodeError, StreamDecoder, encode_frame
 
 
@@ -110,21 +110,24 @@ def test_rate_limits_per_destination(coaxial: Any, listeners: list[UdpListener],
     r = run_cli(["forward", coaxial.url, "--to", f"{a.addr},IMU=100,RC_INPUT=0", "--to", b.addr,
                  "--rate", "RPM=10", "--duration", "3", "--stats-json", str(stats)])
     assert r.returncode == 0, r.stderr
-    sent = json.loads(stats.read_text())["destinations"]
+    st = json.loads(stats.read_text())
+    sent = st["destinations"]
     for lis in (a, b):
         n = sent[lis.addr]["datagrams"]
         wait_until(lambda lis=lis, n=n: len(lis.received) >= n, f"{n} datagrams at {lis.addr}")
     na, _ = decode_datagrams(a.datagrams)
     nb, _ = decode_datagrams(b.datagrams)
-    # limits count host time, so 3 s of forwarding bound them from above whatever
-    # the board's pace; from below only "limited, not off" (a loaded host reads in
-    # bursts, and a limit banks no credit across them)
-    assert nb["IMU"] > 3 * na["IMU"] > 0, (na, nb)
-    assert na["IMU"] <= 3 * 100 + 2, na
+    # limits count host time: at most hz * (T + BURST_S) + 1 in the T seconds the
+    # board was attached, whatever the board's pace; from below only "limited, not off"
+    span = st["attached_s"]
+    assert 0 < span < 10
+    assert nb["IMU"] > 2 * na["IMU"] > 0, (na, nb)
+    assert na["IMU"] <= 100 * (span + BURST_S) + 1, (na, span)
     assert na["RC_INPUT"] == 0 and nb["RC_INPUT"] > 10
-    assert 0 < na["RPM"] <= 3 * 10 + 2 and 0 < nb["RPM"] <= 3 * 10 + 2
+    assert 0 < na["RPM"] <= 10 * (span + BURST_S) + 1
+    assert 0 < nb["RPM"] <= 10 * (span + BURST_S) + 1
     assert na["STATUS"] == nb["STATUS"] > 0
-    assert json.loads(stats.read_text())["destinations"][a.addr]["rate_limited"] > 0
+    assert sent[a.addr]["rate_limited"] > 0
 
 
 class StderrLines:
@@ -253,3 +256,21 @@ def test_no_board_is_a_clear_error() -> None:
                  "--duration", "1"])
     assert r.returncode == 1 and "rotorlink: error:" in r.stderr
     assert "Traceback" not in r.stderr
+
+
+def test_rate_limit_catches_up_after_a_starved_read() -> None:
+    """100 Hz limits: a steady 1 kHz stream, the same stream read in 50 ms
+    bursts (a starved host), and a burst after a long pause (no banked credit)."""
+    from rotorlink.forward.dest import RateLimiter
+
+    r = RateLimiter(100)
+    assert sum(r.allow(t * 1_000_000) for t in range(3000)) == 300
+    r = RateLimiter(100)
+    passed = sum(r.allow(b * 50_000_000 + k * 1000) for b in range(60) for k in range(50))
+    assert 290 <= passed <= 100 * (3 + BURST_S) + 1
+    r = RateLimiter(100)
+    assert r.allow(0)
+    after = sum(r.allow(10_000_000_000 + k * 1000) for k in range(1000))
+    assert after == round(100 * BURST_S) + 1
+    off = RateLimiter(0)
+    assert not any(off.allow(t * 1_000_000) for t in range(100))

@@ -1,18 +1,20 @@
 """The forwarder: board telemetry to N UDP destinations, and (only when
 turned on) authenticated commands back.
 
-Forwarding runs inside the Board's reader thread, right where the bytes
-arrive: no queue, no extra thread, no waiting, and the work is per chunk
-read from the link, not per frame, so a reader that was starved and then
-reads a large chunk catches up in one pass instead of building a backlog.
-Raw: the complete frames of each chunk go out as one datagram per
-destination (split at frame boundaries to stay under MAX_DATAGRAM); only
-per-stream rate limits look at single frames. MAVLink: the forwarder decodes
-the chunk's frames itself (so it knows where the chunk ends), translates the
-whole chunk into one list of packed messages (each packed once), cuts it
-into as few datagrams as fit, and sends the same datagrams to every
-destination (with rate limits: each destination the messages it wants
-now). A send never blocks: a full socket buffer drops the datagram, an ICMP
+Forwarding runs inside the Board's reader thread, on its batch intake
+(`Board.add_batch_tap`, rotorlink.rx): once per read of the link, with the
+read's whole frames as received and the same frames decoded once, in bulk,
+by the Board. No queue, no extra thread, no waiting, and the work is per
+read, not per frame, so a reader that was starved and then reads a large
+chunk catches up in one pass instead of building a backlog. While attached
+(`low_latency`, the default) the Board does not coalesce reads: each read is
+forwarded as it arrives. Raw: the frames of each read go out as one
+datagram per destination (split at frame boundaries to stay under
+MAX_DATAGRAM); only per-stream rate limits look at single frames. MAVLink:
+the read's messages are translated into one list of packed messages (each
+packed once), cut into as few datagrams as fit, and the same datagrams go
+to every destination (with rate limits: each destination the messages it
+wants now). A send never blocks: a full socket buffer drops the datagram, an ICMP
 unreachable is counted, both per destination.
 
 MAVLink output has one sequence counter: telemetry, the 1 Hz HEARTBEAT (a
@@ -122,6 +124,8 @@ class ForwarderStats:
     inbound: dict[str, Any]
     auth: dict[str, int]
     heartbeats: int = 0
+    attached_s: float = 0.0
+    """Seconds a board was attached (the span rate limits apply over)."""
 
 
 class Forwarder:
@@ -183,9 +187,9 @@ class Forwarder:
         self.partial_dropped = 0
         self.translate_errors = 0
         self.decode_errors = 0
-        self._decoder = StreamDecoder()
         self._synced = False
-        self._unwrap = _Unwrap(None)
+        self._attached_at: float | None = None
+        self._attached_s = 0.0
         self.latency_ns: list[int] | None = [] if record_latency else None
         """With record_latency: per chunk, ns from its read to its last datagram sent."""
         self.busy_ns = 0
@@ -216,26 +220,17 @@ class Forwarder:
         """Start forwarding `board`'s telemetry (detaching from any previous board)."""
         self.detach()
         self._board = board
+        self._attached_at = time.monotonic()
         self._partial = b""
         # a byte stream opened mid-frame: what comes before its first
         # delimiter is the tail of a frame sent before we listened
         self._align = not board.transport.aligned
-        batches = hasattr(board, "add_batch_tap")
+        # the Board's bulk intake: once per read, its whole frames, decoded once
         if self.format == "raw":
-            if batches:  # the Board's bulk intake: whole frames of each read, decoded once
-                self._detach.append(board.add_batch_tap(self._on_batch_raw))
-            else:
-                self._detach.append(board.add_tap(self._on_chunk, frames=False))
+            self._detach.append(board.add_batch_tap(self._on_batch_raw))
         else:
             self._synced = board.transport.aligned
-            if batches:
-                self._detach.append(board.add_batch_tap(self._on_batch_mavlink))
-            else:
-                self._decoder = StreamDecoder()
-                clock = _known(board, "clock")
-                anchor = clock.to_board_us(time.time_ns()) if clock is not None else None
-                self._unwrap = _Unwrap(anchor)
-                self._detach.append(board.add_tap(self._on_chunk_mavlink, frames=False))
+            self._detach.append(board.add_batch_tap(self._on_batch_mavlink))
             self._next_heartbeat_ns = time.monotonic_ns()  # announce ourselves at once
         coalesce = getattr(board, "rx_coalesce", None)
         if self.low_latency and coalesce:
@@ -258,6 +253,9 @@ class Forwarder:
                 undo()
         self._detach = []
         self._board = None
+        if self._attached_at is not None:
+            self._attached_s += time.monotonic() - self._attached_at
+            self._attached_at = None
 
     def close(self) -> None:
         self.detach()
@@ -342,25 +340,6 @@ class Forwarder:
             self._synced = True
             self._forward_samples(batch.samples(), batch.t_host_ns, t_in)
 
-    def _on_chunk_mavlink(self, data: bytes, t_host_ns: int) -> None:
-        """One read of the link as bytes (a Board without the batch API)."""
-        t_in = time.time_ns() if self.latency_ns is not None else 0
-        events = self._decoder.feed(data)
-        if not events:
-            return
-        unwrap = self._unwrap
-        samples: list[Sample] = []
-        for ev in events:
-            if type(ev) is DecodeError:
-                if self._synced:
-                    self.decode_errors += 1
-                continue
-            self._synced = True
-            tf = _TIME_FIELD.get(ev.name)
-            samples.append(Sample(ev, unwrap(ev[tf]) if tf is not None else None, t_host_ns))
-        if samples:
-            self._forward_samples(samples, t_host_ns, t_in)
-
     def _forward_samples(self, samples: Sequence[Sample], t_host_ns: int, t_in: int) -> None:
         """Translate a whole read's samples into one list of packed messages,
         then send it: the per-message work is the translation alone."""
@@ -440,7 +419,6 @@ class Forwarder:
         self.board_resets += 1
         if self.translator is not None:
             self.translator.reset()
-            self._unwrap = _Unwrap(None)  # the board's clock starts again
         cause = sample.msg.field("reset_cause")
         self.on_event(f"board reset (reset cause {enum_name('reset_cause', cause)})")
         self.reset_seen.set()
@@ -595,6 +573,8 @@ class Forwarder:
             inbound=asdict(self.inbound),
             auth=auth,
             heartbeats=self.heartbeats,
+            attached_s=self._attached_s + (time.monotonic() - self._attached_at
+                                           if self._attached_at is not None else 0.0),
         )
 
 
@@ -627,34 +607,6 @@ def _pack_datagrams(msgs: list[bytes]) -> list[bytes]:
     if cur:
         parts.append(b"".join(cur))
     return parts
-
-
-class _Unwrap:
-    """32-bit board microseconds to 64-bit, from an anchor (the board clock
-    from TIMESYNC when the Board has one, else the first sample)."""
-
-    __slots__ = ("last",)
-
-    def __init__(self, anchor: int | None) -> None:
-        self.last = anchor
-
-    def __call__(self, t32: int) -> int:
-        last = self.last
-        if last is None:
-            self.last = t32
-            return t32
-        d = (t32 - last) & 0xFFFFFFFF
-        if d >= 1 << 31:
-            d -= 1 << 32
-        self.last = last + d
-        return last + d
-
-
-_TIME_FIELD = {
-    spec.name: spec.by_name[f].index
-    for spec in MESSAGES.values() for f in ("t_us", "t0_us") if f in spec.by_name
-}
-"""Position of each message's board time (t_us or t0_us) in the decoded tuple."""
 
 
 def _split_frames(out: bytes) -> list[bytes]:

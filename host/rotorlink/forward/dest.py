@@ -98,14 +98,25 @@ def parse_destination(text: str, streams: Iterable[str] = ()) -> DestinationSpec
     return DestinationSpec(host, port, rates)
 
 
-class RateLimiter:
-    """At most `hz` events a second, on average, without drift: the next
-    slot advances by 1/hz per event, and a long pause does not bank credit."""
+BURST_S = 0.1
+"""How far behind its schedule a rate limit may fall and still catch up: a
+host that was starved for up to this long reads the frames of that time in
+one go, and a limited stream still gets its rate over them (a token bucket
+BURST_S deep). A longer pause banks no more credit than that."""
 
-    __slots__ = ("interval_ns", "next_ns")
+
+class RateLimiter:
+    """At most `hz` events a second on average, without drift: the next slot
+    advances by 1/hz per event; it may lag the clock by at most BURST_S (or
+    one interval, if longer), so a reader that was starved for a few tens of
+    ms still passes the rate over them, and over any span T at most
+    hz * (T + BURST_S) + 1 events pass."""
+
+    __slots__ = ("interval_ns", "lag_ns", "next_ns")
 
     def __init__(self, hz: float) -> None:
         self.interval_ns = int(1e9 / hz) if hz > 0 else -1
+        self.lag_ns = max(self.interval_ns, int(BURST_S * 1e9))
         self.next_ns = 0
 
     def ready(self, now_ns: int) -> bool:
@@ -118,7 +129,8 @@ class RateLimiter:
         if now_ns < self.next_ns:
             return False
         nxt = self.next_ns + self.interval_ns
-        self.next_ns = nxt if nxt > now_ns - self.interval_ns else now_ns + self.interval_ns
+        floor = now_ns - self.lag_ns + self.interval_ns
+        self.next_ns = nxt if nxt > floor else floor
         return True
 
 
