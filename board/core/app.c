@@ -19,7 +19,9 @@
  *      or dropped and counted when the queue is full; nothing waits;
  *   6. a pending REBOOT (telemetry stopped and discarded when it was
  *      accepted) waits for the rings to drain, then resets;
- *   7. loop timing; the watchdog is kicked only if this pass was healthy.
+ *   7. loop timing; the watchdog is kicked only if this pass was healthy;
+ *   8. a pass that did nothing idles (hal_wait_until) until the earliest
+ *      deadline the core knows (next_deadline) or the next interrupt.
  */
 #include "app.h"
 
@@ -32,6 +34,17 @@
 #include "tlm.h"
 
 core_state core;
+
+/* The longest idle wait, for what only the drivers know the time of (their
+ * timeouts: a sensor gone stale, the GPS and IMU start-up steps, the S.BUS
+ * frame gap) and for the watchdog kick. 250 us: the drivers see the time at
+ * least as often as the emulator's pass grid (engine.tick_us) always gave
+ * them, so every timeout is acted on in the same pass as before. */
+#ifndef CFG_IDLE_WAIT_MAX_US
+#define CFG_IDLE_WAIT_MAX_US 1000u
+#endif
+_Static_assert(CFG_IDLE_WAIT_MAX_US * 4u <= CFG_WDG_TIMEOUT_MS * 1000u,
+               "an idle wait must stay well inside the watchdog period");
 
 static struct {
     uint32_t loop_max_us;    /* since the last STATUS */
@@ -459,6 +472,32 @@ static void serve_link(void)
     between_taken += link_poll(link_frame);
 }
 
+/* The earliest board time at which a pass may have something to do that
+ * no interrupt announces: a periodic telemetry stream, a link-loss stage, a
+ * power sample, the drivers' own timeouts (bounded by CFG_IDLE_WAIT_MAX_US).
+ * Bytes, edges and frames arrive by interrupt. */
+static uint64_t next_deadline(uint64_t now)
+{
+    uint64_t d = now + CFG_IDLE_WAIT_MAX_US;
+    uint64_t t = tlm_next_due_us();
+    if (t < d)
+        d = t;
+    t = arm_next_stage_us();
+    if (t < d)
+        d = t;
+    const power_dev *p = &health_dev.power;
+    if (p->started) {
+        uint32_t period = p->cfg.period_us ? p->cfg.period_us : 10000u;
+        uint32_t el = (uint32_t)now - p->t_last_us;
+        t = now + (el < period ? period - el : 0u);
+        if (t < d)
+            d = t;
+    } else {
+        d = now;
+    }
+    return d;
+}
+
 void app_init(void)
 {
     uint64_t now = hal_time_us64();
@@ -518,8 +557,10 @@ void app_poll(void)
      * a command (cmd.c decides at once), the arming stage, the takeover, or
      * fresh pilot channels under takeover. */
     uint64_t now = hal_time_us64();
-    stage_events(arm_update(now));
-    if (output_inputs_sig() != a.last_inputs)
+    unsigned stage_ev = arm_update(now);
+    stage_events(stage_ev);
+    bool decided = output_inputs_sig() != a.last_inputs;
+    if (decided)
         core_outputs_update(now);
 
     uint64_t last_can = link_last_valid_us(LINK_CAN);
@@ -534,9 +575,13 @@ void app_poll(void)
     taken += between_taken + link_poll(link_frame);
 
     now = hal_time_us64();
-    stage_events(arm_update(now));
-    if (output_inputs_sig() != a.last_inputs || ((fresh & HEALTH_RC) && health_takeover()))
+    unsigned stage_ev2 = arm_update(now);
+    stage_events(stage_ev2);
+    stage_ev |= stage_ev2;
+    if (output_inputs_sig() != a.last_inputs || ((fresh & HEALTH_RC) && health_takeover())) {
         core_outputs_update(now);
+        decided = true;
+    }
 
     if (!core.reboot_pending) {
         send_samples(fresh, now);
@@ -552,13 +597,21 @@ void app_poll(void)
     /* Load: the share of time spent in passes that had something to do
      * (bytes, samples, frames to send). A spinning loop's idle passes are
      * not load, so the figure means the same on the chip and the host. */
-    if (taken > 0 || fresh != 0 || link_tx_frames() != tx0)
+    bool worked = taken > 0 || fresh != 0 || link_tx_frames() != tx0;
+    if (worked)
         a.busy_us += pass;
     /* Healthy pass: it ended within CFG_WDG_PASS_MAX_US of its start. A
      * hung loop never gets here; a pass stretched by a stuck driver or bus
      * does not kick, so a run of them resets the board. */
     if (pass <= CFG_WDG_PASS_MAX_US)
         hal_watchdog_kick();
+    /* Nothing happened: idle until something can. A pass that did work runs
+     * again at once, since what it did may have made more due (a reply
+     * queued behind telemetry, a frame split across reads), and so does one
+     * with output queued for ring room: that room comes from the transmit
+     * interrupt, which the port need not treat as a wake. */
+    if (!worked && !decided && stage_ev == 0 && !core.reboot_pending && !link_tx_backlog())
+        hal_wait_until(next_deadline(t1));
 }
 
 void app_notice(uint8_t severity, const char *text)

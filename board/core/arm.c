@@ -115,6 +115,14 @@ unsigned arm_update(uint64_t now_us)
     return ev;
 }
 
+uint64_t arm_next_stage_us(void)
+{
+    if (!s.clock_running || s.stage == ARM_STAGE_FAILSAFE)
+        return UINT64_MAX;
+    uint64_t ms = s.stage == ARM_STAGE_NONE ? s.hold_ms : s.failsafe_ms;
+    return s.last_set_us + ms * 1000u;
+}
+
 int arm_config_failsafe(uint16_t hold_ms, uint16_t failsafe_ms, uint8_t *bad_field)
 {
     if (hold_ms < CFG_HOLD_MS_MIN || hold_ms >= CFG_FAILSAFE_MS_MAX) {

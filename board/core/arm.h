@@ -71,6 +71,9 @@ void arm_fault(void);
 
 /* Advances the stages to now_us; returns the ARM_EV_* that happened. */
 unsigned arm_update(uint64_t now_us);
+/* When arm_update would next change the stage (hold, then failsafe) if no
+ * SET_OUTPUTS arrives; UINT64_MAX when the link-loss clock is not running. */
+uint64_t arm_next_stage_us(void);
 
 /* CONFIG_FAILSAFE: CFG_HOLD_MS_MIN <= hold_ms < failsafe_ms <=
  * CFG_FAILSAFE_MS_MAX. Returns 0, or -1 with *bad_field set (0 hold_ms,

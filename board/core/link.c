@@ -275,6 +275,7 @@ bool link_tx_idle(void)
     return queued == 0 && s.tlm_used == 0 && s.can_used == 0;
 }
 
+bool link_tx_backlog(void) { return s.tlm_used != 0 || s.can_used != 0; }
 bool link_active(link_id l) { return s.l[l].active; }
 uint64_t link_last_valid_us(link_id l) { return s.l[l].last_valid_us; }
 

@@ -87,6 +87,9 @@ void link_tlm_stop(void);
 /* True when nothing is left to send (USART ring back to its full free size,
  * no telemetry queued, CAN ring empty). */
 bool link_tx_idle(void);
+/* Telemetry or CAN bytes queued in the core, waiting for room in the
+ * USART ring or the CAN mailboxes (the main loop must not idle on them). */
+bool link_tx_backlog(void);
 bool link_active(link_id l);
 /* Board time of the last valid frame on a link (0 if none). */
 uint64_t link_last_valid_us(link_id l);

@@ -109,3 +109,18 @@ bool tlm_take(uint8_t msg_id, uint64_t t_us)
         return false;
     return schedule(msg_id - TLM_FIRST_ID, t_us, 16);
 }
+
+uint64_t tlm_next_due_us(void)
+{
+    static const uint8_t periodic[] = {0x10u, 0x15u, 0x17u, 0x18u, 0x19u};
+    uint64_t t = UINT64_MAX;
+    for (unsigned k = 0; k < sizeof periodic; k++) {
+        unsigned i = periodic[k] - TLM_FIRST_ID;
+        if (s.rate[i] == 0)
+            continue;
+        uint64_t n = s.started[i] ? s.next_us[i] : 0u;
+        if (n < t)
+            t = n;
+    }
+    return t;
+}

@@ -32,5 +32,9 @@ void tlm_set_imu_odr(uint16_t odr_hz);
 bool tlm_due(uint8_t msg_id, uint64_t now_us);
 /* Sample stream: true when the sample taken at t_us should be sent. */
 bool tlm_take(uint8_t msg_id, uint64_t t_us);
+/* Earliest time a periodic stream (STATUS, RPM, POWER, OUTPUTS, RC_INPUT)
+ * is due; 0 if one has not started (due at once); UINT64_MAX if all are off.
+ * Sample streams follow their samples, which wake the loop themselves. */
+uint64_t tlm_next_due_us(void);
 
 #endif /* TLM_H */

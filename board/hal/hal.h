@@ -29,6 +29,8 @@ uint32_t hal_time_us(void);
 uint64_t hal_time_us64(void);
 /* Busy-wait; only for the few-microsecond waits of bit-banged buses. */
 void hal_delay_us(uint32_t us);
+/* Idle until board time deadline_us or any interrupt/event, whichever is first; may return at once. */
+void hal_wait_until(uint64_t deadline_us);
 
 /* ---- critical sections ---------------------------------------------- */
 

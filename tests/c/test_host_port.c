@@ -473,6 +473,74 @@ static void test_irq_nesting(void)
     CHECK_EQ(hp_irq_depth(), 0);
 }
 
+/* hal_wait_until: the wait ends at its deadline, never later, and at once
+ * when an interrupt's worth of input arrives; hp_wait_skip jumps board time
+ * to the earliest pending event, capped by the deadline. */
+static void test_wait_until(void)
+{
+    hp_power_on();
+    hp_time_set(1000);
+    CHECK(!hp_waiting());
+    hal_wait_until(1000); /* a deadline already reached: no wait */
+    CHECK(!hp_waiting());
+    hal_wait_until(5000);
+    CHECK(hp_waiting());
+    CHECK_EQ(hp_wait_deadline(), 5000);
+    /* the earliest pending event comes first: time jumps to it, the wait goes on */
+    CHECK_EQ(hp_wait_skip(3000), 3000);
+    CHECK_EQ(hp_time_now(), 3000);
+    CHECK(hp_waiting());
+    /* an event after the deadline: time stops at the deadline, the wait ends */
+    CHECK_EQ(hp_wait_skip(9000), 5000);
+    CHECK_EQ(hp_time_now(), 5000);
+    CHECK(!hp_waiting());
+    /* not waiting: no jump at all */
+    CHECK_EQ(hp_wait_skip(7000), 5000);
+    /* an event in the past never moves time backwards */
+    hal_wait_until(8000);
+    CHECK_EQ(hp_wait_skip(100), 5000);
+    CHECK(hp_waiting());
+    /* reaching the deadline by plain time advance ends the wait too */
+    (void)hp_time_advance(3000);
+    CHECK(!hp_waiting());
+
+    /* each kind of input ends a wait at once */
+    uint8_t b = 0x55;
+    hal_wait_until(20000);
+    CHECK(hp_waiting());
+    CHECK_EQ(hp_stream_inject(HP_STREAM_HOST, &b, 1), 1);
+    CHECK(!hp_waiting());
+    hal_wait_until(20000);
+    CHECK(hp_edge_push(HAL_EDGES_IMU_DRDY, 8100, true));
+    CHECK(!hp_waiting());
+    hal_wait_until(20000);
+    hal_can_frame f = {.id = 0x123, .len = 1, .data = {7}};
+    CHECK(hp_can_inject(&f));
+    CHECK(!hp_waiting());
+    hal_wait_until(20000);
+    hp_wake();
+    CHECK(!hp_waiting());
+    CHECK_EQ(hp_wait_wakes(), 4);
+    /* a reset starts the core running */
+    hal_wait_until(20000);
+    hp_model_reset(HAL_RESET_SOFTWARE);
+    CHECK(!hp_waiting());
+    /* draining the transmit ring is no wake (the core never idles on it) */
+    hal_wait_until(20000);
+    const hal_stream *h = hal_stream_host();
+    CHECK_EQ(h->write(h, &b, 1), 1);
+    uint8_t out[4];
+    CHECK_EQ(hp_stream_drain(HP_STREAM_HOST, out, sizeof out), 1);
+    CHECK(hp_waiting());
+    /* the watchdog still expires across a jump: the wait never hides it */
+    hp_power_on();
+    hal_watchdog_start(10);
+    hal_wait_until(50000);
+    (void)hp_wait_skip(UINT64_MAX);
+    CHECK_EQ(hp_time_now(), 50000);
+    CHECK(hp_events() & HP_EVT_WATCHDOG);
+}
+
 int main(void)
 {
     RUN(test_time_and_delay);
@@ -487,5 +555,6 @@ int main(void)
     RUN(test_reboot_and_reset);
     RUN(test_irq_nesting);
     RUN(test_reboot_outside_run_aborts);
+    RUN(test_wait_until);
     return test_summary("test_host_port");
 }

@@ -103,6 +103,10 @@ static struct {
     uint32_t wdg_timeout_ms;
     uint64_t wdg_deadline;
     uint32_t serial;
+    /* hal_wait_until: the firmware idles until wait_deadline or a wake */
+    bool waiting;
+    uint64_t wait_deadline;
+    uint64_t wait_calls, wakes;
 } s;
 
 static uint32_t s_noinit[HP_NOINIT_WORDS];
@@ -116,25 +120,33 @@ static void ring_clear(hp_ring *r)
     r->head = r->tail = r->count = 0;
 }
 
+/* Both copy in at most two runs (the wrap), not byte by byte: the
+ * emulator moves every telemetry byte through these rings. */
 static size_t ring_put(hp_ring *r, const uint8_t *src, size_t n)
 {
-    size_t k = 0;
-    while (k < n && r->count < r->size) {
-        r->buf[r->head] = src[k++];
-        r->head = (r->head + 1u) % r->size;
-        r->count++;
+    size_t k = r->size - r->count < n ? r->size - r->count : n;
+    if (k == 0) {
+        return 0;
     }
+    size_t first = r->size - r->head < k ? r->size - r->head : k;
+    memcpy(r->buf + r->head, src, first);
+    memcpy(r->buf, src + first, k - first);
+    r->head = (r->head + k) % r->size;
+    r->count += k;
     return k;
 }
 
 static size_t ring_get(hp_ring *r, uint8_t *dst, size_t max)
 {
-    size_t k = 0;
-    while (k < max && r->count > 0) {
-        dst[k++] = r->buf[r->tail];
-        r->tail = (r->tail + 1u) % r->size;
-        r->count--;
+    size_t k = r->count < max ? r->count : max;
+    if (k == 0) {
+        return 0;
     }
+    size_t first = r->size - r->tail < k ? r->size - r->tail : k;
+    memcpy(dst, r->buf + r->tail, first);
+    memcpy(dst + first, r->buf, k - first);
+    r->tail = (r->tail + k) % r->size;
+    r->count -= k;
     return k;
 }
 
@@ -300,6 +312,7 @@ void hp_model_reset(hal_reset_cause cause)
     s.events = 0;
     s.irq_depth = 0;
     s.cause = cause;
+    s.waiting = false; /* a reset starts the core running */
 }
 
 /* ---- time ----------------------------------------------------------------- */
@@ -349,6 +362,54 @@ void hal_delay_us(uint32_t us)
         s.now += us;
         watchdog_check();
     }
+}
+
+/* The firmware cannot block inside a pass the caller is running: the wait
+ * is recorded and ends when the caller sees it (hp_waiting), at the deadline
+ * or at the first wake (an injected byte, a pushed edge, a CAN frame, a
+ * hp_wake): what the chip's receive and capture interrupts would do. Room
+ * made in a transmit ring is no wake: the core never idles with output
+ * queued for that room (app.c). */
+void hal_wait_until(uint64_t deadline_us)
+{
+    s.wait_calls++;
+    s.wait_deadline = deadline_us;
+    s.waiting = deadline_us > s.now;
+}
+
+void hp_wake(void)
+{
+    if (s.waiting) {
+        s.wakes++;
+    }
+    s.waiting = false;
+}
+
+bool hp_waiting(void)
+{
+    if (s.waiting && s.now >= s.wait_deadline) {
+        s.waiting = false;
+    }
+    return s.waiting;
+}
+
+uint64_t hp_wait_deadline(void) { return s.wait_deadline; }
+uint64_t hp_wait_calls(void) { return s.wait_calls; }
+uint64_t hp_wait_wakes(void) { return s.wakes; }
+
+uint64_t hp_wait_skip(uint64_t next_event_us)
+{
+    check_powered();
+    if (!hp_waiting()) {
+        return s.now;
+    }
+    uint64_t t = s.wait_deadline < next_event_us ? s.wait_deadline : next_event_us;
+    if (t > s.now) {
+        s.now = t; /* nothing happens in between: no byte, edge or frame is due */
+        watchdog_check();
+    }
+    (void)hp_waiting();
+    return s.now;
 }
 
 uint32_t hal_irq_save(void) { return s.irq_depth++; }
@@ -447,6 +508,9 @@ size_t hp_stream_inject(hp_stream_id id, const uint8_t *src, size_t n)
     hp_uart *u = &s_uart[id];
     size_t k = ring_put(&u->rx, src, n);
     u->overruns += (uint32_t)(n - k);
+    if (n > 0) {
+        hp_wake(); /* the receive interrupt (an overrun interrupts too) */
+    }
     return k;
 }
 
@@ -456,11 +520,11 @@ size_t hp_stream_drain(hp_stream_id id, uint8_t *dst, size_t max)
         return 0;
     }
     hp_uart *u = &s_uart[id];
-    if (!u->paced) {
-        return ring_get(&u->tx, dst, max);
+    if (u->paced) {
+        uart_progress(u);
+        return ring_get(&u->line, dst, max);
     }
-    uart_progress(u);
-    return ring_get(&u->line, dst, max);
+    return ring_get(&u->tx, dst, max);
 }
 
 void hp_stream_pace(hp_stream_id id, bool on)
@@ -596,12 +660,14 @@ bool hp_edge_push(hal_edges_id id, uint32_t t_us, bool rising)
     hp_edgeq *q = &s.edges[id];
     if (q->count == HP_EDGE_QUEUE) {
         q->overruns++;
+        hp_wake(); /* the capture interrupt fires even when its queue is full */
         return false;
     }
     q->q[q->head].t_us = t_us;
     q->q[q->head].rising = rising ? 1u : 0u;
     q->head = (q->head + 1u) % HP_EDGE_QUEUE;
     q->count++;
+    hp_wake(); /* the capture or EXTI interrupt */
     return true;
 }
 
@@ -760,7 +826,9 @@ bool hp_can_inject(const hal_can_frame *f)
     if (f == NULL || f->len > 8u || f->id > 0x7FFu) {
         return false;
     }
-    return canq_put(&s.can_rx, f);
+    bool ok = canq_put(&s.can_rx, f);
+    hp_wake(); /* the FIFO interrupt (an overrun interrupts too) */
+    return ok;
 }
 
 bool hp_can_drain(hal_can_frame *f)

@@ -148,6 +148,28 @@ void hp_set_delay_policy(hp_delay_policy p);
 /* Total microseconds asked of hal_delay_us since power-on. */
 uint64_t hp_delay_total_us(void);
 
+/* ---- idle wait (hal_wait_until) ----------------------------------------- */
+/*
+ * hal_wait_until(d) returns at once (the caller runs the passes) and leaves
+ * the firmware waiting: hp_waiting() is true until board time reaches d or a
+ * wake ends it. Wakes are what the chip's interrupts are: a byte injected
+ * into a receive ring, an edge pushed, a CAN frame injected, hp_wake() (a
+ * device the caller models, such as an HX711 data-ready level), and any
+ * reset. Room made in a transmit ring is not one: the core does not idle
+ * while it has output queued for that room. A caller that runs app_poll only while !hp_waiting() skips
+ * the passes that would find nothing to do.
+ */
+void hp_wake(void);
+bool hp_waiting(void);
+uint64_t hp_wait_deadline(void);
+/* If waiting: board time jumps to the earlier of the deadline and
+ * next_event_us (the caller's next modelled event; never backwards, never
+ * past the deadline), and the wait ends there if the deadline is reached.
+ * Returns board time. */
+uint64_t hp_wait_skip(uint64_t next_event_us);
+uint64_t hp_wait_calls(void); /* hal_wait_until calls since power-on */
+uint64_t hp_wait_wakes(void); /* waits ended early by a wake */
+
 /* ---- events the caller must act on ------------------------------------- */
 
 #define HP_EVT_WATCHDOG 0x1u   /* the watchdog expired */

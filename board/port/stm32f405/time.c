@@ -78,3 +78,18 @@ void hal_delay_us(uint32_t us)
     while (hal_time_us64() < end) {
     }
 }
+
+/* WFI with PRIMASK set (PM0214 3.11.11, 2.3.6): an interrupt that becomes
+ * pending after the deadline check still wakes the core, so none is slept
+ * through; it is taken when PRIMASK is restored. SysTick (1 kHz, above) is
+ * always enabled, so one WFI lasts at most 1 ms: far below the IWDG period
+ * (CFG_WDG_TIMEOUT_MS), and the caller kicks the watchdog on every pass. The
+ * deadline is only an upper bound here: the core wakes on the next interrupt
+ * at the latest, and the main loop calls again if nothing is due. */
+void hal_wait_until(uint64_t deadline_us)
+{
+    uint32_t irq = hal_irq_save();
+    if (hal_time_us64() < deadline_us)
+        __asm volatile("dsb\n\twfi" : : : "memory");
+    hal_irq_restore(irq);
+}

@@ -22,6 +22,10 @@ uint32_t hal_time_us(void) { return (uint32_t)hal_time_us64(); }
 uint64_t hal_time_us64(void) { return 0; }
 /* Busy-wait at least `us` microseconds (bit-banged buses only). */
 void hal_delay_us(uint32_t us) { uint64_t end = hal_time_us64() + us; while (hal_time_us64() < end) {} }
+/* Sleep (WFI or the chip's equivalent) until deadline_us or any interrupt, whichever is
+ * first; returning at once is always correct. Never sleep past the watchdog's period: a
+ * periodic timer interrupt (the time base's tick) bounds each sleep. */
+void hal_wait_until(uint64_t deadline_us) { (void)deadline_us; }
 
 /* ---- critical sections ---- */
 /* Mask interrupts, return the previous mask state (nestable). */
