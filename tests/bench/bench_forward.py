@@ -95,6 +95,11 @@ RECEIVER = textwrap.dedent("""
                     k = s.recv_into(buf)
                     if mode == "raw":
                         n += buf.count(0, 0, k)
+                    elif mode == "mavlink":  # MAVLink 2 messages, several per datagram
+                        i = 0
+                        while i + 2 < k and buf[i] == 0xFD:
+                            n += 1
+                            i += 12 + buf[i + 1] + (13 if buf[i + 2] & 1 else 0)
                     elif mode == "imu":
                         n += buf[7] == 26 and buf[8] == 0  # SCALED_IMU, msgid 26
                     else:
@@ -395,7 +400,7 @@ def latency(seconds: float) -> dict[str, dict[str, float]]:
 
 
 def ours_at(rate: float, seconds: float, fmt: str) -> tuple[int, list[int], float]:
-    rx = _py(RECEIVER, "4", "raw" if fmt == "raw" else "count", "1.5")
+    rx = _py(RECEIVER, "4", fmt, "1.5")
     assert rx.stdout is not None
     ports = rx.stdout.readline().split()
     prod = _py(PRODUCER, str(rate), str(seconds))
