@@ -605,12 +605,13 @@ void app_poll(void)
      * does not kick, so a run of them resets the board. */
     if (pass <= CFG_WDG_PASS_MAX_US)
         hal_watchdog_kick();
-    /* Nothing happened: idle until something can. A pass that did work runs
-     * again at once, since what it did may have made more due (a reply
-     * queued behind telemetry, a frame split across reads), and so does one
-     * with output queued for ring room: that room comes from the transmit
-     * interrupt, which the port need not treat as a wake. */
-    if (!worked && !decided && stage_ev == 0 && !core.reboot_pending && !link_tx_backlog())
+    /* Idle until something can happen. Input a bounded pass left unread
+     * ends the wait at once (the port sees its rings and queues, as the
+     * chip's pending interrupts would); output queued in the core for ring
+     * room, or a pending REBOOT, keeps the loop running: that room comes
+     * from the transmit interrupt, which the port need not treat as a wake. */
+    (void)decided;
+    if (!core.reboot_pending && !link_tx_backlog())
         hal_wait_until(next_deadline(t1));
 }
 

@@ -160,6 +160,7 @@ static struct {
     uint64_t empty_flash_boots; /* resets that found no vector table: the ROM ran */
     uint64_t link_bytes_in, link_bytes_out, link_corrupted, link_dropped;
     uint64_t polls;
+    uint64_t idle_skips; /* passes not run: the firmware was waiting (hal_wait_until) */
     uint64_t rpm_edges[2];
     double rpm_next_angle[2];
     uint16_t pilot_us[RC_RX_CHANNELS];
@@ -508,6 +509,14 @@ SIM_API uint64_t sim_rom_entries(void) { return E.bootloader_entries; }
 
 /* ---- the loop -------------------------------------------------------------- */
 
+/* A conversion is due or waits to be read (DOUT low): the driver, which
+ * polls the level each pass, would clock it out now. Read-only, so the
+ * model's state still changes only when the firmware touches the pins. */
+static bool hx711_ready(const hx711_model *m, uint64_t now)
+{
+    return m->present && !m->powered_down && (!m->dout || m->next_ready_us <= now);
+}
+
 static void rpm_edges(int i, double a0, double a1, uint64_t t0_us, double dt_us)
 {
     double ppr = i == 0 ? g_par.up_ppr : g_par.lo_ppr;
@@ -634,6 +643,89 @@ static void models_tick(uint64_t now)
     }
 }
 
+/* The earliest board time at which a grid pass would see something besides
+ * a waiting firmware: a physics step, a model's next sample, epoch, cycle,
+ * edge or frame, a byte on a model's wire or on the host's line, a byte in
+ * a device's transmit ring, an HX711 conversion. now when one is pending
+ * already. */
+static uint64_t next_model_event(uint64_t now)
+{
+    uint64_t t = E.phys_t_us + (uint64_t)g_par.phys_us;
+#define EARLIER(x) do { uint64_t x_ = (x); if (x_ < t) t = x_; } while (0)
+    if (E.icm.period_us != 0 && E.icm.next_sample_us != 0) {
+        EARLIER(E.icm.next_sample_us);
+    }
+    EARLIER(E.gps.next_epoch_us);
+    if (E.sonar.present) {
+        EARLIER(E.sonar.fall_us ? E.sonar.fall_us : E.sonar.next_cycle_us);
+    }
+    if (E.rc.protocol != RC_RX_NONE) {
+        EARLIER(E.rc.next_frame_us);
+    }
+    for (int i = 0; i < 2; i++) {
+        if (E.hx[i].present && !E.hx[i].powered_down) {
+            EARLIER(E.hx[i].dout ? E.hx[i].next_ready_us : now);
+        }
+    }
+    if (tq_len(&E.host_in) > 0) {
+        EARLIER(E.host_in.t[E.host_in.tail % TQ_SIZE]);
+    }
+    if (uart_wire_pending(&E.gps.out) || uart_wire_pending(&E.sonar.out) ||
+        uart_wire_pending(&E.rc.out) || E.gps.pending_baud) {
+        EARLIER(now);
+    }
+    for (int i = 0; i < HP_STREAM_COUNT; i++) {
+        /* the host line is pumped on each jumped pass (idle_jump) */
+        if (i != HP_STREAM_HOST && hp_stream_tx_pending((hp_stream_id)i) > 0) {
+            EARLIER(now);
+        }
+    }
+#undef EARLIER
+    return t;
+}
+
+/* While the firmware waits and no model has anything due, the grid passes
+ * up to the next event would each do nothing but note an empty line: they
+ * are jumped over at once, leaving the state those passes would have left
+ * (the idle host line's and models' wires' "free since" times). Returns
+ * true if it jumped (the caller's loop goes on from the new time). */
+static bool idle_jump(uint64_t now, uint64_t next, uint64_t end, uint64_t tick)
+{
+    if (E.mode != SIM_MODE_FIRMWARE || E.f[SIM_F_LOOP_HANG].on || !hp_waiting() ||
+        (hp_events() & HP_EVT_WATCHDOG)) {
+        return false;
+    }
+    uint64_t ev = next_model_event(now);
+    uint64_t wd = hp_wait_deadline();
+    if (wd < ev) {
+        ev = wd;
+    }
+    uint64_t first_busy = ev <= next ? next : (ev + tick - 1u) / tick * tick;
+    uint64_t last_idle = first_busy - tick;
+    uint64_t last_in_run = end / tick * tick;
+    if (last_idle > last_in_run) {
+        last_idle = last_in_run;
+    }
+    if (last_idle < next) {
+        return false;
+    }
+    E.idle_skips += (last_idle - next) / tick + 1u;
+    (void)hp_time_advance(last_idle - now);
+    uint8_t none[1];
+    (void)uart_wire_due(&E.gps.out, last_idle, none, 0);
+    (void)uart_wire_due(&E.sonar.out, last_idle, none, 0);
+    (void)uart_wire_due(&E.rc.out, last_idle, none, 0);
+    /* the host line moves on each jumped pass as it did (wire times, the
+     * idle-line rule): cheap next to a whole pass */
+    if (hp_stream_tx_pending(HP_STREAM_HOST) > 0) {
+        for (uint64_t t = next; t < last_idle; t += tick) {
+            link_tx_pump(t);
+        }
+    }
+    link_tx_pump(last_idle);
+    return true;
+}
+
 SIM_API int sim_run(uint64_t n_us)
 {
     if (!E.started) {
@@ -651,6 +743,9 @@ SIM_API int sim_run(uint64_t n_us)
     for (;;) {
         uint64_t now = hp_time_now();
         uint64_t next = (now / tick + 1u) * tick;
+        if (idle_jump(now, next, end, tick)) {
+            continue;
+        }
         if (next > end) {
             if (now < end) {
                 (void)hp_time_advance(end - now); /* an expiry is acted on at the next pass */
@@ -671,8 +766,18 @@ SIM_API int sim_run(uint64_t n_us)
             continue;
         }
         if (E.mode == SIM_MODE_FIRMWARE && !E.f[SIM_F_LOOP_HANG].on) {
-            hp_run_result rr = hp_run0(app_poll);
-            E.polls++;
+            if (hx711_ready(&E.hx[0], now) || hx711_ready(&E.hx[1], now)) {
+                hp_wake(); /* DOUT low: the data-ready level the driver polls */
+            }
+            /* The firmware idles (hal_wait_until) and nothing woke it: this
+             * pass would find nothing to do, so it is not run. */
+            hp_run_result rr = HP_RUN_RETURNED;
+            if (hp_waiting()) {
+                E.idle_skips++;
+            } else {
+                rr = hp_run0(app_poll);
+                E.polls++;
+            }
             if (rr == HP_RUN_REBOOT) {
                 E.reboots++;
                 link_tx_pump(hp_time_now());
@@ -852,6 +957,7 @@ SIM_API int sim_truth(double *out, int max)
     X("bootloader_entries", (double)E.bootloader_entries) \
     X("empty_flash_boots", (double)E.empty_flash_boots) \
     X("polls", (double)E.polls) \
+    X("idle_skips", (double)E.idle_skips) \
     X("link_bytes_in", (double)E.link_bytes_in) \
     X("link_bytes_out", (double)E.link_bytes_out) \
     X("link_corrupted", (double)E.link_corrupted) \

@@ -27,6 +27,7 @@ typedef struct {
     hal_parity parity;
     uint8_t stop_bits;
     uint64_t rx_taken;
+    bool rx_used; /* read by the firmware since the reset: its interrupt is enabled */
     /* paced transmission */
     bool paced;
     uint64_t t_pace;      /* board time of the last pacing update */
@@ -47,6 +48,7 @@ typedef struct {
     hal_edge q[HP_EDGE_QUEUE];
     size_t head, tail, count;
     uint32_t overruns;
+    bool used; /* read by the firmware since the reset */
 } hp_edgeq;
 
 typedef struct {
@@ -189,6 +191,7 @@ static void uart_progress(hp_uart *u)
 static size_t op_read(const hal_stream *st, uint8_t *dst, size_t max)
 {
     hp_uart *u = uart_of(st);
+    u->rx_used = true;
     size_t n = ring_get(&u->rx, dst, max);
     u->rx_taken += n;
     return n;
@@ -251,6 +254,7 @@ static void uarts_reset(void)
         u->baud = 0;
         u->parity = HAL_PARITY_NONE;
         u->stop_bits = 1;
+        u->rx_used = false;
     }
 }
 
@@ -370,11 +374,31 @@ void hal_delay_us(uint32_t us)
  * hp_wake): what the chip's receive and capture interrupts would do. Room
  * made in a transmit ring is no wake: the core never idles with output
  * queued for that room (app.c). */
+/* Input the firmware has not read yet, in a ring or queue it reads (one
+ * it never touched since the reset stands for an interrupt left disabled,
+ * such as the sonar's pulse capture while its serial output is used): as
+ * an interrupt left pending, it ends a wait before it starts (a pass
+ * bounded in work leaves some behind). */
+static bool input_unread(void)
+{
+    for (int i = 0; i < HP_STREAM_COUNT; i++) {
+        if (s_uart[i].rx_used && s_uart[i].rx.count > 0) {
+            return true;
+        }
+    }
+    for (int i = 0; i < HAL_EDGES_COUNT; i++) {
+        if (s.edges[i].used && s.edges[i].count > 0) {
+            return true;
+        }
+    }
+    return s.can_rx.count > 0;
+}
+
 void hal_wait_until(uint64_t deadline_us)
 {
     s.wait_calls++;
     s.wait_deadline = deadline_us;
-    s.waiting = deadline_us > s.now;
+    s.waiting = deadline_us > s.now && !input_unread();
 }
 
 void hp_wake(void)
@@ -679,6 +703,7 @@ size_t hal_edges_read(hal_edges_id id, hal_edge *dst, size_t max)
         return 0;
     }
     hp_edgeq *q = &s.edges[id];
+    q->used = true;
     size_t k = 0;
     while (k < max && q->count > 0) {
         dst[k++] = q->q[q->tail];
