@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import json
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -81,6 +83,13 @@ def stand(seed: int = 1, coaxial: bool = False, faults: tuple[str, ...] = (),
         board = connect_to(emu)
         try:
             yield emu, board
+        except BaseException:
+            # what the emulator's pacing saw, next to the failure (pytest shows it)
+            with contextlib.suppress(Exception):
+                print(f"emulator stats at the failure: {json.dumps(emu.stats())}\n"
+                      f"host: unread {board.transport.in_waiting()}, {board.counters}",
+                      file=sys.stderr)
+            raise
         finally:
             board.close()
 

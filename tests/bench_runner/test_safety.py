@@ -174,8 +174,9 @@ def test_ctrl_c_in_the_cli_stops_the_motor_and_keeps_the_samples(tmp_path: Path)
         finally:
             if proc.poll() is None:
                 proc.kill()
-        assert proc.returncode == 1, err
+        assert proc.returncode == 130, err  # an interrupt's status, as every command
         assert "run aborted (interrupt): interrupted (Ctrl-C)" in err
+        assert f"samples kept in {csv_path}" in err
         assert_motor_stopped(emu)
     run = read_run(csv_path)
     assert run.columns["phase"].count("hold") > 80 and run.columns["phase"][-1] == "abort"

@@ -11,7 +11,8 @@
     rotorlink bench fit RUN.csv --temperature 20 --pressure 101325
     rotorlink bench profiles
 
-Exit status: 0 done, 1 error or aborted run (samples kept), 3 the run
+Exit status: 0 done, 1 error or aborted run (samples kept), 130 Ctrl-C
+(motors stopped, samples kept, the line says where), 3 the run
 completed but its zero brackets disagree beyond the load cells' noise (the
 fit is refused; `bench fit --accept-zero-drift` fits it, flagged).
 """
@@ -28,6 +29,7 @@ from rotorlink.bench.calibration import DEFAULT_PATH
 from rotorlink.bench.errors import BenchError, ProfileError
 
 ZERO_DISAGREES = 3
+INTERRUPTED = 130
 """Exit status of a run (or an accepted fit) whose zero brackets disagree:
 the files are written, the figures are not to be trusted as they are."""
 
@@ -246,6 +248,7 @@ def _run(args: argparse.Namespace, profile: Any) -> int:
                       "secured? [y/N] ")
         return reply.strip().lower() in ("y", "yes")
 
+    from rotorlink.bench.errors import RunAborted
     from rotorlink.forward import forward_from_args
 
     printer = ProgressPrinter()
@@ -254,6 +257,14 @@ def _run(args: argparse.Namespace, profile: Any) -> int:
             result = run_profile(board, profile, out, calibration=cal,
                                  confirm=True if args.yes else ask, progress=printer,
                                  rcbenchmark=args.rcbenchmark_columns)
+    except RunAborted as exc:
+        if exc.reason != "interrupt":
+            raise
+        # Ctrl-C: the one line says where the samples are, with the exit status of
+        # an interrupt (130) like every rotorlink command
+        printer.close()
+        print(f"rotorlink: {exc}", file=sys.stderr, flush=True)
+        return INTERRUPTED
     finally:
         printer.close()
     print(f"run complete: {result.rows} samples in {result.csv_path}, summary "
