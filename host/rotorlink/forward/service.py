@@ -3,26 +3,22 @@ resets and lost links (what `rotorlink forward` runs)."""
 
 from __future__ import annotations
 
-import inspect
 import time
 from collections.abc import Callable
 
-from rotorlink import errors
 from rotorlink.board import Board, connect
-from rotorlink.errors import RotorlinkError
+from rotorlink.errors import BoardReset, RotorlinkError
 from rotorlink.forward.core import Forwarder, ForwarderStats
 
 RECONNECT_INTERVAL_S = 0.5
 POLL_S = 0.05
-_BOARD_RESET: type[Exception] | None = getattr(errors, "BoardReset", None)
-_BOARD_REOPENS = "reopen_on_reset" in inspect.signature(connect).parameters
-"""A Board that re-opens the session after a reset itself (and says so once
-from check() with BoardReset(reopened=True)); an older one leaves it to us."""
 
 
 def _connect(url: str, timeout: float, baudrate: int, link_timeout: float) -> Board:
-    extra = {"reopen_on_reset": True} if _BOARD_REOPENS else {}
-    return connect(url, timeout=timeout, baudrate=baudrate, link_timeout=link_timeout, **extra)
+    # the Board re-opens the session after a reset itself and says so once,
+    # from check(), with BoardReset(reopened=True)
+    return connect(url, timeout=timeout, baudrate=baudrate, link_timeout=link_timeout,
+                   reopen_on_reset=True)
 
 
 def serve(
@@ -39,8 +35,9 @@ def serve(
 ) -> ForwarderStats:
     """Connect to `url`, forward until `duration` s have passed (None: until
     `stop()` is true or Ctrl-C). A lost board is reconnected every
-    RECONNECT_INTERVAL_S (said once each way); a board reset (a new HELLO)
-    re-opens the session. The first connection's failure is raised."""
+    RECONNECT_INTERVAL_S (said once each way); after a board reset the Board
+    re-opens the session (reopen_on_reset) and forwarding goes on. The first
+    connection's failure is raised."""
     deadline = None if duration is None else time.monotonic() + duration
     next_stats = time.monotonic() + stats_interval if stats_interval > 0 else None
     first = _connect(url, timeout, baudrate, link_timeout)
@@ -59,8 +56,7 @@ def serve(
                 try:
                     board.check()
                 except RotorlinkError as exc:
-                    if _BOARD_RESET is not None and isinstance(exc, _BOARD_RESET) \
-                            and getattr(exc, "reopened", False):
+                    if isinstance(exc, BoardReset) and exc.reopened:
                         forwarder.reset_seen.clear()
                         say("session re-opened after the board reset")
                         continue
@@ -70,13 +66,6 @@ def serve(
                     board = None
                     lost_since = time.monotonic()
                     continue
-                if forwarder.reset_seen.is_set() and not _BOARD_REOPENS:
-                    forwarder.reset_seen.clear()
-                    try:
-                        board.handshake()
-                        say("session re-opened after the board reset")
-                    except RotorlinkError as exc:
-                        say(f"re-opening the session failed: {exc}")
                 continue
             if lost_since is not None and time.monotonic() - lost_since < RECONNECT_INTERVAL_S:
                 continue
