@@ -212,6 +212,10 @@ def _run(argv: list[str], interrupts: _Interrupts) -> int:
             import traceback
 
             traceback.print_exc()
+        if interrupts.count:
+            # a Ctrl-C inside an import can surface as another error (3.11 wraps
+            # one raised in a class body's __set_name__ in a RuntimeError)
+            return interrupts.report()
         extra = missing_extra(exc, command) if isinstance(exc, ModuleNotFoundError) else None
         if extra is not None:
             return _error(str(extra))
@@ -234,6 +238,8 @@ def _run(argv: list[str], interrupts: _Interrupts) -> int:
             import traceback
 
             traceback.print_exc()
+        if interrupts.count:
+            return interrupts.report()  # what failed did so because of the Ctrl-C
         return _error(str(exc))
     except ModuleNotFoundError as exc:  # a subcommand's lazy import of an extra
         extra = missing_extra(exc, args.command)
@@ -261,18 +267,44 @@ def main(argv: Sequence[str] | None = None) -> int:
     interrupts = _Interrupts()
     interrupts.install()
     try:
-        return _run(args_list, interrupts)
+        rc = _run(args_list, interrupts)
     except KeyboardInterrupt:
-        return interrupts.report()
+        rc = interrupts.report()
     except BrokenPipeError:
         # stdout closed by the reader (`rotorlink decode ... | head`): quietly
         # point stdout at /dev/null so the interpreter's final flush does not fail
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
-        return 1
+        rc = 1
+    except Exception:
+        if not interrupts.count:
+            raise  # a bug: its traceback
+        rc = interrupts.report()  # an error the Ctrl-C caused mid-way: still one line
     finally:
         if argv is not None:
             interrupts.restore()
+    if argv is None and interrupts.count:
+        _exit_after_interrupt(rc)
+    return rc
+
+
+def _exit_after_interrupt(rc: int) -> NoReturn:
+    """Ends the program with `rc` once a Ctrl-C has been handled. CPython
+    marks a KeyboardInterrupt that left an `exec()` of a string (as
+    dataclasses, namedtuple and other imports run) as unhandled even when
+    the program caught it later, and then kills itself with SIGINT at exit
+    instead of returning the exit status: seen as -2, not 130, by a parent
+    process in about one interrupt in five during imports. So exit here,
+    after what the interpreter's own exit would do that matters (atexit
+    handlers: logging, temporary files; flushing stdout and stderr)."""
+    import atexit
+
+    with contextlib.suppress(BaseException):
+        atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(BaseException):
+            stream.flush()
+    os._exit(rc)
 
 
 if __name__ == "__main__":
