@@ -171,12 +171,16 @@ class Cli:
 @pytest.mark.parametrize("stage", ["rotorlink.cliutil", "numpy", "rotorlink.board",
                                    "rotorlink.monitor", "rotorlink.sim.client"])
 def test_ctrl_c_while_starting(stage: str) -> None:
-    run = Cli("monitor", "--sim", "stand")
-    run.wait_for_import(stage)
-    run.interrupt()
-    rc, lines = run.finish()
-    assert rc == 130, lines
-    assert lines == ["rotorlink: interrupted"]
+    # three times each: where exactly the interrupt lands after the stage
+    # varies, and one in five landed where CPython once turned it into a
+    # death by SIGINT (-2) or an import error (see cli._exit_after_interrupt)
+    for _ in range(3):
+        run = Cli("monitor", "--sim", "stand")
+        run.wait_for_import(stage)
+        run.interrupt()
+        rc, lines = run.finish()
+        assert rc == 130, lines
+        assert lines == ["rotorlink: interrupted"]
 
 
 def test_ctrl_c_while_the_emulator_starts() -> None:
