@@ -40,25 +40,43 @@ SATURATED_RATES = {name: 1000 for name in FULL_RATES}
 counts tx_dropped); the host receives 92 KB/s, the line rate."""
 
 
+class DutyCycle:
+    """What a duty_cycle() limiter did: the longest stop, in seconds."""
+
+    def __init__(self) -> None:
+        self.longest_stop = 0.0
+        self.stops = 0
+
+
 @contextlib.contextmanager
-def duty_cycle(pid: int, share: float, period: float = 0.1) -> Iterator[None]:
-    """Let process `pid` run `share` of every `period` seconds (SIGSTOP the rest)."""
+def duty_cycle(pid: int, share: float, period: float = 0.1) -> Iterator[DutyCycle]:
+    """Let process `pid` run `share` of every `period` seconds (SIGSTOP the rest).
+
+    The limiter thread asks for real-time priority (SCHED_FIFO, when
+    allowed): on a loaded machine a late SIGCONT would stop the process far
+    longer than the duty cycle says. `longest_stop` reports what it managed."""
     stop = threading.Event()
+    info = DutyCycle()
 
     def run() -> None:
+        with contextlib.suppress(PermissionError, OSError, AttributeError):
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
         on, off = period * share, period * (1 - share)
         while not stop.is_set():
             time.sleep(on)
+            t0 = time.monotonic()
             with contextlib.suppress(ProcessLookupError):
                 os.kill(pid, signal.SIGSTOP)
             time.sleep(off)
             with contextlib.suppress(ProcessLookupError):
                 os.kill(pid, signal.SIGCONT)
+            info.longest_stop = max(info.longest_stop, time.monotonic() - t0)
+            info.stops += 1
 
     t = threading.Thread(target=run, daemon=True)
     t.start()
     try:
-        yield
+        yield info
     finally:
         stop.set()
         t.join()
