@@ -2,8 +2,9 @@
  * GPS 10 Hz, sonar 20 Hz, load cells 80 Hz, STATUS 10 Hz (plus the other
  * default streams), armed, the host streaming SET_OUTPUTS at 100 Hz.
  *
- * Board time advances 100 us per pass (a 10 kHz loop, so idle passes are
- * counted too). bench_board_loop.py runs it under callgrind with
+ * Board time advances 100 us per step; a step runs a pass unless the
+ * firmware is still idling in hal_wait_until (the chip sleeps in WFI: no
+ * instructions), so what is counted is what the WFI loop executes. bench_board_loop.py runs it under callgrind with
  * --toggle-collect=app_poll after a zeroing at the start of the measured
  * seconds: the instruction count of app_poll, minus what the device models
  * of bench_board_models.c spend inside it (they stand for the outside
@@ -18,11 +19,23 @@
 #include "bench_board_models.h"
 #include "host_port.h"
 
+/* The firmware idles in hal_wait_until after a pass (WFI on the chip): a
+ * step in which it is still waiting (no input arrived, its deadline not
+ * reached) runs no pass, as the sleeping M4 executes nothing. */
+static long run_passes, slept_steps;
+static unsigned long long tx_bytes;
+
 static void pass(void)
 {
     (void)hp_time_advance(100);
     bm_advance(hp_time_now());
-    (void)hp_run0(app_poll);
+    if (hp_waiting()) {
+        slept_steps++;
+    } else {
+        (void)hp_run0(app_poll);
+        run_passes++;
+    }
+    tx_bytes += hp_stream_tx_pending(HP_STREAM_HOST);
     (void)bm_drain();
 }
 
@@ -45,6 +58,8 @@ int main(int argc, char **argv)
     /* only the measured seconds count (a no-op outside callgrind) */
     CALLGRIND_ZERO_STATS;
     uint64_t t_start = hp_time_now();
+    run_passes = slept_steps = 0;
+    tx_bytes = 0;
     proto_msg_t m;
     m.set_outputs.mask = 0xFF;
     for (long k = 0; k < passes; k++) {
@@ -69,6 +84,11 @@ int main(int argc, char **argv)
            (bm_count(PROTO_ID_OUTPUTS) - c0[PROTO_ID_OUTPUTS]) / seconds,
            (bm_count(PROTO_ID_RPM) - c0[PROTO_ID_RPM]) / seconds,
            (bm_count(PROTO_ID_POWER) - c0[PROTO_ID_POWER]) / seconds);
+    printf("bench_board_loop: %ld passes run, %ld steps slept (WFI), %llu waits\n", run_passes,
+           slept_steps, (unsigned long long)hp_wait_calls());
+    /* each byte sent is one transmit interrupt, which ends a WFI: the wait
+     * loop goes round once more (time read, flag test, WFI) */
+    printf("bench_board_loop: tx_bytes_per_s %.0f\n", (double)tx_bytes / seconds);
     printf("bench_board_loop: armed %u, sensors healthy 0x%02x, tx_dropped %u, loop_max %u us\n",
            st->arm_state, st->sensors_healthy, st->tx_dropped, st->loop_max_us);
     return st->arm_state == 1 ? 0 : 1;

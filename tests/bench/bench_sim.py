@@ -1,12 +1,18 @@
-"""Benchmarks of the board emulator (issue 4).
+"""Benchmarks of the board emulator (issues 4 and 15).
 
-1. Speed: simulated seconds per wall second with the firmware in the loop
-   (core + drivers + host port + device models + physics), the IMU at its
-   default 1 kHz ODR, for the stand and coaxial rigs: the C run loop alone
-   (in this process, through ctypes), and the whole emulator process
-   (`python -m rotorlink.sim --speed max`, its Python loop and link output included).
-   Goal: >= 100x real time (ArduPilot's autotest runs SITL at 100x; PX4 SITL
-   reaches 6-10x).
+1. Speed: simulated seconds per CPU second with the firmware in the loop
+   (core + drivers + host port + device models + physics, the default image
+   flashed, the IMU at its default 1 kHz ODR, every default telemetry stream
+   on), for the still, stand and coaxial rigs: the C run loop alone (in this
+   process, through ctypes; three rounds, median and spread; with
+   --baseline LIB, a library built from an earlier commit runs interleaved
+   with this one, round by round, for a before/after on the same machine at
+   the same time), and the whole emulator process (`python -m rotorlink.sim
+   --speed max`, its Python loop and link output included; start-up removed:
+   the CPU of a 2 s run subtracted from that of a 2 s + BOARD_S run).
+   Goals (issue 15): still 1,000x, stand and coaxial 500x real time per CPU
+   second for the whole process. CPU figures hold on a busy machine; wall
+   figures fall with its load.
 2. Determinism: two runs with one seed give the same telemetry bytes
    (SHA-256 compared); a different seed gives different bytes.
 3. Host-paced time: a client process that reads in bulk (TCP and pty) at
@@ -18,10 +24,12 @@
 
 from __future__ import annotations
 
+import argparse
 import hashlib
 import os
 import re
 import resource
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -30,13 +38,17 @@ from pathlib import Path
 
 from rotorlink.sim.lib import Engine, build
 
-GOAL = 100.0
+GOALS = {"still": 1000.0, "stand": 500.0, "coaxial": 500.0}
 BOARD_S = 30.0
+ROUNDS = 3
 
 
 def engine_speed(eng: Engine, rig: str, seconds: float) -> tuple[float, float, int]:
     """(per wall second, per CPU second, telemetry bytes)."""
+    from rotorlink.sim import image
+
     eng.start(rig, 1)
+    eng.flash_load(image.default_image())  # without an image the board sits in its ROM
     eng.run(100_000)  # boot and configure the sensors first
     eng.link_tx()
     t0, c0 = time.perf_counter(), time.process_time()
@@ -54,9 +66,8 @@ def _child_cpu() -> float:
     return ru.ru_utime + ru.ru_stime
 
 
-def process_speed(rig: str, seconds: float, record: Path) -> tuple[float, float, float]:
-    """(per wall second of the run loop, as the emulator logs it; per wall
-    second including the process start; per CPU second including it)."""
+def _process_run(rig: str, seconds: float, record: Path) -> tuple[float, float, float]:
+    """(board s / run-loop wall s as the emulator logs it, wall s, CPU s)."""
     argv = [sys.executable, "-m", "rotorlink.sim", "--no-build", "--rig", rig, "--speed", "max",
             "--no-pty",
             "--duration", str(seconds), "--record", str(record)]
@@ -68,7 +79,20 @@ def process_speed(rig: str, seconds: float, record: Path) -> tuple[float, float,
     m = re.search(r"stopped at board time ([0-9.]+) s after ([0-9.]+) s wall", res.stderr)
     if not m:
         raise SystemExit(f"bench-sim: no final line from the emulator: {res.stderr}")
-    return float(m.group(1)) / float(m.group(2)), seconds / wall, seconds / cpu
+    return float(m.group(1)) / float(m.group(2)), wall, cpu
+
+
+def process_speed(rig: str, seconds: float, record: Path) -> tuple[float, float, float]:
+    """(per wall second of the run loop, as the emulator logs it; per CPU
+    second including the process start; per CPU second with the start-up
+    removed: a 2 s run's CPU subtracted from a 2 s + `seconds` run's)."""
+    _, _, cpu_short = _process_run(rig, 2.0, record)
+    run, _, cpu_long = _process_run(rig, 2.0 + seconds, record)
+    return run, (2.0 + seconds) / cpu_long, seconds / max(cpu_long - cpu_short, 1e-9)
+
+
+def _spread(xs: list[float]) -> str:
+    return f"median {statistics.median(xs):6.0f}x (min {min(xs):.0f}, max {max(xs):.0f})"
 
 
 def digest(rig: str, seed: int, seconds: float, tmp: Path) -> str:
@@ -134,22 +158,40 @@ def diag_cost(n: int = 2000) -> float:
     return dt
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--baseline", metavar="LIB",
+                    help="an emulator library built from an earlier commit, run interleaved")
+    ap.add_argument("--seconds", type=float, default=BOARD_S, help="board seconds per run")
+    args = ap.parse_args(argv)
     build(strict=True)
     eng = Engine(build_first=False)
+    base = Engine(Path(args.baseline), build_first=False) if args.baseline else None
+    secs = args.seconds
+    print(f"bench-sim: load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs at the start")
     with tempfile.TemporaryDirectory(prefix="bench-sim-") as d:
         tmp = Path(d)
-        for rig in ("stand", "coaxial"):
-            x, xc, nbytes = engine_speed(eng, rig, BOARD_S)
-            print(f"bench-sim: {rig:8s} C run loop, firmware in the loop, IMU 1 kHz: "
-                  f"{x:6.0f}x real time per wall s, {xc:6.0f}x per CPU s "
-                  f"({nbytes / BOARD_S / 1000:.1f} kB/s of telemetry) = {x / GOAL:.2f} / "
-                  f"{xc / GOAL:.2f} x goal ({GOAL:.0f}x)")
-            run, px, pc = process_speed(rig, BOARD_S, tmp / f"{rig}.bin")
+        for rig in ("still", "stand", "coaxial"):
+            now: list[float] = []
+            before: list[float] = []
+            nbytes = 0
+            for _ in range(ROUNDS):  # interleaved: this build, then the baseline, per round
+                _, xc, nbytes = engine_speed(eng, rig, secs)
+                now.append(xc)
+                if base is not None:
+                    before.append(engine_speed(base, rig, secs)[1])
+            line = (f"bench-sim: {rig:8s} C run loop, firmware in the loop, IMU 1 kHz "
+                    f"({nbytes / secs / 1000:.1f} kB/s of telemetry): {_spread(now)} per CPU s")
+            if before:
+                line += (f"; baseline {_spread(before)}; "
+                         f"{statistics.median(now) / statistics.median(before):.2f}x faster")
+            print(line)
+            run, pc_with, pc = process_speed(rig, secs, tmp / f"{rig}.bin")
+            goal = GOALS[rig]
             print(f"bench-sim: {rig:8s} emulator process (python -m rotorlink.sim --speed max): "
-                  "run loop "
-                  f"{run:6.0f}x per wall s = {run / GOAL:.2f} x goal; with its start-up "
-                  f"{px:.0f}x per wall s, {pc:.0f}x per CPU s; vs PX4 SITL ~10x: {run / 10:.1f}x")
+                  f"{pc:6.0f}x real time per CPU s, start-up removed = {pc / goal:.2f} x goal "
+                  f"({goal:.0f}x); {pc_with:.0f}x with its start-up; run loop {run:.0f}x per "
+                  f"wall s; vs PX4 SITL ~10x: {pc / 10:.0f}x")
         print(f"bench-sim: load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs "
               "(wall figures fall with the machine's load; CPU figures do not)")
         for endpoint in ("tcp", "pty"):
@@ -168,4 +210,4 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(main(sys.argv[1:]))

@@ -27,6 +27,7 @@ static bool present;
 
 void CAN1_RX0_IRQHandler(void)
 {
+    port_wake = 1u;
     while ((CAN_RF0R & CAN_RF0R_FMP0_MASK) != 0u) {
         uint32_t rir = CAN_RI0R;
         uint32_t head = rx_head;

@@ -108,6 +108,7 @@ bool hal_gpio_read(hal_pin pin)
 
 void port_edge_push(hal_edges_id id, uint32_t t_us, uint8_t rising)
 {
+    port_wake = 1u;
     edge_queue *q = &edges[id];
     uint32_t head = q->head;
     if (head - q->tail >= CFG_EDGE_QUEUE) {

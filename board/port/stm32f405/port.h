@@ -55,6 +55,9 @@ void port_system_init(void);
 
 void port_irq_enable(uint32_t irq, uint32_t prio);
 void port_edge_push(hal_edges_id id, uint32_t t_us, uint8_t rising); /* ISR side */
+/* Set by every ISR that brings input (a received byte, an edge, a CAN
+ * frame); hal_wait_until sleeps until it is set or its deadline passes. */
+extern volatile uint32_t port_wake;
 void port_edge_lost(hal_edges_id id); /* ISR side: the hardware dropped an edge */
 
 /* Spins until (REG & mask) == want or about `us` microseconds pass, counted

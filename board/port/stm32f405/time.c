@@ -79,17 +79,27 @@ void hal_delay_us(uint32_t us)
     }
 }
 
+volatile uint32_t port_wake;
+
 /* WFI with PRIMASK set (PM0214 3.11.11, 2.3.6): an interrupt that becomes
- * pending after the deadline check still wakes the core, so none is slept
- * through; it is taken when PRIMASK is restored. SysTick (1 kHz, above) is
- * always enabled, so one WFI lasts at most 1 ms: far below the IWDG period
- * (CFG_WDG_TIMEOUT_MS), and the caller kicks the watchdog on every pass. The
- * deadline is only an upper bound here: the core wakes on the next interrupt
- * at the latest, and the main loop calls again if nothing is due. */
+ * pending after the checks still wakes the core, so none is slept through;
+ * it is taken when PRIMASK is restored, then the loop checks again. Only
+ * input ends the wait early (port_wake, set by the receive, capture, EXTI
+ * and CAN ISRs): a transmit-empty interrupt or a SysTick costs a few
+ * instructions here, not a main-loop pass. SysTick (1 kHz) keeps the clock
+ * and bounds each WFI to 1 ms; the core's deadline is at most
+ * CFG_IDLE_WAIT_MAX_US (1 ms) away, far inside the IWDG period
+ * (CFG_WDG_TIMEOUT_MS), and it kicks the watchdog on every pass. */
 void hal_wait_until(uint64_t deadline_us)
 {
-    uint32_t irq = hal_irq_save();
-    if (hal_time_us64() < deadline_us)
-        __asm volatile("dsb\n\twfi" : : : "memory");
-    hal_irq_restore(irq);
+    port_wake = 0u;
+    for (;;) {
+        uint32_t irq = hal_irq_save();
+        bool go_on = port_wake == 0u && hal_time_us64() < deadline_us;
+        if (go_on)
+            __asm volatile("dsb\n\twfi" : : : "memory");
+        hal_irq_restore(irq);
+        if (!go_on)
+            return;
+    }
 }

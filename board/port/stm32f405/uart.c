@@ -98,6 +98,7 @@ static void uart_isr(uart *u)
 {
     uint32_t sr = USART_SR(u->base);
     if ((sr & (USART_SR_RXNE | USART_SR_ORE)) != 0u) {
+        port_wake = 1u;
         /* Reading SR then DR clears RXNE, ORE, FE, NF, PE (30.6.1). */
         uint8_t b = (uint8_t)USART_DR(u->base);
         if ((sr & USART_SR_ORE) != 0u) {
