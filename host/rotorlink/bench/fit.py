@@ -563,32 +563,42 @@ def _plots(result: FitResult, run: RunData, thrust: np.ndarray, torque: np.ndarr
     out: list[Path] = []
     pts = result.points
     names = list(result.rotors)
-    fig, axes = plt.subplots(2, 2, figsize=(10, 8))
-    for row, (key, fit, unit) in enumerate((("thrust", result.thrust_fit, "N"),
-                                           ("torque", result.torque_fit, "N·m"))):
+    run_name = run.path.stem  # every plot names the run it shows
+
+    def save(fig: Any, suffix: str) -> None:
+        # layout="constrained" and a tight bounding box: no label is clipped
+        p = base.with_name(base.name + suffix)
+        fig.savefig(p, dpi=90, bbox_inches="tight")
+        plt.close(fig)
+        out.append(p)
+
+    fig, axes = plt.subplots(2, 2, figsize=(11, 8), layout="constrained")
+    fig.suptitle(f"{run_name}: thrust and torque against rotor speed squared")
+    for row, (key, fit, unit, coef, coef_unit) in enumerate((
+            ("thrust", result.thrust_fit, "N", "k_T", "N·s²"),
+            ("torque", result.torque_fit, "N·m", "k_Q", "N·m·s²"))):
         ax, axr = axes[row]
         for n in names:
             x = np.array([p[f"omega2:{n}"] for p in pts])
             y = np.array([p[key] for p in pts])
-            ax.plot(x, y, "o", label=f"{n} points")
+            ax.plot(x, y, "o", label=f"{n}: measured ({unit})")
             rf = result.rotors[n]
             k = rf.k_T.value if key == "thrust" else rf.spin * rf.k_Q.value
             xs = np.linspace(0, x.max(), 50)
-            ax.plot(xs, k * xs, "-", label=f"{n}: k = {abs(k):.4g}")
-            axr.plot(x, fit.residuals, "o", label=n)
+            ax.plot(xs, k * xs, "-", label=f"{n}: {coef} = {abs(k):.4g} {coef_unit}")
+            axr.plot(x, fit.residuals, "o", label=f"{n} ({unit})")
+        ax.set_title(f"{key} fit")
         ax.set_xlabel("Ω² (rad²/s²)")
         ax.set_ylabel(f"{key} ({unit})")
         ax.legend(fontsize=8)
         axr.axhline(0, color="k", lw=0.5)
+        axr.set_title(f"{key} residuals, RMSE {fit.rmse:.3g} {unit}")
         axr.set_xlabel("Ω² (rad²/s²)")
-        axr.set_ylabel(f"{key} residual ({unit}), RMSE {fit.rmse:.3g}")
-    fig.tight_layout()
-    p = base.with_name(base.name + ".fit.png")
-    fig.savefig(p, dpi=90)
-    plt.close(fig)
-    out.append(p)
+        axr.set_ylabel(f"{key} residual ({unit})")
+        axr.legend(fontsize=8)
+    save(fig, ".fit.png")
     # thrust against throttle over time: ramps (hysteresis) and steps
-    fig, ax = plt.subplots(figsize=(7, 5))
+    fig, ax = plt.subplots(figsize=(7, 5), layout="constrained")
     c = run.columns
     for n in names:
         thr = np.asarray(c[f"throttle:{n}"], float)
@@ -596,32 +606,33 @@ def _plots(result: FitResult, run: RunData, thrust: np.ndarray, torque: np.ndarr
         for which, style in (("ramp_up", "-"), ("ramp_down", "--")):
             m = ph == which
             if m.any():
-                ax.plot(thr[m], thrust[m], style, label=f"{n} {which}")
+                ax.plot(thr[m], thrust[m], style, label=f"{n} {which} (N)")
         m = ph == "sample"
         if m.any():
-            ax.plot(thr[m], thrust[m], ".", ms=2, label=f"{n} step samples")
+            ax.plot(thr[m], thrust[m], ".", ms=2, label=f"{n} step samples (N)")
+    ax.set_title(f"{run_name}: thrust against throttle")
     ax.set_xlabel("throttle (%)")
     ax.set_ylabel("thrust (N)")
     ax.legend(fontsize=8)
-    p = base.with_name(base.name + ".throttle.png")
-    fig.savefig(p, dpi=90)
-    plt.close(fig)
-    out.append(p)
+    save(fig, ".throttle.png")
     eff = [(p["thrust"], p["overall_g_per_W"], p["motor_efficiency"]) for p in pts
            if p["overall_g_per_W"] is not None and p["motor_efficiency"] is not None]
     if eff:
-        fig, ax = plt.subplots(figsize=(7, 5))
+        # two panels on one thrust axis: each quantity on its own scale, none
+        # hidden under the other (twin axes overlaid them)
         a = np.array(eff, float)
-        ax.plot(a[:, 0], a[:, 1], "o", label="overall (g/W)")
-        ax2 = ax.twinx()
-        ax2.plot(a[:, 0], a[:, 2] * 100, "s", color="C1", label="motor+ESC (%)")
-        ax.set_xlabel("thrust (N)")
-        ax.set_ylabel("g/W")
-        ax2.set_ylabel("motor + ESC efficiency (%)")
-        p = base.with_name(base.name + ".efficiency.png")
-        fig.savefig(p, dpi=90)
-        plt.close(fig)
-        out.append(p)
+        fig, (top, bottom) = plt.subplots(2, 1, figsize=(7, 7), sharex=True,
+                                          layout="constrained")
+        fig.suptitle(f"{run_name}: efficiency against thrust")
+        top.plot(a[:, 0], a[:, 1], "o-", label="overall efficiency (g/W)")
+        top.set_ylabel("overall (g/W)")
+        top.legend(fontsize=8)
+        bottom.plot(a[:, 0], a[:, 2] * 100, "s-", color="C1",
+                    label="motor + ESC efficiency (%)")
+        bottom.set_ylabel("motor + ESC (%)")
+        bottom.set_xlabel("thrust (N)")
+        bottom.legend(fontsize=8)
+        save(fig, ".efficiency.png")
     return out
 
 
