@@ -557,10 +557,8 @@ void app_poll(void)
      * a command (cmd.c decides at once), the arming stage, the takeover, or
      * fresh pilot channels under takeover. */
     uint64_t now = hal_time_us64();
-    unsigned stage_ev = arm_update(now);
-    stage_events(stage_ev);
-    bool decided = output_inputs_sig() != a.last_inputs;
-    if (decided)
+    stage_events(arm_update(now));
+    if (output_inputs_sig() != a.last_inputs)
         core_outputs_update(now);
 
     uint64_t last_can = link_last_valid_us(LINK_CAN);
@@ -575,13 +573,9 @@ void app_poll(void)
     taken += between_taken + link_poll(link_frame);
 
     now = hal_time_us64();
-    unsigned stage_ev2 = arm_update(now);
-    stage_events(stage_ev2);
-    stage_ev |= stage_ev2;
-    if (output_inputs_sig() != a.last_inputs || ((fresh & HEALTH_RC) && health_takeover())) {
+    stage_events(arm_update(now));
+    if (output_inputs_sig() != a.last_inputs || ((fresh & HEALTH_RC) && health_takeover()))
         core_outputs_update(now);
-        decided = true;
-    }
 
     if (!core.reboot_pending) {
         send_samples(fresh, now);
@@ -597,8 +591,7 @@ void app_poll(void)
     /* Load: the share of time spent in passes that had something to do
      * (bytes, samples, frames to send). A spinning loop's idle passes are
      * not load, so the figure means the same on the chip and the host. */
-    bool worked = taken > 0 || fresh != 0 || link_tx_frames() != tx0;
-    if (worked)
+    if (taken > 0 || fresh != 0 || link_tx_frames() != tx0)
         a.busy_us += pass;
     /* Healthy pass: it ended within CFG_WDG_PASS_MAX_US of its start. A
      * hung loop never gets here; a pass stretched by a stuck driver or bus
@@ -610,7 +603,6 @@ void app_poll(void)
      * chip's pending interrupts would); output queued in the core for ring
      * room, or a pending REBOOT, keeps the loop running: that room comes
      * from the transmit interrupt, which the port need not treat as a wake. */
-    (void)decided;
     if (!core.reboot_pending && !link_tx_backlog())
         hal_wait_until(next_deadline(t1));
 }

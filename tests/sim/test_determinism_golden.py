@@ -120,3 +120,23 @@ def test_run_to_run_and_seed_to_seed(engine: Engine) -> None:
     c, _ = _scenario(engine, "stand", 8)
     assert a == b and ev_a == ev_b
     assert c != a
+
+
+@pytest.mark.parametrize("rig", ["still", "stand", "coaxial"])
+def test_idle_passes_are_skipped(engine: Engine, rig: str) -> None:
+    """The speed-up behind the golden bytes: a firmware waiting in
+    hal_wait_until is not run, so about half of the 250 us grid passes
+    (4,000 a second) never execute app_poll, and every grid pass is either
+    run or counted as skipped."""
+    eng = engine
+    eng.start(rig, 1)
+    eng.flash_load(image.default_image())
+    eng.run(500_000)
+    s0 = eng.stats()
+    eng.run(2_000_000)
+    s1 = eng.stats()
+    polls = s1["polls"] - s0["polls"]
+    skips = s1["idle_skips"] - s0["idle_skips"]
+    assert polls + skips == pytest.approx(8000, abs=20)
+    assert polls < 0.65 * 8000, (polls, skips)
+    assert polls > 2000  # the IMU's data-ready alone wakes it 1,000 times a second
