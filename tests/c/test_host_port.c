@@ -517,10 +517,28 @@ static void test_wait_until(void)
     hal_can_frame f = {.id = 0x123, .len = 1, .data = {7}};
     CHECK(hp_can_inject(&f));
     CHECK(!hp_waiting());
+    /* input left unread is an interrupt still pending: no wait starts */
     hal_wait_until(20000);
+    CHECK(!hp_waiting());
+    hal_can_frame g;
+    CHECK(hal_can_recv(&g));
+    hal_wait_until(20000);
+    CHECK(hp_waiting());
     hp_wake();
     CHECK(!hp_waiting());
     CHECK_EQ(hp_wait_wakes(), 4);
+    /* a ring the firmware reads holding a byte declines the wait; one it
+     * never read (an interrupt left disabled) does not */
+    const hal_stream *gs = hal_stream_gps();
+    uint8_t rd[4];
+    (void)gs->read(gs, rd, sizeof rd);
+    CHECK_EQ(hp_stream_inject(HP_STREAM_GPS, &b, 1), 1);
+    hal_wait_until(20000);
+    CHECK(!hp_waiting());
+    CHECK_EQ(gs->read(gs, rd, sizeof rd), 1);
+    CHECK_EQ(hp_stream_inject(HP_STREAM_SONAR, &b, 1), 1);
+    hal_wait_until(20000);
+    CHECK(hp_waiting());
     /* a reset starts the core running */
     hal_wait_until(20000);
     hp_model_reset(HAL_RESET_SOFTWARE);
