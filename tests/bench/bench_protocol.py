@@ -1,12 +1,25 @@
 #!/usr/bin/env python3
-"""Protocol benchmarks of issue 2: streaming decode, batch decode, bytes per IMU sample.
+"""Protocol benchmarks (issues 2 and 15): streaming decode at 8, 64 and 4096-byte reads,
+batch decode of a log written from 8-byte reads, bytes per IMU sample.
 
-    .venv/bin/python tests/bench/bench_protocol.py [--samples N] [--repeat R]
+    .venv/bin/python tests/bench/bench_protocol.py [--seconds S] [--rounds R]
 
-Peers, measured in the same run on the same samples: pymavlink (MAVLink 2,
-dialect `common`) `parse_buffer` on 4 KiB chunks of HIGHRES_IMU and of
-SCALED_IMU frames. Each figure is the median of R runs, timed in process CPU time
-(the machine is shared: wall time would mostly measure the neighbours).
+The stream is a recorded emulator run of the thrust stand (seed 1): HELLO, ARM,
+the throttle ramped up and held with SET_OUTPUTS every 5 ms, so the IMU (1 kHz)
+sees the motors, beside every other stream the board sends (LOADCELL, RPM,
+OUTPUTS, RC_INPUT, STATUS, POWER, RANGE, GPS, TEXT...). The peer streams hold
+the same messages in MAVLink 2 (dialect `common`): each of our messages becomes
+its nearest MAVLink message with the same values (IMU as SCALED_IMU, raw integers
+like ours, or as HIGHRES_IMU, SI floats), so both sides decode the same board.
+
+Fairness: in every round each side runs once, the order alternating from round to
+round, timed in process CPU time (the machine is shared: wall time would mostly
+measure the neighbours). A ratio is computed per round (peer time / our time for
+the same messages) and printed as the median with the spread (min-max) of the
+rounds. Both sides do the same work: every message is delivered as a typed object
+and, for every IMU sample, the consumer reads its time, accel, gyro and temperature
+through the object's attributes (ours: ``m.t_us, m.accel, m.gyro, m.temp``;
+pymavlink's: ``m.time_boot_ms, (m.xacc, m.yacc, m.zacc), ...``).
 """
 
 from __future__ import annotations
@@ -25,205 +38,293 @@ import numpy as np
 os.environ["MAVLINK20"] = "1"  # pymavlink reads this at import: a benchmark script, not a library
 
 from pymavlink.dialects.v20 import common as mavlink2
-from rotorlink.protocol import Encoder, LogWriter, StreamDecoder, decode_log
-from rotorlink.protocol.catalogue import MESSAGES
-from rotorlink.protocol.codec import _pack
+from rotorlink.protocol import (
+    CATALOGUE_HASH,
+    PROTOCOL_VERSION,
+    Encoder,
+    LogWriter,
+    Message,
+    StreamDecoder,
+    decode_log,
+)
+from rotorlink.protocol.messages import IMU
 
-CHUNK = 4096
-
-
-def samples(n: int, seed: int = 42) -> dict[str, np.ndarray]:
-    """A board at rest: gravity on z, noise, room temperature (most raw bytes 0x00 or 0xFF)."""
-    rng = np.random.default_rng(seed)
-    return {
-        "t_us": (np.arange(n, dtype=np.int64) * 1000 + 123_456) % 2**32,
-        "accel": np.clip(rng.normal(0, 6, (n, 3)) + np.array([0, 0, 2048]), -32768,
-                         32767).astype(int),
-        "gyro": np.clip(rng.normal(0, 4, (n, 3)), -32768, 32767).astype(int),
-        "temp": np.clip(rng.normal(0, 40, n), -32768, 32767).astype(int),
-    }
+READ_SIZES = (8, 64, 4096)
+ARM_MAGIC = 0x214D5241
+GOAL_STREAM = {8: 10.0, 64: 20.0, 4096: 10.0}
+GOAL_BATCH = 40.0
 
 
-def rotorlink_imu_stream(s: dict[str, np.ndarray]) -> tuple[bytes, float]:
-    enc = Encoder()
-    frames = []
-    zeros = 0
-    spec = MESSAGES["IMU"]
-    for i in range(len(s["t_us"])):
-        vals = [int(s["t_us"][i]), *s["accel"][i].tolist(), *s["gyro"][i].tolist(),
-                int(s["temp"][i])]
-        zeros += 0 in _pack(spec, i % 256, vals)[2:-4]
-        frames.append(enc.encode("IMU", t_us=vals[0], accel=vals[1:4], gyro=vals[4:7],
-                                 temp=vals[7]))
-    return b"".join(frames), zeros / len(frames)
-
-
-def rotorlink_mixed_stream(s: dict[str, np.ndarray]) -> tuple[bytes, int]:
-    """The IMU samples at 1 kHz interleaved with every other telemetry stream at its
-    catalogue rate (STATUS 10 Hz, GPS 10 Hz, RANGE 20 Hz, RPM 50 Hz, ...)."""
-    enc = Encoder()
-    others = {name: spec for name, spec in MESSAGES.items()
-              if spec.direction == "board_to_host" and spec.rate_hz and name != "IMU"}
-    zero = {name: {f.name: ([0] * f.count if f.is_array else 0) for f in spec.fields}
-            for name, spec in others.items()}
-    frames = []
-    for i in range(len(s["t_us"])):
-        frames.append(enc.encode("IMU", t_us=int(s["t_us"][i]), accel=s["accel"][i].tolist(),
-                                 gyro=s["gyro"][i].tolist(), temp=int(s["temp"][i])))
-        for name, spec in others.items():
-            assert spec.rate_hz is not None
-            if i % int(1000 // spec.rate_hz) == 0:
-                frames.append(enc.encode(name, **zero[name]))
-    return b"".join(frames), len(frames)
-
-
-def rotorlink_batch_stream(s: dict[str, np.ndarray]) -> bytes:
+def record_stand(seconds: float, seed: int = 1) -> bytes:
+    """Every board-to-host byte of an emulated thrust-stand run, read every 250 us."""
+    from rotorlink.sim import image
+    from rotorlink.sim.lib import Engine
+    eng = Engine()
+    eng.start("stand", seed)
+    eng.flash_load(image.default_image())
     enc = Encoder()
     out = []
-    n = len(s["t_us"]) // 8 * 8
-    for i in range(0, n, 8):
-        out.append(enc.encode("IMU_BATCH", t0_us=int(s["t_us"][i]), dt_us=125,
-                              temp=int(s["temp"][i]), accel=s["accel"][i:i + 8].ravel().tolist(),
-                              gyro=s["gyro"][i:i + 8].ravel().tolist()))
+    eng.run(200_000)
+    out.append(eng.link_tx())
+    eng.link_rx(b"\0" + enc.encode("HELLO_REQ", proto_version=PROTOCOL_VERSION,
+                                   catalogue_hash=CATALOGUE_HASH))
+    eng.run(100_000)
+    out.append(eng.link_tx())
+    eng.link_rx(enc.encode("ARM", magic=ARM_MAGIC))
+    for k in range(int(seconds * 200)):   # 5 ms apart: the link never times out
+        thr = 1000 + min(k, 400)           # ramp over 2 s to 1400 us, then hold
+        eng.link_rx(enc.encode("SET_OUTPUTS", mask=0xFF,
+                               pulse_us=(thr, thr, 1500, 1500, 1500, 1500, 1500, 1500)))
+        for _ in range(20):
+            eng.run(250)
+            out.append(eng.link_tx())
     return b"".join(out)
 
 
-def mavlink_streams(s: dict[str, np.ndarray]) -> tuple[bytes, bytes]:
+def mavlink_peer(events: list[Message], highres: bool) -> bytes:
+    """The same board in MAVLink 2: each message as its nearest common-dialect message."""
     mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
-    ac = s["accel"] * (9.80665 / 2048)
-    gy = s["gyro"] * (np.pi / 180 / 16.4)
-    tc = s["temp"] / 132.48 + 25.0
-    hi, sc = [], []
-    for i in range(len(s["t_us"])):
-        t = int(s["t_us"][i])
-        a, g = ac[i].tolist(), gy[i].tolist()
-        hi.append(mav.highres_imu_encode(t, *a, *g, 0.0, 0.0, 0.0, 1013.25, 0.0, 0.0,
-                                         float(tc[i]), 0x1FF, 0).pack(mav))
-        sc.append(mav.scaled_imu_encode(t // 1000, *[int(v) for v in s["accel"][i]],
-                                        *[int(v) for v in s["gyro"][i]], 0, 0, 0,
-                                        int(s["temp"][i])).pack(mav))
-    return b"".join(hi), b"".join(sc)
+    out = []
+    ac, gy = 9.80665 / 2048, np.pi / 180 / 16.4
+    for m in events:
+        name = m.name
+        if name == "IMU":
+            a, g = m.accel, m.gyro
+            if highres:
+                msg = mav.highres_imu_encode(m.t_us, a[0] * ac, a[1] * ac, a[2] * ac,
+                                             g[0] * gy, g[1] * gy, g[2] * gy, 0.0, 0.0, 0.0,
+                                             1013.25, 0.0, 0.0, m.temp / 132.48 + 25.0,
+                                             0x1FF, 0)
+            else:
+                msg = mav.scaled_imu_encode(m.t_us // 1000, *a, *g, 0, 0, 0, m.temp)
+        elif name == "GPS":
+            msg = mav.gps_raw_int_encode(m.t_us, m.fix_type, m.lat, m.lon, m.hmsl,
+                                         m.pdop, 65535, 0, 0, m.num_sv)
+        elif name == "OUTPUTS":
+            msg = mav.servo_output_raw_encode(m.t_us, 0, *m.pulse_us)
+        elif name == "RC_INPUT":
+            c = m.channels
+            msg = mav.rc_channels_encode(m.t_us // 1000, m.field("count"), *c, 0, 0, 255)
+        elif name == "RANGE":
+            msg = mav.distance_sensor_encode(m.t_us // 1000, 2, 600, m.distance // 10, 1, 0,
+                                             25, 0)
+        elif name == "STATUS":
+            msg = mav.sys_status_encode(m.sensors_present, m.sensors_present,
+                                        m.sensors_healthy, m.load_permille,
+                                        m.battery_mv, -1, -1, 0, 0, 0, 0, 0, 0)
+        elif name == "POWER":
+            msg = mav.battery_status_encode(0, 0, 0, 32767, [m.voltage] + [65535] * 9,
+                                            m.current // 10, m.consumed, -1, -1)
+        elif name == "RPM":
+            msg = mav.raw_rpm_encode(0, float(m.rpm[0]))
+        elif name == "LOADCELL":
+            msg = mav.named_value_float_encode(m.t_us // 1000, b"thrust", float(m.value[0]))
+        elif name == "TEXT":
+            msg = mav.statustext_encode(m.severity, bytes(m.text)[:50])
+        elif name == "ACK":
+            msg = mav.command_ack_encode(400, 0)
+        else:
+            msg = mav.heartbeat_encode(18, 8, 0, 0, 0)
+        out.append(msg.pack(mav))
+    return b"".join(out)
 
 
-def timed(fn: Callable[[], int], repeat: int) -> tuple[float, int]:
-    times, count = [], 0
-    for _ in range(repeat):
-        t0 = time.process_time()
-        count = fn()
-        times.append(time.process_time() - t0)
-    return statistics.median(times), count
+def cut(data: bytes, size: int) -> list[bytes]:
+    return [data[i:i + size] for i in range(0, len(data), size)]
 
 
-def chunks(data: bytes) -> list[bytes]:
-    return [data[i:i + CHUNK] for i in range(0, len(data), CHUNK)]
-
-
-def stream_rotorlink(parts: list[bytes]) -> Callable[[], int]:
+def ours_stream(parts: list[bytes]) -> Callable[[], int]:
     def run() -> int:
-        d = StreamDecoder()
+        feed = StreamDecoder().feed
+        imu = IMU
         n = 0
         for p in parts:
-            n += len(d.feed(p))
-        assert d.frames_ok == n
+            for m in feed(p):
+                if type(m) is imu:
+                    _ = (m.t_us, m.accel, m.gyro, m.temp)
+                n += 1
         return n
     return run
 
 
-def stream_mavlink(parts: list[bytes]) -> Callable[[], int]:
+def peer_stream(parts: list[bytes], highres: bool) -> Callable[[], int]:
     def run() -> int:
-        mav = mavlink2.MAVLink(None)
+        parse = mavlink2.MAVLink(None).parse_buffer
         n = 0
-        for p in parts:
-            got = mav.parse_buffer(p)
-            if got:
-                n += len(got)
+        if highres:
+            for p in parts:
+                for m in parse(p) or ():
+                    if m.id == 105:
+                        _ = (m.time_usec, (m.xacc, m.yacc, m.zacc),
+                             (m.xgyro, m.ygyro, m.zgyro), m.temperature)
+                    n += 1
+        else:
+            for p in parts:
+                for m in parse(p) or ():
+                    if m.id == 26:
+                        _ = (m.time_boot_ms, (m.xacc, m.yacc, m.zacc),
+                             (m.xgyro, m.ygyro, m.zgyro), m.temperature)
+                    n += 1
         return n
     return run
+
+
+def peer_batch(data: bytes) -> Callable[[], int]:
+    """pymavlink has no batch decoder: the closest available is parse_buffer over the
+    whole recording in 4 KiB reads (its fastest read size), the IMU columns gathered
+    into numpy arrays of the same shape as ours."""
+    parts = cut(data, 4096)
+
+    def run() -> int:
+        parse = mavlink2.MAVLink(None).parse_buffer
+        t: list[int] = []
+        acc: list[tuple[int, int, int]] = []
+        gyr: list[tuple[int, int, int]] = []
+        tmp: list[int] = []
+        n = 0
+        for p in parts:
+            for m in parse(p) or ():
+                if m.id == 26:
+                    t.append(m.time_boot_ms)
+                    acc.append((m.xacc, m.yacc, m.zacc))
+                    gyr.append((m.xgyro, m.ygyro, m.zgyro))
+                    tmp.append(m.temperature)
+                n += 1
+        cols = (np.array(t, np.uint32), np.array(acc, np.int16), np.array(gyr, np.int16),
+                np.array(tmp, np.int16))
+        assert len(cols[1]) == len(t)
+        return n
+    return run
+
+
+def ours_batch(path: Path) -> Callable[[], int]:
+    def run() -> int:
+        cap = decode_log(path)
+        imu = cap["IMU"]
+        _ = (imu["t_us"], imu["accel"], imu["gyro"], imu["temp"])
+        return sum(len(cap[k]) for k in cap.names())
+    return run
+
+
+def interleaved(sides: dict[str, Callable[[], int]], rounds: int
+                ) -> tuple[dict[str, list[float]], dict[str, int]]:
+    """CPU seconds of each side in each round; the order alternates every round."""
+    names = list(sides)
+    times: dict[str, list[float]] = {k: [] for k in names}
+    counts: dict[str, int] = {}
+    for r in range(rounds):
+        for k in (names if r % 2 == 0 else names[::-1]):
+            t0 = time.process_time()
+            counts[k] = sides[k]()
+            times[k].append(time.process_time() - t0)
+    return times, counts
+
+
+def ratio_line(label: str, ours: list[float], peer: list[float], n: int, goal: float) -> str:
+    ratios = [p / o for o, p in zip(ours, peer, strict=True)]
+    med = statistics.median(ratios)
+    rate = n / statistics.median(ours)
+    verdict = "meets" if min(ratios) >= goal else ("median meets" if med >= goal else "BELOW")
+    return (f"  {label:<34} {rate / 1e6:5.2f} M msg/s  ratio {med:5.1f}x "
+            f"(spread {min(ratios):.1f}-{max(ratios):.1f}x)  goal >= {goal:.0f}x: {verdict}")
+
+
+def load() -> str:
+    one, five, _ = os.getloadavg()
+    return f"load average {one:.1f} (1 min), {five:.1f} (5 min) on {os.cpu_count()} cores"
+
+
+def wire_sizes() -> None:
+    """Bytes per IMU sample: single IMU frames, IMU_BATCH, MAVLink's IMU messages."""
+    rng = np.random.default_rng(42)
+    n = 8000
+    accel = np.clip(rng.normal(0, 6, (n, 3)) + np.array([0, 0, 2048]), -32768, 32767).astype(int)
+    gyro = np.clip(rng.normal(0, 4, (n, 3)), -32768, 32767).astype(int)
+    temp = np.clip(rng.normal(0, 40, n), -32768, 32767).astype(int)
+    enc = Encoder()
+    single = b"".join(enc.encode("IMU", t_us=1000 * i, accel=accel[i].tolist(),
+                                 gyro=gyro[i].tolist(), temp=int(temp[i])) for i in range(n))
+    batch = b"".join(enc.encode("IMU_BATCH", t0_us=1000 * i, dt_us=125, temp=int(temp[i]),
+                                accel=accel[i:i + 8].ravel().tolist(),
+                                gyro=gyro[i:i + 8].ravel().tolist()) for i in range(0, n, 8))
+    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    hi = len(mav.highres_imu_encode(0, *[0.1] * 6, 0.0, 0.0, 0.0, 1013.25, 0.0, 0.0, 30.0,
+                                    0x1FF, 0).pack(mav))
+    sc = len(mav.scaled_imu_encode(0, *accel[0].tolist(), *gyro[0].tolist(), 0, 0, 0,
+                                   int(temp[0])).pack(mav))
+    per_single, per_batch = len(single) / n, len(batch) / n
+    print("bytes on the wire per IMU sample (a board at rest, the densest case for 0x00):")
+    print(f"  rotorlink IMU        {per_single:5.1f}   (goal <= 26)   "
+          f"{hi / per_single:4.2f}x fewer than HIGHRES_IMU, {sc / per_single:4.2f}x fewer "
+          "than SCALED_IMU")
+    print(f"  rotorlink IMU_BATCH  {per_batch:5.1f}   (goal <= 16)   "
+          f"{hi / per_batch:4.2f}x fewer than HIGHRES_IMU, {sc / per_batch:4.2f}x fewer "
+          "than SCALED_IMU")
+    print(f"  MAVLink HIGHRES_IMU  {hi:5.1f}   SCALED_IMU {sc:5.1f}")
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--samples", type=int, default=200_000)
-    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--seconds", type=float, default=20.0,
+                    help="board seconds of the recorded stand run (default 20)")
+    ap.add_argument("--rounds", type=int, default=7)
     args = ap.parse_args(argv)
-    n = args.samples
-    s = samples(n)
-    rl, zero_share = rotorlink_imu_stream(s)
-    mixed, n_mixed = rotorlink_mixed_stream(s)
-    rlb = rotorlink_batch_stream(s)
-    hi, sc = mavlink_streams(s)
-    rl_parts, hi_parts, sc_parts = chunks(rl), chunks(hi), chunks(sc)
-
-    print(f"protocol benchmarks: {n} IMU samples, {zero_share:.0%} of IMU frames hold 0x00 "
-          "before COBS, medians of", args.repeat, "runs")
-    t_rl, c_rl = timed(stream_rotorlink(rl_parts), args.repeat)
-    t_mx, c_mx = timed(stream_rotorlink(chunks(mixed)), args.repeat)
-    t_hi, c_hi = timed(stream_mavlink(hi_parts), args.repeat)
-    t_sc, c_sc = timed(stream_mavlink(sc_parts), args.repeat)
-    if not c_rl == c_hi == c_sc == n or c_mx != n_mixed:
-        print(f"decoded counts differ: {c_rl} {c_hi} {c_sc} (expected {n})", file=sys.stderr)
+    print(f"protocol benchmarks; at start: {load()}")
+    ours = record_stand(args.seconds)
+    d = StreamDecoder()
+    events = d.feed(ours)
+    if d.frames_ok != len(events) or not all(isinstance(e, Message) for e in events):
+        print(f"the recording does not decode cleanly: {d.counters()}", file=sys.stderr)
         return 1
-    r_rl, r_hi, r_sc = n / t_rl, n / t_hi, n / t_sc
-    print("streaming decode, 4 KiB chunks, to typed messages:")
-    print(f"  rotorlink StreamDecoder IMU      {r_rl / 1e6:6.2f} M frames/s")
-    print(f"  pymavlink parse_buffer HIGHRES   {r_hi / 1e6:6.2f} M frames/s   "
-          f"ratio {r_rl / r_hi:5.1f}x (goal >= 10x)")
-    print(f"  pymavlink parse_buffer SCALED    {r_sc / 1e6:6.2f} M frames/s   "
-          f"ratio {r_rl / r_sc:5.1f}x (goal >= 10x)")
-    r_mx = n_mixed / t_mx
-    print(f"  rotorlink, IMU + all telemetry   {r_mx / 1e6:6.2f} M frames/s   "
-          f"({n_mixed - n} other frames mixed in; {r_mx / r_hi:5.1f}x HIGHRES, "
-          f"{r_mx / r_sc:5.1f}x SCALED)")
+    msgs: list[Message] = [e for e in events if isinstance(e, Message)]
+    n = len(msgs)
+    n_imu = sum(type(m) is IMU for m in msgs)
+    sc, hi = mavlink_peer(msgs, False), mavlink_peer(msgs, True)
+    print(f"stream: emulated thrust stand, {args.seconds:g} board seconds, {n} messages "
+          f"({n_imu} IMU), {len(ours)} bytes; MAVLink peers {len(sc)} B (SCALED_IMU), "
+          f"{len(hi)} B (HIGHRES_IMU); {args.rounds} interleaved rounds")
+    print("streaming decode to typed messages, IMU fields read on both sides "
+          "(rate = ours; ratio = pymavlink parse_buffer CPU time / ours):")
+    for size in READ_SIZES:
+        sides = {"ours": ours_stream(cut(ours, size)),
+                 "scaled": peer_stream(cut(sc, size), False),
+                 "highres": peer_stream(cut(hi, size), True)}
+        times, counts = interleaved(sides, args.rounds)
+        if set(counts.values()) != {n}:
+            print(f"decoded counts differ at {size}-byte reads: {counts} (expected {n})",
+                  file=sys.stderr)
+            return 1
+        goal = GOAL_STREAM[size]
+        print(ratio_line(f"{size} B reads vs SCALED_IMU", times["ours"], times["scaled"], n,
+                         goal))
+        print(ratio_line(f"{size} B reads vs HIGHRES_IMU", times["ours"], times["highres"], n,
+                         goal))
 
     with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "imu.rlog"        # reads of 4 KiB (a busy serial port)
-        with LogWriter(path, autoflush=False) as w:
-            for i, p in enumerate(rl_parts):
-                w.write(p, t_ns=i * 1_000_000)
         can = Path(tmp) / "can.rlog"         # reads of 8 bytes (one CAN frame each)
         with LogWriter(can, autoflush=False) as w:
-            for i in range(0, len(rl), 8):
-                w.write(rl[i:i + 8], t_ns=i)
-
-        def batch_bytes() -> int:
-            return len(decode_log(rl)["IMU"])
-
-        def batch_file() -> int:
-            return len(decode_log(path)["IMU"])
-
-        def batch_can() -> int:
-            return len(decode_log(can)["IMU"])
-
-        t_b, c_b = timed(batch_bytes, args.repeat)
-        t_f, c_f = timed(batch_file, args.repeat)
-        t_c, c_c = timed(batch_can, args.repeat)
-    cap = decode_log(rl)
-    ok = (c_b == c_f == c_c == n and np.array_equal(cap["IMU"]["accel"], s["accel"])
-          and np.array_equal(cap["IMU"]["temp"], s["temp"]))
-    if not ok:
-        print("batch decode returned wrong values", file=sys.stderr)
+            for i in range(0, len(ours), 8):
+                w.write(ours[i:i + 8], t_ns=i)
+        cap = decode_log(can)
+        imu = cap["IMU"]
+        want = np.array([m.accel for m in msgs if type(m) is IMU])
+        if sum(len(cap[k]) for k in cap.names()) != n or not np.array_equal(imu["accel"],
+                                                                             want):
+            print("batch decode returned wrong values", file=sys.stderr)
+            return 1
+        times, counts = interleaved({"ours": ours_batch(can), "peer": peer_batch(sc)},
+                                    args.rounds)
+    if set(counts.values()) != {n}:
+        print(f"batch decoded counts differ: {counts} (expected {n})", file=sys.stderr)
         return 1
-    r_b, r_f, r_c = n / t_b, n / t_f, n / t_c
-    print("batch decode to numpy structured arrays (values checked):")
-    print(f"  rotorlink decode_log(bytes)             {r_b / 1e6:6.2f} M frames/s   "
-          f"ratio {r_b / r_hi:5.1f}x HIGHRES, {r_b / r_sc:5.1f}x SCALED (goal >= 40x)")
-    print(f"  rotorlink decode_log(log, 4 KiB reads)  {r_f / 1e6:6.2f} M frames/s   "
-          f"ratio {r_f / r_hi:5.1f}x HIGHRES, {r_f / r_sc:5.1f}x SCALED (goal >= 40x)")
-    print(f"  rotorlink decode_log(log, 8 B reads)    {r_c / 1e6:6.2f} M frames/s   "
-          f"ratio {r_c / r_hi:5.1f}x HIGHRES, {r_c / r_sc:5.1f}x SCALED (goal >= 40x)")
-
-    per_single = len(rl) / n
-    per_batch = len(rlb) / (n // 8 * 8)
-    per_hi, per_sc = len(hi) / n, len(sc) / n
-    print("bytes on the wire per IMU sample:")
-    print(f"  rotorlink IMU        {per_single:5.1f}   (goal <= 26)   "
-          f"{per_hi / per_single:4.2f}x fewer than HIGHRES_IMU, "
-          f"{per_sc / per_single:4.2f}x fewer than SCALED_IMU")
-    print(f"  rotorlink IMU_BATCH  {per_batch:5.1f}   (goal <= 16)   "
-          f"{per_hi / per_batch:4.2f}x fewer than HIGHRES_IMU, "
-          f"{per_sc / per_batch:4.2f}x fewer than SCALED_IMU")
-    print(f"  MAVLink HIGHRES_IMU  {per_hi:5.1f}   SCALED_IMU {per_sc:5.1f}")
+    print("batch decode of a log written from 8-byte reads (CAN) to numpy columns; "
+          "pymavlink has no batch decoder, the closest available peer is its parse_buffer "
+          "over the whole MAVLink recording in 4 KiB reads gathering the same IMU columns "
+          "into numpy:")
+    print(ratio_line("decode_log(8 B-read log)", times["ours"], times["peer"], n, GOAL_BATCH))
+    wire_sizes()
+    print(f"at end: {load()}")
     return 0
 
 

@@ -276,12 +276,28 @@ class StreamDecoder:
 
     def feed(self, data: bytes | bytearray | memoryview) -> list[Message | DecodeError]:
         """Decode ``data``; return the messages and errors of every frame it completes."""
-        out: list[Message | DecodeError] = []
         if type(data) is not bytes:
             if not isinstance(data, bytes | bytearray | memoryview):
                 raise ProtocolError(f"StreamDecoder.feed takes bytes, not "
                                     f"{type(data).__name__}")
             data = bytes(data)
+        if not self._over:
+            # Small reads (a CAN frame, a low-latency serial read) come in far more
+            # often than frames end: a read without a delimiter only extends the frame
+            # in progress, and one that completes a few healthy frames is judged by the
+            # same checks as the bulk path, with no per-call set-up beyond them.
+            if 0 not in data:
+                pend = self._pend + data
+                if len(pend) > MAX_COLLECTED:
+                    self._over = True
+                    pend = pend[:MAX_COLLECTED]
+                self._pend = pend
+                return []
+            if self._expected >= 0:
+                got = self._feed_healthy(self._pend + data if self._pend else data)
+                if got is not None:
+                    return got
+        out: list[Message | DecodeError] = []
         errors_before = self._errors()
         if self._over:                       # discarding an oversized frame
             i = data.find(0)
@@ -348,6 +364,41 @@ class StreamDecoder:
                 gaps -= (first[0] if isinstance(first, Message) else first.seq or 0) & 0xFF
         self._expected = exp
         self.frames_ok += len(out) - (self._errors() - errors_before)
+        self.seq_gaps += gaps
+        return out
+
+    def _feed_healthy(self, buf: bytes) -> list[Message | DecodeError] | None:
+        """The messages of ``buf`` if, after the last delimiter's bytes are kept for the
+        next frame, every part is a fixed-size message of its catalogue length with a
+        good CRC (the healthy link); else None with nothing changed, so the general
+        path judges the same bytes. Only called with a known expected sequence number.
+        """
+        parts = buf.split(b"\0")
+        tail = parts.pop()
+        if len(tail) > MAX_COLLECTED or len(parts) >= _BULK_MIN:
+            return None
+        out: list[Message | DecodeError] = []
+        append = out.append
+        table = _TABLE
+        exp = self._expected
+        gaps = 0
+        try:
+            for part in parts:
+                raw = _cobs_decode(part)
+                ent = table[raw[1]] if len(raw) > 1 else None
+                # ent[0] is 6..246 for a fixed-size message and -1 for a tail one
+                if ent is None or len(raw) != ent[0] \
+                        or zlib.crc32(raw, CRC_INIT) != CRC_RESIDUE:
+                    return None
+                s = raw[0]
+                gaps += (s - exp) & 0xFF
+                exp = (s + 1) & 0xFF
+                append(ent[1](ent[2](raw)))
+        except _CobsDecodeError:
+            return None
+        self._pend = tail
+        self._expected = exp
+        self.frames_ok += len(out)
         self.seq_gaps += gaps
         return out
 
