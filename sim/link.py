@@ -189,12 +189,14 @@ class PtyLink:
         return not self._closed_seen
 
     def reset_line(self) -> int:
-        """A board reset: drops what waits for the client, in the emulator and
-        in the pty (both directions). Returns the bytes dropped."""
+        """A board reset: drops what the board sent that waits for the client,
+        in the emulator and in the pty (TCIFLUSH on the slave: its input). The
+        host's bytes are kept: what it writes after the reset (stm32flash's
+        0x7F) must reach the ROM. Returns the bytes dropped."""
         dropped = len(self.pending) + (self.batch if self.host_paced else self.kernel_unread())
         self.pending.clear()
         with contextlib.suppress(OSError):
-            termios.tcflush(self.slave, termios.TCIOFLUSH)
+            termios.tcflush(self.slave, termios.TCIFLUSH)
         self.batch = 0
         self._inq_prev = 0
         self._unread_prev = 0

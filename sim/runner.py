@@ -510,14 +510,17 @@ class Emulator:
         return self.tcp.client is not None or (self.pty is not None and self.pty.present())
 
     def _resets(self) -> int:
-        """Boots plus bootloader entries: changes whenever the board resets.
-        (The raw stats call: the dict of Engine.stats() costs half a 1 ms chunk.)"""
+        """Boots after the first plus bootloader entries: changes whenever the
+        board resets, not at power-on (the first engine call boots the
+        firmware; a host's first bytes may already wait then). (The raw stats
+        call: the dict of Engine.stats() costs half a 1 ms chunk.)"""
         lib, buf = self.eng._lib, self.eng._stats_buf
         n = lib.sim_stats(buf, len(buf))
         names = self.eng.stats_names
         if not hasattr(self, "_reset_idx"):
             self._reset_idx = [names.index("boots"), names.index("bootloader_entries")]
-        return int(sum(buf[i] for i in self._reset_idx if i < n))
+        boots, entries = (int(buf[i]) if i < n else 0 for i in self._reset_idx)
+        return max(boots, 1) - 1 + entries
 
     def _board_reset(self) -> None:
         """A reset ends what the board was sending: what still waits for the
