@@ -217,9 +217,10 @@ def read_counts(board: Any, channels: Sequence[int], seconds: float = 1.0,
 def next_sample(board: Any, sub: Any, keepalive: Callable[[], None], timeout: float) -> Any:
     """The next queued sample; when the queue is empty (the host has caught
     up with the board), `keepalive()` sends one frame first and the wait
-    begins. An emulator faster than real time paces its clock on the host's
-    frames, so it never runs more than its lead ahead of what was read; a
-    board ignores the extra frames. None after `timeout` s of link time
+    begins (then a TIMESYNC_REQ every KEEPALIVE_S while it lasts). An
+    emulator faster than real time paces its clock on the host's frames, so
+    it never runs more than its lead ahead of what was read; a board ignores
+    the extra frames. None after `timeout` s of link time
     without a sample: time in which received bytes waited unread on the
     transport does not count (a starved host is late, the board is not
     silent), and the Board's own link watchdog (BoardLost) ends it early."""
@@ -229,13 +230,20 @@ def next_sample(board: Any, sub: Any, keepalive: Callable[[], None], timeout: fl
         if s is None:
             keepalive()
             left = timeout
-            last = time.monotonic()
+            last = sent = time.monotonic()
             while True:
                 s = sub.get(timeout=max(0.0, min(left, WAIT_SLICE_S)))
                 if s is not None:
                     break
                 board.check()
                 now = time.monotonic()
+                if now - sent >= KEEPALIVE_S:
+                    # again: a paced emulator moves only on frames, and a frame it
+                    # took before a stall of this process must not leave both waiting.
+                    # A TIMESYNC_REQ, not the output command: a host that hears
+                    # nothing must not keep the board's failsafe from acting
+                    board.send("TIMESYNC_REQ", host_time_ns=time.time_ns())
+                    sent = now
                 if _unread(board) > 0:
                     last = now
                     continue
@@ -248,6 +256,8 @@ def next_sample(board: Any, sub: Any, keepalive: Callable[[], None], timeout: fl
 
 WAIT_SLICE_S = 0.05
 """How often a wait for a sample looks at the link (unread bytes, lost board)."""
+KEEPALIVE_S = 0.1
+"""A wait for a sample repeats its keepalive this often (wall seconds)."""
 
 
 def _unread(board: Any) -> int:
