@@ -161,6 +161,7 @@ static struct {
     uint64_t link_bytes_in, link_bytes_out, link_corrupted, link_dropped;
     uint64_t polls;
     uint64_t idle_skips; /* passes not run: the firmware was waiting (hal_wait_until) */
+    uint64_t idle_jumped; /* of those, passes jumped over whole (no model due either) */
     uint64_t rpm_edges[2];
     double rpm_next_angle[2];
     uint16_t pilot_us[RC_RX_CHANNELS];
@@ -710,6 +711,7 @@ static bool idle_jump(uint64_t now, uint64_t next, uint64_t end, uint64_t tick)
         return false;
     }
     E.idle_skips += (last_idle - next) / tick + 1u;
+    E.idle_jumped += (last_idle - next) / tick + 1u;
     (void)hp_time_advance(last_idle - now);
     uint8_t none[1];
     (void)uart_wire_due(&E.gps.out, last_idle, none, 0);
@@ -958,6 +960,7 @@ SIM_API int sim_truth(double *out, int max)
     X("empty_flash_boots", (double)E.empty_flash_boots) \
     X("polls", (double)E.polls) \
     X("idle_skips", (double)E.idle_skips) \
+    X("idle_jumped", (double)E.idle_jumped) \
     X("link_bytes_in", (double)E.link_bytes_in) \
     X("link_bytes_out", (double)E.link_bytes_out) \
     X("link_corrupted", (double)E.link_corrupted) \

@@ -9,7 +9,8 @@
    with this one, round by round, for a before/after on the same machine at
    the same time), and the whole emulator process (`python -m rotorlink.sim
    --speed max`, its Python loop and link output included; start-up removed:
-   the CPU of a 2 s run subtracted from that of a 2 s + BOARD_S run).
+   the CPU of a 2 s run subtracted from that of a 2 s + BOARD_S run, median
+   of three pairs).
    Goals (issue 15): still 1,000x, stand and coaxial 500x real time per CPU
    second for the whole process. CPU figures hold on a busy machine; wall
    figures fall with its load.
@@ -86,9 +87,15 @@ def process_speed(rig: str, seconds: float, record: Path) -> tuple[float, float,
     """(per wall second of the run loop, as the emulator logs it; per CPU
     second including the process start; per CPU second with the start-up
     removed: a 2 s run's CPU subtracted from a 2 s + `seconds` run's)."""
-    _, _, cpu_short = _process_run(rig, 2.0, record)
-    run, _, cpu_long = _process_run(rig, 2.0 + seconds, record)
-    return run, (2.0 + seconds) / cpu_long, seconds / max(cpu_long - cpu_short, 1e-9)
+    runs, with_start, without = [], [], []
+    for _ in range(ROUNDS):  # medians: a busy machine's scheduling noise is in each CPU figure
+        _, _, cpu_short = _process_run(rig, 2.0, record)
+        run, _, cpu_long = _process_run(rig, 2.0 + seconds, record)
+        runs.append(run)
+        with_start.append((2.0 + seconds) / cpu_long)
+        without.append(seconds / max(cpu_long - cpu_short, 1e-9))
+    return (statistics.median(runs), statistics.median(with_start),
+            statistics.median(without))
 
 
 def _spread(xs: list[float]) -> str:
