@@ -103,3 +103,32 @@ def test_small_reads_of_a_healthy_stream_deliver_each_frame_when_its_delimiter_a
         assert m.name == "IMU" and m.t_us == i and m.seq == i
         assert d.buffered == 0
     assert d.frames_ok == 10 and d.seq_gaps == 0
+
+
+def _healthy_mix(fixed_only: bool) -> bytes:
+    """Every single-frame message vector (each a good frame), twice over, so reads of
+    many frames mix message types and lengths; optionally without tail messages."""
+    from rotorlink.protocol import MESSAGES
+    out = []
+    for name, v in VECTORS:
+        c = v["counters"]
+        if not name.startswith("messages:") or c["frames_ok"] != 1 \
+                or sum(c.values()) != 1 + c["seq_gaps"]:
+            continue
+        (ev,) = v["events"]
+        if fixed_only and MESSAGES[ev["message"]].max_tail:
+            continue
+        out.append(bytes.fromhex(v["stream"]))
+    assert len(out) > 20
+    return b"".join(out * 2)
+
+
+@pytest.mark.parametrize("fixed_only", [True, False])
+def test_a_healthy_mix_of_every_message_type_decodes_alike_in_bulk_and_frame_by_frame(
+        fixed_only: bool) -> None:
+    stream = _healthy_mix(fixed_only)
+    events, counters = _whole(stream)
+    assert counters["frames_ok"] == len(events) and len({e["message"] for e in events}) > 10
+    for size in (1, 8, 64, 4096):
+        got, got_counters, _ = _fed(_cuts(stream, size))
+        assert got == events and got_counters == counters

@@ -6,6 +6,7 @@ import zlib
 from collections.abc import Iterable
 from enum import StrEnum
 from itertools import pairwise, repeat
+from operator import call as _call
 from operator import itemgetter
 from typing import Any, Final
 
@@ -196,6 +197,11 @@ for _spec in MESSAGES.values():
 del _spec
 
 
+# Per id: the raw length of a fixed-size message (0 for a tail message or an unknown
+# id: no frame has length 0, so those never compare equal), its class, its unpack.
+_FIXED_LEN: Final = bytes(e[0] if e is not None and e[0] > 0 else 0 for e in _TABLE)
+_CLS: Final = tuple(e[1] if e is not None else None for e in _TABLE)
+_UNPACK: Final = tuple(e[2] if e is not None else None for e in _TABLE)
 _BULK_MIN: Final = 4
 _RAMP: Final = bytes(range(256))
 _first = itemgetter(0)
@@ -427,6 +433,12 @@ class StreamDecoder:
         ent = _TABLE[mid]
         if ent is not None and n == ent[0] and ids.count(mid) == k:
             out.extend(map(ent[1], ent[4](joined)))     # one message type, one length
+            return
+        if bytes(map(_FIXED_LEN.__getitem__, ids)) == bytes(map(len, raws)):
+            # every frame a fixed-size message of its length (a healthy board's mix):
+            # unpack and build through C-level maps, no Python step per frame
+            out.extend(map(_call, map(_CLS.__getitem__, ids),
+                           map(_call, map(_UNPACK.__getitem__, ids), raws)))
             return
         append = out.append
         table = _TABLE
