@@ -599,7 +599,10 @@ static void models_tick(uint64_t now)
     }
     /* GPS: receiver -> board, then board -> receiver */
     ublox_truth gt;
-    gps_position(&gt);
+    memset(&gt, 0, sizeof gt);
+    if (E.gps.next_epoch_us <= now) {
+        gps_position(&gt); /* the truth is read only when an epoch is emitted */
+    }
     ublox_tick(&E.gps, now, &gt);
     uint32_t fw_baud = hp_stream_baud(HP_STREAM_GPS);
     size_t n = uart_wire_due(&E.gps.out, now, buf, sizeof buf);
