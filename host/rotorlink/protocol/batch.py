@@ -17,6 +17,8 @@ from functools import cache
 from typing import Any, Final
 
 import numpy as np
+from cobs.cobs import DecodeError as _CobsDecodeError
+from cobs.cobs import decode as _cobs_decode
 from numpy.lib.stride_tricks import sliding_window_view
 
 from rotorlink.protocol.catalogue import (
@@ -27,13 +29,17 @@ from rotorlink.protocol.catalogue import (
     MessageSpec,
     message_spec,
 )
-from rotorlink.protocol.codec import CRC_RESIDUE, MAX_COLLECTED, MIN_FRAME, Outcome
+from rotorlink.protocol.codec import CRC_INIT, CRC_RESIDUE, MAX_COLLECTED, MIN_FRAME, Outcome
 from rotorlink.protocol.errors import CatalogueMismatch, UnexpectedFieldError
 from rotorlink.protocol.log import LogReader
 
 __all__ = ["ERROR_DTYPE", "Capture", "decode_log", "message_dtype"]
 
 _BLOCK: Final = 16384
+# Up to this many frames of one length, decoding each with the C COBS decoder and
+# zlib beats the column-wise numpy pass, whose cost is per column, not per frame
+# (a board's rarer streams: STATUS, GPS, POWER at 10 Hz).
+_SMALL: Final = 256
 _KINDS: Final = tuple(Outcome)
 _KIND_CODE: Final = {k: i for i, k in enumerate(_KINDS)}
 #: dtype of Capture.errors (plus ``t_host_ns`` when decoded from a log file).
@@ -171,6 +177,23 @@ def _cobs_crc_block(a: np.ndarray, starts: np.ndarray, L: int, n: int,
     return dec, rem == 0, acc
 
 
+def _c_block(a: np.ndarray, starts: np.ndarray, L: int, n: int, ours: int
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """What :func:`_cobs_crc_block` returns, for a few frames that all decode and pass
+    the CRC, frame by frame in C; None if any does not (the numpy pass judges them)."""
+    mv = memoryview(a)
+    try:
+        raws = [_cobs_decode(bytes(mv[s:s + L])) for s in starts.tolist()]
+    except _CobsDecodeError:
+        return None
+    crc = zlib.crc32
+    if any(len(r) != n or crc(r, CRC_INIT) != CRC_RESIDUE for r in raws):
+        return None
+    k = len(raws)
+    dec = np.frombuffer(b"".join(raws), np.uint8).reshape(k, n).T
+    return dec, np.ones(k, bool), np.full(k, ours ^ CRC_RESIDUE, np.uint32)
+
+
 class _Collector:
     def __init__(self) -> None:
         self.err_idx: list[np.ndarray] = []
@@ -208,7 +231,9 @@ def _judge_group(a: np.ndarray, starts: np.ndarray, frames: np.ndarray, L: int,
         tt, ours, consts = _position_tables(n)
     for b0 in range(0, len(frames), _BLOCK):
         ix = frames[b0:b0 + _BLOCK]
-        dec, ok, acc = _cobs_crc_block(a, starts[ix], L, n, tt)
+        few = _c_block(a, starts[ix], L, n, ours) \
+            if tt is not None and len(ix) <= _SMALL else None
+        dec, ok, acc = few if few is not None else _cobs_crc_block(a, starts[ix], L, n, tt)
         if not ok.all():
             col.error(ix[~ok], Outcome.COBS)
             ix, dec, acc = ix[ok], dec[:, ok], acc[ok]
