@@ -299,10 +299,37 @@ class StreamDecoder:
                     pend = pend[:MAX_COLLECTED]
                 self._pend = pend
                 return []
-            if self._expected >= 0:
-                got = self._feed_healthy(self._pend + data if self._pend else data)
-                if got is not None:
-                    return got
+            exp = self._expected
+            if exp >= 0:
+                # A few healthy frames (inlined: a method call costs as much as a
+                # frame here): each must be a fixed-size message of its catalogue
+                # length with a good CRC, else the general path below judges the
+                # same bytes, nothing having changed. ent[0] is 6..246 for a
+                # fixed-size message and -1 for a tail message.
+                parts = (self._pend + data if self._pend else data).split(b"\0")
+                tail = parts.pop()
+                if len(parts) < _BULK_MIN and len(tail) <= MAX_COLLECTED:
+                    got: list[Message | DecodeError] = []
+                    gaps = 0
+                    try:
+                        for part in parts:
+                            raw = _cobs_decode(part)
+                            ent = _TABLE[raw[1]] if len(raw) > 1 else None
+                            if ent is None or len(raw) != ent[0] \
+                                    or zlib.crc32(raw, CRC_INIT) != CRC_RESIDUE:
+                                break
+                            s = raw[0]
+                            gaps += (s - exp) & 0xFF
+                            exp = (s + 1) & 0xFF
+                            got.append(ent[1](ent[2](raw)))
+                        else:
+                            self._pend = tail
+                            self._expected = exp
+                            self.frames_ok += len(got)
+                            self.seq_gaps += gaps
+                            return got
+                    except _CobsDecodeError:
+                        pass
         out: list[Message | DecodeError] = []
         errors_before = self._errors()
         if self._over:                       # discarding an oversized frame
@@ -370,41 +397,6 @@ class StreamDecoder:
                 gaps -= (first[0] if isinstance(first, Message) else first.seq or 0) & 0xFF
         self._expected = exp
         self.frames_ok += len(out) - (self._errors() - errors_before)
-        self.seq_gaps += gaps
-        return out
-
-    def _feed_healthy(self, buf: bytes) -> list[Message | DecodeError] | None:
-        """The messages of ``buf`` if, after the last delimiter's bytes are kept for the
-        next frame, every part is a fixed-size message of its catalogue length with a
-        good CRC (the healthy link); else None with nothing changed, so the general
-        path judges the same bytes. Only called with a known expected sequence number.
-        """
-        parts = buf.split(b"\0")
-        tail = parts.pop()
-        if len(tail) > MAX_COLLECTED or len(parts) >= _BULK_MIN:
-            return None
-        out: list[Message | DecodeError] = []
-        append = out.append
-        table = _TABLE
-        exp = self._expected
-        gaps = 0
-        try:
-            for part in parts:
-                raw = _cobs_decode(part)
-                ent = table[raw[1]] if len(raw) > 1 else None
-                # ent[0] is 6..246 for a fixed-size message and -1 for a tail one
-                if ent is None or len(raw) != ent[0] \
-                        or zlib.crc32(raw, CRC_INIT) != CRC_RESIDUE:
-                    return None
-                s = raw[0]
-                gaps += (s - exp) & 0xFF
-                exp = (s + 1) & 0xFF
-                append(ent[1](ent[2](raw)))
-        except _CobsDecodeError:
-            return None
-        self._pend = tail
-        self._expected = exp
-        self.frames_ok += len(out)
         self.seq_gaps += gaps
         return out
 
