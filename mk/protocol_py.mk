@@ -1,5 +1,7 @@
 # proto-py: the Python side of the wire contract (issue 2).
-#   make bench-protocol-py   streaming/batch decode and wire-size figures (also in `make bench`)
+#   make bench-protocol-py   streaming decode at 8/64/4096-byte reads and batch decode of an
+#                            8-byte-read log against pymavlink on a recorded emulator stand run
+#                            (interleaved rounds, median and spread), wire sizes (also in `make bench`)
 #   make check-protocol-py   messages.py and protocol/vectors/*.json up to date (run by
 #                            check-generated; the tests check the same)
 BENCHES += bench-protocol-py
@@ -7,8 +9,8 @@ GENERATED += host/rotorlink/protocol/messages.py protocol/vectors/messages.json 
              protocol/vectors/hostile.json protocol/vectors/sequence.json
 
 .PHONY: bench-protocol-py check-protocol-py
-bench-protocol-py: bootstrap
-	@$(PY) tests/bench/bench_protocol.py
+bench-protocol-py: bootstrap sim-lib
+	@$(PY) tests/bench/bench_protocol.py $(BENCH_PROTOCOL_ARGS)
 
 check-protocol-py: bootstrap
 	@$(PY) -m rotorlink.protocol.codegen --check
