@@ -89,8 +89,9 @@ def test_wrong_uses_are_reported(tmp_path: Path) -> None:
                      r"type \"float\"", out), out
     union = "float | tuple[float, ...]"
     assert f'bad.py:8: note: Revealed type is "{union}"' in out, out
-    assert 'bad.py:10: note: Revealed type is "rotorlink.board.BoardInfo"' in out, out
-    assert 'bad.py:11: note: Revealed type is "rotorlink.board.ClockSync"' in out, out
+    # the class, wherever in rotorlink it lives: never Optional, never Any
+    assert re.search(r'bad\.py:10: note: Revealed type is "rotorlink(\.\w+)+\.BoardInfo"', out), out
+    assert re.search(r'bad\.py:11: note: Revealed type is "rotorlink(\.\w+)+\.ClockSync"', out), out
     assert 'bad.py:14: note: Revealed type is "int"' in out, out
     assert 'bad.py:16: note: Revealed type is "int"' in out, out
 
