@@ -77,12 +77,13 @@ class BoardSuite:
         assert az == pytest.approx(-9.80665, abs=0.3)
         clock = board.clock
         assert clock is not None
-        # board time mapped to host time precedes the host's receive time by
-        # the link latency; loose bounds (the exact mapping is tested against a
-        # scripted clock in test_board_peer.py): the emulator's "real" clock
-        # follows the wall clock only loosely on a loaded machine
+        # board time mapped to host time precedes the host's receive time (a
+        # sample is received after it was stamped), within the fit's error;
+        # how much later is the host's reading latency, which a loaded
+        # machine makes as long as it likes: no upper bound here (the mapping
+        # itself is checked against a scripted clock in test_board_peer.py)
         lag = statistics.median(s.t_host_ns - clock.to_host_ns(s.t_board_us) for s in samples)
-        assert -clock.uncertainty_ns - 100_000_000 < lag < 500_000_000
+        assert lag > -clock.uncertainty_ns - 100_000_000
 
     def test_stream_rate_is_configurable(self, board: Board) -> None:
         board.configure_stream("IMU", 100)
@@ -137,10 +138,13 @@ class BoardSuite:
 
     def test_no_host_side_losses(self, board: Board) -> None:
         with board.subscribe("*") as sub:
-            time.sleep(1.0)
-            got = sub.drain()
+            got = []
+            # by count, not by wall time: a loaded machine's emulator is slower
+            while len(got) < 1200:  # about 1 s of the board's streams
+                s = sub.get(timeout=5.0)
+                assert s is not None, f"the streams stopped after {len(got)} messages"
+                got.append(s)
         c = board.counters
-        assert len(got) > 300  # the streams flowed (about 1200 messages/s)
         assert c.decode_errors == {} and c.seq_gaps == 0 and c.queue_drops == 0
         assert board.status is not None and board.status.crc_errors == 0
 
