@@ -91,3 +91,72 @@ def test_a_websocket_client_gets_the_channels_and_the_values(tmp_path: Path) -> 
 def _imu_records(records: list) -> list:
     stream = MessageStream()
     return [r for rec in records for r in stream.feed(rec.data, rec.t_ns) if r.name == "IMU"]
+
+
+def test_forward_to_foxglove_serves_the_boards_values(tmp_path: Path) -> None:
+    """`rotorlink forward --to foxglove://...` beside a raw UDP destination: every IMU
+    message a WebSocket client receives equals, field by field, the frame the same
+    forwarder sent as raw UDP (decoded here by the protocol library)."""
+    import signal
+    import socket
+    import subprocess
+    import threading
+
+    from rotorlink.protocol import StreamDecoder
+
+    udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    udp.bind(("127.0.0.1", 0))
+    udp.settimeout(0.5)
+    raw_imu: dict[int, tuple[list[float], list[float]]] = {}
+    stop = threading.Event()
+
+    def listen() -> None:
+        dec = StreamDecoder()
+        while not stop.is_set():
+            try:
+                data = udp.recv(65536)
+            except TimeoutError:
+                continue
+            for m in dec.feed(data):
+                if getattr(m, "name", "") == "IMU":
+                    raw_imu[m.field("t_us")] = (list(m.scaled("accel")), list(m.scaled("gyro")))
+
+    thread = threading.Thread(target=listen, daemon=True)
+    thread.start()
+    proc = subprocess.Popen([ROTORLINK, "forward", "--sim", "stand", "--to",
+                             "foxglove://127.0.0.1:0", "--to",
+                             f"127.0.0.1:{udp.getsockname()[1]}"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert proc.stderr is not None
+        url = ""
+        while not url:
+            line = proc.stderr.readline()
+            assert line, f"forward ended: {proc.communicate()}"
+            if "serving Foxglove on " in line:
+                url = line.split("serving Foxglove on ", 1)[1].split()[0]
+        assert url.startswith("ws://127.0.0.1:")
+        got: list[dict[str, object]] = []
+        with connect(url, subprotocols=SUBPROTOCOLS) as ws:
+            imu = _advertised(ws)[TOPIC_PREFIX + "IMU"]
+            ws.send(json.dumps({"op": "subscribe",
+                                "subscriptions": [{"id": 1, "channelId": imu["id"]}]}))
+            while len(got) < 300:
+                frame = ws.recv(timeout=60)  # a silent feed fails here
+                if isinstance(frame, bytes) and frame[0] == 0x01:
+                    got.append(json.loads(frame[13:]))
+        time.sleep(0.5)  # the last UDP datagrams in flight on loopback
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=60)
+        stop.set()
+        thread.join()
+        udp.close()
+    matched = 0
+    for obj in got:
+        ref = raw_imu.get(int(obj["t_board_us"]) & 0xFFFFFFFF)  # type: ignore[call-overload]
+        if ref is None:
+            continue
+        matched += 1
+        assert (obj["accel"], obj["gyro"]) == ref
+    assert matched >= 250, (matched, len(got), len(raw_imu))

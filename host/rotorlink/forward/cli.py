@@ -14,8 +14,8 @@ from dataclasses import asdict
 from rotorlink.cliutil import SimUnavailable
 from rotorlink.errors import RotorlinkError
 from rotorlink.forward.auth import DEFAULT_WINDOW_S, load_key
-from rotorlink.forward.core import FORMATS, Forwarder, streams_of
-from rotorlink.forward.dest import parse_destination, split_host_port
+from rotorlink.forward.core import FORMATS, FOXGLOVE_SCHEME, Forwarder, streams_of
+from rotorlink.forward.dest import DestinationSpec, parse_destination, split_host_port
 from rotorlink.forward.errors import BadDestination
 from rotorlink.forward.mavlink import IMU_FORMATS
 from rotorlink.forward.service import format_stats, serve
@@ -36,7 +36,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--baud", type=int, default=DEFAULT_BAUD, help="serial baud rate")
     p.add_argument("--timeout", type=float, default=1.0, help="seconds to wait for replies")
     p.add_argument("--to", action="append", required=True, metavar="HOST:PORT[,STREAM=HZ...]",
-                   help="a destination (repeatable), with optional per-stream rate limits")
+                   help="a UDP destination (repeatable), with optional per-stream rate limits; "
+                   "or foxglove://ADDR:PORT: serve a live Foxglove WebSocket feed there "
+                   "(127.0.0.1 unless ADDR is given; one-way)")
     p.add_argument("--format", choices=FORMATS, default="raw", dest="fmt")
     p.add_argument("--rate", action="append", default=[], metavar="STREAM=HZ",
                    help="rate limit for every destination (repeatable; 0 turns a stream off)")
@@ -78,7 +80,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def build_forwarder(args: argparse.Namespace) -> Forwarder:
     """The Forwarder the arguments describe (every bad value is a clear error)."""
     names = streams_of(args.fmt)
-    dests = [parse_destination(t, names) for t in args.to]
+    dests: list[DestinationSpec | str] = [
+        t if t.startswith(FOXGLOVE_SCHEME) else parse_destination(t, names) for t in args.to]
     bind = split_host_port(args.bind, "--bind") if args.bind else None
     if not 1 <= args.system_id <= 255:
         raise BadDestination(f"--system-id must be 1..255, got {args.system_id}")

@@ -98,7 +98,12 @@ def frame_id(frame: bytes) -> int:
     return out[1] if len(out) == 2 else -1
 
 
+#: A `--to` destination with this prefix is a live Foxglove WebSocket feed.
+FOXGLOVE_SCHEME = "foxglove://"
+
+
 @dataclass
+
 class InboundCounters:
     datagrams: int = 0
     ignored: int = 0
@@ -150,8 +155,10 @@ class Forwarder:
         low_latency: bool = True,
     ) -> None:
         names = streams_of(fmt)
+        # foxglove://ADDR:PORT: a live Foxglove WebSocket feed beside the UDP destinations
+        fox = [d for d in destinations if isinstance(d, str) and d.startswith(FOXGLOVE_SCHEME)]
         specs = [d if isinstance(d, DestinationSpec) else parse_destination(d, names)
-                 for d in destinations]
+                 for d in destinations if not (isinstance(d, str) and d in fox)]
         for spec in specs:
             bad = set(spec.rates) - set(names)
             if bad:
@@ -210,6 +217,22 @@ class Forwarder:
         self._selector = selectors.DefaultSelector()
         for d in self.destinations:
             self._selector.register(d.sock, selectors.EVENT_READ, d)
+        self.feeds: list[Any] = []
+        """Live Foxglove feeds (rotorlink.export.foxglove_live.FoxgloveFeed): one-way."""
+        try:
+            for spec in fox:
+                from rotorlink.export.foxglove_live import FoxgloveFeed, parse_address
+
+                feed = FoxgloveFeed(*parse_address(spec))
+                self.feeds.append(feed)
+                self.on_event(f"serving Foxglove on {feed.url} (one-way: nothing it receives "
+                              "reaches the board)")
+        except BaseException:
+            for feed in self.feeds:
+                feed.close()
+            for d in self.destinations:
+                d.close()
+            raise
         self._inbound_thread = threading.Thread(
             target=self._inbound_loop, name="rotorlink-forward-in", daemon=True)
         self._inbound_thread.start()
@@ -244,6 +267,9 @@ class Forwarder:
             self._detach.append(restore)
         hello = board.subscribe("HELLO", callback=self._on_hello)
         self._detach.append(hello.close)
+        for feed in self.feeds:
+            self._detach.append(board.add_batch_tap(
+                lambda batch, f=feed: f.feed(batch.data, batch.t_host_ns)))
         return self
 
     def detach(self) -> None:
@@ -264,6 +290,8 @@ class Forwarder:
         self._selector.close()
         for d in self.destinations:
             d.close()
+        for feed in self.feeds:
+            feed.close()
 
     def __enter__(self) -> Forwarder:
         return self
