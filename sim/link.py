@@ -188,18 +188,32 @@ class PtyLink:
             self._closed_seen = _other_openers(self.path) is False
         return not self._closed_seen
 
-    def reset_line(self) -> int:
+    def reset_line(self, keep: int = 0) -> int:
         """A board reset: drops what the board sent that waits for the client,
-        in the emulator and in the pty (TCIFLUSH on the slave: its input). The
-        host's bytes are kept: what it writes after the reset (stm32flash's
-        0x7F) must reach the ROM. Returns the bytes dropped."""
-        dropped = len(self.pending) + (self.batch if self.host_paced else self.kernel_unread())
-        self.pending.clear()
-        with contextlib.suppress(OSError):
-            termios.tcflush(self.slave, termios.TCIFLUSH)
-        self.batch = 0
-        self._inq_prev = 0
-        self._unread_prev = 0
+        but its last `keep` bytes (what was still on the wire: the answer to
+        a REBOOT), in the emulator and in the pty (TCIFLUSH on the slave, when
+        those bytes are all still in the emulator). The kept bytes go to the
+        kernel at once, so a client that opens the pty and flushes its input
+        (stm32flash) starts clean. The host's bytes are kept: what it writes
+        after the reset (stm32flash's 0x7F) must reach the ROM. Returns the
+        bytes dropped."""
+        dropped = 0
+        if keep <= len(self.pending):
+            dropped = len(self.pending) - keep + (self.batch if self.host_paced
+                                                  else self.kernel_unread())
+            del self.pending[: len(self.pending) - keep]
+            with contextlib.suppress(OSError):
+                termios.tcflush(self.slave, termios.TCIFLUSH)
+            self.batch = 0
+            self._inq_prev = 0
+            self._unread_prev = 0
+        while self.pending:  # the kept bytes into the kernel now (counted unread)
+            try:
+                n = os.write(self.master, self.pending[:PTY_BATCH])
+            except OSError:
+                break
+            del self.pending[:n]
+            self.batch += n
         return dropped
 
     # ---- strict-wall mode: the pty as before host pacing ----------------------------
@@ -443,11 +457,12 @@ class TcpLink:
             del self.pending[:drop]
             self.trimmed += drop
 
-    def reset_line(self) -> int:
-        """A board reset: drops what waits in the emulator for the client (what
-        the kernel already holds cannot be taken back). Returns the bytes dropped."""
-        n = len(self.pending)
-        self.pending.clear()
+    def reset_line(self, keep: int = 0) -> int:
+        """A board reset: drops what waits in the emulator for the client but
+        its last `keep` bytes (what the kernel already holds cannot be taken
+        back). Returns the bytes dropped."""
+        n = max(0, len(self.pending) - keep)
+        del self.pending[:n]
         return n
 
     def drop(self) -> None:

@@ -29,6 +29,9 @@ START_PREFIX = "rotorlink-sim:"
 # (estimated from the board time its last byte arrives): beyond it the link
 # endpoints are not read, as a UART with flow control would stop the sender.
 RX_QUEUE_LIMIT = 32 * 1024
+# At a reset, what the board sent this long (board time) before it is kept:
+# still on the wire, as the answer to a REBOOT the firmware flushes first.
+RESET_KEEP_US = 20_000
 # Records of (bytes sent, board time) kept for host pacing (about 2 min at 1 ms chunks).
 CLOCK_RECORDS = 1 << 17
 
@@ -120,6 +123,11 @@ class ByteClock:
         if len(self.ends) > 2 * CLOCK_RECORDS:
             del self.ends[:CLOCK_RECORDS]
             del self.starts[:CLOCK_RECORDS]
+
+    def sent_before(self, t_us: int) -> int:
+        """Bytes sent in chunks that started before board time t_us."""
+        i = bisect.bisect_left(self.starts, t_us)
+        return self.ends[i - 1] if i > 0 else (self.total if not self.ends else 0)
 
     def time_of(self, pos: int) -> int | None:
         """Board time byte number `pos` (from 0) was sent, at most; None if it
@@ -522,13 +530,15 @@ class Emulator:
         boots, entries = (int(buf[i]) if i < n else 0 for i in self._reset_idx)
         return max(boots, 1) - 1 + entries
 
-    def _board_reset(self) -> None:
+    def _board_reset(self, start_us: int) -> None:
         """A reset ends what the board was sending: what still waits for the
-        host from before this chunk is dropped (the chunk's own bytes, the
-        answer to a REBOOT among them, follow)."""
+        host is dropped, but for what the board sent in the last RESET_KEEP_US
+        before the engine call in which the reset happened (the answer to a
+        REBOOT, flushed before the reset, among it); the call's own bytes follow."""
+        keep = self.clock.total - self.clock.sent_before(start_us - RESET_KEEP_US)
         for ep in (self.pty, self.tcp):
             if ep is not None:
-                self.reset_dropped += ep.reset_line()
+                self.reset_dropped += ep.reset_line(keep)
 
     def _readers(self) -> list[int]:
         """Unread byte counts of the link clients that pace the board."""
@@ -655,7 +665,7 @@ class Emulator:
             resets = self._resets()
             if resets != self.resets_seen:
                 self.resets_seen = resets
-                self._board_reset()
+                self._board_reset(now)
             self._board_bytes(self.eng.link_tx(), now)
             if host_paced:
                 self.tcp.refresh()

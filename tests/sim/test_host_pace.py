@@ -180,15 +180,16 @@ def test_a_reboot_to_the_bootloader_drops_the_queued_telemetry(strict_wall: bool
     assert res.returncode == 0, res.stdout + res.stderr
     assert "Device ID" in res.stdout and "0x0413" in res.stdout, res.stdout
     assert st["bootloader_entries"] == 1
-    if strict_wall:  # what piled up was dropped, not replayed
-        assert queued > 0 and st["reset_dropped"] >= queued, (queued, st["reset_dropped"])
+    if strict_wall:  # what piled up was dropped, not replayed (but the last 20 ms: 1.8 kB)
+        assert queued > 4096 and st["reset_dropped"] >= queued - 4096, (queued, st)
 
 
 def test_a_brownout_ends_what_the_board_was_sending() -> None:
     """Strict wall, a pty reader that read nothing for 1.5 s (tens of kB
     waiting): after a brown-out the reader's next frames are the rebooted
-    board's, not the backlog. (The frame the reader was inside when the
-    backlog was cut is lost with the first new one, as on a real line.)"""
+    board's, not the backlog: what it sent in the 20 ms before the reset,
+    then the new boot. (The frame the reader was inside when the backlog was
+    cut is lost with the first new one, as on a real line.)"""
     with sim.launch(rig="stand", seed=6, speed="real", strict_wall=True) as emu:
         assert emu.pty is not None
         ln = Link(emu.pty)
@@ -203,16 +204,17 @@ def test_a_brownout_ends_what_the_board_was_sending() -> None:
                 t = emu.board_time()
             first = []
             t = emu.board_time()
-            while not any(m.name == "STATUS" for m in first):
+            while not any(m.name == "STATUS" and m.reset_cause != 0 for m in first):
                 first += ln.poll()
                 assert emu.board_time() < t + 2_000_000, [m.name for m in first[:50]]
             st = emu.stats()
         finally:
             ln.close()
-    at = next(i for i, m in enumerate(first) if m.name == "STATUS")
-    assert first[at].reset_cause != 0, first[at]  # the rebooted board's first STATUS
-    assert at < 40, [m.name for m in first[:at]]  # not the backlog
-    assert queued > 0 and st["reset_dropped"] >= queued, (queued, st["reset_dropped"])
+    # the rebooted board's first STATUS comes after at most the last 20 ms sent
+    # before the reset (about 60 frames), not after the backlog (over 1000)
+    at = next(i for i, m in enumerate(first) if m.name == "STATUS" and m.reset_cause != 0)
+    assert at < 150, [m.name for m in first[:at]]
+    assert queued > 4096 and st["reset_dropped"] >= queued - 4096, (queued, st["reset_dropped"])
 
 
 # ---------------------------------------------------------------- flow control
