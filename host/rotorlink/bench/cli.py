@@ -20,6 +20,7 @@ fit is refused; `bench fit --accept-zero-drift` fits it, flagged).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 import tomllib
 from pathlib import Path
@@ -64,6 +65,12 @@ def _run_opts(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rcbenchmark-columns", action="store_true",
                    help="write RCbenchmark's column names and units")
     p.add_argument("--fit", action="store_true", help="fit the run when it ends")
+    p.add_argument("--parquet", action="store_true",
+                   help="also write the samples and the summary as Parquet (RUN.parquet, "
+                   "RUN.summary.parquet; units in the column metadata)")
+    p.add_argument("--mcap", action="store_true",
+                   help="also record every board message during the run as RUN.mcap "
+                   "(Foxglove, PlotJuggler)")
 
 
 def _shortcut_opts(p: argparse.ArgumentParser) -> None:
@@ -251,9 +258,20 @@ def _run(args: argparse.Namespace, profile: Any) -> int:
     from rotorlink.bench.errors import RunAborted
     from rotorlink.forward import forward_from_args
 
+    mcap = None
+    if args.mcap:
+        from rotorlink.export.mcapfile import McapRecorder
+
+        mcap = McapRecorder(out.with_suffix(".mcap"))  # refused before connecting if it exists
     printer = ProgressPrinter()
     try:
-        with open_session(args) as board, forward_from_args(board, args):
+        with contextlib.ExitStack() as stack:
+            board = stack.enter_context(open_session(args))
+            stack.enter_context(forward_from_args(board, args))
+            if mcap is not None:
+                stack.callback(mcap.close)
+                rec = mcap
+                stack.callback(board.add_batch_tap(lambda b: rec.feed(b.data, b.t_host_ns)))
             result = run_profile(board, profile, out, calibration=cal,
                                  confirm=True if args.yes else ask, progress=printer,
                                  rcbenchmark=args.rcbenchmark_columns)
@@ -267,8 +285,17 @@ def _run(args: argparse.Namespace, profile: Any) -> int:
         return INTERRUPTED
     finally:
         printer.close()
+        if mcap is not None:
+            mcap.close()
     print(f"run complete: {result.rows} samples in {result.csv_path}, summary "
           f"{result.summary_path}")
+    if mcap is not None:
+        print(f"  MCAP: {mcap.messages} messages in {mcap.path}")
+    if args.parquet:
+        from rotorlink.export.bench import bench_to_parquet
+
+        for path in bench_to_parquet(result.csv_path, result.summary_path):
+            print(f"  Parquet: {path}")
     for s in result.settle:
         state = f"settled in {s['settle_s']:.3f} s" if s["settled"] else "did NOT settle"
         print(f"  segment {s['segment']} step {s['step']} {s['throttle']}: {state}")
