@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from rotorlink import jsonutil
 from rotorlink.bench.errors import CalibrationError
 
 G0 = 9.80665
@@ -107,7 +108,7 @@ class Calibration:
 
     def save(self) -> None:
         tmp = self.path.with_name(self.path.name + ".tmp")
-        tmp.write_text(json.dumps(self.to_dict(), indent=2) + "\n", encoding="utf-8")
+        tmp.write_text(jsonutil.dumps(self.to_dict(), indent=2) + "\n", encoding="utf-8")
         tmp.replace(self.path)
 
 

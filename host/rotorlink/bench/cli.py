@@ -26,6 +26,7 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
+from rotorlink import jsonutil
 from rotorlink.bench.calibration import DEFAULT_PATH
 from rotorlink.bench.errors import BenchError, ProfileError
 
@@ -362,12 +363,11 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 
 
 def cmd_fit(args: argparse.Namespace) -> int:
-    import json
 
     from rotorlink.bench.fit import fit_run, format_fit
 
     r = fit_run(args.csv, temperature_c=args.temperature, pressure_pa=args.pressure,
                 diameter_m=args.diameter, out_dir=args.out, plots=not args.no_plots,
                 params_path=args.params, accept_zero_drift=args.accept_zero_drift)
-    print(json.dumps(r.to_dict(), indent=2) if args.json else format_fit(r))
+    print(jsonutil.dumps(r.to_dict(), indent=2) if args.json else format_fit(r))
     return 0 if r.zero_ok else ZERO_DISAGREES

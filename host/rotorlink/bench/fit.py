@@ -24,7 +24,6 @@ figure of merit FM = C_T^1.5 / (sqrt(2) C_P).
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -34,6 +33,7 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
+from rotorlink import jsonutil
 from rotorlink.bench.calibration import G0
 from rotorlink.bench.errors import NotABenchRun, ZeroDisagrees
 from rotorlink.bench.record import (
@@ -502,7 +502,8 @@ def fit_run(csv_path: str | Path, *, temperature_c: float = 15.0, pressure_pa: f
     if plots:
         result.plots = _plots(result, run, thrust, torque, od / stem)
     result.json_path = od / f"{stem}.fit.json"
-    result.json_path.write_text(json.dumps(result.to_dict(), indent=2) + "\n", encoding="utf-8")
+    result.json_path.write_text(jsonutil.dumps(result.to_dict(), indent=2) + "\n",
+                                encoding="utf-8")
     return result
 
 

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
-import json
 import math
 import time
 from collections import deque
@@ -33,6 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from rotorlink import jsonutil
 from rotorlink.bench.calibration import (
     Calibration,
     next_sample,
@@ -809,7 +809,7 @@ def run_profile(
         "settle": sched.settle_log, "brackets": brackets, "zero_check": zero_check,
         "aborted": aborted, "board_counters": board.board_counters,
     }
-    summary_path.write_text(json.dumps(summary, indent=2, default=str) + "\n", encoding="utf-8")
+    summary_path.write_text(jsonutil.dumps(summary, indent=2) + "\n", encoding="utf-8")
     result = RunResult(csv_path, summary_path, writer.rows, sched.settle_log, summary, aborted,
                        zero_check)
     if aborted is not None:
