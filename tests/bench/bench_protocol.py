@@ -32,6 +32,7 @@ import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -81,7 +82,7 @@ def record_stand(seconds: float, seed: int = 1) -> bytes:
     return b"".join(out)
 
 
-def mavlink_peer(events: list[Message], highres: bool) -> bytes:
+def mavlink_peer(events: list[Any], highres: bool) -> bytes:
     """The same board in MAVLink 2: each message as its nearest common-dialect message."""
     mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
     out = []

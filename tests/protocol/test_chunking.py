@@ -17,6 +17,7 @@ from typing import Any
 import pytest
 from protocol_testutil import event_json, load_vectors
 from rotorlink.protocol import Encoder, StreamDecoder
+from rotorlink.protocol.messages import IMU
 
 VECTORS = load_vectors()
 IDS = [name for name, _ in VECTORS]
@@ -100,7 +101,7 @@ def test_small_reads_of_a_healthy_stream_deliver_each_frame_when_its_delimiter_a
             assert d.feed(f[b:b + 1]) == []
         assert d.buffered == len(f) - 1
         (m,) = d.feed(f[-1:])
-        assert m.name == "IMU" and m.t_us == i and m.seq == i
+        assert isinstance(m, IMU) and m.t_us == i and m.seq == i
         assert d.buffered == 0
     assert d.frames_ok == 10 and d.seq_gaps == 0
 

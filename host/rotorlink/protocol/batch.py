@@ -181,7 +181,7 @@ def _c_block(a: np.ndarray, starts: np.ndarray, L: int, n: int, ours: int
              ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """What :func:`_cobs_crc_block` returns, for a few frames that all decode and pass
     the CRC, frame by frame in C; None if any does not (the numpy pass judges them)."""
-    mv = memoryview(a)
+    mv = a.data   # a is the 1-D uint8 view of the capture
     try:
         raws = [_cobs_decode(bytes(mv[s:s + L])) for s in starts.tolist()]
     except _CobsDecodeError:

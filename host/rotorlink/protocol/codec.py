@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import zlib
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from enum import StrEnum
 from itertools import pairwise, repeat
-from operator import call as _call
-from operator import itemgetter
+from operator import call, itemgetter
 from typing import Any, Final
 
 from cobs.cobs import DecodeError as _CobsDecodeError
@@ -202,6 +201,7 @@ del _spec
 _FIXED_LEN: Final = bytes(e[0] if e is not None and e[0] > 0 else 0 for e in _TABLE)
 _CLS: Final = tuple(e[1] if e is not None else None for e in _TABLE)
 _UNPACK: Final = tuple(e[2] if e is not None else None for e in _TABLE)
+_call: Final[Callable[..., Any]] = call
 _BULK_MIN: Final = 4
 _RAMP: Final = bytes(range(256))
 _first = itemgetter(0)
