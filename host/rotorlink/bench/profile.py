@@ -72,6 +72,7 @@ Errors name the file, the line and the field:
 
 from __future__ import annotations
 
+import importlib.resources
 import math
 import re
 import tomllib
@@ -576,5 +577,6 @@ def load_profile(path: str | Path) -> Profile:
 
 def shipped_profiles() -> dict[str, Path]:
     """The example profiles shipped with the package, by name."""
-    d = Path(__file__).parent / "profiles"
-    return {f.stem: f for f in sorted(d.glob("*.toml"))}
+    d = importlib.resources.files("rotorlink.bench") / "profiles"  # package data
+    return {Path(f.name).stem: Path(str(f)) for f in sorted(d.iterdir(), key=lambda f: f.name)
+            if f.name.endswith(".toml")}

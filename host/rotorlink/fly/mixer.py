@@ -14,6 +14,7 @@ channel entry and the key.
 
 from __future__ import annotations
 
+import importlib.resources
 import math
 import tomllib
 from dataclasses import dataclass
@@ -23,7 +24,7 @@ from typing import Any
 from rotorlink.fly.control import Command
 from rotorlink.fly.errors import ConfigError
 
-DEFAULT_MIXER = Path(__file__).with_name("coaxial.toml")
+DEFAULT_MIXER = Path(str(importlib.resources.files("rotorlink.fly") / "coaxial.toml"))
 INPUTS = ("u_lat", "u_lon", "u_thr", "u_ped")
 OUTPUT_CHANNELS = 8
 
