@@ -14,6 +14,9 @@ bridges and emulators that play the board's side."""
 from __future__ import annotations
 
 import contextlib
+import fcntl
+import sys
+import termios
 from typing import TYPE_CHECKING, Any, ClassVar
 from urllib.parse import parse_qsl, urlsplit
 
@@ -109,6 +112,19 @@ class CanTransport(Transport):
                 break
             chunks.append(self._accept(msg))
         return b"".join(chunks)
+
+    def _in_waiting(self) -> int:
+        """CAN frames received and unread: python-can's virtual bus keeps them in its
+        queue; udp_multicast (and socketcan) in the socket, which FIONREAD counts."""
+        bus_queue = getattr(self._bus, "queue", None)
+        if bus_queue is not None and hasattr(bus_queue, "qsize"):
+            return int(bus_queue.qsize())
+        try:
+            fd = self._bus.fileno()
+        except (NotImplementedError, OSError, AttributeError):
+            return 0
+        buf = fcntl.ioctl(fd, termios.FIONREAD, b"\0\0\0\0")
+        return int.from_bytes(buf, sys.byteorder)
 
     def _write_chunk(self, data: bytes) -> None:
         for start in range(0, len(data), CAN_DLC_MAX):
