@@ -177,6 +177,13 @@ WAIT_SLICE = 0.02
 """Seconds between a waiter's looks at the link (is anything still unread?)."""
 FLUSH_WAIT = 1.0
 """Seconds the handshake waits for the reader to discard the backlog."""
+BUSY_LINK_FACTOR = 10.0
+BUSY_LINK_MIN_S = 10.0
+"""A wait of `wait` s of link time ends after at most wait + max(BUSY_LINK_FACTOR
+* wait, BUSY_LINK_MIN_S) s of wall time however busy the link: a link that
+keeps delivering data that is not the reply (a command lost on its way while
+telemetry streams on) must still time out, while a host starved of the CPU
+for seconds, whose unread bytes stop the clock, does not."""
 STATUS_SESSION_FLAG = 1 << 1
 """STATUS.flags bit1: session open (protocol/catalogue.toml)."""
 
@@ -447,6 +454,7 @@ class Board(Commands):
         try:
             left = wait
             last = time.monotonic()
+            hard = last + wait + max(BUSY_LINK_FACTOR * wait, BUSY_LINK_MIN_S)
             while True:
                 if done():
                     return True
@@ -456,6 +464,8 @@ class Board(Commands):
                 if self._lost is not None or self._closing or self._reset is not None:
                     return False
                 now = time.monotonic()
+                if now >= hard:  # data kept coming, never the reply
+                    return done()
                 idle = self._idle_since
                 if idle is None or self.transport.in_waiting() > 0:
                     last = now  # bytes wait or are being worked through: no time passes

@@ -161,6 +161,30 @@ def test_a_busy_tcp_endpoint_is_reported_as_in_use(still: Any) -> None:
         first.close()
 
 
+def test_a_lost_command_times_out_while_telemetry_streams(still: Any) -> None:
+    """A command that never reaches the board (its frame is lost on the way) on a link
+    that keeps delivering telemetry: the link never goes quiet, yet the command times
+    out (within its busy-link bound) instead of waiting for ever."""
+    from rotorlink.board import BUSY_LINK_FACTOR, BUSY_LINK_MIN_S
+
+    with rotorlink.connect(still.url) as board:
+        board.configure_stream("IMU", 1000)
+        real_write = board.transport.write
+        lost: list[bytes] = []
+        board.transport.write = lost.append  # type: ignore[method-assign]
+        t0 = time.monotonic()
+        try:
+            with pytest.raises(CommandTimeout, match="CONFIG_FAILSAFE"):
+                board.command("CONFIG_FAILSAFE", timeout=0.5, hold_ms=100, failsafe_ms=300)
+        finally:
+            board.transport.write = real_write  # type: ignore[method-assign]
+        waited = time.monotonic() - t0
+        assert lost, "the command's frame was written (and lost)"
+        assert waited < 0.5 + max(BUSY_LINK_FACTOR * 0.5, BUSY_LINK_MIN_S) + 5.0
+        assert board.counters.frames_ok > 0  # telemetry flowed meanwhile
+        board.configure_failsafe(100, 300)  # the session is fine
+
+
 # ------------------------------------------------------------------ resets
 
 

@@ -202,8 +202,8 @@ class Bootloader:
             if chunk:
                 got += chunk
                 last = now
-            elif now - last >= quiet or now >= end:
-                return bytes(got)
+            if now >= end or (not chunk and now - last >= quiet):
+                return bytes(got)  # quiet, or `limit` s of a line that never goes quiet
 
     def probe(self, timeout: float = 0.3) -> str | None:
         """Quick check: "fresh" (autobaud ACK), "synced" (already talking), or None.
