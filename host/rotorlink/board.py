@@ -177,6 +177,9 @@ WAIT_SLICE = 0.02
 """Seconds between a waiter's looks at the link (is anything still unread?)."""
 FLUSH_WAIT = 1.0
 """Seconds the handshake waits for the reader to discard the backlog."""
+CLOSE_DISARM_WALL_S = 1.0
+"""Wall seconds close() waits for its DISARM's ACK at most (the DISARM itself is sent
+at once; the board's own failsafe covers a board that never hears it)."""
 BUSY_LINK_FACTOR = 10.0
 BUSY_LINK_MIN_S = 10.0
 """A wait of `wait` s of link time ends after at most wait + max(BUSY_LINK_FACTOR
@@ -314,6 +317,7 @@ class Board(Commands):
         self._bg_sync: dict[int, float] = {}
         self._sync_points: deque[tuple[int, int, int]] = deque(maxlen=SYNC_WINDOW)
         self._closing = False
+        self._close_by: float | None = None  # set by close(): the wall bound of its DISARM
         self._quiet = False
         self._reset_expected = False
         self._in_handshake = False
@@ -354,6 +358,10 @@ class Board(Commands):
             return
         try:
             if disarm and self._lost is None and not self._quiet and self.transport.is_open:
+                # leaving (a `with` block, Ctrl-C): the DISARM is sent at once; its ACK
+                # is waited for at most CLOSE_DISARM_WALL_S of wall time, however busy
+                # the link, so a Ctrl-C never hangs on a board that does not answer
+                self._close_by = time.monotonic() + CLOSE_DISARM_WALL_S
                 with contextlib.suppress(RotorlinkError):
                     self.disarm(timeout=min(self.timeout, 0.5))
         finally:  # a second Ctrl-C during the DISARM still closes the port
@@ -455,6 +463,8 @@ class Board(Commands):
             left = wait
             last = time.monotonic()
             hard = last + wait + max(BUSY_LINK_FACTOR * wait, BUSY_LINK_MIN_S)
+            if self._close_by is not None:
+                hard = min(hard, self._close_by)
             while True:
                 if done():
                     return True

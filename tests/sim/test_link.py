@@ -292,7 +292,10 @@ def test_scenario_scripts_the_pilot(emulator_factory, link_factory, tmp_path):
     sc = tmp_path / "pilot.toml"
     sc.write_text("[[pilot]]\nat_ms = 1000\nchannels = [1500, 1500, 1300, 1500]\n\n"
                   "[[pilot]]\nat_ms = 2000\ntakeover = true\n")
-    emu = emulator_factory(rig="still", seed=14, extra_args=["--scenario", str(sc)])
+    # board time starts with the client (--wait-client): the early sample must not depend
+    # on how long a loaded machine takes to connect (it did: the first one seen was 1.86 s)
+    emu = emulator_factory(rig="still", seed=14,
+                           extra_args=["--scenario", str(sc), "--wait-client"])
     ln = link_factory(emu.url)
     early = ln.wait_for("RC_INPUT", lambda m: m.signal == 1)
     assert early.t_us < 1_000_000 and abs(early.channels[2] - 1000) <= 2
