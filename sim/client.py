@@ -12,6 +12,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import weakref
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from types import TracebackType
@@ -52,6 +53,10 @@ def _write_params(params: Mapping[str, Any], path: Path) -> None:
     path.write_text("\n".join(lines), encoding="utf-8")
 
 
+def _remove_quietly(path: Path) -> None:
+    path.unlink(missing_ok=True)
+
+
 class EmulatorProcess:
     """A running ``python -m rotorlink.sim``. Use as a context manager, or call stop()."""
 
@@ -59,8 +64,12 @@ class EmulatorProcess:
                  timeout: float = START_TIMEOUT_S) -> None:
         self._tmp = tmpdir
         self.argv = argv
-        self._stderr_path = Path(tempfile.mkstemp(prefix="rotorlink-sim-", suffix=".log")[1])
-        self._stderr = open(self._stderr_path, "wb")  # noqa: SIM115
+        fd, stderr_name = tempfile.mkstemp(prefix="rotorlink-sim-", suffix=".log")
+        self._stderr_path = Path(stderr_name)
+        self._stderr = os.fdopen(fd, "wb")
+        # the log outlives stop() (stderr_text stays readable) but not the object:
+        # a caller that never uses the context manager leaves no file behind
+        self._stderr_cleanup = weakref.finalize(self, _remove_quietly, self._stderr_path)
         env = dict(os.environ)
         env["PYTHONUNBUFFERED"] = "1"
         self.proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=self._stderr,
@@ -198,7 +207,8 @@ class EmulatorProcess:
     @property
     def stderr_text(self) -> str:
         """What the emulator logged so far."""
-        self._stderr.flush()
+        if not self._stderr.closed:
+            self._stderr.flush()
         return self._stderr_path.read_text(errors="replace")
 
     # ---- lifetime ----------------------------------------------------------------------
@@ -233,7 +243,7 @@ class EmulatorProcess:
     def __exit__(self, t: type[BaseException] | None, v: BaseException | None,
                  tb: TracebackType | None) -> None:
         self.stop()
-        self._stderr_path.unlink(missing_ok=True)
+        self._stderr_cleanup()
 
 
 def launch(rig: str = "stand", seed: int = 1, speed: str | float = "max",
