@@ -12,6 +12,7 @@ timeout, and two processes building into the shared build/ at once race.
 
 from __future__ import annotations
 
+import signal
 import sys
 
 import pytest
@@ -26,7 +27,20 @@ def pytest_addoption(parser: pytest.Parser) -> None:
     )
 
 
+def _default_sigint_for_children() -> None:
+    """A suite started as a background job of a non-interactive shell
+    (`make test &`, a CI script) inherits SIGINT ignored, and every child
+    it starts inherits that across exec: a test that presses Ctrl-C on a
+    flasher or a bench run would then see the child ignore it (the flasher
+    ran on into a cut line and failed its 0x7F sync). rotorlink keeps an
+    inherited SIG_IGN, as a program run with `&` should; the tests model a
+    user at a terminal, so the suite restores the default first."""
+    if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
 def pytest_configure(config: pytest.Config) -> None:
+    _default_sigint_for_children()
     if hasattr(config, "workerinput"):  # an xdist worker: the controller built it
         return
     if config.option.collectonly or config.option.help:

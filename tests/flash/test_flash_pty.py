@@ -332,11 +332,6 @@ def test_rotorlink_flash_cli_end_to_end(rom: PtyBootloader, firmware) -> None:
     assert flash_content(rom, img.span) == img.contiguous()
 
 
-@pytest.mark.xfail(
-    reason="open defect: in full-suite runs of a fresh clone (2 of 2) the flasher exits 1 "
-    "('ROM does not answer the 0x7F sync') instead of 130 after the Ctrl-C; alone, and "
-    "in loaded reruns of this file, it passes. Not explained yet (closing note).",
-    strict=False)
 def test_ctrl_c_leaves_the_rom_ready_for_a_rerun(firmware) -> None:
     elf = firmware(version=(6, 2, 0), fill=20000)
     img = load_image(elf)
