@@ -50,6 +50,24 @@ LOWER = {"name": "lower", "esc_channel": 1, "pitch_channel": 3, "rpm_channel": 1
          "pulses_per_rev": 2, "prop_diameter_m": 0.34}
 
 
+def stand_toml(name: str = "emulated stand", max_throttle_pct: float = 80.0,
+               prop_diameter_m: float | None = None, settle_and_run: bool = True) -> str:
+    """BASE's one-rotor stand as the TOML text a user writes: [stand] with the
+    rotor `upper` (ESC 0, pitch servo 2, RPM input 0), [limits] and, for a
+    `--stand` file, BASE's [settle] window and [run] zero time. Lines keep
+    their order and count: test_profile's errors name line numbers ([stand]
+    is line 1 of this text, `esc_channel` line 5, [limits] line 8 without a
+    diameter)."""
+    diameter = "" if prop_diameter_m is None else f"prop_diameter_m = {prop_diameter_m}\n"
+    text = (f'[stand]\nname = "{name}"\n[[stand.rotor]]\nname = "upper"\n'
+            "esc_channel = 0\npitch_channel = 2\nrpm_channel = 0\n" + diameter
+            + "[limits]\nthrust_n = 8.0\ntorque_nm = 0.4\ncurrent_a = 20.0\npower_w = 200.0\n"
+            f"rpm = 6000.0\nvoltage_sag_v = 1.5\nmax_throttle_pct = {max_throttle_pct}\n")
+    if settle_and_run:
+        text += "[settle]\nwindow_s = 0.2\n[run]\nzero_s = 0.3\n"
+    return text
+
+
 def make_profile(segments: list[dict[str, Any]] | None = None, coaxial: bool = False,
                  **tables: dict[str, Any]) -> Profile:
     d = copy.deepcopy(BASE)

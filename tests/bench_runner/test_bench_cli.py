@@ -10,32 +10,11 @@ import sys
 from pathlib import Path
 
 import pytest
-from benchkit import LEAD, ONE_ROTOR, SPEED, THRUST_SCALE, TORQUE_SCALE, TRUTH
+from benchkit import LEAD, ONE_ROTOR, SPEED, THRUST_SCALE, TORQUE_SCALE, TRUTH, stand_toml
 from rotorlink import sim
 
 G0 = 9.80665
-STAND = """\
-[stand]
-name = "emulated stand"
-[[stand.rotor]]
-name = "upper"
-esc_channel = 0
-pitch_channel = 2
-rpm_channel = 0
-prop_diameter_m = 0.34
-[limits]
-thrust_n = 8.0
-torque_nm = 0.4
-current_a = 20.0
-power_w = 200.0
-rpm = 6000.0
-voltage_sag_v = 1.5
-max_throttle_pct = 80.0
-[settle]
-window_s = 0.2
-[run]
-zero_s = 0.3
-"""
+STAND = stand_toml(prop_diameter_m=0.34)
 
 
 # The CLI steps are separate processes: the board time between them is the

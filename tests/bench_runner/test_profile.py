@@ -8,26 +8,13 @@ import sys
 from pathlib import Path
 
 import pytest
+from benchkit import stand_toml
 from rotorlink.bench.errors import ProfileError
 from rotorlink.bench.profile import load_profile, shipped_profiles
 
-GOOD = """\
-name = "t"
-[stand]
-name = "s"
-[[stand.rotor]]
-name = "upper"
-esc_channel = 0
-pitch_channel = 2
-rpm_channel = 0
-[limits]
-thrust_n = 8.0
-torque_nm = 0.4
-current_a = 20.0
-power_w = 200.0
-rpm = 6000.0
-voltage_sag_v = 1.5
-max_throttle_pct = 60.0
+# the errors below name lines of this text: `name = "t"` is line 1, so the
+# stand's lines are stand_toml's plus one
+GOOD = 'name = "t"\n' + stand_toml(name="s", max_throttle_pct=60.0, settle_and_run=False) + """\
 [[segment]]
 kind = "ramp"
 from = 30

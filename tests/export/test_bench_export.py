@@ -14,37 +14,20 @@ import pyarrow.parquet as pq
 from rotorlink import sim
 from rotorlink.export.mcapfile import TOPIC_PREFIX, read_mcap
 
+# the bench runner's test helpers: the same stand file and emulator pacing
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "bench_runner"))
+from benchkit import LEAD, SPEED, stand_toml
+
 ROTORLINK = str(Path(sys.executable).with_name("rotorlink"))
-STAND = """\
-[stand]
-name = "emulated stand"
-[[stand.rotor]]
-name = "upper"
-esc_channel = 0
-pitch_channel = 2
-rpm_channel = 0
-[limits]
-thrust_n = 8.0
-torque_nm = 0.4
-current_a = 20.0
-power_w = 200.0
-rpm = 6000.0
-voltage_sag_v = 1.5
-max_throttle_pct = 80.0
-[settle]
-window_s = 0.2
-[run]
-zero_s = 0.3
-"""
+STAND = stand_toml()
 
 
 def test_bench_step_writes_parquet_and_mcap(tmp_path: Path) -> None:
     stand = tmp_path / "stand.toml"
     stand.write_text(STAND)
     out = tmp_path / "run.csv"
-    with sim.launch(rig="stand", seed=4, speed=20, params={"rotor.lower.present": 0},
-                    extra_args=("--pace-lead-ms", "5", "--pace-wait-s", "60",
-                                "--no-pty")) as emu:
+    with sim.launch(rig="stand", seed=4, speed=SPEED, params={"rotor.lower.present": 0},
+                    extra_args=LEAD) as emu:
         r = subprocess.run([ROTORLINK, "bench", "step", emu.url, "--levels", "30,45",
                             "--sample-s", "0.3", "--stand", str(stand), "--yes", "--raw",
                             "-o", str(out), "--parquet", "--mcap", "--timeout", "5"],
