@@ -404,19 +404,39 @@ static void models_power_on(uint64_t now)
     rc_rx_power_on(&E.rc, now);
 }
 
-/* The Cortex-M4 starts from the vector table at 0x08000000, whose first word
- * is the initial stack pointer (PM0214 2.3.4). Erased (a power cut between a
- * sector erase and the first write) there is nothing to start: the F405 has
- * no empty-flash check and locks up until it is reset with BOOT0 held high
+/* The Cortex-M4 starts from the vector table at 0x08000000: its first word is
+ * the initial stack pointer, its second the reset handler's address (PM0214
+ * 2.3.4). It runs nothing when either is erased, or when the handler points at
+ * erased flash: 0xFFFF is no Thumb instruction, so the first fetch faults, the
+ * HardFault handler (in the same erased code) faults again and the core locks
+ * up (PM0214 2.4.1, "Lockup"). Both happen after a power cut while flashing:
+ * between a sector erase and the first write, or, for a tool that writes in
+ * address order (stm32flash), after the vector blocks but before the code
+ * (and the image header at 0x200, which lies between them: an erased header
+ * over running code is therefore only ever an unstamped build). The F405 has
+ * no empty-flash check and stays locked until it is reset with BOOT0 held high
  * (README, flashing, Recovery). The emulator plays that user and comes up in
  * its ROM bootloader, counted apart (empty_flash_boots), so the re-flash after
  * such a power cut can be tested without a BOOT0 pin on a pty. */
-static bool flash_has_vectors(void)
+#define FLASH_BASE_ADDR 0x08000000u
+
+static uint32_t flash_word(const uint8_t *f, uint32_t off)
+{
+    return (uint32_t)f[off] | ((uint32_t)f[off + 1u] << 8) | ((uint32_t)f[off + 2u] << 16) |
+           ((uint32_t)f[off + 3u] << 24);
+}
+
+static bool flash_starts(void)
 {
     const uint8_t *f = hp_flash();
-    uint32_t sp = (uint32_t)f[0] | ((uint32_t)f[1] << 8) | ((uint32_t)f[2] << 16) |
-                  ((uint32_t)f[3] << 24);
-    return sp != 0xFFFFFFFFu;
+    uint32_t sp = flash_word(f, 0);
+    uint32_t reset = flash_word(f, 4) & ~1u; /* bit 0 is the Thumb bit */
+    if (sp == 0xFFFFFFFFu || reset < FLASH_BASE_ADDR ||
+        reset - FLASH_BASE_ADDR > HP_FLASH_SIZE - 2u) {
+        return false;
+    }
+    uint32_t off = reset - FLASH_BASE_ADDR;
+    return (f[off] & f[off + 1u]) != 0xFFu;
 }
 
 static void boot_firmware(void)
@@ -424,7 +444,7 @@ static void boot_firmware(void)
     E.mode = SIM_MODE_FIRMWARE;
     E.f[SIM_F_LOOP_HANG].on = false; /* a hang ends with the reset */
     E.boots++;
-    if (!flash_has_vectors()) {
+    if (!flash_starts()) {
         E.empty_flash_boots++;
         E.bootloader_entries++;
         E.mode = SIM_MODE_BOOTLOADER;
