@@ -23,7 +23,9 @@ from rotorlink.errors import BadMagic, CommandRefused, OutOfRange
 MOTOR = (0, "MOTOR", 1000, 2000, 1000, 1000, 1000)
 
 
-def wait_status(board: Board, pred: Any, timeout: float = 2.0) -> Any:
+def wait_status(board: Board, pred: Any, timeout: float = 30.0) -> Any:
+    """The first STATUS that matches `pred`. The cap only stops a broken run:
+    a host-paced emulator's board time moves as fast as a loaded host reads."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         st = board.status
@@ -66,7 +68,7 @@ class BoardSuite:
         with board.subscribe("IMU") as imu:
             samples = []
             while len(samples) < 300:
-                s = imu.get(timeout=2.0)
+                s = imu.get(timeout=30.0)
                 assert s is not None, "IMU stream stopped"
                 samples.append(s)
         stamps = [s.t_board_us for s in samples]
@@ -93,14 +95,23 @@ class BoardSuite:
         board.configure_stream("IMU", 100)
         try:
             with board.subscribe("IMU") as imu:
-                time.sleep(0.3)
-                imu.drain()
-                first = imu.get(timeout=1.0)
-                time.sleep(1.0)
-                rest = imu.drain()
-            assert first is not None and rest
-            span = rest[-1].t_board_us - first.t_board_us  # type: ignore[operator]
-            assert span / len(rest) == pytest.approx(10_000, rel=0.1)  # 100 Hz
+                # the ACK overtakes telemetry the board queued before it: skip
+                # samples until the new rate's spacing shows, then take 50 by count
+                got = [imu.get(timeout=30.0)]
+                while True:
+                    s = imu.get(timeout=30.0)
+                    assert s is not None and got[-1] is not None, "IMU stream stopped"
+                    assert s.t_board_us is not None and got[-1].t_board_us is not None
+                    if s.t_board_us - got[-1].t_board_us > 5000:
+                        break
+                    got.append(s)
+                rest = [s]
+                while len(rest) < 51:
+                    s = imu.get(timeout=30.0)
+                    assert s is not None, "IMU stream stopped"
+                    rest.append(s)
+            span = rest[-1].t_board_us - rest[0].t_board_us  # type: ignore[operator]
+            assert span / 50 == pytest.approx(10_000, rel=0.1)  # 100 Hz
         finally:
             board.configure_stream("IMU", 1000)
 
@@ -119,13 +130,12 @@ class BoardSuite:
         board.configure_output(*MOTOR)
         board.configure_failsafe(100, 300)
         board.set_outputs({0: 1000})
-        board.arm()
-        for _ in range(10):
-            board.set_outputs({0: 1200})
-            time.sleep(0.02)
-        wait_status(board, lambda st: st.arm_state == 1)
-        # stop streaming: the board's dead-man disarms it by itself
-        st = wait_status(board, lambda st: st.arm_state == 0, timeout=3.0)
+        board.arm()  # its ACK says the board armed
+        events0 = board.status.failsafe_events if board.status is not None else 0
+        board.set_outputs({0: 1200})
+        # stop streaming: the board's dead-man disarms it by itself (after 300 ms
+        # of board time: a STATUS showing it armed may never come on a loaded host)
+        st = wait_status(board, lambda st: st.arm_state == 0 and st.failsafe_events > events0)
         assert st.failsafe_events >= 1
 
     def test_disarmed_on_exit(self, url: str) -> None:
@@ -133,9 +143,8 @@ class BoardSuite:
         with rotorlink.connect(url, timeout=2.0) as b:
             b.configure_output(*MOTOR)
             b.set_outputs({0: 1000})
-            b.arm()
+            b.arm()  # its ACK says the board armed
             b.set_outputs({0: 1100})
-            wait_status(b, lambda st: st.arm_state == 1)
         with rotorlink.connect(url, timeout=2.0) as b:
             st = wait_status(b, lambda st: True)
             assert st.arm_state == 0
