@@ -17,3 +17,20 @@ check-protocol-py: bootstrap
 	@$(PY) protocol/make_vectors.py --check
 
 check-generated: check-protocol-py
+
+# The streaming decoder's optional C helper (host/rotorlink/protocol/_fastdecode.c),
+# a CPython extension built in place beside codec.py for the venv's Python; the
+# codec falls back to its pure-Python paths when it is missing. Built before the
+# tests (which run both paths) and the benchmark.
+#   make proto-ext
+PROTO_EXT_SRC := host/rotorlink/protocol/_fastdecode.c
+.PHONY: proto-ext
+proto-ext: bootstrap
+	@inc=$$($(PY) -c 'import sysconfig; print(sysconfig.get_paths()["include"])') && \
+	suf=$$($(PY) -c 'import sysconfig; print(sysconfig.get_config_var("EXT_SUFFIX"))') && \
+	out=host/rotorlink/protocol/_fastdecode$$suf && \
+	if [ ! -e "$$out" ] || [ $(PROTO_EXT_SRC) -nt "$$out" ]; then \
+	  $(HOST_CC) -std=c11 -Wall -Wextra -Werror -Wshadow -Wconversion -Wno-sign-conversion \
+	    -O2 -fPIC -shared -I"$$inc" $(PROTO_EXT_SRC) -o "$$out.tmp" && mv "$$out.tmp" "$$out"; \
+	fi
+bench-protocol-py test-py: proto-ext

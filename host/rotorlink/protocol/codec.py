@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 import zlib
 from collections.abc import Callable, Iterable
 from enum import StrEnum
@@ -208,6 +209,29 @@ _first = itemgetter(0)
 _second = itemgetter(1)
 
 
+# feed(decoder, data): a list, (list, rest) or None (see _fastdecode.c)
+_FastFeed = Callable[["StreamDecoder", bytes], Any]
+
+
+def _load_fast() -> _FastFeed | None:
+    """The C helper's feed (``_fastdecode.c``), set up with this catalogue's layouts;
+    None where it is not built (the pure-Python paths then do its work, with the
+    same results: the tests run both)."""
+    try:
+        _fastdecode = importlib.import_module("rotorlink.protocol._fastdecode")
+    except ImportError:
+        return None
+    _fastdecode.setup(CRC_INIT, CRC_RESIDUE, [
+        (s.msg_id, BY_ID[s.msg_id], s.frame_size, s.payload_struct.format)
+        for s in MESSAGES.values() if not s.max_tail])
+    feed: _FastFeed = _fastdecode.feed
+    return feed
+
+
+#: The C helper's feed, or None (tests set it to None to run the Python paths).
+_fast_feed = _load_fast()
+
+
 def _decode_all(parts: list[bytes]) -> tuple[list[bytes], set[int]] | None:
     """Every part COBS-decoded, if every one is a frame of 6..246 bytes with a good CRC,
     and the set of their lengths.
@@ -242,6 +266,12 @@ def _tail_message(ent: _Entry, raw: bytes) -> Message | None:
         return None
     fixed = spec.payload_struct.unpack_from(raw, 2)
     return ent[1]((raw[0], raw[1], *fixed, bytes(raw[lo - 4:n - 4])))
+
+
+def _as_bytes(data: object) -> bytes:
+    if not isinstance(data, bytes | bytearray | memoryview):
+        raise ProtocolError(f"StreamDecoder.feed takes bytes, not {type(data).__name__}")
+    return bytes(data)
 
 
 class StreamDecoder:
@@ -282,54 +312,87 @@ class StreamDecoder:
 
     def feed(self, data: bytes | bytearray | memoryview) -> list[Message | DecodeError]:
         """Decode ``data``; return the messages and errors of every frame it completes."""
+        fast = _fast_feed
+        if fast is not None and type(data) is bytes:
+            # The C helper takes the read on the decoder's own state when it can
+            # (the sequence known, no oversized frame in progress): every healthy
+            # fixed-size frame in one call, stopping at any other frame, which the
+            # general path then judges (see _fastdecode.c).
+            r = fast(self, data)
+            if type(r) is list:
+                return r
+            if r is not None:
+                return r[0] + self._resume(fast, r[1])
         if type(data) is not bytes:
-            if not isinstance(data, bytes | bytearray | memoryview):
-                raise ProtocolError(f"StreamDecoder.feed takes bytes, not "
-                                    f"{type(data).__name__}")
-            data = bytes(data)
-        if not self._over:
-            # Small reads (a CAN frame, a low-latency serial read) come in far more
-            # often than frames end: a read without a delimiter only extends the frame
-            # in progress, and one that completes a few healthy frames is judged by the
-            # same checks as the bulk path, with no per-call set-up beyond them.
-            if 0 not in data:
+            data = _as_bytes(data)
+        # Small reads (a CAN frame, a low-latency serial read) come in far more often
+        # than frames end: a read without a delimiter only extends the frame in
+        # progress, and one that completes a few healthy frames (the sequence known)
+        # is judged by the same checks as the bulk path with no per-call set-up.
+        # Anything else, or any doubt, goes to the general path below, which judges
+        # the same bytes from the same state: nothing here changes state before
+        # every frame of the read has passed.
+        if 0 not in data:
+            if not self._over:
                 pend = self._pend + data
                 if len(pend) > MAX_COLLECTED:
                     self._over = True
                     pend = pend[:MAX_COLLECTED]
                 self._pend = pend
-                return []
-            exp = self._expected
-            if exp >= 0:
-                # A few healthy frames (inlined: a method call costs as much as a
-                # frame here): each must be a fixed-size message of its catalogue
-                # length with a good CRC, else the general path below judges the
-                # same bytes, nothing having changed. ent[0] is 6..246 for a
-                # fixed-size message and -1 for a tail message.
-                parts = (self._pend + data if self._pend else data).split(b"\0")
-                tail = parts.pop()
-                if len(parts) < _BULK_MIN and len(tail) <= MAX_COLLECTED:
-                    got: list[Message | DecodeError] = []
-                    gaps = 0
-                    try:
-                        for part in parts:
-                            raw = _cobs_decode(part)
-                            ent = _TABLE[raw[1]] if len(raw) > 1 else None
-                            if ent is None or len(raw) != ent[0] \
-                                    or zlib.crc32(raw, CRC_INIT) != CRC_RESIDUE:
-                                break
-                            s = raw[0]
-                            gaps += (s - exp) & 0xFF
-                            exp = (s + 1) & 0xFF
-                            got.append(ent[1](ent[2](raw)))
-                        else:
-                            self._pend = tail
-                            self._expected = exp
-                            self.frames_ok += len(got)
-                            self.seq_gaps += gaps
-                            return got
-                    except _CobsDecodeError:
-                        pass
+            return []
+        exp = self._expected
+        if exp >= 0 and not self._over:
+            parts = (self._pend + data).split(b"\0")
+            tail = parts.pop()
+            if len(parts) < _BULK_MIN and len(tail) <= MAX_COLLECTED:
+                # Inlined (a method call costs as much as a frame here): each frame
+                # must be a fixed-size message of its catalogue length with a good
+                # CRC, else the general path judges the same bytes, nothing having
+                # changed.
+                done: list[Message | DecodeError] = []
+                gaps = 0
+                try:
+                    for part in parts:
+                        raw = _cobs_decode(part)
+                        mid = raw[1]
+                        if len(raw) != _FIXED_LEN[mid] \
+                                or zlib.crc32(raw, CRC_INIT) != CRC_RESIDUE:
+                            break
+                        s = raw[0]
+                        gaps += (s - exp) & 0xFF
+                        exp = (s + 1) & 0xFF
+                        done.append(_CLS[mid](_UNPACK[mid](raw)))
+                    else:
+                        self._pend = tail
+                        self._expected = exp
+                        self.frames_ok += len(done)
+                        self.seq_gaps += gaps
+                        return done
+                except (_CobsDecodeError, IndexError):
+                    pass     # not COBS, or under two bytes: the general path judges it
+        return self._general(data)
+
+    def _resume(self, fast: _FastFeed, buf: bytes) -> list[Message | DecodeError]:
+        """The rest of a read after the C helper stopped at a frame it does not
+        deliver (an error, a tail message) or at a frame in progress longer than any
+        frame: the general path judges that frame, the helper goes on after it."""
+        out: list[Message | DecodeError] = []
+        while True:
+            if 0 not in buf:
+                return out + self._general(buf)
+            end = buf.index(0) + 1
+            out += self._general(buf[:end])
+            buf = buf[end:]
+            r = fast(self, buf)
+            if r is None:        # nothing changed: a frame in progress too long
+                return out + self._general(buf)
+            if type(r) is list:
+                return out + r
+            out += r[0]
+            buf = r[1]
+
+    def _general(self, data: bytes) -> list[Message | DecodeError]:
+        """Every frame ``data`` completes, each judged (SPEC.md section 2)."""
         out: list[Message | DecodeError] = []
         errors_before = self._errors()
         if self._over:                       # discarding an oversized frame

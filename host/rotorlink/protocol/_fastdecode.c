@@ -1,0 +1,382 @@
+/* The streaming decoder's healthy-frame path in C (optional: codec.py falls back
+ * to its pure-Python path when this module is not built).
+ *
+ * decode(buf, expected_seq) walks the frames of buf that end in a delimiter and
+ * builds the typed message of each one that is a fixed-size catalogue message of
+ * its length with a good CRC: COBS decode, CRC-32 (zlib's), then the message
+ * class's tuple filled straight from the bytes, by the per-id layout codec.py
+ * passes to setup(). It stops at the first frame that is anything else, so the
+ * Python decoder judges that frame (and counts its error) exactly as it would
+ * have: this module only ever delivers what the Python path would deliver.
+ *
+ * Why C: at the reads a serial port or a CAN bus hands over (8 to 64 bytes, one
+ * or two frames), a frame costs about ten Python-level calls and a tuple copy
+ * (struct.unpack, then the class); here it is one call per read.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+
+#include <stdint.h>
+#include <string.h>
+
+#define MAX_COLLECTED 247 /* most bytes collected for one frame (COBS of 246) */
+#define MIN_FRAME 6       /* seq, id, CRC */
+#define MAX_VALUES 246
+
+typedef struct {
+    PyTypeObject *cls;           /* NULL: not a fixed-size catalogue message */
+    uint8_t raw_len;             /* decoded frame bytes, seq..CRC */
+    uint8_t nvals;               /* values after seq and id */
+    char codes[MAX_VALUES];      /* one code per value: B b H h I i Q q f; x skips */
+    uint8_t skip[MAX_VALUES];    /* pad bytes before each value */
+} layout_t;
+
+static layout_t layouts[256];
+static uint32_t crc_table[256];
+static uint32_t crc_init;    /* zlib.crc32 state after the protocol version byte */
+static uint32_t crc_residue; /* crc32 of a frame followed by its own CRC */
+static int ready;
+
+static void make_crc_table(void) {
+    for (uint32_t i = 0; i < 256; i++) {
+        uint32_t c = i;
+        for (int k = 0; k < 8; k++) c = (c & 1u) ? (c >> 1) ^ 0xEDB88320u : c >> 1;
+        crc_table[i] = c;
+    }
+}
+
+/* zlib.crc32(data, init) */
+static uint32_t crc32_update(uint32_t init, const uint8_t *p, size_t n) {
+    uint32_t c = ~init;
+    while (n--) c = crc_table[(c ^ *p++) & 0xFFu] ^ (c >> 8);
+    return ~c;
+}
+
+static int value_size(char code) {
+    switch (code) {
+    case 'B': case 'b': return 1;
+    case 'H': case 'h': return 2;
+    case 'I': case 'i': case 'f': return 4;
+    case 'Q': case 'q': return 8;
+    default: return -1;
+    }
+}
+
+/* One Python value of the given code at p (little-endian). */
+static PyObject *value_at(char code, const uint8_t *p) {
+    switch (code) {
+    case 'B': return PyLong_FromLong(p[0]);
+    case 'b': return PyLong_FromLong((int8_t)p[0]);
+    case 'H': return PyLong_FromLong((long)(p[0] | (p[1] << 8)));
+    case 'h': return PyLong_FromLong((int16_t)(uint16_t)(p[0] | (p[1] << 8)));
+    case 'I': case 'i': case 'f': {
+        uint32_t u = (uint32_t)p[0] | ((uint32_t)p[1] << 8) | ((uint32_t)p[2] << 16)
+                     | ((uint32_t)p[3] << 24);
+        if (code == 'I') return PyLong_FromUnsignedLong(u);
+        if (code == 'i') return PyLong_FromLong((int32_t)u);
+        float f;
+        memcpy(&f, &u, sizeof f);
+        return PyFloat_FromDouble((double)f);
+    }
+    case 'Q': case 'q': {
+        uint64_t u = 0;
+        for (int k = 7; k >= 0; k--) u = (u << 8) | p[k];
+        if (code == 'Q') return PyLong_FromUnsignedLongLong(u);
+        return PyLong_FromLongLong((int64_t)u);
+    }
+    default:
+        PyErr_SetString(PyExc_SystemError, "_fastdecode: bad layout code");
+        return NULL;
+    }
+}
+
+/* setup(crc_init, crc_residue, entries): entries is a sequence of
+ * (msg_id, cls, raw_len, fmt) with fmt the struct format of the payload
+ * (little-endian codes with repeat counts, as MessageSpec.payload_struct has). */
+static PyObject *fd_setup(PyObject *self, PyObject *args) {
+    (void)self;
+    unsigned long init, residue;
+    PyObject *entries;
+    if (!PyArg_ParseTuple(args, "kkO", &init, &residue, &entries)) return NULL;
+    PyObject *seq = PySequence_Fast(entries, "_fastdecode.setup: entries must be a sequence");
+    if (!seq) return NULL;
+    for (int i = 0; i < 256; i++) Py_CLEAR(layouts[i].cls);
+    memset(layouts, 0, sizeof layouts);
+    Py_ssize_t n = PySequence_Fast_GET_SIZE(seq);
+    for (Py_ssize_t i = 0; i < n; i++) {
+        int mid, raw_len;
+        PyObject *cls;
+        const char *fmt;
+        if (!PyArg_ParseTuple(PySequence_Fast_GET_ITEM(seq, i), "iO!is", &mid, &PyType_Type,
+                              &cls, &raw_len, &fmt))
+            goto fail;
+        if (mid < 0 || mid > 255 || raw_len < MIN_FRAME || raw_len > MAX_COLLECTED - 1
+            || !PyType_IsSubtype((PyTypeObject *)cls, &PyTuple_Type)) {
+            PyErr_SetString(PyExc_ValueError, "_fastdecode.setup: bad entry");
+            goto fail;
+        }
+        layout_t *lay = &layouts[mid];
+        int size = 2, count = 0, pad = 0;
+        for (const char *c = fmt; *c; c++) {
+            if (*c == '<') continue;
+            int rep = 0;
+            while (*c >= '0' && *c <= '9') rep = rep * 10 + (*c++ - '0');
+            if (!*c) break;
+            if (rep == 0) rep = 1;
+            if (*c == 'x') {
+                pad += rep;
+                size += rep;
+                continue;
+            }
+            int vs = value_size(*c);
+            if (vs < 0 || count + rep > MAX_VALUES) {
+                PyErr_Format(PyExc_ValueError, "_fastdecode.setup: format %s", fmt);
+                goto fail;
+            }
+            for (int k = 0; k < rep; k++) {
+                lay->codes[count] = *c;
+                lay->skip[count] = (uint8_t)pad;
+                pad = 0;
+                count++;
+                size += vs;
+            }
+        }
+        if (size + 4 != raw_len) {
+            PyErr_Format(PyExc_ValueError, "_fastdecode.setup: id %d: format %s is %d bytes, "
+                         "frame %d", mid, fmt, size + 4, raw_len);
+            goto fail;
+        }
+        Py_INCREF(cls);
+        lay->cls = (PyTypeObject *)cls;
+        lay->raw_len = (uint8_t)raw_len;
+        lay->nvals = (uint8_t)count;
+    }
+    Py_DECREF(seq);
+    make_crc_table();
+    crc_init = (uint32_t)init;
+    crc_residue = (uint32_t)residue;
+    ready = 1;
+    Py_RETURN_NONE;
+fail:
+    Py_DECREF(seq);
+    for (int i = 0; i < 256; i++) Py_CLEAR(layouts[i].cls);
+    ready = 0;
+    return NULL;
+}
+
+/* The message of one decoded frame, or NULL (an exception set) */
+static PyObject *build(const layout_t *lay, const uint8_t *raw) {
+    PyObject *t = lay->cls->tp_alloc(lay->cls, 2 + lay->nvals);
+    if (!t) return NULL;
+    PyObject *v;
+    if (!(v = PyLong_FromLong(raw[0]))) goto fail;
+    PyTuple_SET_ITEM(t, 0, v);
+    if (!(v = PyLong_FromLong(raw[1]))) goto fail;
+    PyTuple_SET_ITEM(t, 1, v);
+    const uint8_t *p = raw + 2;
+    for (int k = 0; k < lay->nvals; k++) {
+        char code = lay->codes[k];
+        p += lay->skip[k];
+        if (!(v = value_at(code, p))) goto fail;
+        PyTuple_SET_ITEM(t, 2 + k, v);
+        p += value_size(code);
+    }
+    return t;
+fail:
+    Py_DECREF(t);
+    return NULL;
+}
+
+static PyObject *s_pend, *s_over, *s_expected, *s_frames_ok, *s_seq_gaps, *empty;
+
+/* obj.name += add (add > 0) */
+static int add_to(PyObject *obj, PyObject *name, long add) {
+    PyObject *v = PyObject_GetAttr(obj, name);
+    if (!v) return -1;
+    PyObject *a = PyLong_FromLong(add);
+    PyObject *sum = a ? PyNumber_Add(v, a) : NULL;
+    Py_DECREF(v);
+    Py_XDECREF(a);
+    if (!sum) return -1;
+    int rc = PyObject_SetAttr(obj, name, sum);
+    Py_DECREF(sum);
+    return rc;
+}
+
+/* feed(decoder, data) -> list | (list, rest) | None
+ *
+ * The StreamDecoder's fast path for one read of bytes, on the decoder's own state
+ * (_pend, _over, _expected, frames_ok, seq_gaps):
+ * - None: nothing was changed and the Python path must take the read (the
+ *   sequence is not known yet, an oversized frame is being discarded, or the
+ *   frame in progress would outgrow 247 bytes);
+ * - a list: every frame the read completes was a healthy fixed-size frame, all
+ *   delivered, and _pend holds the frame in progress;
+ * - (list, rest): the frames before rest were delivered (state updated, _pend
+ *   emptied); rest starts with a frame that the Python path must judge. */
+static PyObject *fd_feed(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 2 || !PyBytes_CheckExact(args[1])) {
+        PyErr_SetString(PyExc_TypeError, "_fastdecode.feed(decoder, bytes)");
+        return NULL;
+    }
+    if (!ready) {
+        PyErr_SetString(PyExc_RuntimeError, "_fastdecode.feed before setup");
+        return NULL;
+    }
+    PyObject *dec = args[0], *data = args[1];
+    PyObject *pend = NULL, *buf = NULL, *out = NULL, *rest = NULL;
+    PyObject *over = PyObject_GetAttr(dec, s_over);
+    if (!over) return NULL;
+    int is_over = PyObject_IsTrue(over);
+    Py_DECREF(over);
+    if (is_over < 0) return NULL;
+    Py_ssize_t dn = PyBytes_GET_SIZE(data);
+    const char *dp = PyBytes_AS_STRING(data);
+    int has_zero = memchr(dp, 0, (size_t)dn) != NULL;
+    if (is_over) {
+        if (has_zero) Py_RETURN_NONE;
+        return PyList_New(0);    /* still discarding: nothing to keep */
+    }
+    pend = PyObject_GetAttr(dec, s_pend);
+    if (!pend) return NULL;
+    if (!PyBytes_CheckExact(pend)) {
+        Py_DECREF(pend);
+        Py_RETURN_NONE;
+    }
+    Py_ssize_t pn = PyBytes_GET_SIZE(pend);
+    if (!has_zero) {
+        if (pn + dn > MAX_COLLECTED) {
+            Py_DECREF(pend);
+            Py_RETURN_NONE;
+        }
+        PyObject *np = pn ? PyBytes_FromStringAndSize(NULL, pn + dn) : (Py_INCREF(data), data);
+        if (np && pn) {
+            memcpy(PyBytes_AS_STRING(np), PyBytes_AS_STRING(pend), (size_t)pn);
+            memcpy(PyBytes_AS_STRING(np) + pn, dp, (size_t)dn);
+        }
+        Py_DECREF(pend);
+        if (!np) return NULL;
+        int rc = PyObject_SetAttr(dec, s_pend, np);
+        Py_DECREF(np);
+        return rc < 0 ? NULL : PyList_New(0);
+    }
+    PyObject *e = PyObject_GetAttr(dec, s_expected);
+    if (!e) goto error;
+    long expected = PyLong_AsLong(e);
+    Py_DECREF(e);
+    if (expected == -1 && PyErr_Occurred()) goto error;
+    if (expected < 0 || expected > 255) {
+        Py_DECREF(pend);
+        Py_RETURN_NONE;
+    }
+    const uint8_t *p;
+    Py_ssize_t n;
+    if (pn) {
+        buf = PyBytes_FromStringAndSize(NULL, pn + dn);
+        if (!buf) goto error;
+        memcpy(PyBytes_AS_STRING(buf), PyBytes_AS_STRING(pend), (size_t)pn);
+        memcpy(PyBytes_AS_STRING(buf) + pn, dp, (size_t)dn);
+        p = (const uint8_t *)PyBytes_AS_STRING(buf);
+        n = pn + dn;
+    } else {
+        p = (const uint8_t *)dp;
+        n = dn;
+    }
+    Py_ssize_t pos = 0;
+    long gaps = 0, frames = 0;
+    int exp = (int)expected, stopped = 0;
+    out = PyList_New(0);
+    if (!out) goto error;
+    uint8_t raw[MAX_COLLECTED];
+    for (;;) {
+        const uint8_t *q = memchr(p + pos, 0, (size_t)(n - pos));
+        if (!q) break;
+        Py_ssize_t end = q - p, len = end - pos;
+        stopped = 1;
+        if (len < MIN_FRAME + 1 || len > MAX_COLLECTED) break;
+        /* COBS: code c, then c-1 data bytes, then a 0x00 unless c is 0xFF or the
+         * block ends the frame. The input holds no 0x00 (cut at them). */
+        Py_ssize_t i = pos, r = 0;
+        int ok = 1;
+        while (i < end) {
+            unsigned code = p[i++];
+            Py_ssize_t blk = (Py_ssize_t)code - 1;
+            if (i + blk > end) {
+                ok = 0;
+                break;
+            }
+            memcpy(raw + r, p + i, (size_t)blk);
+            r += blk;
+            i += blk;
+            if (i < end && code != 0xFF) raw[r++] = 0;
+        }
+        if (!ok || r < 2) break;
+        const layout_t *lay = &layouts[raw[1]];
+        if (!lay->cls || r != lay->raw_len
+            || crc32_update(crc_init, raw, (size_t)r) != crc_residue)
+            break;
+        PyObject *m = build(lay, raw);
+        if (!m) goto error;
+        if (PyList_Append(out, m) < 0) {
+            Py_DECREF(m);
+            goto error;
+        }
+        Py_DECREF(m);
+        gaps += (raw[0] - exp) & 0xFF;
+        exp = (raw[0] + 1) & 0xFF;
+        frames++;
+        pos = end + 1;
+        stopped = 0;
+    }
+    if (!stopped && n - pos > MAX_COLLECTED) stopped = 1;  /* Python sets _over */
+    rest = PyBytes_FromStringAndSize((const char *)p + pos, n - pos);
+    if (!rest) goto error;
+    if (frames) {
+        PyObject *x = PyLong_FromLong(exp);
+        if (!x) goto error;
+        int rc = PyObject_SetAttr(dec, s_expected, x);
+        Py_DECREF(x);
+        if (rc < 0 || add_to(dec, s_frames_ok, frames) < 0
+            || (gaps && add_to(dec, s_seq_gaps, gaps) < 0))
+            goto error;
+    }
+    if (PyObject_SetAttr(dec, s_pend, stopped ? empty : rest) < 0) goto error;
+    Py_DECREF(pend);
+    Py_XDECREF(buf);
+    if (!stopped) {
+        Py_DECREF(rest);
+        return out;
+    }
+    return Py_BuildValue("(NN)", out, rest);
+error:
+    Py_XDECREF(pend);
+    Py_XDECREF(buf);
+    Py_XDECREF(out);
+    Py_XDECREF(rest);
+    return NULL;
+}
+
+static PyMethodDef methods[] = {
+    {"setup", fd_setup, METH_VARARGS, "Per-id layouts and the CRC constants."},
+    {"feed", (PyCFunction)(void (*)(void))fd_feed, METH_FASTCALL,
+     "The StreamDecoder's fast path for one read (see the comment in the source)."},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT, "_fastdecode",
+    "The streaming decoder's healthy-frame path in C (see codec.py).", -1, methods,
+    NULL, NULL, NULL, NULL,
+};
+
+PyMODINIT_FUNC PyInit__fastdecode(void) {
+    if (!(s_pend = PyUnicode_InternFromString("_pend"))
+        || !(s_over = PyUnicode_InternFromString("_over"))
+        || !(s_expected = PyUnicode_InternFromString("_expected"))
+        || !(s_frames_ok = PyUnicode_InternFromString("frames_ok"))
+        || !(s_seq_gaps = PyUnicode_InternFromString("seq_gaps"))
+        || !(empty = PyBytes_FromStringAndSize(NULL, 0)))
+        return NULL;
+    return PyModule_Create(&module);
+}

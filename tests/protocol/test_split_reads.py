@@ -1,0 +1,210 @@
+"""A recorded stream decodes the same whichever way the reads cut it, on both paths.
+
+The streaming decoder has a C helper (``_fastdecode.c``, built by ``make
+proto-ext``) for healthy fixed-size frames and pure-Python paths that do the same
+work where it is not built. Every test here runs on both, and compares each
+against one-shot decode of the whole stream (which the golden vectors pin down):
+the events (messages with their type and raw values, errors with their kind,
+bytes, seq, id and version), all nine counters, and the bytes held between reads.
+
+The stream is an emulated thrust-stand run (the benchmark's recording, shortened)
+with damage spliced in: every golden vector between delimiters (corrupt frames,
+oversized runs, wrong versions, unknown ids, tail messages), a frame in progress
+longer than any frame, and healthy frames between them, so the fast paths meet
+each kind of frame at every position within a read.
+"""
+
+from __future__ import annotations
+
+import subprocess
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from protocol_testutil import load_vectors
+from rotorlink.protocol import (
+    CATALOGUE_HASH,
+    PROTOCOL_VERSION,
+    DecodeError,
+    Encoder,
+    Message,
+    StreamDecoder,
+    codec,
+)
+
+ROOT = Path(__file__).resolve().parents[2]
+ARM_MAGIC = 0x214D5241
+
+
+def _record_stand(ms: int) -> bytes:
+    """Board-to-host bytes of an emulated thrust-stand run of ``ms`` board ms."""
+    from rotorlink.sim import image
+    from rotorlink.sim.lib import Engine
+    eng = Engine()
+    eng.start("stand", 1)
+    eng.flash_load(image.default_image())
+    enc = Encoder()
+    out = []
+    eng.run(200_000)
+    out.append(eng.link_tx())
+    eng.link_rx(b"\0" + enc.encode("HELLO_REQ", proto_version=PROTOCOL_VERSION,
+                                   catalogue_hash=CATALOGUE_HASH))
+    eng.run(100_000)
+    out.append(eng.link_tx())
+    eng.link_rx(enc.encode("ARM", magic=ARM_MAGIC))
+    for k in range(ms // 5):
+        thr = 1000 + min(4 * k, 400)
+        eng.link_rx(enc.encode("SET_OUTPUTS", mask=0xFF,
+                               pulse_us=(thr, thr, 1500, 1500, 1500, 1500, 1500, 1500)))
+        for _ in range(20):
+            eng.run(250)
+            out.append(eng.link_tx())
+    return b"".join(out)
+
+
+@pytest.fixture(scope="module")
+def stand() -> bytes:
+    return _record_stand(400)
+
+
+@pytest.fixture(scope="module")
+def damaged(stand: bytes) -> bytes:
+    """The stand recording with every vector and an overlong run spliced in."""
+    frames = stand.split(b"\0")
+    out: list[bytes] = []
+    vectors = [bytes.fromhex(v["stream"]) for _, v in load_vectors()]
+    vectors.append(bytes(range(1, 256)) * 2)       # 510 bytes without a delimiter
+    for i, f in enumerate(frames[:-1]):
+        out.append(f + b"\0")
+        if i % 2 == 1 and vectors:
+            out += [b"\0", vectors.pop(0), b"\0"]
+    assert not vectors, "the recording is too short to hold every vector"
+    return b"".join(out) + frames[-1]
+
+
+def _helper() -> Callable[..., Any]:
+    """The C helper's feed, built first if this checkout has not built it yet."""
+    fast = codec._load_fast()
+    if fast is None and (ROOT / "mk" / "protocol_py.mk").exists():
+        res = subprocess.run(["make", "--no-print-directory", "-C", str(ROOT), "proto-ext"],
+                             capture_output=True, text=True, check=False)
+        assert res.returncode == 0, f"make proto-ext failed:\n{res.stdout}{res.stderr}"
+        fast = codec._load_fast()
+    if fast is None:
+        pytest.skip("not a checkout and the C helper is not installed: the Python path "
+                    "is tested alone")
+    return fast
+
+
+@pytest.fixture(params=["c", "python"])
+def path(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> Iterator[str]:
+    monkeypatch.setattr(codec, "_fast_feed", _helper() if request.param == "c" else None)
+    yield request.param
+
+
+def _canon(events: list[Message | DecodeError]) -> list[tuple[Any, ...]]:
+    out: list[tuple[Any, ...]] = []
+    for e in events:
+        if isinstance(e, Message):
+            out.append((type(e).__name__, tuple(e)))
+        else:
+            out.append(("error", e.kind.value, e.data, e.seq, e.msg_id, e.version))
+    return out
+
+
+def _one_shot(stream: bytes) -> tuple[list[tuple[Any, ...]], dict[str, int], int]:
+    d = StreamDecoder()
+    return _canon(d.feed(stream)), d.counters(), d.buffered
+
+
+def _in_reads(stream: bytes, cuts: list[int]) -> tuple[list[tuple[Any, ...]], dict[str, int],
+                                                        int, int]:
+    d = StreamDecoder()
+    got: list[Message | DecodeError] = []
+    most = 0
+    for a, b in zip([0, *cuts], [*cuts, len(stream)], strict=True):
+        got += d.feed(stream[a:b])
+        most = max(most, d.buffered)
+    return _canon(got), d.counters(), d.buffered, most
+
+
+def test_the_recording_is_what_the_tests_need(stand: bytes, damaged: bytes) -> None:
+    d = StreamDecoder()
+    events = d.feed(stand)
+    kinds = {type(e).__name__ for e in events}
+    # a healthy run of every stream a stand board sends, a TEXT (tail) among them
+    assert {"IMU", "LOADCELL", "RPM", "OUTPUTS", "STATUS", "TEXT"} <= kinds
+    assert d.frames_ok == len(events) > 300 and d.seq_gaps == 0
+    d = StreamDecoder()
+    d.feed(damaged)
+    c = d.counters()
+    assert all(c[k] > 0 for k in ("cobs_errors", "too_short", "oversize", "crc_errors",
+                                  "wrong_version", "unknown_id", "bad_length", "seq_gaps"))
+
+
+def test_one_shot_is_the_same_on_both_paths(damaged: bytes, monkeypatch: pytest.MonkeyPatch
+                                            ) -> None:
+    fast = _helper()
+    monkeypatch.setattr(codec, "_fast_feed", None)
+    python = _one_shot(damaged)
+    monkeypatch.setattr(codec, "_fast_feed", fast)
+    assert _one_shot(damaged) == python
+
+
+@pytest.mark.parametrize("size", range(1, 65))
+def test_reads_of_every_size_from_1_to_64(path: str, stand: bytes, damaged: bytes,
+                                          size: int) -> None:
+    for stream in (stand, damaged):
+        events, counters, pending = _one_shot(stream)
+        got, got_counters, got_pending, most = _in_reads(stream,
+                                                         list(range(size, len(stream), size)))
+        assert got == events
+        assert got_counters == counters
+        assert got_pending == pending
+        assert most <= 247
+
+
+def test_two_reads_split_at_every_byte(path: str, stand: bytes) -> None:
+    """The first 2 KiB cut in two at every offset (priming, then the fast paths)."""
+    stream = stand[:2048]
+    events, counters, pending = _one_shot(stream)
+    for k in range(len(stream) + 1):
+        got, got_counters, got_pending, _ = _in_reads(stream, [k])
+        assert (got, got_counters, got_pending) == (events, counters, pending), k
+
+
+def test_every_frame_boundary_of_the_damaged_stream(path: str, damaged: bytes) -> None:
+    """A read ending at each delimiter, one byte before it and one after it."""
+    events, counters, pending = _one_shot(damaged)
+    zeros = [i for i, b in enumerate(damaged) if b == 0]
+    for shift in (0, -1, 1):
+        cuts = sorted({z + 1 + shift for z in zeros} & set(range(1, len(damaged))))
+        got, got_counters, got_pending, most = _in_reads(damaged, cuts)
+        assert (got, got_counters, got_pending) == (events, counters, pending), shift
+        assert most <= 247
+
+
+def test_the_c_helper_takes_healthy_reads(stand: bytes, monkeypatch: pytest.MonkeyPatch
+                                          ) -> None:
+    """With the helper, healthy 64-byte reads never reach the Python paths."""
+    monkeypatch.setattr(codec, "_fast_feed", _helper())
+    d = StreamDecoder()
+    d.feed(stand[:4096])              # primes the sequence (the Python path's job)
+    calls = 0
+    general = d._general
+
+    def counted(data: bytes) -> list[Message | DecodeError]:
+        nonlocal calls
+        calls += 1
+        return general(data)
+
+    monkeypatch.setattr(d, "_general", counted)
+    rest = stand[4096:]
+    text_frames = sum(1 for e in StreamDecoder().feed(rest) if type(e).__name__ == "TEXT")
+    events = []
+    for i in range(0, len(rest), 64):
+        events += d.feed(rest[i:i + 64])
+    assert len(events) > 300
+    assert calls <= text_frames + 1   # a tail message (TEXT) is the Python path's, and
+    # the frame cut by the 4096-byte priming read may be judged there too
