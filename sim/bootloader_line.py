@@ -17,6 +17,10 @@ byte is in.
 ``baud`` may be a callable, asked for every chunk: the board's USART1 runs
 the protocol at 921600 and the ROM bootloader at the rate it autobauded to,
 so a benchmark can follow the emulator's mode (``truth()["mode"]``).
+
+``LinkProxy`` is what every such line shares (the flasher's tests build
+lines that cut or lose bytes on it): a loopback listener whose clients each
+get their own connection to the emulator's link.
 """
 
 from __future__ import annotations
@@ -27,30 +31,34 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
+from typing import Self
 
 
-class PacedLine:
-    """A TCP proxy pacing both directions at ``baud``; ``url`` is the client side."""
+class LinkProxy:
+    """A TCP proxy in front of the emulator's link (``socket://host:port``).
+    ``url`` is the client side, a free loopback port; every client it accepts
+    gets its own connection to the link, both sockets blocking and with
+    TCP_NODELAY (a line forwards each chunk as it comes, never held back for
+    an ACK), and ``_relay(client, board)`` moves the bytes between them.
+    ``start()`` or ``with`` starts accepting; ``close()`` stops."""
 
-    def __init__(
-        self, upstream: str, baud: int | Callable[[], int], bits_per_byte: int = 11
-    ) -> None:
-        if isinstance(baud, int) and baud <= 0:
-            raise ValueError(f"baud must be > 0, got {baud}")
+    thread_name = "link-proxy"
+
+    def __init__(self, upstream: str) -> None:
         host, port = upstream.removeprefix("socket://").rsplit(":", 1)
         self._upstream = (host, int(port))
-        self._baud = baud
-        self.bits_per_byte = bits_per_byte
-        self.bytes = [0, 0]  # host to board, board to host
         self._server = socket.create_server(("127.0.0.1", 0))
-        self._server.settimeout(0.1)
+        self._server.settimeout(0.1)  # so the accept loop sees close() soon
         self.url = f"socket://127.0.0.1:{self._server.getsockname()[1]}"
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._accept, name="paced-line", daemon=True)
+        self._thread = threading.Thread(target=self._accept, name=self.thread_name, daemon=True)
 
-    def __enter__(self) -> PacedLine:
+    def start(self) -> Self:
         self._thread.start()
         return self
+
+    def __enter__(self) -> Self:
+        return self.start()
 
     def __exit__(self, *exc: object) -> None:
         self.close()
@@ -71,13 +79,46 @@ class PacedLine:
                 return
             try:
                 board = socket.create_connection(self._upstream, timeout=5)
-            except OSError:
+            except OSError:  # the link is gone: the client sees its line close
                 client.close()
                 continue
-            for src, dst, d in ((client, board, 0), (board, client, 1)):
-                for s in (src, dst):
-                    s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-                threading.Thread(target=self._pump, args=(src, dst, d), daemon=True).start()
+            board.settimeout(None)  # the timeout was for the connect only
+            for s in (client, board):
+                s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            self._relay(client, board)
+
+    def _relay(self, client: socket.socket, board: socket.socket) -> None:
+        """Start what moves the bytes of one connection (threads: the accept
+        loop must go on)."""
+        raise NotImplementedError
+
+
+def shut_down(*socks: socket.socket) -> None:
+    """Shut both directions of each socket: a relay thread blocked reading
+    it wakes up (with an empty read) and ends."""
+    for s in socks:
+        with contextlib.suppress(OSError):
+            s.shutdown(socket.SHUT_RDWR)
+
+
+class PacedLine(LinkProxy):
+    """A TCP proxy pacing both directions at ``baud``; ``url`` is the client side."""
+
+    thread_name = "paced-line"
+
+    def __init__(
+        self, upstream: str, baud: int | Callable[[], int], bits_per_byte: int = 11
+    ) -> None:
+        if isinstance(baud, int) and baud <= 0:
+            raise ValueError(f"baud must be > 0, got {baud}")
+        super().__init__(upstream)
+        self._baud = baud
+        self.bits_per_byte = bits_per_byte
+        self.bytes = [0, 0]  # host to board, board to host
+
+    def _relay(self, client: socket.socket, board: socket.socket) -> None:
+        for src, dst, d in ((client, board, 0), (board, client, 1)):
+            threading.Thread(target=self._pump, args=(src, dst, d), daemon=True).start()
 
     def _pump(self, src: socket.socket, dst: socket.socket, direction: int) -> None:
         # The reader stamps each chunk when it arrives and works out, at the
@@ -93,7 +134,6 @@ class PacedLine:
         writer.start()
         line_free = 0.0  # when the simulated UART finishes its current byte
         try:
-            src.settimeout(None)
             while True:
                 data = src.recv(4096)
                 if not data:
@@ -110,9 +150,8 @@ class PacedLine:
                 queue.append(None)
                 ready.notify()
             writer.join()
+            shut_down(src, dst)
             for s in (src, dst):
-                with contextlib.suppress(OSError):
-                    s.shutdown(socket.SHUT_RDWR)
                 with contextlib.suppress(OSError):
                     s.close()
 

@@ -3,7 +3,6 @@ compiler (tests/flash/fw_fixture.c) and objcopy conversions."""
 
 from __future__ import annotations
 
-import contextlib
 import shutil
 import socket
 import subprocess
@@ -14,6 +13,7 @@ from pathlib import Path
 
 import pytest
 import serial
+from rotorlink.sim.bootloader_line import LinkProxy, shut_down
 
 HERE = Path(__file__).resolve().parent
 CC = "arm-none-eabi-gcc"
@@ -62,8 +62,6 @@ def objcopy(elf: Path, fmt: str) -> Path:
     return out
 
 
-
-
 def double_flip(chunk: bytes) -> bytes:
     """Flip bit 0 of two data bytes of a full WRITE MEMORY block (N = 0xFF,
     256 data bytes, checksum): the XOR checksum cannot see it."""
@@ -91,7 +89,7 @@ class OnlyFirst:
         return out
 
 
-class SlowProxy:
+class SlowProxy(LinkProxy):
     """A TCP proxy in front of the emulator's socket: host-to-board bytes at
     ``rate`` bytes/s (None: as fast as they come), optionally transformed by
     ``fault`` (a line that corrupts), so a test can interrupt or corrupt a
@@ -104,29 +102,15 @@ class SlowProxy:
         rate: float | None = None,
         fault: Callable[[bytes], bytes] | None = None,
     ) -> None:
-        host, port = upstream.removeprefix("socket://").rsplit(":", 1)
-        self._upstream = (host, int(port))
+        super().__init__(upstream)
         self.rate = rate
         self.fault = fault
         self.forwarded = 0
-        self._server = socket.create_server(("127.0.0.1", 0))
-        self._server.settimeout(0.1)
-        self.url = f"socket://127.0.0.1:{self._server.getsockname()[1]}"
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._accept, daemon=True)
-        self._thread.start()
+        self.start()
 
-    def _accept(self) -> None:
-        while not self._stop.is_set():
-            try:
-                client, _ = self._server.accept()
-            except TimeoutError:
-                continue
-            except OSError:
-                return
-            board = socket.create_connection(self._upstream)
-            for a, b, slow in ((client, board, True), (board, client, False)):
-                threading.Thread(target=self._pump, args=(a, b, slow), daemon=True).start()
+    def _relay(self, client: socket.socket, board: socket.socket) -> None:
+        for a, b, slow in ((client, board, True), (board, client, False)):
+            threading.Thread(target=self._pump, args=(a, b, slow), daemon=True).start()
 
     def _pump(self, src: socket.socket, dst: socket.socket, slow: bool) -> None:
         try:
@@ -144,17 +128,10 @@ class SlowProxy:
         except OSError:
             pass
         finally:
-            for s in (src, dst):
-                with contextlib.suppress(OSError):
-                    s.shutdown(socket.SHUT_RDWR)
-
-    def close(self) -> None:
-        self._stop.set()
-        self._server.close()
-        self._thread.join(2)
+            shut_down(src, dst)
 
 
-class RebootLine:
+class RebootLine(LinkProxy):
     """A TCP proxy in front of the emulator that loses one thing around the
     REBOOT frame, as a real line (or a firmware that resets too early) does.
 
@@ -172,37 +149,21 @@ class RebootLine:
     def __init__(self, upstream: str, lose: str, stray: bytes = b"") -> None:
         if lose not in ("ack", "reboot", "all"):
             raise ValueError(f"lose must be 'ack', 'reboot' or 'all', not {lose!r}")
-        host, port = upstream.removeprefix("socket://").rsplit(":", 1)
-        self._upstream = (host, int(port))
+        super().__init__(upstream)
         self.lose = lose
         self.stray = stray
         self.reboots = 0  # REBOOT frames seen from the host
         self.dropped = 0  # bytes not forwarded
-        self._server = socket.create_server(("127.0.0.1", 0))
-        self._server.settimeout(0.1)
-        self.url = f"socket://127.0.0.1:{self._server.getsockname()[1]}"
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._accept, daemon=True)
-        self._thread.start()
+        self.start()
 
-    def _accept(self) -> None:
-        while not self._stop.is_set():
-            try:
-                client, _ = self._server.accept()
-            except TimeoutError:
-                continue
-            except OSError:
-                return
-            board = socket.create_connection(self._upstream)
-            for s in (client, board):
-                s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            if self.reboots and self.stray:
-                board.sendall(self.stray)
-            rebooted = threading.Event()
-            threading.Thread(target=self._host_to_board, args=(client, board, rebooted),
-                             daemon=True).start()
-            threading.Thread(target=self._board_to_host, args=(board, client, rebooted),
-                             daemon=True).start()
+    def _relay(self, client: socket.socket, board: socket.socket) -> None:
+        if self.reboots and self.stray:
+            board.sendall(self.stray)
+        rebooted = threading.Event()
+        threading.Thread(target=self._host_to_board, args=(client, board, rebooted),
+                         daemon=True).start()
+        threading.Thread(target=self._board_to_host, args=(board, client, rebooted),
+                         daemon=True).start()
 
     def _host_to_board(self, src: socket.socket, dst: socket.socket,
                        rebooted: threading.Event) -> None:
@@ -222,7 +183,7 @@ class RebootLine:
         except OSError:
             pass
         finally:
-            _close_pair(src, dst)
+            shut_down(src, dst)
 
     def _board_to_host(self, src: socket.socket, dst: socket.socket,
                        rebooted: threading.Event) -> None:
@@ -235,18 +196,7 @@ class RebootLine:
         except OSError:
             pass
         finally:
-            _close_pair(src, dst)
-
-    def close(self) -> None:
-        self._stop.set()
-        self._server.close()
-        self._thread.join(2)
-
-
-def _close_pair(*socks: socket.socket) -> None:
-    for s in socks:
-        with contextlib.suppress(OSError):
-            s.shutdown(socket.SHUT_RDWR)
+            shut_down(src, dst)
 
 
 class CutAt:
