@@ -1,5 +1,5 @@
 """Fixtures for the flasher's tests: real ARM images from the cross compiler,
-and the ROM bootloader model served on a real pty."""
+the ROM bootloader model served on a real pty, and the emulator."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ import pytest
 from flash_helpers import Builder, build_elf
 from rotorlink.flash.image import stamp_file
 from rotorlink.sim.bootloader_server import PtyBootloader
+from rotorlink.sim.client import EmulatorProcess, launch
 
 
 @pytest.fixture(scope="session")
@@ -45,3 +46,10 @@ def rom() -> Iterator[PtyBootloader]:
         yield server
     finally:
         server.stop()
+
+
+@pytest.fixture
+def emu() -> Iterator[EmulatorProcess]:
+    """The emulator's `still` rig in real time, a fresh one for every test."""
+    with launch(rig="still", speed="real") as e:
+        yield e

@@ -12,6 +12,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+import rotorlink.board as rb
 import serial
 from rotorlink.sim.bootloader_line import LinkProxy, shut_down
 
@@ -228,6 +229,13 @@ class CutAt:
     def release(self) -> None:
         self._dropping = False
         self.limit = 1 << 62
+
+
+def hello(url: str) -> rb.BoardInfo:
+    """The HELLO of a fresh session on ``url`` (what the board reports now)."""
+    with rb.connect(url) as board:
+        assert board.info is not None
+        return board.info
 
 
 def read_exactly(port: serial.SerialBase, n: int, limit_s: float = 30.0) -> bytes:

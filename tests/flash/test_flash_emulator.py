@@ -9,32 +9,19 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 import rotorlink.board as rb
-from flash_helpers import CutAt, OnlyFirst, RebootLine, SlowProxy, double_flip
+from flash_helpers import CutAt, OnlyFirst, RebootLine, SlowProxy, double_flip, hello
 from rotorlink.errors import RotorlinkError
 from rotorlink.flash import BoardArmedError, NoSyncError, PostFlashError, VerifyError
 from rotorlink.flash.flasher import flash_image
 from rotorlink.flash.image import check_image, load_image
-from rotorlink.sim.client import EmulatorProcess, launch
+from rotorlink.sim.client import EmulatorProcess
 
 PY = sys.executable
 ROTORLINK = str(Path(sys.executable).with_name("rotorlink"))
-
-
-@pytest.fixture
-def emu() -> Iterator[EmulatorProcess]:
-    with launch(rig="still", speed="real") as e:
-        yield e
-
-
-def hello(url: str) -> rb.BoardInfo:
-    with rb.connect(url) as board:
-        assert board.info is not None
-        return board.info
 
 
 @pytest.mark.parametrize("link", ["tcp", "pty"])

@@ -9,11 +9,11 @@ from __future__ import annotations
 import signal
 import subprocess
 import sys
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 import rotorlink.board as rb
+from flash_helpers import hello
 from rotorlink.errors import CommandRefused, RotorlinkError
 from rotorlink.flash.flasher import blocks_for, flash_image, write_order
 from rotorlink.flash.image import load_image
@@ -49,18 +49,6 @@ class Cutter:
         if hit:
             self.emu.fault("brownout")
             raise PowerCut(self.point)
-
-
-@pytest.fixture
-def emu() -> Iterator[EmulatorProcess]:
-    with launch(rig="still", speed="real") as e:
-        yield e
-
-
-def hello(url: str) -> rb.BoardInfo:
-    with rb.connect(url) as board:
-        assert board.info is not None
-        return board.info
 
 
 def cut_flash(emu: EmulatorProcess, elf: Path, point: str | tuple[str, int]) -> None:
