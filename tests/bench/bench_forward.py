@@ -109,10 +109,9 @@ RECEIVER = textwrap.dedent("""
             counts[s.fileno()] = n
 """)
 
-PRODUCER = textwrap.dedent("""
-    import socket, sys, time
-    from rotorlink.protocol import Encoder
-    rate, seconds = float(sys.argv[1]), float(sys.argv[2])
+# What both producers start with: the board's end of the link (what the
+# emulator's TCP link is), its port on stdout for the forwarder, one client.
+BOARD_END = """\
     srv = socket.socket()
     srv.bind(("127.0.0.1", 0)); srv.listen(1)
     print(srv.getsockname()[1], flush=True)
@@ -120,6 +119,13 @@ PRODUCER = textwrap.dedent("""
     conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
     conn.sendall(b"\\x00")  # a lone delimiter: the stream starts on a frame boundary
     enc = Encoder()
+"""
+
+PRODUCER = textwrap.dedent("""
+    import socket, sys, time
+    from rotorlink.protocol import Encoder
+    rate, seconds = float(sys.argv[1]), float(sys.argv[2])
+""" + BOARD_END + """\
     tick = 0.001
     per_tick = rate * tick
     frames = [enc.encode("IMU", t_us=i * 10, accel=(i % 7, 3, -2048), gyro=(1, -2, i % 5),
@@ -203,13 +209,7 @@ STAMP_PRODUCER = textwrap.dedent("""
     zeros["IMU"].update(accel=(12, -7, -2048), gyro=(3, -2, 1), temp=300)
     if "GPS" in zeros:
         zeros["GPS"].update(fix_type=3, num_sv=12, lat=473977418, lon=85455938, hmsl=500000)
-    srv = socket.socket()
-    srv.bind(("127.0.0.1", 0)); srv.listen(1)
-    print(srv.getsockname()[1], flush=True)
-    conn, _ = srv.accept()
-    conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-    conn.sendall(b"\\x00")  # a lone delimiter: the stream starts on a frame boundary
-    enc = Encoder()
+""" + BOARD_END + """\
     time.sleep(0.3)
     t0 = time.monotonic(); due = {n: 0 for n in rates}; sent = 0
     while True:
