@@ -149,23 +149,19 @@ def ours_stream(parts: list[bytes]) -> Callable[[], int]:
 
 
 def peer_stream(parts: list[bytes], highres: bool) -> Callable[[], int]:
+    imu_id = 105 if highres else 26  # HIGHRES_IMU or SCALED_IMU
+
     def run() -> int:
         parse = mavlink2.MAVLink(None).parse_buffer
         n = 0
-        if highres:
-            for p in parts:
-                for m in parse(p) or ():
-                    if m.id == 105:
-                        _ = (m.time_usec, (m.xacc, m.yacc, m.zacc),
-                             (m.xgyro, m.ygyro, m.zgyro), m.temperature)
-                    n += 1
-        else:
-            for p in parts:
-                for m in parse(p) or ():
-                    if m.id == 26:
-                        _ = (m.time_boot_ms, (m.xacc, m.yacc, m.zacc),
-                             (m.xgyro, m.ygyro, m.zgyro), m.temperature)
-                    n += 1
+        for p in parts:
+            for m in parse(p) or ():
+                if m.id == imu_id:
+                    # the two differ only in the time field's name; the test of
+                    # a local costs nanoseconds against pymavlink's microseconds
+                    _ = (m.time_usec if highres else m.time_boot_ms, (m.xacc, m.yacc, m.zacc),
+                         (m.xgyro, m.ygyro, m.zgyro), m.temperature)
+                n += 1
         return n
     return run
 
