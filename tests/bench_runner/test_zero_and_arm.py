@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +29,20 @@ from rotorlink.bench.runner import Progress, run_profile
 # 150 ms gap in what the board receives: its hold stage, not its 300 ms failsafe.)
 LATENCY_MS = 150.0
 STEP = [{"kind": "step", "levels": [30, 40, 50, 60], "sample_s": 0.5}]
+
+
+def once_past(t_board_s: float, action: Callable[[], object]) -> Callable[[Progress], None]:
+    """A run_profile progress callback that calls `action` once, at the first
+    progress report past board time `t_board_s` (what a stand does mid-run)."""
+    fired = False
+
+    def progress(p: Progress) -> None:
+        nonlocal fired
+        if not fired and p.t_board_s > t_board_s:
+            fired = True
+            action()
+
+    return progress
 
 
 def test_a_late_stop_does_not_contaminate_the_zero(tmp_path: Path) -> None:
@@ -73,15 +88,8 @@ def test_brackets_that_disagree_are_reported_and_the_fit_refused(tmp_path: Path)
     csv_path = tmp_path / "moved.csv"
     with stand(seed=23) as (emu, board):
         cal = calibrate_with_masses(emu, board, tmp_path / "cal.json")
-        moved: list[float] = []
-
-        def progress(p: Progress) -> None:
-            if not moved and p.t_board_s > 1.0:
-                moved.append(p.t_board_s)
-                emu.load(0.3, 0.0)
-
         result = run_profile(board, prof, csv_path, calibration=cal, confirm=True,
-                             progress=progress)
+                             progress=once_past(1.0, lambda: emu.load(0.3, 0.0)))
     assert not result.zero_ok and result.zero_check is not None
     summary = json.loads(csv_path.with_suffix(".json").read_text())
     assert summary["zero_check"]["ok"] is False
@@ -146,16 +154,9 @@ def test_a_real_disarm_is_still_caught(tmp_path: Path) -> None:
     prof = make_profile([{"kind": "hold", "throttle": 30, "duration_s": 4.0}])
     with stand(seed=25) as (emu, board):
         cal = calibrate_with_masses(emu, board, tmp_path / "cal.json")
-        done: list[float] = []
-
-        def progress(p: Progress) -> None:
-            if not done and p.t_board_s > 1.5:
-                done.append(p.t_board_s)
-                board.disarm()
-
         with pytest.raises(RunAborted) as exc:
             run_profile(board, prof, tmp_path / "dis.csv", calibration=cal, confirm=True,
-                        progress=progress)
+                        progress=once_past(1.5, board.disarm))
         assert emu.truth()["rotors"][0]["throttle"] == 0.0
     assert exc.value.reason == "board", exc.value
     assert "the board disarmed on its own at board time" in str(exc.value)
