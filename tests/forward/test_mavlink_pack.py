@@ -27,6 +27,19 @@ def _value(rng: random.Random, ftype: str) -> float:
     return rng.randrange(-(1 << (bits - 1)), 1 << (bits - 1))
 
 
+def _pack_both(cls: type[mavlink.MAVLink_message], rng: random.Random, fp: FastPack,
+               ref: mavlink.MAVLink) -> bytes:
+    """One message of random values packed by FastPack and by pymavlink (on
+    ``ref``, whose sequence number is then stepped as FastPack steps its own):
+    the bytes must be the same; returns them."""
+    vals = {f: _value(rng, t) for f, t in zip(cls.fieldnames, cls.fieldtypes, strict=True)}
+    want = cls(**vals).pack(ref)
+    ref.seq = (ref.seq + 1) & 0xFF
+    got = fp.pack(*(vals[f] for f in cls.ordered_fieldnames))
+    assert got == want
+    return got
+
+
 @pytest.mark.parametrize("cls", [mavlink.MAVLink_scaled_imu_message,
                                  mavlink.MAVLink_highres_imu_message,
                                  mavlink.MAVLink_attitude_message])
@@ -36,11 +49,7 @@ def test_fast_pack_is_byte_identical(cls: type[mavlink.MAVLink_message]) -> None
     ref = mavlink.MAVLink(None, srcSystem=7, srcComponent=3)
     fp = FastPack(cls, ours)
     for _ in range(2000):
-        vals = {f: _value(rng, t) for f, t in zip(cls.fieldnames, cls.fieldtypes, strict=True)}
-        want = cls(**vals).pack(ref)
-        ref.seq = (ref.seq + 1) & 0xFF
-        got = fp.pack(*(vals[f] for f in cls.ordered_fieldnames))
-        assert got == want
+        got = _pack_both(cls, rng, fp, ref)
     assert ours.seq == ref.seq
     # and pymavlink reads it back
     parser = mavlink.MAVLink(None)
@@ -101,11 +110,7 @@ def test_fast_pack_signs_as_pymavlink_does(cls: type[mavlink.MAVLink_message]) -
     check = mavlink.MAVLink(None)
     check.signing.secret_key = key  # a receiver that set up signing: rejects bad signatures
     for _ in range(200):
-        vals = {f: _value(rng, t) for f, t in zip(cls.fieldnames, cls.fieldtypes, strict=True)}
-        want = cls(**vals).pack(ref)
-        ref.seq = (ref.seq + 1) & 0xFF
-        got = fp.pack(*(vals[f] for f in cls.ordered_fieldnames))
-        assert got == want
+        got = _pack_both(cls, rng, fp, ref)
         (msg,) = check.parse_buffer(got) or []
         assert msg.get_type() == cls.msgname
     assert ours.signing.timestamp == ref.signing.timestamp == 123_456_789 + 200
