@@ -17,8 +17,9 @@ each kind of frame at every position within a read.
 from __future__ import annotations
 
 import subprocess
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 import pytest
@@ -83,23 +84,30 @@ def damaged(stand: bytes) -> bytes:
     return b"".join(out) + frames[-1]
 
 
-def _helper() -> Callable[..., Any]:
-    """The C helper's feed, built first if this checkout has not built it yet."""
-    fast = codec._load_fast()
-    if fast is None and (ROOT / "mk" / "protocol_py.mk").exists():
+def _helper() -> ModuleType:
+    """The C helper, built first if this checkout has not built it yet."""
+    mod = codec._load_fast()
+    if mod is None and (ROOT / "mk" / "protocol_py.mk").exists():
         res = subprocess.run(["make", "--no-print-directory", "-C", str(ROOT), "proto-ext"],
                              capture_output=True, text=True, check=False)
         assert res.returncode == 0, f"make proto-ext failed:\n{res.stdout}{res.stderr}"
-        fast = codec._load_fast()
-    if fast is None:
+        mod = codec._load_fast()
+    if mod is None:
         pytest.skip("not a checkout and the C helper is not installed: the Python path "
                     "is tested alone")
-    return fast
+    return mod
+
+
+def _use(monkeypatch: pytest.MonkeyPatch, mod: ModuleType | None) -> None:
+    """Decode through the C helper, or (None) through the Python paths alone."""
+    monkeypatch.setattr(codec, "_fast_feed", None if mod is None else mod.feed)
+    monkeypatch.setattr(StreamDecoder, "feed",
+                        StreamDecoder._feed_py if mod is None else mod.method)
 
 
 @pytest.fixture(params=["c", "python"])
 def path(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> Iterator[str]:
-    monkeypatch.setattr(codec, "_fast_feed", _helper() if request.param == "c" else None)
+    _use(monkeypatch, _helper() if request.param == "c" else None)
     yield request.param
 
 
@@ -146,9 +154,10 @@ def test_the_recording_is_what_the_tests_need(stand: bytes, damaged: bytes) -> N
 def test_one_shot_is_the_same_on_both_paths(damaged: bytes, monkeypatch: pytest.MonkeyPatch
                                             ) -> None:
     fast = _helper()
-    monkeypatch.setattr(codec, "_fast_feed", None)
+    _use(monkeypatch, None)
     python = _one_shot(damaged)
-    monkeypatch.setattr(codec, "_fast_feed", fast)
+    _use(monkeypatch, fast)
+    assert StreamDecoder.__dict__["feed"] is fast.method
     assert _one_shot(damaged) == python
 
 
@@ -188,7 +197,7 @@ def test_every_frame_boundary_of_the_damaged_stream(path: str, damaged: bytes) -
 def test_the_c_helper_takes_healthy_reads(stand: bytes, monkeypatch: pytest.MonkeyPatch
                                           ) -> None:
     """With the helper, healthy 64-byte reads never reach the Python paths."""
-    monkeypatch.setattr(codec, "_fast_feed", _helper())
+    _use(monkeypatch, _helper())
     d = StreamDecoder()
     d.feed(stand[:4096])              # primes the sequence (the Python path's job)
     calls = 0

@@ -1,17 +1,20 @@
 /* The streaming decoder's healthy-frame path in C (optional: codec.py falls back
- * to its pure-Python path when this module is not built).
+ * to its pure-Python paths when this module is not built; `make proto-ext`).
  *
- * decode(buf, expected_seq) walks the frames of buf that end in a delimiter and
- * builds the typed message of each one that is a fixed-size catalogue message of
- * its length with a good CRC: COBS decode, CRC-32 (zlib's), then the message
- * class's tuple filled straight from the bytes, by the per-id layout codec.py
- * passes to setup(). It stops at the first frame that is anything else, so the
- * Python decoder judges that frame (and counts its error) exactly as it would
- * have: this module only ever delivers what the Python path would deliver.
+ * method(decoder, data), installed as StreamDecoder.feed, takes a read on the
+ * decoder's own state (_pend, _over, _expected, frames_ok, seq_gaps) and builds
+ * the typed message of every frame the read completes that is a fixed-size
+ * catalogue message of its length with a good CRC: COBS decode, CRC-32 (zlib's),
+ * then the message class's tuple filled straight from the bytes by the per-id
+ * layout codec.py passes to setup(). It stops at the first frame that is anything
+ * else and hands the rest to the Python decoder, which judges that frame (and
+ * counts its error) exactly as it would have: this module only ever delivers
+ * what the Python path would deliver, with the same counters.
  *
  * Why C: at the reads a serial port or a CAN bus hands over (8 to 64 bytes, one
  * or two frames), a frame costs about ten Python-level calls and a tuple copy
- * (struct.unpack, then the class); here it is one call per read.
+ * (struct.unpack, then the class) and a read a Python frame; here a read is one
+ * C call.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -189,19 +192,33 @@ fail:
 
 static PyObject *s_pend, *s_over, *s_expected, *s_frames_ok, *s_seq_gaps, *empty;
 
-/* obj.name += add (add > 0) */
-static int add_to(PyObject *obj, PyObject *name, long add) {
-    PyObject *v = PyObject_GetAttr(obj, name);
+/* The decoder's state lives in its instance dict: read and written there
+ * directly (a dict lookup of an interned name), not through attribute lookup. */
+static PyObject *get(PyObject *dict, PyObject *name) {
+    PyObject *v = PyDict_GetItemWithError(dict, name);
+    if (!v) {
+        if (!PyErr_Occurred()) PyErr_SetObject(PyExc_AttributeError, name);
+        return NULL;
+    }
+    Py_INCREF(v);
+    return v;
+}
+
+/* dict[name] += add */
+static int add_to(PyObject *dict, PyObject *name, long add) {
+    PyObject *v = get(dict, name);
     if (!v) return -1;
     PyObject *a = PyLong_FromLong(add);
     PyObject *sum = a ? PyNumber_Add(v, a) : NULL;
     Py_DECREF(v);
     Py_XDECREF(a);
     if (!sum) return -1;
-    int rc = PyObject_SetAttr(obj, name, sum);
+    int rc = PyDict_SetItem(dict, name, sum);
     Py_DECREF(sum);
     return rc;
 }
+
+static PyObject *feed_state(PyObject *st, PyObject *data);
 
 /* feed(decoder, data) -> list | (list, rest) | None
  *
@@ -224,9 +241,16 @@ static PyObject *fd_feed(PyObject *self, PyObject *const *args, Py_ssize_t nargs
         PyErr_SetString(PyExc_RuntimeError, "_fastdecode.feed before setup");
         return NULL;
     }
-    PyObject *dec = args[0], *data = args[1];
+    PyObject *dict = PyObject_GenericGetDict(args[0], NULL);
+    if (!dict) return NULL;
+    PyObject *r = feed_state(dict, args[1]);
+    Py_DECREF(dict);
+    return r;
+}
+
+static PyObject *feed_state(PyObject *st, PyObject *data) {
     PyObject *pend = NULL, *buf = NULL, *out = NULL, *rest = NULL;
-    PyObject *over = PyObject_GetAttr(dec, s_over);
+    PyObject *over = get(st, s_over);
     if (!over) return NULL;
     int is_over = PyObject_IsTrue(over);
     Py_DECREF(over);
@@ -238,7 +262,7 @@ static PyObject *fd_feed(PyObject *self, PyObject *const *args, Py_ssize_t nargs
         if (has_zero) Py_RETURN_NONE;
         return PyList_New(0);    /* still discarding: nothing to keep */
     }
-    pend = PyObject_GetAttr(dec, s_pend);
+    pend = get(st, s_pend);
     if (!pend) return NULL;
     if (!PyBytes_CheckExact(pend)) {
         Py_DECREF(pend);
@@ -257,11 +281,11 @@ static PyObject *fd_feed(PyObject *self, PyObject *const *args, Py_ssize_t nargs
         }
         Py_DECREF(pend);
         if (!np) return NULL;
-        int rc = PyObject_SetAttr(dec, s_pend, np);
+        int rc = PyDict_SetItem(st, s_pend, np);
         Py_DECREF(np);
         return rc < 0 ? NULL : PyList_New(0);
     }
-    PyObject *e = PyObject_GetAttr(dec, s_expected);
+    PyObject *e = get(st, s_expected);
     if (!e) goto error;
     long expected = PyLong_AsLong(e);
     Py_DECREF(e);
@@ -335,13 +359,13 @@ static PyObject *fd_feed(PyObject *self, PyObject *const *args, Py_ssize_t nargs
     if (frames) {
         PyObject *x = PyLong_FromLong(exp);
         if (!x) goto error;
-        int rc = PyObject_SetAttr(dec, s_expected, x);
+        int rc = PyDict_SetItem(st, s_expected, x);
         Py_DECREF(x);
-        if (rc < 0 || add_to(dec, s_frames_ok, frames) < 0
-            || (gaps && add_to(dec, s_seq_gaps, gaps) < 0))
+        if (rc < 0 || add_to(st, s_frames_ok, frames) < 0
+            || (gaps && add_to(st, s_seq_gaps, gaps) < 0))
             goto error;
     }
-    if (PyObject_SetAttr(dec, s_pend, stopped ? empty : rest) < 0) goto error;
+    if (PyDict_SetItem(st, s_pend, stopped ? empty : rest) < 0) goto error;
     Py_DECREF(pend);
     Py_XDECREF(buf);
     if (!stopped) {
@@ -356,6 +380,43 @@ error:
     Py_XDECREF(rest);
     return NULL;
 }
+
+static PyObject *s_feed_py, *s_resume;
+
+/* StreamDecoder.feed where this module is built (codec.py installs it as an
+ * instance method, so a read costs no Python frame): the reads fd_feed takes,
+ * the rest through the decoder's Python methods, _feed_py (any read fd_feed
+ * does not take, state unchanged) and _resume (the frames from one fd_feed
+ * stopped at). */
+static PyObject *fd_method(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 2) {
+        PyErr_SetString(PyExc_TypeError, "StreamDecoder.feed() takes one argument (data)");
+        return NULL;
+    }
+    PyObject *dec = args[0], *data = args[1];
+    if (!PyBytes_CheckExact(data)) return PyObject_CallMethodOneArg(dec, s_feed_py, data);
+    PyObject *r = fd_feed(self, args, 2);
+    if (!r || PyList_CheckExact(r)) return r;
+    if (r == Py_None) {
+        Py_DECREF(r);
+        return PyObject_CallMethodOneArg(dec, s_feed_py, data);
+    }
+    PyObject *got = PyTuple_GET_ITEM(r, 0);
+    Py_INCREF(got);
+    PyObject *more = PyObject_CallMethodOneArg(dec, s_resume, PyTuple_GET_ITEM(r, 1));
+    Py_DECREF(r);
+    if (!more || PyList_SetSlice(got, PY_SSIZE_T_MAX, PY_SSIZE_T_MAX, more) < 0) {
+        Py_XDECREF(more);
+        Py_DECREF(got);
+        return NULL;
+    }
+    Py_DECREF(more);
+    return got;
+}
+
+static PyMethodDef method_def = {
+    "feed", (PyCFunction)(void (*)(void))fd_method, METH_FASTCALL,
+    "feed(data): decode data; return the messages and errors of every frame it completes."};
 
 static PyMethodDef methods[] = {
     {"setup", fd_setup, METH_VARARGS, "Per-id layouts and the CRC constants."},
@@ -376,7 +437,19 @@ PyMODINIT_FUNC PyInit__fastdecode(void) {
         || !(s_expected = PyUnicode_InternFromString("_expected"))
         || !(s_frames_ok = PyUnicode_InternFromString("frames_ok"))
         || !(s_seq_gaps = PyUnicode_InternFromString("seq_gaps"))
+        || !(s_feed_py = PyUnicode_InternFromString("_feed_py"))
+        || !(s_resume = PyUnicode_InternFromString("_resume"))
         || !(empty = PyBytes_FromStringAndSize(NULL, 0)))
         return NULL;
-    return PyModule_Create(&module);
+    PyObject *mod = PyModule_Create(&module);
+    if (!mod) return NULL;
+    PyObject *fn = PyCFunction_New(&method_def, NULL);
+    PyObject *im = fn ? PyInstanceMethod_New(fn) : NULL;
+    Py_XDECREF(fn);
+    if (!im || PyModule_AddObject(mod, "method", im) < 0) {
+        Py_XDECREF(im);
+        Py_DECREF(mod);
+        return NULL;
+    }
+    return mod;
 }

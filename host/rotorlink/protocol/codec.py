@@ -8,6 +8,7 @@ from collections.abc import Callable, Iterable
 from enum import StrEnum
 from itertools import pairwise, repeat
 from operator import call, itemgetter
+from types import ModuleType
 from typing import Any, Final
 
 from cobs.cobs import DecodeError as _CobsDecodeError
@@ -209,27 +210,28 @@ _first = itemgetter(0)
 _second = itemgetter(1)
 
 
-# feed(decoder, data): a list, (list, rest) or None (see _fastdecode.c)
+# _fastdecode.feed(decoder, data): a list, (list, rest) or None (see _fastdecode.c)
 _FastFeed = Callable[["StreamDecoder", bytes], Any]
 
 
-def _load_fast() -> _FastFeed | None:
-    """The C helper's feed (``_fastdecode.c``), set up with this catalogue's layouts;
-    None where it is not built (the pure-Python paths then do its work, with the
-    same results: the tests run both)."""
+def _load_fast() -> ModuleType | None:
+    """The C helper (``_fastdecode.c``, ``make proto-ext``), set up with this
+    catalogue's layouts; None where it is not built (the pure-Python paths then do
+    its work, with the same results: the tests run both)."""
     try:
-        _fastdecode = importlib.import_module("rotorlink.protocol._fastdecode")
+        mod = importlib.import_module("rotorlink.protocol._fastdecode")
     except ImportError:
         return None
-    _fastdecode.setup(CRC_INIT, CRC_RESIDUE, [
+    mod.setup(CRC_INIT, CRC_RESIDUE, [
         (s.msg_id, BY_ID[s.msg_id], s.frame_size, s.payload_struct.format)
         for s in MESSAGES.values() if not s.max_tail])
-    feed: _FastFeed = _fastdecode.feed
-    return feed
+    return mod
 
 
-#: The C helper's feed, or None (tests set it to None to run the Python paths).
-_fast_feed = _load_fast()
+_FAST: Final = _load_fast()
+#: The C helper's feed, or None (the tests set it, and StreamDecoder.feed, to run
+#: the Python paths).
+_fast_feed: _FastFeed | None = None if _FAST is None else _FAST.feed
 
 
 def _decode_all(parts: list[bytes]) -> tuple[list[bytes], set[int]] | None:
@@ -312,17 +314,11 @@ class StreamDecoder:
 
     def feed(self, data: bytes | bytearray | memoryview) -> list[Message | DecodeError]:
         """Decode ``data``; return the messages and errors of every frame it completes."""
-        fast = _fast_feed
-        if fast is not None and type(data) is bytes:
-            # The C helper takes the read on the decoder's own state when it can
-            # (the sequence known, no oversized frame in progress): every healthy
-            # fixed-size frame in one call, stopping at any other frame, which the
-            # general path then judges (see _fastdecode.c).
-            r = fast(self, data)
-            if type(r) is list:
-                return r
-            if r is not None:
-                return r[0] + self._resume(fast, r[1])
+        # Where the C helper is built, this method is replaced by its ``method``
+        # (see the end of this module), which takes every read it can (bytes, the
+        # sequence known, no oversized frame in progress: every healthy fixed-size
+        # frame in one call, stopping at any other frame for _resume to judge) and
+        # hands any other read to this one, as _feed_py, with nothing changed.
         if type(data) is not bytes:
             data = _as_bytes(data)
         # Small reads (a CAN frame, a low-latency serial read) come in far more often
@@ -372,13 +368,16 @@ class StreamDecoder:
                     pass     # not COBS, or under two bytes: the general path judges it
         return self._general(data)
 
-    def _resume(self, fast: _FastFeed, buf: bytes) -> list[Message | DecodeError]:
+    _feed_py = feed
+
+    def _resume(self, buf: bytes) -> list[Message | DecodeError]:
         """The rest of a read after the C helper stopped at a frame it does not
         deliver (an error, a tail message) or at a frame in progress longer than any
         frame: the general path judges that frame, the helper goes on after it."""
         out: list[Message | DecodeError] = []
+        fast = _fast_feed
         while True:
-            if 0 not in buf:
+            if fast is None or 0 not in buf:
                 return out + self._general(buf)
             end = buf.index(0) + 1
             out += self._general(buf[:end])
@@ -546,6 +545,11 @@ class StreamDecoder:
         for c in chunks:
             out += self.feed(c)
         return out
+
+
+if _FAST is not None:
+    # an instance method around a C function: a read costs no Python frame
+    setattr(StreamDecoder, "feed", _FAST.method)   # noqa: B010 (a method, typed above)
 
 
 def decode_frame(frame: bytes) -> Message | DecodeError:
