@@ -18,6 +18,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -32,6 +33,21 @@ CLIENT = Path(__file__).with_name("starved_client.py")
 
 # ---------------------------------------------------------------- the unread counts
 
+def _write_and_maybe_read(rng: random.Random, link: PtyLink | TcpLink, most: int,
+                          p_read: float, read: Callable[[int], bytes],
+                          read_most: int) -> tuple[int, int]:
+    """The board writes 1..`most` bytes; with probability `p_read` the client
+    then asks for 1..`read_most` (and gets what has arrived, maybe nothing):
+    (bytes written, bytes read). Both unread-count tests draw in this order."""
+    n = rng.randint(1, most)
+    link.write(bytes(n))
+    got = 0
+    if rng.random() < p_read:
+        with contextlib.suppress(BlockingIOError):
+            got = len(read(rng.randint(1, read_most)))
+    return n, got
+
+
 def test_the_pty_unread_count_never_misses_a_byte_and_clears_when_all_is_read() -> None:
     link = PtyLink()
     fd = os.open(link.path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
@@ -40,12 +56,9 @@ def test_the_pty_unread_count_never_misses_a_byte_and_clears_when_all_is_read() 
     confirmed = 0
     try:
         for _ in range(3000):
-            n = rng.randint(1, 3000)
-            link.write(bytes(n))
-            written += n
-            if rng.random() < 0.6:
-                with contextlib.suppress(BlockingIOError):
-                    read += len(os.read(fd, rng.randint(1, 5000)))
+            w, r = _write_and_maybe_read(rng, link, 3000, 0.6, lambda k: os.read(fd, k), 5000)
+            written += w
+            read += r
             link.flush()
             # never counts an unread byte as read (a reader that pauses 0.5 s with no
             # other process holding the pty counts as gone: what it misses is dropped)
@@ -74,12 +87,9 @@ def test_the_tcp_unread_count_is_exact_for_a_loopback_client() -> None:
         rng = random.Random(2)
         written = read = 0
         for _ in range(2000):
-            n = rng.randint(1, 4000)
-            link.write(bytes(n))
-            written += n
-            if rng.random() < 0.5:
-                with contextlib.suppress(BlockingIOError):
-                    read += len(cli.recv(rng.randint(1, 6000)))
+            w, r = _write_and_maybe_read(rng, link, 4000, 0.5, cli.recv, 6000)
+            written += w
+            read += r
             link.refresh(force=True)
             if not link.pending:
                 assert link.unread() == written - read
