@@ -418,8 +418,79 @@ static PyMethodDef method_def = {
     "feed", (PyCFunction)(void (*)(void))fd_method, METH_FASTCALL,
     "feed(data): decode data; return the messages and errors of every frame it completes."};
 
+/* cobs_rows(buf, starts, L) -> (dec, ok, crc), for batch.py: the k frames of L
+ * encoded bytes at starts (int64) in buf, COBS-decoded into k rows of L-1 bytes
+ * (dec), whether each is valid COBS (ok, 0 or 1: its last block ends exactly at
+ * its end), and zlib.crc32(row, crc_init) of each (crc, uint32, meaningful where
+ * ok). The same outcome as batch._cobs_crc_block, frame by frame. */
+static PyObject *fd_cobs_rows(PyObject *self, PyObject *args) {
+    (void)self;
+    Py_buffer b, sb;
+    Py_ssize_t L;
+    if (!PyArg_ParseTuple(args, "y*y*n", &b, &sb, &L)) return NULL;
+    PyObject *dec = NULL, *ok = NULL, *crc = NULL;
+    if (!ready || L < 1 || L > MAX_COLLECTED || sb.len % 8) {
+        PyErr_SetString(PyExc_ValueError, "_fastdecode.cobs_rows: bad arguments");
+        goto done;
+    }
+    Py_ssize_t k = sb.len / 8, n = L - 1;
+    const int64_t *starts = sb.buf;
+    const uint8_t *p = b.buf;
+    dec = PyBytes_FromStringAndSize(NULL, k * n);
+    ok = PyBytes_FromStringAndSize(NULL, k);
+    crc = PyBytes_FromStringAndSize(NULL, k * 4);
+    if (!dec || !ok || !crc) goto done;
+    uint8_t *dp = (uint8_t *)PyBytes_AS_STRING(dec), *okp = (uint8_t *)PyBytes_AS_STRING(ok);
+    uint32_t *cp = (uint32_t *)(void *)PyBytes_AS_STRING(crc);
+    for (Py_ssize_t j = 0; j < k; j++) {
+        int64_t s0 = starts[j];
+        if (s0 < 0 || s0 + L > b.len) {
+            PyErr_SetString(PyExc_ValueError, "_fastdecode.cobs_rows: start out of range");
+            goto done;
+        }
+        const uint8_t *f = p + s0;
+        uint8_t *row = dp + j * n;
+        Py_ssize_t i = 0, r = 0;
+        int valid = 1;
+        while (i < L) {
+            unsigned code = f[i++];
+            Py_ssize_t blk = (Py_ssize_t)code - 1;
+            if (code == 0 || i + blk > L) {
+                valid = 0;
+                break;
+            }
+            memcpy(row + r, f + i, (size_t)blk);
+            r += blk;
+            i += blk;
+            if (i < L) {
+                if (code == 0xFF || r >= n) {    /* cannot be a frame of L-1 bytes */
+                    valid = 0;
+                    break;
+                }
+                row[r++] = 0;
+            }
+        }
+        if (valid && r != n) valid = 0;
+        if (!valid) memset(row, 0, (size_t)n);
+        okp[j] = (uint8_t)valid;
+        cp[j] = valid ? crc32_update(crc_init, row, (size_t)n) : 0;
+    }
+    PyBuffer_Release(&b);
+    PyBuffer_Release(&sb);
+    return Py_BuildValue("(NNN)", dec, ok, crc);
+done:
+    Py_XDECREF(dec);
+    Py_XDECREF(ok);
+    Py_XDECREF(crc);
+    PyBuffer_Release(&b);
+    PyBuffer_Release(&sb);
+    return NULL;
+}
+
 static PyMethodDef methods[] = {
     {"setup", fd_setup, METH_VARARGS, "Per-id layouts and the CRC constants."},
+    {"cobs_rows", fd_cobs_rows, METH_VARARGS,
+     "COBS-decode and CRC k frames of one encoded length (batch.py)."},
     {"feed", (PyCFunction)(void (*)(void))fd_feed, METH_FASTCALL,
      "The StreamDecoder's fast path for one read (see the comment in the source)."},
     {NULL, NULL, 0, NULL},

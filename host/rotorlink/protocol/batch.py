@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import os
 import zlib
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from functools import cache
 from typing import Any, Final
 
@@ -29,7 +29,14 @@ from rotorlink.protocol.catalogue import (
     MessageSpec,
     message_spec,
 )
-from rotorlink.protocol.codec import CRC_INIT, CRC_RESIDUE, MAX_COLLECTED, MIN_FRAME, Outcome
+from rotorlink.protocol.codec import (
+    _FAST,
+    CRC_INIT,
+    CRC_RESIDUE,
+    MAX_COLLECTED,
+    MIN_FRAME,
+    Outcome,
+)
 from rotorlink.protocol.errors import CatalogueMismatch, UnexpectedFieldError
 from rotorlink.protocol.log import LogReader
 
@@ -177,6 +184,24 @@ def _cobs_crc_block(a: np.ndarray, starts: np.ndarray, L: int, n: int,
     return dec, rem == 0, acc
 
 
+#: The C helper's cobs_rows (see _fastdecode.c), or None: the numpy passes then do
+#: its work, with the same outcome (the tests run both).
+_cobs_rows: Callable[[Any, np.ndarray, int], tuple[bytes, bytes, bytes]] | None = \
+    None if _FAST is None else _FAST.cobs_rows
+
+
+def _helper_block(rows: Callable[[Any, np.ndarray, int], tuple[bytes, bytes, bytes]],
+                  a: np.ndarray, starts: np.ndarray, L: int, n: int, ours: int
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """What :func:`_cobs_crc_block` returns, from the C helper: one call for the
+    block, the decoded frames as rows (returned as the transposed view)."""
+    dec, ok, crc = rows(a, starts, L)
+    k = len(starts)
+    acc = np.frombuffer(crc, np.uint32) ^ np.uint32(ours)
+    return (np.frombuffer(dec, np.uint8).reshape(k, n).T, np.frombuffer(ok, np.bool_),
+            acc)
+
+
 def _c_block(a: np.ndarray, starts: np.ndarray, L: int, n: int, ours: int
              ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """What :func:`_cobs_crc_block` returns, for a few frames that all decode and pass
@@ -231,9 +256,14 @@ def _judge_group(a: np.ndarray, starts: np.ndarray, frames: np.ndarray, L: int,
         tt, ours, consts = _position_tables(n)
     for b0 in range(0, len(frames), _BLOCK):
         ix = frames[b0:b0 + _BLOCK]
-        few = _c_block(a, starts[ix], L, n, ours) \
-            if tt is not None and len(ix) <= _SMALL else None
-        dec, ok, acc = few if few is not None else _cobs_crc_block(a, starts[ix], L, n, tt)
+        rows = _cobs_rows
+        if rows is not None:
+            dec, ok, acc = _helper_block(rows, a, starts[ix], L, n, ours)
+        else:
+            few = _c_block(a, starts[ix], L, n, ours) \
+                if tt is not None and len(ix) <= _SMALL else None
+            dec, ok, acc = few if few is not None else _cobs_crc_block(a, starts[ix], L, n,
+                                                                       tt)
         if not ok.all():
             col.error(ix[~ok], Outcome.COBS)
             ix, dec, acc = ix[ok], dec[:, ok], acc[ok]
@@ -338,9 +368,8 @@ def _assemble(col: _Collector, starts: np.ndarray, t_frame: np.ndarray | None,
             if t_frame is not None:
                 out["t_host_ns"][i:i + k] = t_frame[fix]
             out["seq"][i:i + k] = body[0]
-            # payload bytes straight into the packed rows, one byte column at a time
-            for j in range(fixed):
-                rows[i:i + k, pay_pos + j] = body[2 + j]
+            # payload bytes straight into the packed rows, all columns in one copy
+            rows[i:i + k, pay_pos:pay_pos + fixed] = body[2:2 + fixed].T
             if tail is not None:
                 for j in range(tail_len):
                     rows[i:i + k, pay_pos + fixed + j] = body[2 + fixed + j]
