@@ -46,6 +46,10 @@ BITS_PER_BYTE = 11  # 8E1 plus the start bit
 def make_image(path: Path, size: int, seed: int = 8) -> None:
     rng = random.Random(seed)
     blob = bytearray(rng.randbytes(size))
+    # a vector table a chip (and the emulator) starts from: the initial SP at
+    # the top of SRAM, the reset handler in programmed flash past the header
+    blob[0:4] = (0x2002_0000).to_bytes(4, "little")
+    blob[4:8] = (FLASH_BASE + HEADER_OFFSET + 32 + 1).to_bytes(4, "little")
     header = bytearray(32)
     header[0:4] = HEADER_MAGIC.to_bytes(4, "little")
     header[4:6] = (1).to_bytes(2, "little")
