@@ -79,9 +79,14 @@ or handshake wakes it at once, and so does a `get()` waiting on a
 A reset the host did not ask for (a boot HELLO, a STATUS whose uptime went
 back or whose session flag cleared) raises BoardReset with the board's
 reset cause from `check()`, `command()`, `send()`/`set_outputs()` and a
-waiting `get()`. With `reopen_on_reset=True` the Board opens a new session
-first and raises BoardReset(reopened=True) once; later calls work again
-(the board's settings are back to their defaults: configure it again).
+waiting `get()`. The reader judges it in the order it receives frames: from
+the HELLO that opened the session on, even while `handshake()` still runs
+its TIMESYNC rounds (a reset then is reported by the next `check()`, as one
+just after the handshake would be); each handshake starts the session's
+state, the clock fit included, anew at its flush. With
+`reopen_on_reset=True` the Board opens a new session first and raises
+BoardReset(reopened=True) once; later calls work again (the board's
+settings are back to their defaults: configure it again).
 
 Times: host times are `time.time_ns()`; board timestamps (`t_us`, `t0_us`)
 are unwrapped to 64-bit board microseconds, anchored on TIMESYNC's 64-bit
@@ -175,8 +180,11 @@ RX_COALESCE = 0.005
 """Seconds the reader lets bytes gather between reads when nobody waits."""
 WAIT_SLICE = 0.02
 """Seconds between a waiter's looks at the link (is anything still unread?)."""
-FLUSH_WAIT = 1.0
-"""Seconds the handshake waits for the reader to discard the backlog."""
+FLUSH_WAIT = 10.0
+"""Wall seconds the handshake waits at most for the reader to discard the backlog: a
+bound for a reader held by a tap that hangs, not a timing (a reader starved of the
+CPU gets there late, and HELLO_REQ must not go out before: its answer would be
+discarded with the backlog)."""
 CLOSE_DISARM_WALL_S = 1.0
 """Wall seconds close() waits for its DISARM's ACK at most (the DISARM itself is sent
 at once; the board's own failsafe covers a board that never hears it)."""
@@ -320,8 +328,13 @@ class Board(Commands):
         self._close_by: float | None = None  # set by close(): the wall bound of its DISARM
         self._quiet = False
         self._reset_expected = False
-        self._in_handshake = False
         self._last_uptime_ms = -1
+        # the HELLO that opened the session, in the order the reader received it (the
+        # reader's own state): set by the first session-opening HELLO after a
+        # handshake's flush, cleared by the next flush. From it on, a boot HELLO or a
+        # STATUS whose uptime went back is a reset of this session, whether or not
+        # handshake() has returned yet (its TIMESYNC rounds follow the HELLO)
+        self._opened_by: Message | None = None
         self._session_board_us = -1
         self._rx_raw = bytearray()
         self._rx_raw_limit = 64
@@ -495,24 +508,21 @@ class Board(Commands):
         is discarded first (a busy line's backlog is nobody's answer). Raises
         CatalogueMismatch (both sides' version and hash), PortBusy, or
         NoBoardAnswer (what was sent, what came back)."""
-        self._in_handshake = True
-        try:
-            self._flush_input()
-            sent: list[bytes] = []
-            per_try = self.timeout / HELLO_ATTEMPTS
-            for _ in range(HELLO_ATTEMPTS):
-                _, frame = self._encode(
-                    "HELLO_REQ", proto_version=PROTOCOL_VERSION, catalogue_hash=CATALOGUE_HASH
-                )
-                frame = b"\x00" + frame
-                sent.append(frame)
-                self._write(frame)
-                info = self._await_hello(per_try)
-                if info is not None:
-                    return info
-            raise NoBoardAnswer(self._no_answer_text(sent))
-        finally:
-            self._in_handshake = False
+        self._reset = None  # a new session starts: the old one's reset is moot
+        self._flush_input()
+        sent: list[bytes] = []
+        per_try = self.timeout / HELLO_ATTEMPTS
+        for _ in range(HELLO_ATTEMPTS):
+            _, frame = self._encode(
+                "HELLO_REQ", proto_version=PROTOCOL_VERSION, catalogue_hash=CATALOGUE_HASH
+            )
+            frame = b"\x00" + frame
+            sent.append(frame)
+            self._write(frame)
+            info = self._await_hello(per_try)
+            if info is not None:
+                return info
+        raise NoBoardAnswer(self._no_answer_text(sent))
 
     def _await_hello(self, per_try: float) -> BoardInfo | None:
         found: list[BoardInfo] = []
@@ -539,24 +549,53 @@ class Board(Commands):
             return None
         info = found[0]
         self._info = info
-        self._reset = None
-        self._quiet = False
-        self._reset_expected = False
-        self._last_uptime_ms = -1
-        self.timesync()
-        self._session_board_us = self.clock.board_time_us
+        try:
+            self.timesync()
+        except RotorlinkError:
+            if self._reset is None:
+                raise
+            # the board reset after its HELLO opened this session (the reader saw
+            # it): as for a reset a moment after handshake() returns, the next
+            # check() or command reports it (and reopens, with reopen_on_reset)
+            return info
+        clock = self._clock
+        if self._reset is None and clock is not None:
+            self._session_board_us = clock.board_time_us
         return info
 
     def _flush_input(self) -> None:
-        """Have the reader drop what the line holds and start the stream anew."""
+        """Have the reader drop what the line holds and start the stream anew
+        (and the session's state with it: see `_new_stream`)."""
         if not self._reader.is_alive() or self._lost is not None:
+            with self._lock:
+                self._hellos = []
             return
         self._flush_done.clear()
         self._flush_req.set()
         self._wake.set()
-        self._flush_done.wait(FLUSH_WAIT)
+        end = time.monotonic() + FLUSH_WAIT
+        while not self._flush_done.wait(WAIT_SLICE):
+            if not self._reader.is_alive() or self._lost is not None \
+                    or time.monotonic() >= end:
+                break
+
+    def _new_stream(self) -> None:
+        """The reader, at a handshake's flush: what it reads from here on is the
+        new session's, in order. Done here, not by the handshake's thread, so no
+        frame is judged by the state of the wrong session: a HELLO or STATUS read
+        before the flush belongs to the old one, everything after to the new."""
+        self.transport.reset_input()
+        self._rx.reset()
+        self._partial = b""
         with self._lock:
             self._hellos = []
+            # a board that reset has restarted its clock: the old rounds would bend
+            # the new session's fit (the handshake's TIMESYNC refits from its own)
+            self._sync_points.clear()
+            self._bg_sync.clear()
+        self._opened_by = None
+        self._reset = None
+        self._session_board_us = -1
 
     def _no_answer_text(self, sent: list[bytes]) -> str:
         with self._lock:
@@ -787,9 +826,7 @@ class Board(Commands):
         while not self._closing:
             if self._flush_req.is_set():
                 self._flush_req.clear()
-                transport.reset_input()
-                self._rx.reset()
-                self._partial = b""
+                self._new_stream()
                 self._flush_done.set()
             self._idle_since = time.monotonic()
             try:
@@ -919,10 +956,22 @@ class Board(Commands):
                 pending.event.set()
             self._rx.anchor_on(board_us)
         elif name == "HELLO":
-            with self._lock:
-                self._hellos.append(msg)
-            self._hello_event.set()
-            if not msg.field("session_open") and not self._in_handshake:
+            if self._opened_by is None:
+                # no session yet in this stream: every HELLO goes to the handshake
+                # (a boot HELLO before the answer, a mismatch's answer are its to judge);
+                # the first that opens a session opens it here, in stream order
+                if msg.field("session_open") and msg.field("proto_version") == PROTOCOL_VERSION \
+                        and msg.field("catalogue_hash") == CATALOGUE_HASH:
+                    self._opened_by = msg
+                    self._last_uptime_ms = -1
+                    self._reset_expected = False
+                    self._quiet = False
+                with self._lock:
+                    self._hellos.append(msg)
+                self._hello_event.set()
+            elif not msg.field("session_open"):
+                # after the session's HELLO, a HELLO saying no session is the one the
+                # board sends at boot (an answer to a retried HELLO_REQ says open)
                 self._board_reset(msg.field("reset_cause"), "the HELLO it sends at boot")
         elif name == "TEXT":
             log.info("board: %s", msg.field("text").decode("utf-8", "replace"))
@@ -930,8 +979,8 @@ class Board(Commands):
     def _judge_status(self, st: Message) -> None:
         uptime = st[_ST_UPTIME]
         last, self._last_uptime_ms = self._last_uptime_ms, uptime
-        if self._in_handshake or self._info is None:
-            return
+        if self._opened_by is None:
+            return  # no session in this stream yet: nothing to judge against
         if 0 <= uptime < last:
             self._board_reset(st[_ST_CAUSE],
                               f"a STATUS whose uptime went back ({last} -> {uptime} ms)")
@@ -942,7 +991,7 @@ class Board(Commands):
             self._board_reset(st[_ST_CAUSE], "a STATUS whose session flag cleared")
 
     def _board_reset(self, cause_code: int, seen_by: str) -> None:
-        if self._info is None or self._reset is not None or self._lost is not None:
+        if self._opened_by is None or self._reset is not None or self._lost is not None:
             return
         if self._reset_expected or self._quiet or self._closing:
             return  # our own REBOOT

@@ -273,41 +273,87 @@ def test_monitor_shows_a_reset_as_an_alert_and_goes_on() -> None:
         board.configure_failsafe(100, 300)  # in the new session
 
 
+def _log_hellos(path: Any) -> list[tuple[int, int, int]]:
+    """(offset, session_open, reset_cause) of every HELLO recorded in the log, in order.
+    A HELLO whose frame decode_log rejects because a board reset cut the frame before
+    it is counted too, from the bytes the log holds: a brown-out stops the board's
+    UART mid-frame, and the firmware sends its boot HELLO without a delimiter before
+    it (an open firmware defect: board/core should send a 0x00 first), so the
+    recorded HELLO is the valid tail of that rejected frame."""
+    from rotorlink.protocol.batch import decode_log
+    from rotorlink.protocol.log import LogReader
+
+    cap = decode_log(path)
+    found = [(int(h["offset"]), int(h["session_open"]), int(h["reset_cause"]))
+             for h in cap["HELLO"]]
+    data, _, _ = LogReader(path).stream()
+    for off in (int(e["offset"]) for e in cap.errors):
+        frame = data[off:data.index(b"\0", off)]
+        for k in range(1, len(frame)):
+            tail = decode_log(frame[k:] + b"\0", messages=["HELLO"])
+            if len(tail["HELLO"]):  # a CRC-32 checked frame, not a pattern match
+                h = tail["HELLO"][0]
+                found.append((off + k, int(h["session_open"]), int(h["reset_cause"])))
+                break
+    return sorted(found)
+
+
 def test_log_records_a_reset_as_an_event_and_goes_on(tmp_path: Any) -> None:
+    """`rotorlink log` through a brown-out: the log holds the session's HELLO, the
+    board's boot HELLO, then the HELLO of the session the log opened anew, in that
+    order, and the reset is reported as one event."""
     import signal
 
     from rotorlink import sim
-    from rotorlink.protocol.batch import decode_log
 
     path = tmp_path / "reset.rlog"
     with sim.launch(rig="still", seed=35, speed="real") as emu:
         proc = subprocess.Popen([*CLI, "log", emu.url, "-o", str(path)],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        for _ in range(1500):  # recording has started: the log has a block
-            if path.exists() and path.stat().st_size > 32:
+        err_lines: list[str] = []
+
+        def read_stderr() -> None:
+            assert proc.stderr is not None
+            for line in proc.stderr:
+                err_lines.append(line)
+
+        stderr_reader = threading.Thread(target=read_stderr, daemon=True)
+        stderr_reader.start()
+        # until the session is open in the log (its HELLO is recorded): a reset from
+        # then on is one of this session, which the log must report and go on after.
+        # (A reset before it only means the session opens on the rebooted board.)
+        for _ in range(6000):  # a bound for a broken build, not a timing
+            if path.exists() and path.stat().st_size > 32 \
+                    and any(h[1] == 1 for h in _log_hellos(path)):
                 break
+            assert proc.poll() is None, "".join(err_lines)
             time.sleep(0.02)
         emu.fault("brownout")
-        # until the log holds the boot HELLO (reset cause 3) and the rebooted board's
-        # STATUS after it: the recording went on through the reset (however long a loaded
-        # machine takes). (The new session's own HELLO is not always in the log yet: an
-        # open defect, see the closing note of this session.)
+        # until the tool reports the reset: it says so once the new session is open
+        # (a Ctrl-C before that would stop it inside the reopening handshake)
         for _ in range(6000):  # a bound for a broken build, not a timing
-            cap = decode_log(path)
-            boot = [h["offset"] for h in cap["HELLO"] if h["reset_cause"] == 3]
-            if boot and sum(1 for st in cap["STATUS"] if st["offset"] > boot[0]) >= 10:
+            if any(line.startswith("event: ") for line in err_lines):
                 break
-            assert proc.poll() is None, proc.communicate()
+            assert proc.poll() is None, "".join(err_lines)
             time.sleep(0.02)
         proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=60)
+        proc.wait(timeout=60)  # its stdout is the one summary line: no pipe fills up
+        assert proc.stdout is not None
+        out = proc.stdout.read()
+        proc.stdout.close()
+        stderr_reader.join(timeout=60)
+        assert proc.stderr is not None
+        proc.stderr.close()
+        err = "".join(err_lines)
     assert proc.returncode == 130, err
     assert "event: the board on" in err and "reset cause BROWNOUT" in err
     assert "1 board reset(s)" in out and "stopped by Ctrl-C" in out
-    cap = decode_log(path)
-    hellos = cap["HELLO"]
-    assert list(hellos["reset_cause"]).count(3) >= 1 and len(hellos) >= 2
-    assert len(cap["STATUS"]) >= 10
+    hellos = [(session_open, cause) for _, session_open, cause in _log_hellos(path)]
+    # a HELLO_REQ the handshake sent again (its answer was late) is answered again
+    seen = [h for i, h in enumerate(hellos) if not (h[0] == 1 and i and hellos[i - 1] == h)]
+    # the session's HELLO (power-on), the boot HELLO (no session, BROWNOUT), the new
+    # session's HELLO (BROWNOUT), in this order and nothing else
+    assert seen == [(1, 0), (0, 3), (1, 3)], hellos
 
 
 def test_a_waiting_get_sees_the_reset_and_goes_on_in_the_new_session() -> None:
@@ -329,3 +375,78 @@ def test_a_waiting_get_sees_the_reset_and_goes_on_in_the_new_session() -> None:
                 break  # a STATUS of the new session reached the waiting reader
         assert len(seen) == 1 and seen[0].reopened
         board.configure_failsafe(100, 300)
+
+
+def test_a_reset_while_the_handshake_finishes_is_reported_and_reopened(tmp_path: Any) -> None:
+    """The board resets after its HELLO opened the session and before handshake()
+    returned (during the handshake's TIMESYNC rounds): the reset belongs to the new
+    session and must be reported, not lost in the handshake. Made certain, not likely:
+    a batch tap injects the brown-out in the reader thread on the batch that holds
+    the session's HELLO, so the reader reads nothing more (no TIMESYNC answer, no boot
+    HELLO) until the fault is in, and handshake() cannot finish before the board's
+    boot HELLO is read: it precedes every answer to a TIMESYNC_REQ sent after the
+    fault."""
+    from rotorlink import sim
+    from rotorlink.protocol.batch import decode_log
+
+    path = tmp_path / "handshake-reset.rlog"
+    with sim.launch(rig="still", seed=37, speed="real") as emu:
+        board = rotorlink.Board(open_transport(emu.url), handshake=False, reopen_on_reset=True)
+        with board, rotorlink.record(board, path):
+            fired: list[int] = []
+
+            def brownout_on_open(batch: RxBatch) -> None:
+                if not fired and any(m.name == "HELLO" and m.field("session_open")
+                                     for m in batch.messages):
+                    fired.append(emu.fault("brownout")["board_time_us"])
+
+            remove = board.add_batch_tap(brownout_on_open)
+            info = board.handshake()
+            remove()
+            assert fired and info.reset_cause != "BROWNOUT"  # the session opened before it
+            at_return: BoardReset | None = None
+            try:
+                board.check()  # the first look after the handshake
+            except BoardReset as exc:
+                at_return = exc
+            reset = at_return or _wait_reset(board)
+            assert reset.reopened and reset.cause == "BROWNOUT"
+            board.check()  # raised once; the new session works
+            board.configure_failsafe(100, 300)
+            assert board.info.reset_cause == "BROWNOUT"
+            assert board.counters.board_resets == 1
+    cap = decode_log(path)
+    if any(h["session_open"] == 0 for h in cap["HELLO"]):
+        # the boot HELLO reached the host whole: the reader judged it as part of the
+        # session it had opened, so the reset was known when handshake() returned
+        assert at_return is not None and "the HELLO it sends at boot" in str(at_return)
+    # else the reset cut a frame and the boot HELLO went with it (the firmware sends
+    # no delimiter before it; see _log_hellos): only STATUS can tell the host, later
+    hellos = [(session_open, cause) for _, session_open, cause in _log_hellos(path)]
+    # the session's HELLO, the boot HELLO, the reopened session's HELLO, in order
+    seen = [h for i, h in enumerate(hellos) if not (h[0] == 1 and i and hellos[i - 1] == h)]
+    assert seen == [(1, 0), (0, 3), (1, 3)], hellos
+
+
+def test_a_new_session_fits_the_clock_on_its_own_rounds() -> None:
+    """A real board's clock starts again at a reset (the emulator's does not: it keeps
+    board time across resets, so a scripted peer shows it). The new session's clock
+    must come from its own TIMESYNC rounds: rounds of the clock before mixed in bend
+    the fit by as much as the clock jumped."""
+    with PtyPeer() as peer, rotorlink.connect(peer.path) as board:
+        board.timesync(16)  # many rounds of the first clock
+        peer._t0 += 1000 * 10**9  # the board's clock now reads 1000 s less: it restarted
+        board.handshake()  # the session the host opens after the reset
+        t0 = time.time_ns()
+        b = peer.board_us()
+        t1 = time.time_ns()
+        c = board.clock
+        # the board read its clock between t0 and t1: the fit must say so, within its
+        # own uncertainty (a causal bound, not a timing)
+        assert t0 - c.uncertainty_ns <= c.to_host_ns(b) <= t1 + c.uncertainty_ns, (
+            (c.to_host_ns(b) - t0) / 1e6, c)
+        # and a board second is a host second (the peer's clock runs at rate 1.0; a
+        # fit across the jump makes it anything: -1e6 ppm was seen, every board time
+        # mapped to one host instant)
+        assert abs(c.skew_ppm) < 1000, c
+        assert abs(c.to_host_ns(b + 1_000_000) - c.to_host_ns(b) - 10**9) < 10**6, c
