@@ -175,6 +175,12 @@ class Emulator:
         self.host_stalls = 0
         self.host_stall_s = 0.0
         self.host_lead_max_us = 0
+        # wall seconds frame pacing held the board for the host's next frame, and
+        # the longest wall gap between two turns of the run loop (its own waits
+        # are a few ms at most in the paced modes: a longer gap is this process
+        # not getting the CPU, which a host sees as a silent board)
+        self.pace_stall_s = 0.0
+        self.loop_gap_max_s = 0.0
         self.rx_held = 0
         self.reset_dropped = 0
         self.resets_seen = self._resets()
@@ -432,6 +438,11 @@ class Emulator:
         s["host_stalls"] = self.host_stalls
         s["host_stall_s"] = self.host_stall_s
         s["host_lead_max_us"] = self.host_lead_max_us
+        s["pace_stall_s"] = self.pace_stall_s
+        s["loop_gap_max_s"] = self.loop_gap_max_s
+        if self.pty:
+            self.pty.refresh()  # a board held by frame pacing confirms nothing on its own
+        self.tcp.refresh(force=True)
         s["pty_unread"] = self.pty.unread() if self.pty else 0
         s["pty_reader"] = int(self.pty is not None and self.pty.present())
         s["tcp_unread"] = self.tcp.unread()
@@ -584,7 +595,10 @@ class Emulator:
         parent = os.getppid()
         next_parent_check = time.monotonic() + 0.5
         stall_wait = 0.0002
+        turn = time.monotonic()
         while self.running:
+            turn_prev, turn = turn, time.monotonic()
+            self.loop_gap_max_s = max(self.loop_gap_max_s, turn - turn_prev)
             if opts.exit_with_parent and time.monotonic() >= next_parent_check:
                 next_parent_check = time.monotonic() + 0.5
                 if os.getppid() != parent:
@@ -632,7 +646,9 @@ class Emulator:
                 limit = self.last_frame_us + lead_us
                 if now >= limit:
                     self.stalls += 1
+                    t0 = time.monotonic()
                     self._poll_io(0.001)
+                    self.pace_stall_s += time.monotonic() - t0
                     continue
                 chunk = min(chunk, limit - now)
             # host pacing: never more than the lead past the oldest byte a reader has not
