@@ -35,23 +35,40 @@ typedef struct {
 } layout_t;
 
 static layout_t layouts[256];
-static uint32_t crc_table[256];
 static uint32_t crc_init;    /* zlib.crc32 state after the protocol version byte */
 static uint32_t crc_residue; /* crc32 of a frame followed by its own CRC */
 static int ready;
+
+/* CRC-32 slicing by 8 (8 KiB of tables): a frame's CRC costs a few ns, not a
+ * table step per byte */
+static uint32_t crc_tables[8][256];
 
 static void make_crc_table(void) {
     for (uint32_t i = 0; i < 256; i++) {
         uint32_t c = i;
         for (int k = 0; k < 8; k++) c = (c & 1u) ? (c >> 1) ^ 0xEDB88320u : c >> 1;
-        crc_table[i] = c;
+        crc_tables[0][i] = c;
     }
+    for (int t = 1; t < 8; t++)
+        for (int i = 0; i < 256; i++)
+            crc_tables[t][i] =
+                (crc_tables[t - 1][i] >> 8) ^ crc_tables[0][crc_tables[t - 1][i] & 0xFFu];
 }
 
 /* zlib.crc32(data, init) */
 static uint32_t crc32_update(uint32_t init, const uint8_t *p, size_t n) {
     uint32_t c = ~init;
-    while (n--) c = crc_table[(c ^ *p++) & 0xFFu] ^ (c >> 8);
+    while (n >= 8) {
+        uint32_t lo = c ^ ((uint32_t)p[0] | ((uint32_t)p[1] << 8) | ((uint32_t)p[2] << 16)
+                           | ((uint32_t)p[3] << 24));
+        c = crc_tables[7][lo & 0xFFu] ^ crc_tables[6][(lo >> 8) & 0xFFu]
+            ^ crc_tables[5][(lo >> 16) & 0xFFu] ^ crc_tables[4][lo >> 24]
+            ^ crc_tables[3][p[4]] ^ crc_tables[2][p[5]] ^ crc_tables[1][p[6]]
+            ^ crc_tables[0][p[7]];
+        p += 8;
+        n -= 8;
+    }
+    while (n--) c = crc_tables[0][(c ^ *p++) & 0xFFu] ^ (c >> 8);
     return ~c;
 }
 
@@ -184,6 +201,9 @@ static PyObject *build(const layout_t *lay, const uint8_t *raw) {
         PyTuple_SET_ITEM(t, 2 + k, v);
         p += value_size(code);
     }
+    /* it holds only ints and floats, so it can be in no reference cycle: the
+     * collector need not look at it (CPython untracks such tuples itself, later) */
+    PyObject_GC_UnTrack(t);
     return t;
 fail:
     Py_DECREF(t);
@@ -296,7 +316,13 @@ static PyObject *feed_state(PyObject *st, PyObject *data) {
     }
     const uint8_t *p;
     Py_ssize_t n;
-    if (pn) {
+    uint8_t stack[2048];   /* the frame in progress and a small read, joined */
+    if (pn && pn + dn <= (Py_ssize_t)sizeof stack) {
+        memcpy(stack, PyBytes_AS_STRING(pend), (size_t)pn);
+        memcpy(stack + pn, dp, (size_t)dn);
+        p = stack;
+        n = pn + dn;
+    } else if (pn) {
         buf = PyBytes_FromStringAndSize(NULL, pn + dn);
         if (!buf) goto error;
         memcpy(PyBytes_AS_STRING(buf), PyBytes_AS_STRING(pend), (size_t)pn);
