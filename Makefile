@@ -54,8 +54,11 @@ test-c: bootstrap
 	@set -e; for t in $(C_TESTS); do echo "== $$t"; $$t; done
 	$(if $(strip $(TEST_TARGETS)),@$(MAKE) --no-print-directory $(TEST_TARGETS) </dev/null)
 
+# Two pytest-xdist workers: a serial run spends most of its time waiting on
+# emulators and subprocesses (about 45 % of one core on a quiet 2-core machine).
+# Each test file stays on one worker (tests/conftest.py groups them).
 test-py: bootstrap sim-lib
-	@$(PY) -m pytest -q tests
+	@$(PY) -m pytest -q -n 2 --dist loadgroup tests
 
 test: bootstrap check-generated test-c test-py lint
 

@@ -54,3 +54,18 @@ def pytest_configure(config: pytest.Config) -> None:
         build(quiet=True, strict=True)
     except Exception as exc:  # a broken build fails the emulator tests, not the collection
         print(f"conftest: building the emulator library failed: {exc}", file=sys.stderr)
+
+
+MAKE_GROUP = "make"
+"""Tests that run `make` on the shared build/ (the firmware, its self-test
+image, the protocol extension): one xdist worker runs them all, one after the
+other, since two makes writing the same objects at once would race."""
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """`make test` runs the suite on two pytest-xdist workers with
+    `--dist loadgroup`. Each test file is one group (its module-scoped
+    emulators start once, as in a serial run) unless it names its group."""
+    for item in items:
+        if item.get_closest_marker("xdist_group") is None:
+            item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::", 1)[0]))

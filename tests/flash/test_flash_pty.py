@@ -358,6 +358,7 @@ def test_enter_by_lines_needs_a_port_with_modem_lines(rom: PtyBootloader, firmwa
         flash_image(firmware(fill=1000), rom.pty, enter="jtag", confirm=False)
 
 
+@pytest.mark.xdist_group("make")  # runs `make firmware` on the shared build/
 def test_the_real_firmware_image_flashes(rom: PtyBootloader, tmp_path: Path) -> None:
     """`make firmware` (the stm32 port, stamped by our tool) goes on unchanged."""
     root = Path(__file__).resolve().parents[2]

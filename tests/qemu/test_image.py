@@ -22,6 +22,9 @@ FW = ROOT / "build" / "fw"
 PORT = ROOT / "board" / "port" / "stm32f405"
 ARCH = ["-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16"]
 
+# it runs `make` on the shared build/: the worker that runs every such test
+pytestmark = pytest.mark.xdist_group("make")
+
 
 @pytest.fixture(scope="module")
 def image() -> bytes:

@@ -37,7 +37,8 @@ from rotorlink.protocol import (
 )
 from rotorlink.protocol.message import Message
 
-pytestmark = pytest.mark.qemu
+# it also runs `make` on the shared build/: the worker that runs every such test
+pytestmark = [pytest.mark.qemu, pytest.mark.xdist_group("make")]
 
 ROOT = Path(__file__).resolve().parents[2]
 FW_ELF = ROOT / "build" / "fw" / "rotorlink.elf"
