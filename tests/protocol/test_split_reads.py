@@ -33,6 +33,7 @@ from rotorlink.protocol import (
     StreamDecoder,
     codec,
 )
+from rotorlink.protocol.messages import IMU
 
 ROOT = Path(__file__).resolve().parents[2]
 ARM_MAGIC = 0x214D5241
@@ -217,3 +218,30 @@ def test_the_c_helper_takes_healthy_reads(stand: bytes, monkeypatch: pytest.Monk
     assert len(events) > 300
     assert calls <= text_frames + 1   # a tail message (TEXT) is the Python path's, and
     # the frame cut by the 4096-byte priming read may be judged there too
+
+
+def test_fields_read_the_same_through_the_c_descriptors(damaged: bytes) -> None:
+    """Where the helper is built every field is its C descriptor: each reads what
+    the generated property(itemgetter(...)) reads, for every message type seen."""
+    mod = _helper()
+    d = StreamDecoder()
+    msgs = [e for e in d.feed(damaged) if isinstance(e, Message)]
+    seen: set[str] = set()
+    for m in msgs:
+        cls = type(m)
+        for f in cls.spec.fields:
+            desc = cls.__dict__[f.attr]
+            assert isinstance(desc, mod.field)
+            want = m[f.index:f.index + f.count] if f.is_array else m[f.index]
+            assert getattr(m, f.attr) == want
+            assert type(getattr(m, f.attr)) is type(want)
+            assert desc.__doc__ and desc.__doc__.startswith(f.type)
+        seen.add(cls.name)
+    assert {"IMU", "GPS", "TEXT", "STATUS"} <= seen
+    with pytest.raises(AttributeError):
+        msgs[0].seq_ = 1    # type: ignore[attr-defined]
+    imu = next(m for m in msgs if isinstance(m, IMU))
+    with pytest.raises(AttributeError, match="read-only"):
+        imu.t_us = 5    # type: ignore[misc]
+    with pytest.raises(IndexError):
+        IMU((1, 2)).t_us    # noqa: B018 (a bare tuple of the wrong length)

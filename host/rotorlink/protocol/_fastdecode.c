@@ -513,6 +513,97 @@ done:
     return NULL;
 }
 
+/* field(index, count, doc): a read-only descriptor for a message field, the
+ * tuple's item at index (count 0) or its items index..index+count as a tuple (an
+ * array). What property(itemgetter(...)) does, without its two calls: codec.py
+ * puts one on every message class where this module is built. */
+typedef struct {
+    PyObject_HEAD
+    Py_ssize_t index, count;
+    PyObject *doc;
+} field_t;
+
+static PyObject *field_get(PyObject *self, PyObject *obj, PyObject *type) {
+    (void)type;
+    field_t *f = (field_t *)self;
+    if (!obj) {
+        Py_INCREF(self);
+        return self;
+    }
+    if (!PyTuple_Check(obj)) {
+        PyErr_SetString(PyExc_TypeError, "a message field read on a non-message");
+        return NULL;
+    }
+    Py_ssize_t n = PyTuple_GET_SIZE(obj);
+    if (f->count == 0) {
+        if (f->index >= n) {
+            PyErr_SetString(PyExc_IndexError, "message tuple too short for the field");
+            return NULL;
+        }
+        PyObject *v = PyTuple_GET_ITEM(obj, f->index);
+        Py_INCREF(v);
+        return v;
+    }
+    return PyTuple_GetSlice(obj, f->index, f->index + f->count);
+}
+
+static int field_set(PyObject *self, PyObject *obj, PyObject *value) {
+    (void)self;
+    (void)obj;
+    (void)value;
+    PyErr_SetString(PyExc_AttributeError, "a message's fields are read-only");
+    return -1;
+}
+
+static PyObject *field_new(PyTypeObject *type, PyObject *args, PyObject *kwds) {
+    Py_ssize_t index, count;
+    PyObject *doc = Py_None;
+    static char *kw[] = {"index", "count", "doc", NULL};
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "nn|O", kw, &index, &count, &doc))
+        return NULL;
+    if (index < 0 || count < 0) {
+        PyErr_SetString(PyExc_ValueError, "field: index and count must be >= 0");
+        return NULL;
+    }
+    field_t *f = (field_t *)type->tp_alloc(type, 0);
+    if (!f) return NULL;
+    f->index = index;
+    f->count = count;
+    Py_INCREF(doc);
+    f->doc = doc;
+    return (PyObject *)f;
+}
+
+static void field_dealloc(PyObject *self) {
+    Py_XDECREF(((field_t *)self)->doc);
+    Py_TYPE(self)->tp_free(self);
+}
+
+static PyObject *field_doc(PyObject *self, void *closure) {
+    (void)closure;
+    PyObject *d = ((field_t *)self)->doc;
+    Py_INCREF(d);
+    return d;
+}
+
+static PyGetSetDef field_getset[] = {
+    {"__doc__", field_doc, NULL, NULL, NULL},
+    {NULL, NULL, NULL, NULL, NULL},
+};
+
+static PyTypeObject field_type = {
+    PyVarObject_HEAD_INIT(NULL, 0)
+    .tp_name = "rotorlink.protocol._fastdecode.field",
+    .tp_basicsize = sizeof(field_t),
+    .tp_dealloc = field_dealloc,
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "A message field: field(index, count, doc); count 0 for a scalar.",
+    .tp_getset = field_getset,
+    .tp_descr_get = field_get,
+    .tp_descr_set = field_set,
+    .tp_new = field_new,
+};
+
 static PyMethodDef methods[] = {
     {"setup", fd_setup, METH_VARARGS, "Per-id layouts and the CRC constants."},
     {"cobs_rows", fd_cobs_rows, METH_VARARGS,
@@ -538,8 +629,15 @@ PyMODINIT_FUNC PyInit__fastdecode(void) {
         || !(s_resume = PyUnicode_InternFromString("_resume"))
         || !(empty = PyBytes_FromStringAndSize(NULL, 0)))
         return NULL;
+    if (PyType_Ready(&field_type) < 0) return NULL;
     PyObject *mod = PyModule_Create(&module);
     if (!mod) return NULL;
+    Py_INCREF(&field_type);
+    if (PyModule_AddObject(mod, "field", (PyObject *)&field_type) < 0) {
+        Py_DECREF(&field_type);
+        Py_DECREF(mod);
+        return NULL;
+    }
     PyObject *fn = PyCFunction_New(&method_def, NULL);
     PyObject *im = fn ? PyInstanceMethod_New(fn) : NULL;
     Py_XDECREF(fn);

@@ -382,8 +382,12 @@ def _assemble(col: _Collector, starts: np.ndarray, t_frame: np.ndarray | None,
     voff = _cat(col.valid_idx, np.int64)
     vseq = _cat(col.valid_seq, np.uint8)
     if len(col.valid_idx) > 1 and not _ascending(voff):
-        vseq = vseq[np.argsort(voff, kind="stable")]
-    s = vseq.astype(np.int16)
+        # frame indices are unique: scattered into stream order, not sorted
+        by_frame = np.full(len(starts), -1, np.int16)
+        by_frame[voff] = vseq
+        s = by_frame[by_frame >= 0]
+    else:
+        s = vseq.astype(np.int16)
     seq_gaps = int(((s[1:] - s[:-1] - 1) & 0xFF).sum()) if len(s) > 1 else 0
     edt = ERROR_DTYPE if not host_time else np.dtype([*ERROR_DTYPE.descr, ("t_host_ns", "<i8")])
     eidx = _cat(col.err_idx, np.int64)

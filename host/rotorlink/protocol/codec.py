@@ -547,9 +547,19 @@ class StreamDecoder:
         return out
 
 
+def _install_fields(field: Callable[..., Any]) -> None:
+    """Every message class's fields as the C helper's descriptors: the same values
+    as the generated property(itemgetter(...)) ones, read in one C call."""
+    for cls in BY_ID.values():
+        for f in cls.spec.fields:
+            doc = getattr(cls, f.attr).__doc__ if f.attr in cls.__dict__ else None
+            setattr(cls, f.attr, field(f.index, f.count if f.is_array else 0, doc))
+
+
 if _FAST is not None:
     # an instance method around a C function: a read costs no Python frame
     setattr(StreamDecoder, "feed", _FAST.method)   # noqa: B010 (a method, typed above)
+    _install_fields(_FAST.field)
 
 
 def decode_frame(frame: bytes) -> Message | DecodeError:
