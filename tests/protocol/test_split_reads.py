@@ -17,6 +17,7 @@ each kind of frame at every position within a read.
 from __future__ import annotations
 
 import subprocess
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 from types import ModuleType
@@ -245,3 +246,38 @@ def test_fields_read_the_same_through_the_c_descriptors(damaged: bytes) -> None:
         imu.t_us = 5    # type: ignore[misc]
     with pytest.raises(IndexError):
         IMU((1, 2)).t_us    # noqa: B018 (a bare tuple of the wrong length)
+
+
+_WITHOUT_HELPER = """
+import sys
+
+class Block:
+    def find_spec(self, name, path, target=None):
+        if name == "rotorlink.protocol._fastdecode":
+            raise ImportError("blocked by the test")
+        return None
+
+sys.meta_path.insert(0, Block())
+from rotorlink.protocol import Encoder, StreamDecoder, batch, codec, decode_log
+from rotorlink.protocol.messages import IMU
+assert codec._FAST is None and codec._fast_feed is None and batch._cobs_rows is None
+assert StreamDecoder.__dict__["feed"] is StreamDecoder.__dict__["_feed_py"]
+assert type(IMU.__dict__["t_us"]) is property
+enc = Encoder()
+data = b"".join(enc.encode("IMU", t_us=i, accel=[1, 2, 3], gyro=[4, 5, 6], temp=7)
+                for i in range(50))
+d = StreamDecoder()
+out = [m for i in range(0, len(data), 8) for m in d.feed(data[i:i + 8])]
+assert len(out) == 50 and out[-1].t_us == 49 and out[-1].gyro == (4, 5, 6)
+assert d.frames_ok == 50 and d.seq_gaps == 0
+assert len(decode_log(data)["IMU"]) == 50
+print("ok")
+"""
+
+
+def test_the_codec_falls_back_cleanly_without_the_helper() -> None:
+    """An interpreter that cannot import the helper decodes through the Python paths."""
+    res = subprocess.run([sys.executable, "-c", _WITHOUT_HELPER], capture_output=True,
+                         text=True, check=False, cwd=ROOT)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip() == "ok"
