@@ -94,8 +94,8 @@ def test_a_frozen_machine_is_not_a_lost_link(tmp_path: Path) -> None:
 
 def test_an_emulator_without_cpu_is_reported_as_what_the_host_saw(tmp_path: Path) -> None:
     """The emulator alone stops for longer than the link timeout while the
-    host keeps running: the host cannot tell that from a lost link, so the
-    run ends (link), and the detail says what the host saw."""
+    host keeps running and asking: the host does not tell that from a lost
+    link, so the run ends (link), and the detail says what the host saw."""
     prof = make_profile(HOLD)
     started: list[subprocess.Popen[bytes]] = []
     with stand(seed=6) as (emu, board):
