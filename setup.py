@@ -19,10 +19,15 @@ what a static configuration cannot say:
   scikit-build-core or meson-python: the library is one link of C11 files
   with no dependencies and no configure step, the Python packaging is
   already setuptools, and the repository's make stays the one build system
-  for developers, so a second one (CMake, meson) would only be a copy.
+  for developers, so a second one (CMake, meson) would only be a copy;
+- the streaming decoder's C helper, rotorlink.protocol._fastdecode (a
+  CPython extension; `make proto-ext` builds it in the checkout). The codec
+  falls back to its pure-Python paths where it is missing, with the same
+  results, so a failed compile of it alone does not fail the install.
 
-The wheel is tagged py3-none-PLATFORM: the library does not use the Python
-C API, so one wheel per platform serves every Python 3.11+.
+The wheel is tagged for the building Python (cpXY-cpXY-PLATFORM): the helper
+uses the CPython API beyond the stable ABI (it reads the decoder's instance
+dict), so it is built per Python version like any extension.
 """
 
 from __future__ import annotations
@@ -32,10 +37,11 @@ import sys
 from glob import glob
 
 from setuptools import Extension, find_packages, setup
-from setuptools.command.bdist_wheel import bdist_wheel
 from setuptools.command.build_ext import build_ext
 
 SIM_EXT = "rotorlink.sim._lib.librotorlink_sim"
+FAST_EXT = "rotorlink.protocol._fastdecode"
+FAST_SRC = "host/rotorlink/protocol/_fastdecode.c"
 LIB_NAME = "librotorlink_sim.so"
 
 # The source folders of mk/sim.mk (SIM_C_SRCS, SIM_FW_SRCS), in its order.
@@ -88,6 +94,16 @@ class BuildSimLib(build_ext):
     def get_outputs(self) -> list[str]:
         return [] if self._skip() else super().get_outputs()
 
+    def build_extension(self, ext: Extension) -> None:
+        if ext.name != FAST_EXT:
+            super().build_extension(ext)
+            return
+        try:
+            super().build_extension(ext)
+        except Exception as exc:  # the Python paths do its work
+            print(f"rotorlink: the decoder's C helper did not build ({exc}); the pure-Python "
+                  "decoder is used (same results, slower)", file=sys.stderr)
+
     def get_ext_filename(self, fullname: str) -> str:
         # called with the dotted name and (by get_ext_fullpath) with its last part
         if fullname == SIM_EXT:
@@ -97,15 +113,9 @@ class BuildSimLib(build_ext):
         return super().get_ext_filename(fullname)
 
     def get_export_symbols(self, ext: Extension) -> list[str]:
-        return []  # not a Python module: there is no PyInit_ to export
-
-
-class PlatformWheel(bdist_wheel):
-    """Platform-specific (the library is native), Python-version neutral."""
-
-    def get_tag(self) -> tuple[str, str, str]:
-        _, _, plat = super().get_tag()
-        return "py3", "none", plat
+        if ext.name == FAST_EXT:
+            return super().get_export_symbols(ext)
+        return []  # the emulator library is no Python module: no PyInit_ to export
 
 
 PACKAGE_DIR = {"": "host"}
@@ -125,8 +135,12 @@ setup(
         undef_macros=["NDEBUG"],  # as make builds it (Python's CFLAGS define NDEBUG)
         extra_compile_args=CFLAGS,
         libraries=["m"],
+    ), Extension(
+        FAST_EXT,
+        sources=[FAST_SRC],
+        extra_compile_args=["-std=c11", "-Wall", "-Wextra", "-O2"],
     )],
-    cmdclass={"build_ext": BuildSimLib, "bdist_wheel": PlatformWheel},
+    cmdclass={"build_ext": BuildSimLib},
     # setuptools' scratch space beside make's in the shared build/ folder, not over it
     options={"build": {"build_base": "build/setuptools"}},
 )

@@ -165,11 +165,14 @@ def test_sdist_carries_every_c_source_and_no_tests(dists: dict[str, Path]) -> No
 
 def test_wheel_holds_the_library_and_the_package_data(dists: dict[str, Path]) -> None:
     wheel = dists["wheel"]
-    assert re.fullmatch(r"rotorlink-[\d.]+-py3-none-linux_\w+\.whl", wheel.name), wheel.name
+    # tagged for this Python: the decoder's C helper is a CPython extension
+    tag = f"cp{sys.version_info.major}{sys.version_info.minor}"
+    assert re.fullmatch(rf"rotorlink-[\d.]+-{tag}-{tag}-linux_\w+\.whl", wheel.name), wheel.name
     with zipfile.ZipFile(wheel) as z:
         names = set(z.namelist())
         meta = z.read(next(n for n in names if n.endswith(".dist-info/METADATA"))).decode()
     assert "rotorlink/sim/_lib/librotorlink_sim.so" in names
+    assert [n for n in names if re.fullmatch(r"rotorlink/protocol/_fastdecode\.cpython-.*\.so", n)]
     assert {"rotorlink/py.typed", "rotorlink/sim/py.typed", "rotorlink/fly/coaxial.toml",
             "rotorlink/fly/reference_mission.waypoints",
             "rotorlink/bench/profiles/step.toml"} <= names
@@ -231,6 +234,9 @@ def test_version_help_and_where_it_runs_from(venv: Venv) -> None:
                         "print(rotorlink.__file__, l.LIB_PATH, l.CHECKOUT)").split()
     assert where[0].startswith(str(venv.path)) and where[1].startswith(str(venv.path))
     assert where[2] == "False"
+    # the decoder's C helper came with it and is the stream decoder's feed
+    assert venv.python("import rotorlink.protocol.codec as c; print(c._FAST is not None, "
+                       "c._FAST.__file__.startswith(c.__file__.rsplit('/', 1)[0]))") == "True True"
     assert venv.python("import importlib.util as u; print(u.find_spec('sim'))") == "None"
 
 
