@@ -59,6 +59,12 @@ void link_init(void)
     s.tx_frames = 0;
     link_pass_begin();
     const hal_stream *h = hal_stream_host();
+    /* A reset can cut a frame the host was half way through: a lone delimiter
+     * ends that fragment (the host drops it as one bad frame), so the boot
+     * HELLO that follows decodes on its own instead of merging with it
+     * (SPEC 1: a sender may send a lone 0x00 at any time). */
+    static const uint8_t delimiter = 0;
+    (void)h->write(h, &delimiter, 1);
     s.uart_tx_cap = h->tx_free(h);
 }
 

@@ -275,27 +275,14 @@ def test_monitor_shows_a_reset_as_an_alert_and_goes_on() -> None:
 
 def _log_hellos(path: Any) -> list[tuple[int, int, int]]:
     """(offset, session_open, reset_cause) of every HELLO recorded in the log, in order.
-    A HELLO whose frame decode_log rejects because a board reset cut the frame before
-    it is counted too, from the bytes the log holds: a brown-out stops the board's
-    UART mid-frame, and the firmware sends its boot HELLO without a delimiter before
-    it (an open firmware defect: board/core should send a 0x00 first), so the
-    recorded HELLO is the valid tail of that rejected frame."""
+    A brown-out stops the board's UART mid-frame; the firmware starts with a lone
+    0x00 (board/core/link.c link_init), so its boot HELLO decodes on its own and
+    the cut fragment before it is one rejected frame."""
     from rotorlink.protocol.batch import decode_log
-    from rotorlink.protocol.log import LogReader
 
     cap = decode_log(path)
-    found = [(int(h["offset"]), int(h["session_open"]), int(h["reset_cause"]))
-             for h in cap["HELLO"]]
-    data, _, _ = LogReader(path).stream()
-    for off in (int(e["offset"]) for e in cap.errors):
-        frame = data[off:data.index(b"\0", off)]
-        for k in range(1, len(frame)):
-            tail = decode_log(frame[k:] + b"\0", messages=["HELLO"])
-            if len(tail["HELLO"]):  # a CRC-32 checked frame, not a pattern match
-                h = tail["HELLO"][0]
-                found.append((off + k, int(h["session_open"]), int(h["reset_cause"])))
-                break
-    return sorted(found)
+    return sorted((int(h["offset"]), int(h["session_open"]), int(h["reset_cause"]))
+                  for h in cap["HELLO"])
 
 
 def test_log_records_a_reset_as_an_event_and_goes_on(tmp_path: Any) -> None:

@@ -30,9 +30,9 @@ ARM_MAGIC = 0x214D5241
 CHUNK_US = 250  # observe the stream at the pass grid, so event times are exact
 
 GOLDEN = {
-    "still": "56f1b66a08ab282b6ecdaf729e2a49af08aabbe1f3023f0bdc13539d749c0519",
-    "stand": "27d20558c3793a1ded2ba64f21bc438faede6a10872b82d1ccecd5d308dbc192",
-    "coaxial": "ca3287a091a5549ea23c1c8fc313aa77acb67bb427d63cb0d368c29c5e59520c",
+    "still": "0fc18721b42b86181da3fb37eafee2b1513e121f4270b695d245ef5d5de4290d",
+    "stand": "b4a31e91805b47593c9904bdd7db35ed8fc07ca43ee055baf1b4b94118712d9c",
+    "coaxial": "a66dd672ab264604d3b742ab8540aece1b9be9e2e57f8162b4a925bdf317af56",
 }
 GOLDEN_EVENTS: dict[str, dict[str, int]] = {
     "still": {"status_stage0": 0, "hold": 102500, "status_stage1": 900, "failsafe": 302500,
