@@ -77,19 +77,22 @@ class BoardSuite:
         assert statistics.median(steps) == pytest.approx(1000, rel=0.05)  # 1 kHz default
         az = statistics.median(s.msg.scaled("accel")[2] for s in samples)
         assert az == pytest.approx(-9.80665, abs=0.3)
+        # Host receive times never go back, whatever the load
+        host = [s.t_host_ns for s in samples]
+        assert all(b >= a for a, b in itertools.pairwise(host))
         # Board time mapped to host time precedes the host's receive time (a
-        # sample is received after it was stamped), within the fit's error. An
-        # emulator's clock is not a crystal: host-paced, it holds while the host
-        # lags and runs faster to catch up, so a fit made at connect time drifts
-        # by whatever the machine's load did since. Judge the newest samples
-        # against a fit made right after them. How much later a sample is read
-        # is the host's latency, which a loaded machine makes as long as it
-        # likes: no upper bound (the mapping itself is checked against a
-        # scripted crystal clock in test_board_peer.py).
-        clock = board.timesync()
-        recent = samples[-20:]
-        lag = statistics.median(s.t_host_ns - clock.to_host_ns(s.t_board_us) for s in recent)
-        assert lag > -clock.uncertainty_ns - 100_000_000, (lag, clock)
+        # sample is received after it was stamped), within the fit's error. That
+        # holds for a crystal, not for an emulator: host-paced, its clock holds
+        # while the host lags and runs faster to catch up, so no fit maps it to
+        # wall time within a bound a loaded machine keeps (-235 ms seen against a
+        # fit made right after the samples). The mapping itself is checked
+        # against a scripted crystal clock in test_board_peer.py.
+        if self.transport == "hardware":
+            clock = board.timesync()
+            recent = samples[-20:]
+            lag = statistics.median(s.t_host_ns - clock.to_host_ns(s.t_board_us)
+                                    for s in recent)
+            assert lag > -clock.uncertainty_ns - 100_000_000, (lag, clock)
 
     def test_stream_rate_is_configurable(self, board: Board) -> None:
         board.configure_stream("IMU", 100)
