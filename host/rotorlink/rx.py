@@ -4,9 +4,13 @@ listeners apart from the bus the same way).
 
 Why in bulk: at 921600 baud a board sends about 2,500 frames a second, and a
 host given a tenth of a core must keep up. So the reader decodes each read
-as a whole (`StreamDecoder.feed` checks COBS and CRC of all its frames with
-C-level loops), counts and routes by message id over the batch's id column,
-and runs Python per frame only for the few replies a session must act on
+as a whole: through `StreamDecoder.feed` where the protocol's C helper is
+built (one C call decodes every healthy frame into its typed message), else
+through this module's own C-level loops over the read (COBS, CRC, lengths,
+seqs; messages built only when asked for), with the StreamDecoder judging
+any read that holds anything else. It counts and routes by message id over
+the batch's id column, and runs Python per frame only for the few replies a
+session must act on
 (ACK, NACK, TIMESYNC, HELLO, STATUS, TEXT) and for the frames a subscriber
 asked for. A subscription queues whole batches; a `Sample` is built when
 `get()` takes it, not when the frame arrives.
@@ -46,6 +50,7 @@ from typing import TYPE_CHECKING, NamedTuple, Protocol
 from cobs.cobs import DecodeError as _CobsError
 from cobs.cobs import decode as _cobs_decode
 
+from rotorlink.protocol import codec as _codec
 from rotorlink.protocol.catalogue import MESSAGES, message_spec
 from rotorlink.protocol.codec import (
     CRC_INIT,
@@ -344,15 +349,36 @@ class Receiver:
         else:
             self._partial = buf
             chunk = b""
-        fast = self._fast(data)
-        if fast is not None:
-            raws, ids = fast
-            msgs: list[Message] | None = None
-            errors: list[DecodeError] = []
+        msgs: list[Message] | None
+        errors: list[DecodeError]
+        raws: list[bytes] | None = None
+        if _codec._fast_feed is not None:
+            # The C helper is StreamDecoder.feed: one C call decodes every healthy
+            # frame of the read into its typed message (cheaper than this module's
+            # own column checks, which build nothing), and hands any other frame
+            # to the Python decoder, which judges and counts it. frames_ok moves
+            # by one per message, so a read with as many as it returned events
+            # held no error and needs no Python step per frame.
+            dec = self._decoder
+            ok0 = dec.frames_ok
+            events = dec.feed(data)
+            built: list[Message]
+            if dec.frames_ok - ok0 == len(events):
+                built, errors = events, []  # type: ignore[assignment]  # all Messages
+            else:
+                built, errors = self._sort(events)
+            ids = bytes(map(_msg_id, built))
+            msgs = built
         else:
-            msgs, errors = self._slow(data)
-            ids = bytes(map(_msg_id, msgs))
-            raws = None
+            fast = self._fast(data)
+            if fast is not None:
+                raws, ids = fast
+                msgs = None
+                errors = []
+            else:
+                built, errors = self._sort(self._decoder.feed(data))
+                ids = bytes(map(_msg_id, built))
+                msgs = built
         if not chunk and not ids and not errors:
             return None
         anchor = self.anchor
@@ -433,8 +459,10 @@ class Receiver:
         dec._pend = tail
         return raws, ids
 
-    def _slow(self, data: bytes) -> tuple[list[Message], list[DecodeError]]:
-        events = self._decoder.feed(data)
+    def _sort(self, events: list[Message | DecodeError]
+              ) -> tuple[list[Message], list[DecodeError]]:
+        """The decoder's events split into messages and counted errors (those
+        before the stream's first valid frame counted apart, as skipped)."""
         msgs: list[Message] = []
         errors: list[DecodeError] = []
         c = self.counters
