@@ -2,7 +2,7 @@
 #
 # The firmware core, the real drivers and the host port, plus the emulator's
 # device models (sim/models) and engine/physics (sim/engine), built with the
-# host compiler at -O2 into one shared library that sim/lib.py loads with
+# host compiler at -O3 with link-time optimisation into one shared library that sim/lib.py loads with
 # ctypes. -fvisibility=hidden: only the SIM_API symbols of
 # sim/engine/sim_api.h are exported, so no firmware name binds to libc's.
 
@@ -13,9 +13,17 @@ SIM_C_HDRS    := $(wildcard $(ROOT)/sim/engine/*.h $(ROOT)/sim/models/*.h)
 SIM_FW_SRCS   := $(wildcard $(ROOT)/board/core/*.c $(ROOT)/board/drivers/*.c $(ROOT)/board/port/host/*.c)
 SIM_FW_HDRS   := $(wildcard $(ROOT)/board/core/*.h $(ROOT)/board/drivers/*.h $(ROOT)/board/hal/*.h \
                    $(ROOT)/board/port/host/*.h)
-# Optimised (-O2) and warnings as errors like every other build, including
-# -O2's flow-based -Wmaybe-uninitialized.
-SIM_CFLAGS    := $(filter-out -O1 -g,$(HOST_CFLAGS)) -O2 -fPIC \
+# Optimised and warnings as errors like every other build, including the
+# optimiser's flow-based -Wmaybe-uninitialized. -O3 -flto (issue 15): one
+# link of the firmware, host port and models, so the many small cross-file
+# calls of a pass (ring_get, hal_*, hp_*) inline; measured on the still rig's
+# C run loop, same bytes: -O2 493-506x, -O3 513-555x, -O2 -flto 590-639x,
+# -O3 -flto 727-731x per CPU s (load 7 on 2 cores). No frame pointer: the
+# library is profiled with perf's default sampling, which needs none. Float
+# results cannot change: no -ffast-math, and -std=c11 keeps GCC's
+# -ffp-contract=off (no fused multiply-add), so each seed's bytes are the
+# same (tests/sim/test_determinism_golden.py).
+SIM_CFLAGS    := $(filter-out -O1 -g -fno-omit-frame-pointer,$(HOST_CFLAGS)) -O3 -flto=auto -fPIC \
                  -fvisibility=hidden -DCFG_PLATFORM=1
 SIM_INCLUDES  := $(C_INCLUDES) -I$(ROOT)/sim/engine -I$(ROOT)/sim/models
 
