@@ -64,10 +64,15 @@ API (everything else is private):
 
 Deadlines count link time, not wall time: while received bytes wait unread
 (the transport's `in_waiting()`) or the reader is still working through a
-read, no command, TIMESYNC, HELLO or link watchdog times out; only time in
-which the link was drained and silent counts. A busy host therefore sees
-late answers, never false timeouts; a silent link still fails after
-`timeout` (or `link_timeout`) with the same errors.
+read, no command, TIMESYNC, HELLO or link watchdog times out; nor does time
+in which this process did not run (a wait's look, a reader's turn, that
+comes later than it asked for counts only the time it asked for: on a
+machine that froze both the host and the board, the host first back finds
+nothing unread). Only time in which the link was drained and silent, and
+the host watched it, counts. A busy host therefore sees late answers, never
+false timeouts; a silent link still fails after `timeout` (or
+`link_timeout`) of link time with the same errors (later in wall time on a
+starved host; a command's wait is bounded in wall time by BUSY_LINK_FACTOR).
 
 Intake: the reader decodes each read in bulk (rotorlink.rx). When nobody
 waits for an answer or a sample, it lets `rx_coalesce` seconds of bytes
@@ -170,7 +175,8 @@ log = logging.getLogger("rotorlink.board")
 DEFAULT_TIMEOUT = 1.0
 """Seconds of link time a command waits for its ACK, and the handshake for HELLO."""
 LINK_TIMEOUT = 2.0
-"""Seconds of silence (nothing valid, nothing unread) after which the board counts as lost."""
+"""Seconds of silence (nothing valid, nothing unread, this process running) after
+which the board counts as lost."""
 SYNC_INTERVAL = 1.0
 """Seconds between the reader's background TIMESYNC rounds."""
 SYNC_WINDOW = 64
@@ -195,6 +201,10 @@ BUSY_LINK_MIN_S = 10.0
 keeps delivering data that is not the reply (a command lost on its way while
 telemetry streams on) must still time out, while a host starved of the CPU
 for seconds, whose unread bytes stop the clock, does not."""
+SILENCE_TURN_SLACK = 0.05
+"""Seconds a reader turn may take beyond its read's timeout (and the coalescing
+wait) and still count whole as link-quiet time; the rest of a longer turn is
+time this process did not run."""
 STATUS_SESSION_FLAG = 1 << 1
 """STATUS.flags bit1: session open (protocol/catalogue.toml)."""
 
@@ -321,6 +331,10 @@ class Board(Commands):
         self._reset: BoardReset | None = None
         self._callback_error: BaseException | None = None
         self._last_rx = time.monotonic()
+        # the reader's count of link-quiet time (see _watch_silence): the wall time
+        # of its last turn, and the quiet seconds counted since the last valid frame
+        self._turn_at = self._last_rx
+        self._quiet_s = 0.0
         self._last_sync = time.monotonic()
         self._bg_sync: dict[int, float] = {}
         self._sync_points: deque[tuple[int, int, int]] = deque(maxlen=SYNC_WINDOW)
@@ -469,7 +483,10 @@ class Board(Commands):
         """Wait until `ready()` (default: `event` is set), for up to `wait`
         seconds of link time: time in which received bytes waited unread, or
         the reader was still working through what it read, does not count
-        (the answer may be in there). `event` wakes the wait early."""
+        (the answer may be in there), nor does time in which this process did
+        not run (a look counts at most the WAIT_SLICE it waited for). `event`
+        wakes the wait early. `hard` (wall time) bounds a wait however busy or
+        late."""
         done = event.is_set if ready is None else ready
         self._want_data(1)
         try:
@@ -481,7 +498,8 @@ class Board(Commands):
             while True:
                 if done():
                     return True
-                event.wait(min(max(left, 0.0), WAIT_SLICE))
+                last_slice = min(max(left, 0.0), WAIT_SLICE)
+                event.wait(last_slice)
                 if done():
                     return True
                 if self._lost is not None or self._closing or self._reset is not None:
@@ -493,7 +511,11 @@ class Board(Commands):
                 if idle is None or self.transport.in_waiting() > 0:
                     last = now  # bytes wait or are being worked through: no time passes
                     continue
-                left -= now - max(last, idle)
+                # a look later than the slice it asked for counts as that slice: the
+                # rest is time this process did not run (a host starved of the CPU, or
+                # a frozen machine whose board, stopped too, had no chance to answer:
+                # the host, first back, finds nothing unread and must not count the gap)
+                left -= min(now - max(last, idle), last_slice)
                 last = now
                 if left <= 0:
                     return done()
@@ -860,17 +882,33 @@ class Board(Commands):
                 wake.clear()
 
     def _watch_silence(self) -> None:
+        """Once per reader turn: count the link's quiet time, declare the board
+        lost after `link_timeout` s of it, and send the background TIMESYNC.
+
+        Quiet time is counted per turn, at most one read's timeout (plus
+        SILENCE_TURN_SLACK) per turn: a turn that took longer is this process
+        not running (a starved host, a frozen machine), not the board being
+        silent; a machine that stopped the board too shows nothing unread when
+        the host, first back, looks, and the whole gap would read as a lost
+        board. A valid frame starts the count anew."""
+        now = time.monotonic()
+        turn_start, self._turn_at = self._turn_at, now
+        if self._last_rx >= turn_start:  # a valid frame in this turn
+            self._quiet_s = now - self._last_rx
+        else:
+            cap = self.transport.read_timeout + self.rx_coalesce + SILENCE_TURN_SLACK
+            self._quiet_s += min(now - turn_start, cap)
         if self._info is None or self._lost is not None or self._closing or self._quiet:
             return
-        now = time.monotonic()
-        quiet = now - self._last_rx
+        quiet = self._quiet_s
         if quiet > self.link_timeout:
             if self.transport.in_waiting() > 0:
                 return  # bytes wait unread: the board is not silent, we are late
             self._set_lost(
                 BoardLost(
                     f"board lost: nothing valid received on {self.transport.url} "
-                    f"for {quiet:.1f} s (unplugged, reset or stopped?)"
+                    f"for {quiet:.1f} s of link time ({now - self._last_rx:.1f} s of wall "
+                    "time; unplugged, reset or stopped?)"
                 )
             )
         elif now - self._last_sync >= self.sync_interval and self._reset is None:
