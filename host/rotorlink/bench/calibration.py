@@ -180,6 +180,7 @@ def read_counts(board: Any, channels: Sequence[int], seconds: float = 1.0,
     vals: dict[int, list[float]] = {ch: [] for ch in channels}
     keepalive = timesync_keepalive(board)
     with board.subscribe(["LOADCELL", "TIMESYNC"], low_latency=True) as sub:
+        wait = SampleWait(board, sub, timeout)
         # a marker round trip: samples before the board answered it may be
         # older than the load (a backlog on the link), so they do not count
         marker = time.time_ns()
@@ -187,7 +188,7 @@ def read_counts(board: Any, channels: Sequence[int], seconds: float = 1.0,
         t0: int | None = None
         deadline = time.monotonic() + timeout + seconds * 10
         while True:
-            s = next_sample(board, sub, keepalive, timeout)
+            s = wait.next(keepalive)
             if s is None or time.monotonic() > deadline:
                 raise CalibrationError(
                     f"no LOADCELL samples within {timeout:g} s: is a load cell connected?")
@@ -215,46 +216,6 @@ def read_counts(board: Any, channels: Sequence[int], seconds: float = 1.0,
     return out
 
 
-def next_sample(board: Any, sub: Any, keepalive: Callable[[], None], timeout: float) -> Any:
-    """The next queued sample; when the queue is empty (the host has caught
-    up with the board), `keepalive()` sends one frame first and the wait
-    begins (then a TIMESYNC_REQ every KEEPALIVE_S while it lasts). An
-    emulator faster than real time paces its clock on the host's frames, so
-    it never runs more than its lead ahead of what was read; a board ignores
-    the extra frames. None after `timeout` s of link time
-    without a sample: time in which received bytes waited unread on the
-    transport does not count (a starved host is late, the board is not
-    silent), and the Board's own link watchdog (BoardLost) ends it early."""
-    s = sub.get(timeout=0)
-    if s is None:
-        s = sub.get(timeout=0.002)
-        if s is None:
-            keepalive()
-            left = timeout
-            last = sent = time.monotonic()
-            while True:
-                s = sub.get(timeout=max(0.0, min(left, WAIT_SLICE_S)))
-                if s is not None:
-                    break
-                board.check()
-                now = time.monotonic()
-                if now - sent >= KEEPALIVE_S:
-                    # again: a paced emulator moves only on frames, and a frame it
-                    # took before a stall of this process must not leave both waiting.
-                    # A TIMESYNC_REQ, not the output command: a host that hears
-                    # nothing must not keep the board's failsafe from acting
-                    board.send("TIMESYNC_REQ", host_time_ns=time.time_ns())
-                    sent = now
-                if _unread(board) > 0:
-                    last = now
-                    continue
-                left -= now - last
-                last = now
-                if left <= 0:
-                    return None
-    return s
-
-
 WAIT_SLICE_S = 0.05
 """How often a wait for a sample looks at the link (unread bytes, lost board)."""
 KEEPALIVE_S = 0.1
@@ -267,6 +228,84 @@ def _unread(board: Any) -> int:
         return int(board.transport.in_waiting())
     except (AttributeError, OSError, TypeError, ValueError):
         return 0
+
+
+class SampleWait:
+    """The next sample of a subscription, waiting in link time; what the
+    last wait that found nothing saw goes into the abort's detail.
+
+    When the queue is empty (the host has caught up with the board),
+    `keepalive()` sends one frame first and the wait begins (then a
+    TIMESYNC_REQ every KEEPALIVE_S while it lasts). An emulator faster than
+    real time paces its clock on the host's frames, so it never runs more
+    than its lead ahead of what was read; a board ignores the extra frames.
+    Time in which received bytes wait unread does not count (a starved host
+    is late, the board is not silent), and the Board's own link watchdog
+    (BoardLost, from `board.check()`) ends a wait early. And time in which
+    this process did not run does not count either: a look that comes later
+    than the slice (WAIT_SLICE_S) it asked for counts as that slice. A host
+    starved of the CPU (or a machine whose virtual CPUs were taken away)
+    finds no bytes unread after the gap when the board did not run in it
+    either, which an emulator on the same machine waiting for the host's
+    frame did not: counting the gap made a frozen machine read as a lost
+    link. A silent link is still found after
+    `timeout` s of looks (later, in wall time, on a starved host)."""
+
+    def __init__(self, board: Any, sub: Any, timeout: float) -> None:
+        self.board = board
+        self.sub = sub
+        self.timeout = timeout
+        self.keepalives = 0
+        self.wall_s = 0.0
+        self.late_s = 0.0  # wall time between looks beyond the slice (not counted)
+        self.unread_s = 0.0  # wall time with received bytes waiting (not counted)
+
+    def next(self, keepalive: Callable[[], None]) -> Any:
+        """The next sample, or None after `timeout` s of link time without one."""
+        s = self.sub.get(timeout=0)
+        if s is not None:
+            return s
+        s = self.sub.get(timeout=0.002)
+        if s is not None:
+            return s
+        keepalive()
+        self.keepalives = 1
+        self.late_s = self.unread_s = 0.0
+        left = self.timeout
+        start = last = sent = time.monotonic()
+        while True:
+            asked = max(0.0, min(left, WAIT_SLICE_S))
+            s = self.sub.get(timeout=asked)
+            if s is not None:
+                return s
+            self.board.check()
+            now = time.monotonic()
+            if now - sent >= KEEPALIVE_S:
+                # again: a frame the board took before a stall of either side must
+                # not leave both waiting; a TIMESYNC_REQ, not the output command
+                # (a host that hears nothing must not feed the board's failsafe)
+                self.board.send("TIMESYNC_REQ", host_time_ns=time.time_ns())
+                self.keepalives += 1
+                sent = now
+            gap = now - last
+            last = now
+            self.wall_s = now - start
+            if _unread(self.board) > 0:
+                self.unread_s += gap
+                continue
+            counted = min(gap, asked)
+            self.late_s += gap - counted
+            left -= counted
+            if left <= 0:
+                return None
+
+    def silence(self) -> str:
+        """What the last wait that ended without a sample saw."""
+        return (f"no sample from the board for {self.timeout:g} s of link time (nothing "
+                f"waiting unread; {self.keepalives} keepalive frame(s) sent over "
+                f"{self.wall_s:.2f} s of wall time, not counted: {self.late_s:.2f} s this "
+                f"process did not run, {self.unread_s:.2f} s bytes waited unread): the link "
+                "is lost or the board stopped (an emulator may also have had no CPU)")
 
 
 def timesync_keepalive(board: Any) -> Callable[[], None]:

@@ -35,9 +35,8 @@ from typing import Any
 
 from rotorlink import jsonutil
 from rotorlink.bench.calibration import (
-    KEEPALIVE_S,
-    WAIT_SLICE_S,
     Calibration,
+    SampleWait,
     quiet_streams,
     timesync_keepalive,
 )
@@ -67,85 +66,6 @@ reported for a load sample to count as taken at rest."""
 ARM_SHOW_S = 0.5
 """Board seconds of OUTPUTS received after ARM's ACK within which one must
 say armed (more than the board's transmit queue can hold)."""
-
-
-class _SampleWait:
-    """The next sample of a subscription, waiting in link time; what the
-    last wait that found nothing saw goes into the abort's detail.
-
-    As `calibration.next_sample`: when the queue is empty `keepalive()`
-    sends one frame (a paced emulator moves only on frames), then a
-    TIMESYNC_REQ every KEEPALIVE_S; time in which received bytes wait
-    unread does not count. And time in which this process did not run
-    does not count either: a look that comes later than the WAIT_SLICE_S it
-    asked for counts as one slice. A host starved of the CPU (or a machine
-    whose virtual CPUs were taken away) finds no bytes unread after the gap
-    when the board did not run in it either, which an emulator on the same
-    machine waiting for the host's frame did not: counting the gap made a
-    frozen machine read as a lost link. A silent link is still found after
-    `timeout` s of looks (later, in wall time, on a starved host)."""
-
-    def __init__(self, board: Any, sub: Any, timeout: float) -> None:
-        self.board = board
-        self.sub = sub
-        self.timeout = timeout
-        self.keepalives = 0
-        self.wall_s = 0.0
-        self.late_s = 0.0  # wall time between looks beyond the slice (not counted)
-        self.unread_s = 0.0  # wall time with received bytes waiting (not counted)
-
-    def next(self, keepalive: Callable[[], None]) -> Any:
-        """The next sample, or None after `timeout` s of link time without one."""
-        s = self.sub.get(timeout=0)
-        if s is not None:
-            return s
-        s = self.sub.get(timeout=0.002)
-        if s is not None:
-            return s
-        keepalive()
-        self.keepalives = 1
-        self.late_s = self.unread_s = 0.0
-        left = self.timeout
-        start = last = sent = time.monotonic()
-        while True:
-            s = self.sub.get(timeout=max(0.0, min(left, WAIT_SLICE_S)))
-            if s is not None:
-                return s
-            self.board.check()
-            now = time.monotonic()
-            if now - sent >= KEEPALIVE_S:
-                # again: a frame the board took before a stall of either side must
-                # not leave both waiting; a TIMESYNC_REQ, not the output command
-                # (a host that hears nothing must not feed the board's failsafe)
-                self.board.send("TIMESYNC_REQ", host_time_ns=time.time_ns())
-                self.keepalives += 1
-                sent = now
-            gap = now - last
-            last = now
-            self.wall_s = now - start
-            if self._unread() > 0:
-                self.unread_s += gap
-                continue
-            counted = min(gap, WAIT_SLICE_S)
-            self.late_s += gap - counted
-            left -= counted
-            if left <= 0:
-                return None
-
-    def _unread(self) -> int:
-        """Bytes waiting unread on the board's transport (0 if it cannot say)."""
-        try:
-            return int(self.board.transport.in_waiting())
-        except (AttributeError, OSError, TypeError, ValueError):
-            return 0
-
-    def silence(self) -> str:
-        """What the last wait that ended without a sample saw."""
-        return (f"no sample from the board for {self.timeout:g} s of link time (nothing "
-                f"waiting unread; {self.keepalives} keepalive frame(s) sent over "
-                f"{self.wall_s:.2f} s of wall time, not counted: {self.late_s:.2f} s this "
-                f"process did not run, {self.unread_s:.2f} s bytes waited unread): the link "
-                "is lost or the board stopped (an emulator may also have had no CPU)")
 
 
 @dataclass
@@ -712,7 +632,7 @@ def run_profile(
         st.armed = True
 
     stall_us = {r.name: r.esc_us(profile.run.stall_throttle_pct) for r in rotors}
-    wait = _SampleWait(board, sub, link_timeout_s)
+    wait = SampleWait(board, sub, link_timeout_s)
 
     try:
         try:
@@ -959,7 +879,7 @@ def _tail(board: Any, sub: Any, profile: Profile, writer: RunWriter, row: Any, s
     ESC at its disarmed value."""
     out: dict[str, Any] = {"t_motors_zero_s": None}
     escs = [(r.esc_channel, r.esc_min_us) for r in profile.stand.rotors]
-    tail_wait = _SampleWait(board, sub, link_timeout_s)
+    tail_wait = SampleWait(board, sub, link_timeout_s)
     keepalive = timesync_keepalive(board)
     with contextlib.suppress(RotorlinkError):
         while True:
