@@ -120,13 +120,28 @@ static void tq_push(tq *q, uint8_t b, uint64_t t)
     q->head++;
 }
 
+/* Bytes due by now, oldest first. The times are in order (tq_push keeps
+ * them so), so the due ones are found by bisection and copied in at most
+ * two runs, not tested and copied one by one: the host's link_tx drains
+ * tens of kB per board second (issue 15: 3.5 % of the run loop). */
 static size_t tq_pop_due(tq *q, uint64_t now, uint8_t *dst, size_t max)
 {
-    size_t k = 0;
-    while (k < max && tq_len(q) > 0 && q->t[q->tail % TQ_SIZE] <= now) {
-        dst[k++] = q->b[q->tail % TQ_SIZE];
-        q->tail++;
+    size_t len = tq_len(q);
+    size_t lo = 0, hi = len < max ? len : max; /* count due: in [lo, hi] */
+    while (lo < hi) {
+        size_t mid = lo + (hi - lo + 1u) / 2u;
+        if (q->t[(q->tail + (uint32_t)(mid - 1u)) % TQ_SIZE] <= now) {
+            lo = mid;
+        } else {
+            hi = mid - 1u;
+        }
     }
+    size_t k = lo;
+    size_t at = q->tail % TQ_SIZE;
+    size_t first = TQ_SIZE - at < k ? TQ_SIZE - at : k;
+    memcpy(dst, q->b + at, first);
+    memcpy(dst + first, q->b, k - first);
+    q->tail += (uint32_t)k;
     return k;
 }
 
@@ -255,7 +270,19 @@ static size_t resample_8n1(const uint8_t *in, size_t n, double ratio, uint8_t *o
 #define DIR_RX 1 /* host -> board */
 #define DIR_TX 2 /* board -> host */
 
-static uint64_t link_byte_ns(void) { return (uint64_t)(10.0e9 / g_par.link_baud); }
+/* One 8N1 byte's time on the host line. Kept for the last baud seen: a
+ * floating division per pass showed in profiles (issue 15), and the value
+ * is the same expression's. */
+static uint64_t link_byte_ns(void)
+{
+    static double baud;
+    static uint64_t ns;
+    if (g_par.link_baud != baud) {
+        baud = g_par.link_baud;
+        ns = (uint64_t)(10.0e9 / baud);
+    }
+    return ns;
+}
 
 static bool fault_dir(int kind, double dirv, int dir)
 {
