@@ -616,7 +616,13 @@ class Emulator:
             self._apply_due(now)
             chunk = chunk_max
             if opts.speed is None and not self._linked():
-                chunk = 50_000  # nobody on the link: longer calls, same bytes (fixed pass grid)
+                # nobody on the link: longer calls, same bytes (fixed pass grid). 250 ms:
+                # the Python turn around each call (~30 us measured at load 5) is then 0.1 ms per
+                # board second (issue 15), the control socket is still served every
+                # 0.25 ms of wall time at 1,000x, and the 23 kB the link can carry in
+                # one call at the default 921600 baud stay far inside the engine's 64 KiB
+                # output queue (a faster line: shorter calls, so it holds half of it)
+                chunk = min(250_000, int(32768 / self.link_bytes_per_us))
             if self.schedule:
                 chunk = max(1, min(chunk, self.schedule[0][0] - now))
             if self.pilot_steps:
