@@ -9,8 +9,10 @@ from __future__ import annotations
 import random
 from typing import Any
 
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from rotorlink.protocol import codec
 from rotorlink.protocol.catalogue import MESSAGES
 from rotorlink.protocol.codec import DecodeError, Encoder, StreamDecoder
 from rotorlink.protocol.message import Message
@@ -110,7 +112,12 @@ def test_reads_decode_exactly_as_the_whole_stream(stream: bytes, cuts: list[int]
         max(map(len, stream.split(b"\0"))) >= 4096
 
 
-def test_a_healthy_stream_takes_the_fast_path_and_builds_nothing_unasked() -> None:
+def test_a_healthy_stream_takes_the_fast_path_and_builds_nothing_unasked(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    # the Python path (where the C helper is built it decodes every message on the
+    # way in instead; test_rx_paths.py checks both paths give the same)
+    monkeypatch.setattr(codec, "_fast_feed", None)
+    monkeypatch.setattr(StreamDecoder, "feed", StreamDecoder._feed_py)
     # telemetry without TEXT (a bytes tail, rare on a real link: judged per frame)
     stream = _stream(3, 2000, 0, kinds=(0, 2, 3, 4))
     rx = Receiver(True, (), lambda m, t: None, lambda t: None)
