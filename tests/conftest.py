@@ -62,10 +62,28 @@ image, the protocol extension): one xdist worker runs them all, one after the
 other, since two makes writing the same objects at once would race."""
 
 
+LONGEST_FILES = (
+    "tests/packaging/test_packaging.py",
+    "tests/fly/test_flight.py",
+    "tests/bench_runner/test_fit.py",
+    "tests/forward/test_view.py",
+    "tests/flash/test_flash_pty.py",
+)
+"""The files that take longest (minutes each, measured with --durations): they
+start first, so that two workers do not end with one of them alone on one."""
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """`make test` runs the suite on two pytest-xdist workers with
     `--dist loadgroup`. Each test file is one group (its module-scoped
-    emulators start once, as in a serial run) unless it names its group."""
+    emulators start once, as in a serial run) unless it names its group; the
+    longest files go first (a stable sort: the order within a file stays)."""
     for item in items:
         if item.get_closest_marker("xdist_group") is None:
             item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::", 1)[0]))
+
+    def rank(item: pytest.Item) -> int:
+        path = item.nodeid.split("::", 1)[0]
+        return LONGEST_FILES.index(path) if path in LONGEST_FILES else len(LONGEST_FILES)
+
+    items.sort(key=rank)
