@@ -386,6 +386,15 @@ static void link_tx_pump(uint64_t now)
     if (E.host_out_wire_ns + 4u * 1000u * (uint64_t)g_par.tick_us < now_ns) {
         E.host_out_wire_ns = now_ns - 4u * 1000u * (uint64_t)g_par.tick_us; /* idle line */
     }
+    if (hp_stream_tx_pending(HP_STREAM_HOST) == 0) {
+        /* most passes: nothing to send; what the drain below would leave
+         * (the line free since now once a byte time has passed), without
+         * its 64-bit division (issue 15) */
+        if (now_ns - E.host_out_wire_ns >= bn) {
+            E.host_out_wire_ns = now_ns;
+        }
+        return;
+    }
     uint64_t avail = (now_ns - E.host_out_wire_ns) / bn;
     if (avail == 0) {
         return;
@@ -404,8 +413,30 @@ static void link_tx_pump(uint64_t now)
         p = rs;
     }
     bool clean = !E.f[SIM_F_LINK_DROP].on && !E.f[SIM_F_CORRUPT].on && !E.f[SIM_F_LATENCY].on;
+    tq *q = &E.host_out;
+    if (clean && TQ_SIZE - tq_len(q) >= m) {
+        /* fast path: no fault touches the bytes and all fit: tq_push's work
+         * with the queue's head and last time in locals (stores through
+         * uint8_t may alias anything, so the compiler reloads fields) */
+        uint32_t h = q->head;
+        uint64_t last = q->t_last;
+        for (size_t i = 0; i < m; i++) {
+            uint64_t t = (t0 + (uint64_t)(i + 1u) * bn + 999u) / 1000u;
+            if (t < last) {
+                t = last;
+            }
+            last = t;
+            q->b[h % TQ_SIZE] = p[i];
+            q->t[h % TQ_SIZE] = t;
+            h++;
+        }
+        q->head = h;
+        q->t_last = last;
+        E.link_bytes_out += n;
+        return;
+    }
     for (size_t i = 0; i < m; i++) {
-        if (clean) { /* fast path: no fault touches the bytes */
+        if (clean) { /* no fault touches the bytes (the queue is full: drops counted) */
             tq_push(&E.host_out, p[i], (t0 + (uint64_t)(i + 1u) * bn + 999u) / 1000u);
             continue;
         }
