@@ -63,8 +63,11 @@ def test_handshake_reads_identity_and_aligns_clock() -> None:
 def test_a_lost_timesync_round_is_skipped_and_counted() -> None:
     # each dropped round waits out the timeout; an answered round must never be
     # counted lost, so the timeout is long against a peer thread a loaded machine
-    # may starve (0.3 s once counted a third round lost)
-    with PtyPeer(drop_timesync=2) as peer, rotorlink.connect(peer.path, timeout=2.0) as board:
+    # may starve (0.3 s once counted a third round lost); no background round and no
+    # silence check meanwhile (the peer streams nothing)
+    with PtyPeer(drop_timesync=2) as peer, \
+            rotorlink.connect(peer.path, timeout=1.0, sync_interval=3600.0,
+                              link_timeout=30.0) as board:
         assert board.clock is not None and 1 <= board.clock.rounds <= 6
         assert board.counters.timesync_lost == 2
         assert [m.name for m in peer.received].count("TIMESYNC_REQ") == 8
