@@ -420,13 +420,26 @@ static void link_tx_pump(uint64_t now)
          * uint8_t may alias anything, so the compiler reloads fields) */
         uint32_t h = q->head;
         uint64_t last = q->t_last;
+        size_t at = h % TQ_SIZE;
+        size_t first = TQ_SIZE - at < m ? TQ_SIZE - at : m;
+        memcpy(q->b + at, p, first);
+        memcpy(q->b, p + first, m - first);
+        /* byte i ends at ceil((t0 + (i + 1) * bn) / 1000) us: quotient and
+         * remainder carried from byte to byte instead of a division each */
+        uint64_t quo = t0 / 1000u, rem = t0 % 1000u;
+        const uint64_t bq = bn / 1000u, br = bn % 1000u;
         for (size_t i = 0; i < m; i++) {
-            uint64_t t = (t0 + (uint64_t)(i + 1u) * bn + 999u) / 1000u;
+            quo += bq;
+            rem += br;
+            if (rem >= 1000u) {
+                rem -= 1000u;
+                quo++;
+            }
+            uint64_t t = quo + (rem != 0u);
             if (t < last) {
                 t = last;
             }
             last = t;
-            q->b[h % TQ_SIZE] = p[i];
             q->t[h % TQ_SIZE] = t;
             h++;
         }

@@ -42,11 +42,15 @@ void uart_wire_send(uart_wire *w, uint64_t now_us, const uint8_t *src, size_t n)
 size_t uart_wire_due(uart_wire *w, uint64_t now_us, uint8_t *dst, size_t max)
 {
     uint64_t now_ns = now_us * 1000ull;
-    uint64_t bn = byte_ns(w);
     size_t k = 0;
-    if (uart_wire_pending(w) == 0 && w->t_next_free_ns < now_ns) {
-        w->t_next_free_ns = now_ns;
+    if (uart_wire_pending(w) == 0) {
+        /* an idle wire (most passes): no byte time needed, so no division */
+        if (w->t_next_free_ns < now_ns) {
+            w->t_next_free_ns = now_ns;
+        }
+        return 0;
     }
+    uint64_t bn = byte_ns(w);
     while (k < max && uart_wire_pending(w) > 0 && w->t_next_free_ns + bn <= now_ns) {
         dst[k++] = w->buf[w->tail % SIM_UART_WIRE_SIZE];
         w->tail++;

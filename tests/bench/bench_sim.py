@@ -9,8 +9,8 @@
    with this one, round by round, for a before/after on the same machine at
    the same time), and the whole emulator process (`python -m rotorlink.sim
    --speed max`, its Python loop and link output included; start-up removed:
-   the CPU of a 2 s run subtracted from that of a 2 s + BOARD_S run, median
-   of three pairs).
+   the CPU of a 2 s run subtracted from that of a 2 s + PROCESS_S run,
+   median of three pairs).
    Goals (issue 15): still 1,000x, stand and coaxial 500x real time per CPU
    second for the whole process. CPU figures hold on a busy machine; wall
    figures fall with its load.
@@ -41,6 +41,13 @@ from rotorlink.sim.lib import Engine, build
 
 GOALS = {"still": 1000.0, "stand": 500.0, "coaxial": 500.0}
 BOARD_S = 30.0
+# The whole-process figure is the CPU of a long run less that of a 2 s run:
+# at the goal of 1,000x, 30 board s cost 30 ms of CPU against some 400 ms of
+# interpreter start-up in each run, so the start-up's own spread on a busy
+# machine (tens of ms) swamped the difference (stand: 506x then 775x then
+# 608x in three runs an hour apart). 300 board s make the measured part
+# several times the start-up's spread (issue 15, fairness).
+PROCESS_S = 300.0
 ROUNDS = 3
 
 
@@ -170,6 +177,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--baseline", metavar="LIB",
                     help="an emulator library built from an earlier commit, run interleaved")
     ap.add_argument("--seconds", type=float, default=BOARD_S, help="board seconds per run")
+    ap.add_argument("--process-seconds", type=float, default=PROCESS_S,
+                    help="board seconds of the whole-process runs (start-up removed)")
     args = ap.parse_args(argv)
     build(strict=True)
     eng = Engine(build_first=False)
@@ -193,7 +202,8 @@ def main(argv: list[str] | None = None) -> int:
                 line += (f"; baseline {_spread(before)}; "
                          f"{statistics.median(now) / statistics.median(before):.2f}x faster")
             print(line)
-            run, pc_with, pc = process_speed(rig, secs, tmp / f"{rig}.bin")
+            run, pc_with, pc = process_speed(rig, max(secs, args.process_seconds),
+                                             tmp / f"{rig}.bin")
             goal = GOALS[rig]
             print(f"bench-sim: {rig:8s} emulator process (python -m rotorlink.sim --speed max): "
                   f"{pc:6.0f}x real time per CPU s, start-up removed = {pc / goal:.2f} x goal "
