@@ -212,7 +212,12 @@ class Emulator:
         self.pilot_us = [1500] * 16
         self.pilot_us[2] = 1000  # throttle low
         self.pilot_us[int(self.eng.get_param("rc.takeover_channel"))] = 1000
-        self.record = open(opts.record, "wb") if opts.record else None  # noqa: SIM115
+        # a 256 KiB buffer: the engine hands over ~8 kB per call, and a write
+        # system call each cost 11-25 us of CPU (issue 15: up to 8 % of a board
+        # second at 1,000x); the file trails the link by at most ~8 s of
+        # telemetry until the emulator stops (closed on every way out of serve)
+        self.record = (open(opts.record, "wb", buffering=1 << 18)  # noqa: SIM115
+                       if opts.record else None)
         self.wall0 = time.monotonic()
         self.board0 = 0
         self.stalls = 0

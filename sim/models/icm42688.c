@@ -169,6 +169,21 @@ void icm_xfer(icm_model *m, uint64_t now_us, const uint8_t *tx, uint8_t *rx, siz
     if (rx) {
         rx[0] = 0;
     }
+    if (rd && rx && m->bank == 0) {
+        /* the burst read of every sample (issue 15): read_reg's bank-0 path
+         * with the count kept in a local (stores through rx may alias the
+         * model, so the compiler would reload it per byte) */
+        for (size_t i = 1; i < n; i++) {
+            uint8_t v = addr == ICM_REG_BANK_SEL ? m->bank : m->bank0[addr];
+            if (addr == ICM_REG_INT_STATUS) {
+                m->bank0[addr] = 0; /* cleared on read (INT_CONFIG1 default) */
+            }
+            rx[i] = v;
+            addr = (uint8_t)((addr + 1u) & 0x7Fu);
+        }
+        m->reads += (uint32_t)(n - 1u);
+        return;
+    }
     for (size_t i = 1; i < n; i++) {
         if (rd) {
             uint8_t v = read_reg(m, addr);
