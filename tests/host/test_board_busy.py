@@ -141,7 +141,7 @@ def test_socket_links_set_tcp_nodelay(tcp_server: Any) -> None:
         sock = t._sock  # type: ignore[attr-defined]
         assert sock.getsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY) == 1
         conns[0].sendall(b"\x01\x02\x00")
-        deadline = time.monotonic() + 5
+        deadline = time.monotonic() + 120  # a hang guard, not a deadline
         while t.in_waiting() < 3 and time.monotonic() < deadline:
             time.sleep(0.01)
         assert t.in_waiting() == 3

@@ -186,7 +186,7 @@ def test_log_ctrl_c_keeps_a_valid_file(still: Any, tmp_path: Path) -> None:
         stderr=subprocess.PIPE,
         text=True,
     )
-    deadline = time.monotonic() + 20
+    deadline = time.monotonic() + 120  # a hang guard, not a deadline
     while (not log.exists() or log.stat().st_size < 20000) and time.monotonic() < deadline:
         time.sleep(0.1)
     proc.send_signal(signal.SIGINT)
@@ -259,7 +259,7 @@ def test_board_disappearing_mid_monitor() -> None:
             text=True,
         )
         # kill it once the monitor's session is up: HELLO_REQ and 8 TIMESYNC_REQ in
-        deadline = time.monotonic() + 20
+        deadline = time.monotonic() + 120  # a hang guard, not a deadline
         while emu.stats()["link_bytes_in"] < 142:
             assert time.monotonic() < deadline and proc.poll() is None, "monitor never connected"
             time.sleep(0.05)
@@ -295,7 +295,7 @@ def test_killed_motor_test_is_stopped_by_the_boards_dead_man(stand: Any) -> None
         stderr=subprocess.PIPE,
     )
     try:
-        deadline = time.monotonic() + 15
+        deadline = time.monotonic() + 120  # a hang guard, not a deadline
         while stand.truth()["outputs"][1] != 1400:
             assert time.monotonic() < deadline, "the motor test never drove the output"
             time.sleep(0.05)

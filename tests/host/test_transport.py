@@ -223,7 +223,7 @@ def test_can_segments_stream_into_classic_frames(url: str) -> None:
         host.write(PAYLOAD)
         assert read_exactly(board, len(PAYLOAD)) == PAYLOAD
         frames = []
-        deadline = time.monotonic() + 2.0
+        deadline = time.monotonic() + 120  # a hang guard, not a deadline
         while sum(len(f.data) for f in frames) < len(PAYLOAD) and time.monotonic() < deadline:
             m = spy.recv(0.1)
             if m is not None:

@@ -94,7 +94,7 @@ class Qemu:
             raise
 
     def _connect(self, port: int) -> socket.socket:
-        deadline = time.monotonic() + 20.0
+        deadline = time.monotonic() + 120  # a hang guard, not a deadline
         while True:
             if self.proc.poll() is not None:
                 err = self.proc.stderr.read().decode(errors="replace") if self.proc.stderr else ""

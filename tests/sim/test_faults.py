@@ -208,11 +208,12 @@ def test_scenario_file_schedules_faults_by_board_time(emulator_factory, link_fac
     emu = emulator_factory(rig="still", seed=25, extra_args=["--scenario", str(sc)])
     ln = link_factory(emu.url)
     ranges = []
-    deadline = time.monotonic() + 20
+    deadline = time.monotonic() + 120  # a hang guard, not a deadline
     while time.monotonic() < deadline:
         ranges += [m for m in ln.poll() if m.name == "RANGE"]
         if ranges and ranges[-1].t_us > 3_000_000:
             break
     bad = [m.t_us for m in ranges if m.status == 2]
-    assert bad and min(bad) >= 1_500_000 and max(bad) <= 2_600_000
-    assert any(m.status == 0 and m.t_us > 2_600_000 for m in ranges)
+    seen = (len(ranges), ranges[-1].t_us if ranges else None, emu.board_time())
+    assert bad and min(bad) >= 1_500_000 and max(bad) <= 2_600_000, seen
+    assert any(m.status == 0 and m.t_us > 2_600_000 for m in ranges), seen

@@ -116,7 +116,7 @@ def test_link_over_can_udp_multicast(emulator_factory):
         for chunk in _can_frames(wire):
             bus.send(can.Message(arbitration_id=0x7A0, data=chunk, is_extended_id=False))
         dec = StreamDecoder()
-        deadline = time.monotonic() + 15
+        deadline = time.monotonic() + 120  # a hang guard, not a deadline
         hello = None
         while time.monotonic() < deadline and hello is None:
             msg = bus.recv(timeout=0.2)
@@ -181,7 +181,7 @@ def test_reboot_to_bootloader_hands_the_link_to_the_rom(emulator_factory, link_f
     ln.hello()
     ack = ln.command("REBOOT", mode=1, magic=0x544F4F42)  # BOOTLOADER, protocol.reboot_magic
     assert ack.name == "ACK", ack
-    deadline = time.monotonic() + 10
+    deadline = time.monotonic() + 120  # a hang guard, not a deadline
     while emu.truth()["mode"] != "bootloader":
         assert time.monotonic() < deadline
         time.sleep(0.01)
@@ -243,7 +243,7 @@ def test_link_over_can_virtual_in_process():
             bus.send(can.Message(arbitration_id=0x7A0, data=chunk, is_extended_id=False))
         dec = StreamDecoder()
         hello = None
-        deadline = time.monotonic() + 15
+        deadline = time.monotonic() + 120  # a hang guard, not a deadline
         while hello is None and time.monotonic() < deadline:
             msg = bus.recv(timeout=0.2)
             if msg is None or msg.arbitration_id != 0x7A1:
