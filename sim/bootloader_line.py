@@ -25,6 +25,7 @@ get their own connection to the emulator's link.
 
 from __future__ import annotations
 
+import abc
 import contextlib
 import socket
 import threading
@@ -34,7 +35,7 @@ from collections.abc import Callable
 from typing import Self
 
 
-class LinkProxy:
+class LinkProxy(abc.ABC):
     """A TCP proxy in front of the emulator's link (``socket://host:port``).
     ``url`` is the client side, a free loopback port; every client it accepts
     gets its own connection to the link, both sockets blocking and with
@@ -87,10 +88,10 @@ class LinkProxy:
                 s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             self._relay(client, board)
 
+    @abc.abstractmethod
     def _relay(self, client: socket.socket, board: socket.socket) -> None:
         """Start what moves the bytes of one connection (threads: the accept
-        loop must go on)."""
-        raise NotImplementedError
+        loop must go on); each subclass says how."""
 
 
 def shut_down(*socks: socket.socket) -> None:

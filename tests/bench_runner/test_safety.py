@@ -109,7 +109,7 @@ def test_lost_link_aborts_and_the_board_failsafe_stops_the_motor(tmp_path: Path)
     """The link drops both ways for 1 s of board time in the middle of a
     hold. Neither side hears the other, so the board's own failsafe (300 ms,
     the default) must stop the motor: judged in board time, as the board
-    does. (This test was once flaky: a 3 s drop against a 3 s failsafe and a
+    does. (This test once failed now and then: a 3 s drop against a 3 s failsafe and a
     check 100 ms after the drop raced the spin-down; now the failsafe acts
     inside the drop and the check waits for the spin-down.) The host reports
     `link` either way it notices: no sample for `link_timeout_s`, or the
