@@ -40,8 +40,6 @@ os.environ["MAVLINK20"] = "1"  # pymavlink reads this at import: a benchmark scr
 
 from pymavlink.dialects.v20 import common as mavlink2
 from rotorlink.protocol import (
-    CATALOGUE_HASH,
-    PROTOCOL_VERSION,
     Encoder,
     LogWriter,
     Message,
@@ -50,6 +48,9 @@ from rotorlink.protocol import (
 )
 from rotorlink.protocol.messages import IMU
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "protocol"))
+import protocol_testutil
+
 READ_SIZES = (8, 64, 4096)
 ARM_MAGIC = 0x214D5241
 GOAL_STREAM = {8: 10.0, 64: 20.0, 4096: 10.0}
@@ -57,29 +58,9 @@ GOAL_BATCH = 40.0
 
 
 def record_stand(seconds: float, seed: int = 1) -> bytes:
-    """Every board-to-host byte of an emulated thrust-stand run, read every 250 us."""
-    from rotorlink.sim import image
-    from rotorlink.sim.lib import Engine
-    eng = Engine()
-    eng.start("stand", seed)
-    eng.flash_load(image.default_image())
-    enc = Encoder()
-    out = []
-    eng.run(200_000)
-    out.append(eng.link_tx())
-    eng.link_rx(b"\0" + enc.encode("HELLO_REQ", proto_version=PROTOCOL_VERSION,
-                                   catalogue_hash=CATALOGUE_HASH))
-    eng.run(100_000)
-    out.append(eng.link_tx())
-    eng.link_rx(enc.encode("ARM", magic=ARM_MAGIC))
-    for k in range(int(seconds * 200)):   # 5 ms apart: the link never times out
-        thr = 1000 + min(k, 400)           # ramp over 2 s to 1400 us, then hold
-        eng.link_rx(enc.encode("SET_OUTPUTS", mask=0xFF,
-                               pulse_us=(thr, thr, 1500, 1500, 1500, 1500, 1500, 1500)))
-        for _ in range(20):
-            eng.run(250)
-            out.append(eng.link_tx())
-    return b"".join(out)
+    """Every board-to-host byte of an emulated thrust-stand run, read every 250 us
+    (the motors ramp over 2 s to 1400 us, then hold)."""
+    return protocol_testutil.record_stand(int(seconds * 1000), seed, ramp_us_per_step=1)
 
 
 def mavlink_peer(events: list[Any], highres: bool) -> bytes:

@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import random
 import subprocess
+import sys
 import threading
 from collections.abc import Iterator
 from pathlib import Path
@@ -25,44 +26,19 @@ from typing import Any
 import pytest
 import rotorlink
 from peer import PtyPeer
-from rotorlink.protocol import CATALOGUE_HASH, PROTOCOL_VERSION, Encoder, StreamDecoder, codec
+from rotorlink.protocol import StreamDecoder, codec
 from rotorlink.protocol.catalogue import MESSAGES
 from rotorlink.protocol.codec import DecodeError
 from rotorlink.protocol.message import Message
 from rotorlink.rx import LinkCounters, Receiver, RxBatch
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "protocol"))
+from protocol_testutil import record_stand
+
 ROOT = Path(__file__).resolve().parents[2]
 ARM_MAGIC = 0x214D5241
 NAMES = {spec.msg_id: spec.name for spec in MESSAGES.values()}
 SPECIAL = [MESSAGES[n].msg_id for n in ("ACK", "STATUS", "TEXT", "HELLO")]
-
-
-def _record_stand(ms: int) -> bytes:
-    """Board-to-host bytes of an emulated thrust-stand run (motors on) of `ms` board ms."""
-    from rotorlink.sim import image
-    from rotorlink.sim.lib import Engine
-
-    eng = Engine()
-    eng.start("stand", 1)
-    eng.flash_load(image.default_image())
-    enc = Encoder()
-    out = []
-    eng.run(200_000)
-    out.append(eng.link_tx())
-    eng.link_rx(b"\0" + enc.encode("HELLO_REQ", proto_version=PROTOCOL_VERSION,
-                                   catalogue_hash=CATALOGUE_HASH))
-    eng.run(100_000)
-    out.append(eng.link_tx())
-    eng.link_rx(enc.encode("ARM", magic=ARM_MAGIC))
-    for k in range(ms // 5):
-        thr = 1000 + min(4 * k, 400)
-        eng.link_rx(enc.encode("SET_OUTPUTS", mask=0xFF,
-                               pulse_us=(thr, thr, 1500, 1500, 1500, 1500, 1500, 1500)))
-        for _ in range(20):
-            eng.run(250)
-            out.append(eng.link_tx())
-    return b"".join(out)
-
 
 def _vectors() -> list[bytes]:
     out = []
@@ -74,7 +50,7 @@ def _vectors() -> list[bytes]:
 @pytest.fixture(scope="module")
 def damaged() -> bytes:
     """The stand recording with every vector and an overlong run spliced in."""
-    frames = _record_stand(400).split(b"\0")
+    frames = record_stand(400).split(b"\0")
     vectors = [*_vectors(), bytes(range(1, 256)) * 2]   # 510 bytes without a delimiter
     out: list[bytes] = []
     for i, f in enumerate(frames[:-1]):

@@ -8,7 +8,15 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
-from rotorlink.protocol import MESSAGES, Capture, DecodeError, Message
+from rotorlink.protocol import (
+    CATALOGUE_HASH,
+    MESSAGES,
+    PROTOCOL_VERSION,
+    Capture,
+    DecodeError,
+    Encoder,
+    Message,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 VECTOR_DIR = ROOT / "protocol" / "vectors"
@@ -70,3 +78,36 @@ def capture_events(cap: Capture) -> list[dict[str, Any]]:
     rows += [(int(e["offset"]), {"error": str(e["kind"])}) for e in cap.errors]
     rows.sort(key=lambda r: r[0])
     return [r[1] for r in rows]
+
+
+ARM_MAGIC = 0x214D5241
+
+
+def record_stand(ms: int, seed: int = 1, ramp_us_per_step: int = 4) -> bytes:
+    """Every board-to-host byte of an emulated thrust-stand run of `ms` board ms
+    (motors on), read every 250 us: a session, ARM, then a SET_OUTPUTS every 5 ms
+    ramping the motors by `ramp_us_per_step` to 1400 us. Shared by the split-read
+    tests, the Board intake path tests and bench_protocol.py."""
+    from rotorlink.sim import image
+    from rotorlink.sim.lib import Engine
+
+    eng = Engine()
+    eng.start("stand", seed)
+    eng.flash_load(image.default_image())
+    enc = Encoder()
+    out = []
+    eng.run(200_000)
+    out.append(eng.link_tx())
+    eng.link_rx(b"\0" + enc.encode("HELLO_REQ", proto_version=PROTOCOL_VERSION,
+                                   catalogue_hash=CATALOGUE_HASH))
+    eng.run(100_000)
+    out.append(eng.link_tx())
+    eng.link_rx(enc.encode("ARM", magic=ARM_MAGIC))
+    for k in range(ms // 5):  # 5 ms apart: the link never times out
+        thr = 1000 + min(ramp_us_per_step * k, 400)
+        eng.link_rx(enc.encode("SET_OUTPUTS", mask=0xFF,
+                               pulse_us=(thr, thr, 1500, 1500, 1500, 1500, 1500, 1500)))
+        for _ in range(20):
+            eng.run(250)
+            out.append(eng.link_tx())
+    return b"".join(out)

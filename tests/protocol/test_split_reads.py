@@ -24,12 +24,9 @@ from types import ModuleType
 from typing import Any
 
 import pytest
-from protocol_testutil import load_vectors
+from protocol_testutil import load_vectors, record_stand
 from rotorlink.protocol import (
-    CATALOGUE_HASH,
-    PROTOCOL_VERSION,
     DecodeError,
-    Encoder,
     Message,
     StreamDecoder,
     codec,
@@ -39,36 +36,9 @@ from rotorlink.protocol.messages import IMU
 ROOT = Path(__file__).resolve().parents[2]
 ARM_MAGIC = 0x214D5241
 
-
-def _record_stand(ms: int) -> bytes:
-    """Board-to-host bytes of an emulated thrust-stand run of ``ms`` board ms."""
-    from rotorlink.sim import image
-    from rotorlink.sim.lib import Engine
-    eng = Engine()
-    eng.start("stand", 1)
-    eng.flash_load(image.default_image())
-    enc = Encoder()
-    out = []
-    eng.run(200_000)
-    out.append(eng.link_tx())
-    eng.link_rx(b"\0" + enc.encode("HELLO_REQ", proto_version=PROTOCOL_VERSION,
-                                   catalogue_hash=CATALOGUE_HASH))
-    eng.run(100_000)
-    out.append(eng.link_tx())
-    eng.link_rx(enc.encode("ARM", magic=ARM_MAGIC))
-    for k in range(ms // 5):
-        thr = 1000 + min(4 * k, 400)
-        eng.link_rx(enc.encode("SET_OUTPUTS", mask=0xFF,
-                               pulse_us=(thr, thr, 1500, 1500, 1500, 1500, 1500, 1500)))
-        for _ in range(20):
-            eng.run(250)
-            out.append(eng.link_tx())
-    return b"".join(out)
-
-
 @pytest.fixture(scope="module")
 def stand() -> bytes:
-    return _record_stand(400)
+    return record_stand(400)
 
 
 @pytest.fixture(scope="module")
