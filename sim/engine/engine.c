@@ -145,6 +145,137 @@ static size_t tq_pop_due(tq *q, uint64_t now, uint8_t *dst, size_t max)
     return k;
 }
 
+/* The board -> host queue keeps its times per run of bytes, not per byte
+ * (issue 15: stamping every byte's time was the engine's largest single
+ * cost). A clean run (no link fault) is bytes sent back to back from the
+ * wire time t0_ns at bn ns a byte: byte k ends at ceil((t0_ns + (k + 1) bn)
+ * / 1000) us, raised to floor_us (the last time queued before the run, so
+ * delivery stays in order): exactly the time tq_push gave it. A faulted
+ * byte (latency, corruption) carries its own time: a run with bn == 0
+ * whose bytes are all due at floor_us; equal times share a run. */
+typedef struct {
+    uint64_t t0_ns;
+    uint64_t floor_us;
+    uint32_t bn; /* ns per byte; 0: every byte at floor_us */
+    uint32_t n;  /* bytes in the run */
+} rq_run;
+
+typedef struct {
+    uint8_t b[TQ_SIZE];
+    rq_run run[TQ_SIZE]; /* at most one run per byte */
+    uint32_t head, tail;         /* bytes, free-running */
+    uint32_t run_head, run_tail; /* runs, free-running */
+    uint32_t run_done;           /* bytes of the oldest run already popped */
+    uint64_t t_last;
+    uint32_t dropped;
+} rq;
+
+static size_t rq_len(const rq *q) { return (size_t)(q->head - q->tail); }
+
+static void rq_copy_in(rq *q, const uint8_t *src, size_t n)
+{
+    size_t at = q->head % TQ_SIZE;
+    size_t first = TQ_SIZE - at < n ? TQ_SIZE - at : n;
+    memcpy(q->b + at, src, first);
+    memcpy(q->b, src + first, n - first);
+    q->head += (uint32_t)n;
+}
+
+/* m clean bytes, the first ending at ceil((t0_ns + bn) / 1000) us; those
+ * the queue cannot hold are dropped and counted (as tq_push did, byte by
+ * byte, keeping the first ones). */
+static void rq_push_clean(rq *q, const uint8_t *src, size_t m, uint64_t t0_ns, uint64_t bn)
+{
+    size_t room = TQ_SIZE - rq_len(q);
+    size_t k = m < room ? m : room;
+    q->dropped += (uint32_t)(m - k);
+    if (k == 0) {
+        return;
+    }
+    rq_copy_in(q, src, k);
+    rq_run *r = &q->run[q->run_head % TQ_SIZE];
+    r->t0_ns = t0_ns;
+    r->floor_us = q->t_last;
+    r->bn = (uint32_t)bn;
+    r->n = (uint32_t)k;
+    q->run_head++;
+    uint64_t t = (t0_ns + (uint64_t)k * bn + 999u) / 1000u; /* the last byte's */
+    if (t > q->t_last) {
+        q->t_last = t;
+    }
+}
+
+/* One byte due at t_us (raised to the last time queued). */
+static void rq_push_at(rq *q, uint8_t b, uint64_t t_us)
+{
+    if (rq_len(q) >= TQ_SIZE) {
+        q->dropped++;
+        return;
+    }
+    if (t_us < q->t_last) {
+        t_us = q->t_last;
+    }
+    q->t_last = t_us;
+    rq_copy_in(q, &b, 1);
+    if (q->run_head != q->run_tail) {
+        rq_run *last = &q->run[(q->run_head - 1u) % TQ_SIZE];
+        if (last->bn == 0 && last->floor_us == t_us) {
+            last->n++;
+            return;
+        }
+    }
+    rq_run *r = &q->run[q->run_head % TQ_SIZE];
+    r->t0_ns = 0;
+    r->floor_us = t_us;
+    r->bn = 0;
+    r->n = 1;
+    q->run_head++;
+}
+
+/* Bytes of a run due by now (counted from its first byte). */
+static uint32_t rq_run_due(const rq_run *r, uint64_t now)
+{
+    if (r->floor_us > now) {
+        return 0;
+    }
+    if (r->bn == 0) {
+        return r->n;
+    }
+    uint64_t now_ns = now * 1000u;
+    if (now_ns < r->t0_ns) {
+        return 0;
+    }
+    uint64_t k = (now_ns - r->t0_ns) / r->bn; /* ceil(x / 1000) <= now  <=>  x <= now * 1000 */
+    return k < r->n ? (uint32_t)k : r->n;
+}
+
+/* Bytes due by now, oldest first, at most max. */
+static size_t rq_pop_due(rq *q, uint64_t now, uint8_t *dst, size_t max)
+{
+    size_t k = 0;
+    while (k < max && q->run_tail != q->run_head) {
+        rq_run *r = &q->run[q->run_tail % TQ_SIZE];
+        uint32_t due = rq_run_due(r, now);
+        size_t take = due > q->run_done ? due - q->run_done : 0u;
+        if (take > max - k) {
+            take = max - k;
+        }
+        size_t at = q->tail % TQ_SIZE;
+        size_t first = TQ_SIZE - at < take ? TQ_SIZE - at : take;
+        memcpy(dst + k, q->b + at, first);
+        memcpy(dst + k + first, q->b, take - first);
+        q->tail += (uint32_t)take;
+        k += take;
+        q->run_done += (uint32_t)take;
+        if (q->run_done < r->n) {
+            break; /* the rest of this run is not due yet (or max reached) */
+        }
+        q->run_done = 0;
+        q->run_tail++;
+    }
+    return k;
+}
+
 /* ---- engine state ------------------------------------------------------ */
 
 typedef struct {
@@ -162,7 +293,8 @@ static struct {
     maxsonar_model sonar;
     hx711_model hx[2];
     rc_rx_model rc;
-    tq host_in, host_out;
+    tq host_in;
+    rq host_out;
     uint64_t host_in_wire_ns; /* when the host adapter's line is free again */
     uint64_t host_out_wire_ns;
     sim_rng link_rng;
@@ -376,7 +508,7 @@ SIM_API size_t sim_link_rx(const uint8_t *src, size_t n)
 
 SIM_API uint64_t sim_link_rx_done_us(void) { return E.host_in.t_last; }
 
-SIM_API size_t sim_link_tx(uint8_t *dst, size_t max) { return tq_pop_due(&E.host_out, hp_time_now(), dst, max); }
+SIM_API size_t sim_link_tx(uint8_t *dst, size_t max) { return rq_pop_due(&E.host_out, hp_time_now(), dst, max); }
 
 static void link_tx_pump(uint64_t now)
 {
@@ -413,51 +545,18 @@ static void link_tx_pump(uint64_t now)
         p = rs;
     }
     bool clean = !E.f[SIM_F_LINK_DROP].on && !E.f[SIM_F_CORRUPT].on && !E.f[SIM_F_LATENCY].on;
-    tq *q = &E.host_out;
-    if (clean && TQ_SIZE - tq_len(q) >= m) {
-        /* fast path: no fault touches the bytes and all fit: tq_push's work
-         * with the queue's head and last time in locals (stores through
-         * uint8_t may alias anything, so the compiler reloads fields) */
-        uint32_t h = q->head;
-        uint64_t last = q->t_last;
-        size_t at = h % TQ_SIZE;
-        size_t first = TQ_SIZE - at < m ? TQ_SIZE - at : m;
-        memcpy(q->b + at, p, first);
-        memcpy(q->b, p + first, m - first);
-        /* byte i ends at ceil((t0 + (i + 1) * bn) / 1000) us: quotient and
-         * remainder carried from byte to byte instead of a division each */
-        uint64_t quo = t0 / 1000u, rem = t0 % 1000u;
-        const uint64_t bq = bn / 1000u, br = bn % 1000u;
-        for (size_t i = 0; i < m; i++) {
-            quo += bq;
-            rem += br;
-            if (rem >= 1000u) {
-                rem -= 1000u;
-                quo++;
-            }
-            uint64_t t = quo + (rem != 0u);
-            if (t < last) {
-                t = last;
-            }
-            last = t;
-            q->t[h % TQ_SIZE] = t;
-            h++;
-        }
-        q->head = h;
-        q->t_last = last;
+    if (clean) {
+        /* no fault touches the bytes: one run, its times implicit */
+        rq_push_clean(&E.host_out, p, m, t0, bn);
         E.link_bytes_out += n;
         return;
     }
     for (size_t i = 0; i < m; i++) {
-        if (clean) { /* no fault touches the bytes (the queue is full: drops counted) */
-            tq_push(&E.host_out, p[i], (t0 + (uint64_t)(i + 1u) * bn + 999u) / 1000u);
-            continue;
-        }
         uint8_t o[2];
         size_t k = link_fault_byte(p[i], DIR_TX, o);
         uint64_t t = (t0 + (uint64_t)(i + 1u) * bn + 999u) / 1000u + link_latency_us();
         for (size_t j = 0; j < k; j++) {
-            tq_push(&E.host_out, o[j], t);
+            rq_push_at(&E.host_out, o[j], t);
         }
     }
     E.link_bytes_out += n;
