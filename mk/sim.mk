@@ -23,8 +23,12 @@ SIM_FW_HDRS   := $(wildcard $(ROOT)/board/core/*.h $(ROOT)/board/drivers/*.h $(R
 # results cannot change: no -ffast-math, and -std=c11 keeps GCC's
 # -ffp-contract=off (no fused multiply-add), so each seed's bytes are the
 # same (tests/sim/test_determinism_golden.py).
+# -fno-math-errno: the library never reads errno, so lrint (7 per IMU
+# sample) becomes one cvtsd2si instead of a libm call and sqrt loses its
+# errno branch; the values are the same IEEE results (still rig C loop
+# 1004x -> 1024x, coaxial 845x -> 885x per CPU s at load 1.1, same bytes).
 SIM_CFLAGS    := $(filter-out -O1 -g -fno-omit-frame-pointer,$(HOST_CFLAGS)) -O3 -flto=auto -fPIC \
-                 -fvisibility=hidden -DCFG_PLATFORM=1
+                 -fno-math-errno -fvisibility=hidden -DCFG_PLATFORM=1
 SIM_INCLUDES  := $(C_INCLUDES) -I$(ROOT)/sim/engine -I$(ROOT)/sim/models
 
 .PHONY: sim-lib bench-sim

@@ -127,6 +127,9 @@ static void tq_push(tq *q, uint8_t b, uint64_t t)
 static size_t tq_pop_due(tq *q, uint64_t now, uint8_t *dst, size_t max)
 {
     size_t len = tq_len(q);
+    if (len == 0 || q->t[q->tail % TQ_SIZE] > now) {
+        return 0; /* every pass looks at the host's input: mostly none */
+    }
     size_t lo = 0, hi = len < max ? len : max; /* count due: in [lo, hi] */
     while (lo < hi) {
         size_t mid = lo + (hi - lo + 1u) / 2u;
@@ -773,7 +776,11 @@ static void models_tick(uint64_t now)
         vib = g_par.n_vib * o * o; /* rotor vibration grows with the square of speed */
     }
     double f[3] = {g_world.f_body[0], g_world.f_body[1], g_world.f_body[2]};
-    for (;;) {
+    /* Most passes have no sample due. Without vibration the loop below
+     * would only find that out; with it, each turn draws from vib_rng
+     * first, so it runs as it always did (the draws are in the stream). */
+    bool imu_due = E.icm.period_us != 0 && E.icm.next_sample_us != 0 && E.icm.next_sample_us <= now;
+    for (; imu_due || vib > 0;) {
         if (vib > 0) {
             for (int k = 0; k < 3; k++) {
                 f[k] = g_world.f_body[k] + vib * sim_rng_normal(&E.vib_rng);
@@ -816,8 +823,12 @@ static void models_tick(uint64_t now)
         }
     }
     /* sonar */
-    maxsonar_tick(&E.sonar, now, physics_sonar_range(&g_world, &g_par, g_rig), edge_cb,
-                  (void *)(intptr_t)HAL_EDGES_SONAR_PW);
+    /* the range (a rotation on the coaxial rig) only when the model has
+     * something due: a pulse to end or a cycle to start */
+    if (E.sonar.present && (E.sonar.fall_us ? E.sonar.fall_us <= now : E.sonar.next_cycle_us <= now)) {
+        maxsonar_tick(&E.sonar, now, physics_sonar_range(&g_world, &g_par, g_rig), edge_cb,
+                      (void *)(intptr_t)HAL_EDGES_SONAR_PW);
+    }
     n = uart_wire_due(&E.sonar.out, now, buf, sizeof buf);
     if (n) {
         hp_stream_inject(HP_STREAM_SONAR, buf, n);
