@@ -894,7 +894,27 @@ static uint64_t next_model_event(uint64_t now)
  * are jumped over at once, leaving the state those passes would have left
  * (the idle host line's and models' wires' "free since" times). Returns
  * true if it jumped (the caller's loop goes on from the new time). */
-static bool idle_jump(uint64_t now, uint64_t next, uint64_t end, uint64_t tick)
+/* Passes from next (a grid point) to the first at or after t: a few at
+ * most (every model event lies within a physics step), so counted rather
+ * than divided (a 64-bit division per pass showed in profiles, issue 15). */
+static uint64_t ticks_until(uint64_t next, uint64_t t, uint64_t tick)
+{
+    if (t <= next) {
+        return 0;
+    }
+    uint64_t d = t - next;
+    if (d > 8u * tick) {
+        return (d + tick - 1u) / tick;
+    }
+    uint64_t k = 0;
+    for (uint64_t c = 0; c < d; c += tick) {
+        k++;
+    }
+    return k;
+}
+
+/* last_in_run: the last grid point at or before the run's end. */
+static bool idle_jump(uint64_t now, uint64_t next, uint64_t last_in_run, uint64_t tick)
 {
     if (E.mode != SIM_MODE_FIRMWARE || E.f[SIM_F_LOOP_HANG].on || !hp_waiting() ||
         (hp_events() & HP_EVT_WATCHDOG)) {
@@ -905,17 +925,17 @@ static bool idle_jump(uint64_t now, uint64_t next, uint64_t end, uint64_t tick)
     if (wd < ev) {
         ev = wd;
     }
-    uint64_t first_busy = ev <= next ? next : (ev + tick - 1u) / tick * tick;
-    uint64_t last_idle = first_busy - tick;
-    uint64_t last_in_run = end / tick * tick;
-    if (last_idle > last_in_run) {
-        last_idle = last_in_run;
-    }
-    if (last_idle < next) {
+    uint64_t busy = ticks_until(next, ev, tick); /* first busy pass: next + busy * tick */
+    if (busy == 0 || last_in_run < next) {
         return false;
     }
-    E.idle_skips += (last_idle - next) / tick + 1u;
-    E.idle_jumped += (last_idle - next) / tick + 1u;
+    uint64_t jumped = busy; /* passes next .. next + (busy - 1) * tick */
+    if (next + (busy - 1u) * tick > last_in_run) {
+        jumped = (last_in_run - next) / tick + 1u;
+    }
+    uint64_t last_idle = next + (jumped - 1u) * tick;
+    E.idle_skips += jumped;
+    E.idle_jumped += jumped;
     (void)hp_time_advance(last_idle - now);
     uint8_t none[1];
     (void)uart_wire_due(&E.gps.out, last_idle, none, 0);
@@ -943,13 +963,19 @@ SIM_API int sim_run(uint64_t n_us)
     uint64_t end = hp_time_now() + n_us;
     uint64_t tick = (uint64_t)g_par.tick_us;
     uint64_t phys = (uint64_t)g_par.phys_us;
+    uint64_t last_in_run = end / tick * tick;
     /* Passes run on a fixed grid of board time (multiples of tick_us), whatever
      * the caller's chunks and however far hal_delay_us moved the clock inside
      * a pass, so a run is the same for a seed however it is cut into calls. */
+    uint64_t next = 0; /* the grid point after now: carried, divided only after a jump */
     for (;;) {
         uint64_t now = hp_time_now();
-        uint64_t next = (now / tick + 1u) * tick;
-        if (idle_jump(now, next, end, tick)) {
+        if (now >= next && now - next < tick) {
+            next += tick;
+        } else if (!(now < next && next - now <= tick)) {
+            next = (now / tick + 1u) * tick;
+        }
+        if (idle_jump(now, next, last_in_run, tick)) {
             continue;
         }
         if (next > end) {
