@@ -48,6 +48,12 @@ PTY_BATCH = 16 * 1024
 # Bytes kept for a pty reader that is gone (the oldest are dropped), as on a
 # serial line nobody listens to.
 PTY_GONE_KEEP = 16 * 1024
+# Most bytes a board reset keeps for the pty's client (the line's last 20 ms
+# at 921600 baud are 1.8 kB): the whole tail must fit an empty pty in one
+# write. 4 KiB is n_tty's own buffer, which every kernel has; here (Linux
+# 6.18) one write into a pty just read dry took at least 9,728 bytes of
+# 16 KiB (8 KiB always fit, 200 of 200).
+PTY_RESET_KEEP = 4096
 # Seconds without progress after which the pty's openers are looked up.
 PTY_OPENERS_AFTER_S = 0.5
 
@@ -95,6 +101,7 @@ class PtyLink:
         attrs[3] &= ~termios.ECHO
         termios.tcsetattr(self.slave, termios.TCSANOW, attrs)
         os.set_blocking(self.master, False)
+        os.set_blocking(self.slave, False)  # our own fd only: reset_line reads it dry
         self.path = os.ttyname(self.slave)
         self.pending = bytearray()
         self.batch = 0  # bytes in the kernel not yet confirmed read
@@ -189,32 +196,52 @@ class PtyLink:
         return not self._closed_seen
 
     def reset_line(self, keep: int = 0) -> int:
-        """A board reset: drops what the board sent that waits for the client,
-        but its last `keep` bytes (what was still on the wire: the answer to
-        a REBOOT), in the emulator and in the pty (TCIFLUSH on the slave, when
-        those bytes are all still in the emulator). The kept bytes go to the
-        kernel at once, so a client that opens the pty and flushes its input
-        (stm32flash) starts clean. The host's bytes are kept: what it writes
-        after the reset (stm32flash's 0x7F) must reach the ROM. Returns the
-        bytes dropped."""
-        dropped = 0
-        if keep <= len(self.pending):
-            dropped = len(self.pending) - keep + (self.batch if self.host_paced
-                                                  else self.kernel_unread())
-            del self.pending[: len(self.pending) - keep]
-            with contextlib.suppress(OSError):
-                termios.tcflush(self.slave, termios.TCIFLUSH)
-            self.batch = 0
-            self._inq_prev = 0
-            self._unread_prev = 0
-        while self.pending:  # the kept bytes into the kernel now (counted unread)
+        """A board reset: ends what the board sent that still waits for the
+        client but its last `keep` bytes (what was still on the wire: the
+        answer to a REBOOT), at most PTY_RESET_KEEP. The kernel's unread bytes
+        are taken back first, so the tail is cut from exactly what the client
+        has not read, and all of it goes back into the emptied kernel at once:
+        nothing from before the reset may stay in `pending`, or it reaches the
+        kernel after a client that opens the pty and flushes its input
+        (stm32flash) has done so, and is read in answer to its 0x7F. The
+        host's bytes (the master's input) are not touched: what it writes
+        after the reset must reach the ROM. Returns the bytes dropped."""
+        unread = self._take_back() + self.pending
+        tail = unread[len(unread) - min(keep, PTY_RESET_KEEP, len(unread)):]
+        self.pending = bytearray()
+        n = 0
+        if tail:
             try:
-                n = os.write(self.master, self.pending[:PTY_BATCH])
-            except OSError:
+                n = os.write(self.master, tail)
+            except OSError:  # EAGAIN cannot happen on an empty pty; EIO: no slave
+                n = 0
+        # what an empty kernel would not take is lost with the rest (not seen at
+        # PTY_RESET_KEEP): queued, it would follow a client's flush
+        self.batch = n if self.host_paced else 0  # host-paced: unread until confirmed read
+        self._inq_prev = 0
+        self._unread_prev = self.kernel_unread()  # strict-wall mode's own measure
+        return len(unread) - n
+
+    def _take_back(self) -> bytearray:
+        """Reads the bytes the client has not read out of the kernel through
+        the emulator's own (non-blocking) slave fd: a byte goes to the client
+        or to us, never to both, so nothing is lost or doubled however the
+        client's reads interleave. poll() on the slave first pushes the flip
+        buffer into n_tty (as in refresh), so "no input" means empty. A
+        TCIFLUSH then drops what a reader in canonical mode (an incomplete
+        line) may have left."""
+        got = bytearray()
+        while self._poll.poll(0):
+            try:
+                chunk = os.read(self.slave, 65536)
+            except OSError:  # EAGAIN: a partial canonical line; EIO: no master
                 break
-            del self.pending[:n]
-            self.batch += n
-        return dropped
+            if not chunk:
+                break
+            got += chunk
+        with contextlib.suppress(OSError):
+            termios.tcflush(self.slave, termios.TCIFLUSH)
+        return got
 
     # ---- strict-wall mode: the pty as before host pacing ----------------------------
     _unread_prev = 0

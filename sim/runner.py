@@ -546,11 +546,35 @@ class Emulator:
         boots, entries = (int(buf[i]) if i < n else 0 for i in self._reset_idx)
         return max(boots, 1) - 1 + entries
 
+    def step(self, chunk_us: int) -> None:
+        """One engine call of chunk_us of board time and what it sent, without
+        the run loop's pacing and I/O (a test drives a reset through it)."""
+        now = self.eng.time_us()
+        self.eng.run(chunk_us)
+        self._after_call(now)
+
+    def _after_call(self, start_us: int) -> None:
+        """Hands what the engine call that started at start_us sent to the
+        links, then acts on a reset in that call. In that order: the
+        firmware's last bytes before a REBOOT (its ACK and its "rebooting to
+        the ROM bootloader" LOG, flushed before the reset) can come out of the
+        same call as the reset, and they must be on the line when the reset
+        ends what waits there. Handed over after the reset, they stayed
+        queued behind telemetry a reader had left unread until a client that
+        opened and flushed its input emptied the kernel, and stm32flash read
+        one of them in answer to its 0x7F."""
+        self._board_bytes(self.eng.link_tx(), start_us)
+        resets = self._resets()
+        if resets != self.resets_seen:
+            self.resets_seen = resets
+            self._board_reset(start_us)
+
     def _board_reset(self, start_us: int) -> None:
         """A reset ends what the board was sending: what still waits for the
         host is dropped, but for what the board sent in the last RESET_KEEP_US
-        before the engine call in which the reset happened (the answer to a
-        REBOOT, flushed before the reset, among it); the call's own bytes follow."""
+        before the engine call in which the reset happened and in that call
+        (the answer to a REBOOT, flushed before the reset, among it; a new
+        boot's first bytes after it)."""
         keep = self.clock.total - self.clock.sent_before(start_us - RESET_KEEP_US)
         for ep in (self.pty, self.tcp):
             if ep is not None:
@@ -689,11 +713,7 @@ class Emulator:
                 if limit is not None:
                     chunk = min(chunk, limit - now)
             self.eng.run(chunk)
-            resets = self._resets()
-            if resets != self.resets_seen:
-                self.resets_seen = resets
-                self._board_reset(now)
-            self._board_bytes(self.eng.link_tx(), now)
+            self._after_call(now)
             if host_paced:
                 self.tcp.refresh()
                 if not self.tcp.present():
