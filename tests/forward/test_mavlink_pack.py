@@ -42,7 +42,13 @@ def _pack_both(cls: type[mavlink.MAVLink_message], rng: random.Random, fp: FastP
 
 @pytest.mark.parametrize("cls", [mavlink.MAVLink_scaled_imu_message,
                                  mavlink.MAVLink_highres_imu_message,
-                                 mavlink.MAVLink_attitude_message])
+                                 mavlink.MAVLink_attitude_message,
+                                 mavlink.MAVLink_heartbeat_message,
+                                 mavlink.MAVLink_sys_status_message,
+                                 mavlink.MAVLink_gps_raw_int_message,
+                                 mavlink.MAVLink_servo_output_raw_message,
+                                 mavlink.MAVLink_rc_channels_message,
+                                 mavlink.MAVLink_command_ack_message])
 def test_fast_pack_is_byte_identical(cls: type[mavlink.MAVLink_message]) -> None:
     rng = random.Random(cls.id)
     ours = mavlink.MAVLink(None, srcSystem=7, srcComponent=3)
@@ -95,7 +101,9 @@ def test_mahony_skips_gaps() -> None:
 
 
 @pytest.mark.parametrize("cls", [mavlink.MAVLink_scaled_imu_message,
-                                 mavlink.MAVLink_attitude_message])
+                                 mavlink.MAVLink_attitude_message,
+                                 mavlink.MAVLink_gps_raw_int_message,
+                                 mavlink.MAVLink_rc_channels_message])
 def test_fast_pack_signs_as_pymavlink_does(cls: type[mavlink.MAVLink_message]) -> None:
     key = bytes(range(32))
     rng = random.Random(7)
@@ -166,3 +174,113 @@ def test_heartbeat_needs_no_status_and_shares_the_sequence() -> None:
     sys_status = parser.parse_buffer(packed[0][1])[0]
     assert [m.get_seq() for m in (hb0, sys_status, hb1, ack)] == [0, 1, 2, 3]
     assert {m.get_srcSystem() for m in (hb0, sys_status, hb1, ack)} == {9}
+
+
+HANDLED = ["STATUS", "POWER", "IMU", "IMU_BATCH", "GPS", "RANGE", "OUTPUTS", "RC_INPUT",
+           "LOADCELL", "RPM", "TEXT"]
+
+
+def _random_sample(rng: random.Random, name: str) -> Sample:
+    """A message of `name` with random raw values anywhere in each field's range."""
+    values: dict[str, object] = {}
+    for f in message_spec(name).fields:
+        def one(f: object = f) -> float:
+            if f.is_float:  # type: ignore[attr-defined]
+                return rng.choice([0.0, rng.uniform(-1e4, 1e4)])
+            lo, hi = int(f.lo), int(f.hi)  # type: ignore[attr-defined]
+            return rng.choice([0, lo, hi, rng.randint(lo, hi), rng.randint(0, min(hi, 3000))])
+        if f.is_tail:
+            values[f.name] = bytes(rng.randrange(32, 127) for _ in range(rng.randrange(60)))
+        elif f.is_array:
+            values[f.name] = tuple(one() for _ in range(f.count))
+        else:
+            values[f.name] = one()
+    msg = decode_frame(encode_frame(name, rng.randrange(256), **values))
+    assert not isinstance(msg, DecodeError)
+    return Sample(msg, rng.randrange(1 << 40), 0)
+
+
+def test_every_translated_message_is_what_pymavlink_packs() -> None:
+    """Every message type the translator emits (all through FastPack) is, byte
+    for byte, what pymavlink's own pack() writes for the values it carries:
+    parsed by pymavlink (CRC checked) and packed again by pymavlink with the
+    same sequence number and ids, the bytes are the same. Values no MAVLink
+    field can hold raise (the forwarder counts them as translate_errors)."""
+    rng = random.Random(15)
+    tr = MavlinkTranslator(system_id=4, imu="HIGHRES_IMU")
+    parser = mavlink.MAVLink(None)
+    seen: dict[str, int] = {}
+    raised = 0
+    for i in range(6000):
+        name = HANDLED[i % len(HANDLED)]
+        sample = _random_sample(rng, name)
+        try:
+            packed = tr.translate(sample, lambda _n: True, i)
+        except Exception:
+            raised += 1
+            continue
+        packed += [("HEARTBEAT", tr.heartbeat())] if i % 50 == 0 else []
+        packed += [("COMMAND_ACK", tr.command_ack(400, 4, 255, 190))] if i % 70 == 0 else []
+        for kind, data in packed:
+            (msg,) = parser.parse_buffer(data) or []
+            assert msg.get_type() == kind
+            ref = mavlink.MAVLink(None, srcSystem=4, srcComponent=msg.get_srcComponent())
+            ref.seq = msg.get_seq()
+            assert bytes(msg.pack(ref)) == data, kind
+            seen[kind] = seen.get(kind, 0) + 1
+    assert set(seen) == {"SYS_STATUS", "HIGHRES_IMU", "ATTITUDE", "GPS_RAW_INT",
+                         "GLOBAL_POSITION_INT", "DISTANCE_SENSOR", "SERVO_OUTPUT_RAW",
+                         "RC_CHANNELS", "NAMED_VALUE_FLOAT", "STATUSTEXT", "HEARTBEAT",
+                         "COMMAND_ACK"}
+    assert raised < 6000 // 5  # random values out of a MAVLink field's range
+
+
+def test_translated_fields_by_name() -> None:
+    """The values land in the fields they belong to (FastPack takes wire order,
+    which differs from the declared order in several of these messages)."""
+    tr = MavlinkTranslator(imu="SCALED_IMU")
+    out = lambda s: tr.translate(s, lambda _n: True, 0)  # noqa: E731
+    t_ms = 1_000_000 // 1000
+    srv = _one(out(_sample("OUTPUTS", pulse_us=(1100, 1200, 1300, 1400, 1500, 1600, 1700,
+                                                 1800))), "SERVO_OUTPUT_RAW")
+    assert [getattr(srv, f"servo{i}_raw") for i in range(1, 17)] == \
+        [1100, 1200, 1300, 1400, 1500, 1600, 1700, 1800] + [0] * 8
+    assert (srv.port, srv.time_usec) == (0, 1_000_000)  # type: ignore[attr-defined]
+    rc = _one(out(_sample("RC_INPUT", count=5, channels=tuple(range(1001, 1017)),
+                          signal=ENUMS["rc_signal"]["OK"])), "RC_CHANNELS")
+    assert rc.chancount == 5 and rc.rssi == 255  # type: ignore[attr-defined]
+    assert [getattr(rc, f"chan{i}_raw") for i in range(1, 19)] == \
+        [1001, 1002, 1003, 1004, 1005] + [UINT16_MAX] * 13
+    nv = [m for _, b in out(_sample("RPM", rpm=(4321, 1234)))
+          for m in mavlink.MAVLink(None).parse_buffer(b) or []]
+    assert [(m.name, m.value, m.time_boot_ms) for m in nv] == \
+        [("rpm0", 4321.0, t_ms), ("rpm1", 1234.0, t_ms)]
+    gps = out(_sample("GPS", fix_type=ENUMS["fix_type"]["FIX_3D"], num_sv=11, lat=473977418,
+                      lon=85455938, hmsl=500000, height=548000, h_acc=1200, v_acc=1800,
+                      s_acc=300, vel_n=3000, vel_e=4000, vel_d=-100))
+    raw = _one(gps, "GPS_RAW_INT")
+    assert (raw.time_usec, raw.fix_type, raw.lat, raw.lon, raw.alt,  # type: ignore[attr-defined]
+            raw.satellites_visible, raw.alt_ellipsoid, raw.h_acc, raw.v_acc,
+            raw.vel_acc, raw.vel, raw.cog) == (1_000_000, mavlink.GPS_FIX_TYPE_3D_FIX,
+                                               473977418, 85455938, 500000, 11, 548000, 1200,
+                                               1800, 300, 500, 5313)
+    pos = _one(gps, "GLOBAL_POSITION_INT")
+    assert (pos.lat, pos.lon, pos.alt, pos.relative_alt,  # type: ignore[attr-defined]
+            pos.vx, pos.vy, pos.vz) == (473977418, 85455938, 500000, 0, 300, 400, -10)
+    ds = _one(out(_sample("RANGE", distance=1234, quality=77,
+                          status=ENUMS["range_status"]["OK"])), "DISTANCE_SENSOR")
+    assert (ds.current_distance, ds.min_distance, ds.max_distance,  # type: ignore[attr-defined]
+            ds.orientation, ds.covariance, ds.signal_quality, list(ds.quaternion)) == \
+        (123, 20, 765, mavlink.MAV_SENSOR_ROTATION_PITCH_270, 255, 77, [0.0] * 4)
+    st = _one(out(_sample("STATUS", load_permille=420, battery_mv=11800, crc_errors=2,
+                          decode_errors=3, imu_errors=4, gps_errors=5, range_errors=6,
+                          rc_errors=7)), "SYS_STATUS")
+    assert (st.load, st.voltage_battery, st.current_battery,  # type: ignore[attr-defined]
+            st.battery_remaining, st.drop_rate_comm, st.errors_comm, st.errors_count1,
+            st.errors_count2, st.errors_count3, st.errors_count4) == \
+        (420, 11800, -1, -1, 0, 5, 4, 5, 6, 7)
+    txt = _one(out(_sample("TEXT", severity=4, text=b"motor hot")), "STATUSTEXT")
+    assert (txt.severity, txt.text) == (4, "motor hot")  # type: ignore[attr-defined]
+    hb = mavlink.MAVLink(None).parse_buffer(tr.heartbeat())[0]
+    assert (hb.type, hb.autopilot, hb.mavlink_version) == (
+        mavlink.MAV_TYPE_COAXIAL, mavlink.MAV_AUTOPILOT_GENERIC, 3)

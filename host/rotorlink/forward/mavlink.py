@@ -21,6 +21,11 @@ mrad/s for SCALED_IMU, cdegC, mV, cA, cm, cm/s, cdeg, degE7, mm.
 
 Every message, COMMAND_ACK included (`command_ack()`), is packed on one
 `MAVLink` object, so the sequence number a ground station sees has no gaps.
+Every message is packed by `FastPack` from pymavlink's own definition of it
+(the same bytes as pymavlink's `*_encode(...).pack()`, which the tests
+compare for every message type, at a fraction of its cost: no message
+object per message; a read's slowest translation is what its IMU sample
+waits for before the read's datagram leaves).
 With a `signing_key`, every message is signed (MAVLink 2 signing, link id
 0, timestamps that never go backwards and never lag this PC's clock): a
 ground station that set up signing drops unsigned messages.
@@ -90,6 +95,9 @@ _ARMED = ENUMS["arm_state"]["ARMED"]
 _FAILSAFE_NONE = ENUMS["failsafe_state"]["NONE"]
 _GPS_NMEA = ENUMS["gps_source"]["NMEA"]
 _SIGN_HEAD = struct.Struct("<BQ")
+_ZERO8 = (0,) * 8
+MAVLINK_VERSION = 3
+"""HEARTBEAT.mavlink_version: 3 (MAVLink 1.0 and later, as pymavlink writes)."""
 
 IMU_FORMATS = ("SCALED_IMU", "HIGHRES_IMU")
 HIGHRES_FIELDS = 0b111111 | 0x1000
@@ -120,25 +128,26 @@ Packed = list[tuple[str, bytes]]
 
 
 class FastPack:
-    """MAVLink 2 packing of one high-rate message type from pymavlink's own
-    definition of it (id, CRC_EXTRA, wire order and format), without
+    """MAVLink 2 packing of one message type from pymavlink's own definition
+    of it (id, CRC_EXTRA, wire order and format, arrays flattened), without
     building a message object: the same bytes pymavlink's `pack()` writes
-    (the tests compare them), in a third of the time. Header, payload with
-    trailing zeros stripped, CRC-16/MCRF4XX (MAVLink's X.25) over everything
-    after the magic byte plus CRC_EXTRA."""
+    (the tests compare them), in a third of the time or less. Header,
+    payload with trailing zeros stripped, CRC-16/MCRF4XX (MAVLink's X.25)
+    over everything after the magic byte plus CRC_EXTRA."""
 
     __slots__ = ("_crc_extra", "_id3", "_mav", "_payload", "fields")
 
     def __init__(self, cls: type[mavlink.MAVLink_message], mav: mavlink.MAVLink) -> None:
         self.fields: list[str] = list(cls.ordered_fieldnames)
-        self._payload = struct.Struct(bytes(cls.native_format).decode())
+        self._payload: struct.Struct = cls.unpacker  # arrays flattened (e.g. "4f", "10s")
         mid = cls.id
         self._id3 = bytes((mid & 0xFF, mid >> 8 & 0xFF, mid >> 16 & 0xFF))
         self._crc_extra = bytes((cls.crc_extra,))
         self._mav = mav
 
-    def pack(self, *wire_values: float) -> bytes:
-        """Values in pymavlink's wire order (`ordered_fieldnames`); signed as
+    def pack(self, *wire_values: Any) -> bytes:
+        """Values in pymavlink's wire order (`ordered_fieldnames`, an array's
+        elements in place, a char array as bytes); signed as
         pymavlink signs when the MAVLink object's signing is on."""
         payload = self._payload.pack(*wire_values).rstrip(b"\x00") or b"\x00"
         mav = self._mav
@@ -187,9 +196,20 @@ class MavlinkTranslator:
         self._home_hmsl_mm: int | None = None
         self._yaw_cdeg = UINT16_MAX
         self._now_ns = 0
-        self._fast_scaled = FastPack(mavlink.MAVLink_scaled_imu_message, self.mav)
-        self._fast_highres = FastPack(mavlink.MAVLink_highres_imu_message, self.mav)
-        self._fast_attitude = FastPack(mavlink.MAVLink_attitude_message, self.mav)
+        mav = self.mav
+        self._fast_scaled = FastPack(mavlink.MAVLink_scaled_imu_message, mav).pack
+        self._fast_highres = FastPack(mavlink.MAVLink_highres_imu_message, mav).pack
+        self._fast_attitude = FastPack(mavlink.MAVLink_attitude_message, mav).pack
+        self._fast_heartbeat = FastPack(mavlink.MAVLink_heartbeat_message, mav).pack
+        self._fast_sys_status = FastPack(mavlink.MAVLink_sys_status_message, mav).pack
+        self._fast_gps_raw = FastPack(mavlink.MAVLink_gps_raw_int_message, mav).pack
+        self._fast_global_pos = FastPack(mavlink.MAVLink_global_position_int_message, mav).pack
+        self._fast_distance = FastPack(mavlink.MAVLink_distance_sensor_message, mav).pack
+        self._fast_servo = FastPack(mavlink.MAVLink_servo_output_raw_message, mav).pack
+        self._fast_rc = FastPack(mavlink.MAVLink_rc_channels_message, mav).pack
+        self._fast_named = FastPack(mavlink.MAVLink_named_value_float_message, mav).pack
+        self._fast_statustext = FastPack(mavlink.MAVLink_statustext_message, mav).pack
+        self._fast_command_ack = FastPack(mavlink.MAVLink_command_ack_message, mav).pack
         self._handlers: dict[str, Callable[[Sample, Callable[[str], bool], Packed], None]] = {
             "STATUS": self._status,
             "POWER": self._power,
@@ -240,25 +260,16 @@ class MavlinkTranslator:
                 mavlink.MAV_STATE_BOOT
         else:
             base, custom, state = self._state
-        msg = self.mav.heartbeat_encode(mavlink.MAV_TYPE_COAXIAL, mavlink.MAV_AUTOPILOT_GENERIC,
-                                        base, custom, state)
-        out: Packed = []
-        self._pack(out, "HEARTBEAT", msg)
-        return out[0][1]
+        # wire order: custom_mode, type, autopilot, base_mode, system_status, mavlink_version
+        return self._fast_heartbeat(custom, mavlink.MAV_TYPE_COAXIAL,
+                                    mavlink.MAV_AUTOPILOT_GENERIC, base, state, MAVLINK_VERSION)
 
     def command_ack(self, command: int, result: int, target_system: int,
                     target_component: int) -> bytes:
         """A COMMAND_ACK addressed to the command's sender, on the shared sequence."""
         self.begin()
-        msg = self.mav.command_ack_encode(command, result, 0, 0, target_system, target_component)
-        out: Packed = []
-        self._pack(out, "COMMAND_ACK", msg)
-        return out[0][1]
-
-    def _pack(self, out: Packed, name: str, msg: mavlink.MAVLink_message) -> None:
-        mav = self.mav
-        out.append((name, bytes(msg.pack(mav))))
-        mav.seq = (mav.seq + 1) & 0xFF  # pymavlink advances it only in send()
+        # wire order: command, result, progress, result_param2, target_system, target_component
+        return self._fast_command_ack(command, result, 0, 0, target_system, target_component)
 
     @staticmethod
     def _ms(sample: Sample) -> int:
@@ -286,10 +297,13 @@ class MavlinkTranslator:
             else:
                 mv, ca = m.field("battery_mv") or UINT16_MAX, -1
             errors = (m.field("crc_errors") + m.field("decode_errors")) & 0xFFFF
-            self._pack(out, "SYS_STATUS", self.mav.sys_status_encode(
-                present, present, healthy, min(m.field("load_permille"), 1000), mv, ca, -1,
+            # wire order: sensors present, enabled, health, load, voltage, current,
+            # drop_rate_comm, errors_comm, errors_count1..4, battery_remaining (-1:
+            # unknown), the three extended sensor masks
+            out.append(("SYS_STATUS", self._fast_sys_status(
+                present, present, healthy, min(m.field("load_permille"), 1000), mv, ca,
                 0, errors, m.field("imu_errors"), m.field("gps_errors"),
-                m.field("range_errors"), m.field("rc_errors")))
+                m.field("range_errors"), m.field("rc_errors"), -1, 0, 0, 0)))
 
     def _power(self, s: Sample, want: Callable[[str], bool], out: Packed) -> None:
         m: Any = s.msg
@@ -318,14 +332,14 @@ class MavlinkTranslator:
         imu = self.imu
         if want(imu):
             if imu == "SCALED_IMU":
-                out.append((imu, self._fast_scaled.pack(
+                out.append((imu, self._fast_scaled(
                     t_ms, _clamp16(ax * _ACC_MG), _clamp16(ay * _ACC_MG), _clamp16(az * _ACC_MG),
                     _clamp16(gx * _GYRO_MRAD), _clamp16(gy * _GYRO_MRAD),
                     _clamp16(gz * _GYRO_MRAD), 0, 0, 0,
                     _clamp16((temp * _TEMP_SCALE + _TEMP_OFFSET) * 100.0))))
             else:
                 # wire order: time_usec, 13 floats, fields_updated, id
-                out.append((imu, self._fast_highres.pack(
+                out.append((imu, self._fast_highres(
                     t_us, ax * _ACC_SCALE, ay * _ACC_SCALE, az * _ACC_SCALE,
                     gx * _GYRO_SCALE, gy * _GYRO_SCALE, gz * _GYRO_SCALE, 0.0, 0.0, 0.0,
                     0.0, 0.0, 0.0, temp * _TEMP_SCALE + _TEMP_OFFSET, HIGHRES_FIELDS, 0)))
@@ -336,7 +350,7 @@ class MavlinkTranslator:
             roll, pitch, yaw = att.euler()
             p, q, r = att.rates(fgx, fgy, fgz)
             self._yaw_cdeg = int(math.degrees(yaw) * 100.0) % 36000
-            out.append(("ATTITUDE", self._fast_attitude.pack(t_ms, roll, pitch, yaw, p, q, r)))
+            out.append(("ATTITUDE", self._fast_attitude(t_ms, roll, pitch, yaw, p, q, r)))
 
     def _gps(self, s: Sample, want: Callable[[str], bool], out: Packed) -> None:
         m: Any = s.msg
@@ -348,17 +362,19 @@ class MavlinkTranslator:
             # eph is HDOP: the NMEA fallback's `pdop` holds HDOP, NAV-PVT's is PDOP
             # (unknown HDOP: UINT16_MAX); see the module docstring
             eph = min(m.pdop, UINT16_MAX - 1) if m.source == _GPS_NMEA else UINT16_MAX
-            self._pack(out, "GPS_RAW_INT", self.mav.gps_raw_int_encode(
-                s.t_board_us or 0, fix, m.lat, m.lon, m.hmsl, eph,
-                UINT16_MAX, min(int(speed_mm / 10.0), UINT16_MAX - 1), cog, m.num_sv,
-                m.height, min(m.h_acc, 0xFFFFFFFF), m.v_acc, m.s_acc, 0, 0))
+            # wire order: time_usec, lat, lon, alt, eph, epv, vel, cog, fix_type,
+            # satellites_visible, alt_ellipsoid, h_acc, v_acc, vel_acc, hdg_acc, yaw
+            out.append(("GPS_RAW_INT", self._fast_gps_raw(
+                s.t_board_us or 0, m.lat, m.lon, m.hmsl, eph, UINT16_MAX,
+                min(int(speed_mm / 10.0), UINT16_MAX - 1), cog, fix, m.num_sv,
+                m.height, min(m.h_acc, 0xFFFFFFFF), m.v_acc, m.s_acc, 0, 0)))
         if fix >= mavlink.GPS_FIX_TYPE_3D_FIX and self._home_hmsl_mm is None:
             self._home_hmsl_mm = m.hmsl
         if want("GLOBAL_POSITION_INT"):
             rel = m.hmsl - self._home_hmsl_mm if self._home_hmsl_mm is not None else 0
-            self._pack(out, "GLOBAL_POSITION_INT", self.mav.global_position_int_encode(
+            out.append(("GLOBAL_POSITION_INT", self._fast_global_pos(  # wire = declared order
                 self._ms(s), m.lat, m.lon, m.hmsl, rel, _clamp16(vn / 10.0),
-                _clamp16(ve / 10.0), _clamp16(vd / 10.0), self._yaw_cdeg))
+                _clamp16(ve / 10.0), _clamp16(vd / 10.0), self._yaw_cdeg)))
 
     def _range(self, s: Sample, want: Callable[[str], bool], out: Packed) -> None:
         if not want("DISTANCE_SENSOR"):
@@ -368,16 +384,19 @@ class MavlinkTranslator:
             cm = min(round(m.distance / 10.0), UINT16_MAX - 1)
         else:
             cm = SONAR_MAX_CM + 1  # MAVLink: max_distance + 1 means out of range
-        self._pack(out, "DISTANCE_SENSOR", self.mav.distance_sensor_encode(
+        # wire = declared order: ..., id, orientation, covariance (255: unknown),
+        # horizontal_fov, vertical_fov, quaternion[4] (0: unused), signal_quality
+        out.append(("DISTANCE_SENSOR", self._fast_distance(
             self._ms(s), SONAR_MIN_CM, SONAR_MAX_CM, cm,
             mavlink.MAV_DISTANCE_SENSOR_ULTRASOUND, 0, mavlink.MAV_SENSOR_ROTATION_PITCH_270,
-            255, 0.0, 0.0, (0.0, 0.0, 0.0, 0.0), min(m.quality, 100)))
+            255, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, min(m.quality, 100))))
 
     def _outputs(self, s: Sample, want: Callable[[str], bool], out: Packed) -> None:
         if want("SERVO_OUTPUT_RAW"):
             p = s.msg.field("pulse_us")
-            self._pack(out, "SERVO_OUTPUT_RAW", self.mav.servo_output_raw_encode(
-                (s.t_board_us or 0) & 0xFFFFFFFF, 0, *p))
+            # wire order: time_usec, servo1..8_raw, port, servo9..16_raw (unused: 0)
+            out.append(("SERVO_OUTPUT_RAW", self._fast_servo(
+                (s.t_board_us or 0) & 0xFFFFFFFF, *p, 0, *_ZERO8)))
 
     def _rc(self, s: Sample, want: Callable[[str], bool], out: Packed) -> None:
         if want("RC_CHANNELS"):
@@ -385,29 +404,30 @@ class MavlinkTranslator:
             count = min(m.field("count"), 16)
             ch = [m.channels[i] if i < count else UINT16_MAX for i in range(16)]
             rssi = 0 if m.signal == _RC_NONE else 255
-            self._pack(out, "RC_CHANNELS", self.mav.rc_channels_encode(
-                self._ms(s), count, *ch, UINT16_MAX, UINT16_MAX, rssi))
+            # wire order: time_boot_ms, chan1..18_raw, chancount, rssi
+            out.append(("RC_CHANNELS", self._fast_rc(
+                self._ms(s), *ch, UINT16_MAX, UINT16_MAX, count, rssi)))
 
     def _loadcell(self, s: Sample, want: Callable[[str], bool], out: Packed) -> None:
         if want("NAMED_VALUE_FLOAT"):
             v = s.msg.field("value")
             t = self._ms(s)
-            self._pack(out, "NAMED_VALUE_FLOAT",
-                       self.mav.named_value_float_encode(t, b"thrust", v[0]))
-            self._pack(out, "NAMED_VALUE_FLOAT",
-                       self.mav.named_value_float_encode(t, b"torque", v[1]))
+            enc = self._fast_named  # wire order: time_boot_ms, value, name
+            out.append(("NAMED_VALUE_FLOAT", enc(t, v[0], b"thrust")))
+            out.append(("NAMED_VALUE_FLOAT", enc(t, v[1], b"torque")))
 
     def _rpm(self, s: Sample, want: Callable[[str], bool], out: Packed) -> None:
         if want("NAMED_VALUE_FLOAT"):
             r = s.msg.field("rpm")
             t = self._ms(s)
-            enc = self.mav.named_value_float_encode
-            self._pack(out, "NAMED_VALUE_FLOAT", enc(t, b"rpm0", r[0]))
-            self._pack(out, "NAMED_VALUE_FLOAT", enc(t, b"rpm1", r[1]))
+            enc = self._fast_named  # wire order: time_boot_ms, value, name
+            out.append(("NAMED_VALUE_FLOAT", enc(t, r[0], b"rpm0")))
+            out.append(("NAMED_VALUE_FLOAT", enc(t, r[1], b"rpm1")))
 
     def _text(self, s: Sample, want: Callable[[str], bool], out: Packed) -> None:
         if want("STATUSTEXT"):
             m: Any = s.msg
             text = bytes(m.text)[:50]
             sev = min(max(m.severity, 0), 7)  # syslog numbering, as MAV_SEVERITY
-            self._pack(out, "STATUSTEXT", self.mav.statustext_encode(sev, text, 0, 0))
+            # wire order: severity, text[50], id, chunk_seq
+            out.append(("STATUSTEXT", self._fast_statustext(sev, text, 0, 0)))
