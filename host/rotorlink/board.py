@@ -20,7 +20,7 @@ API (everything else is private):
 
 - `connect(url, *, timeout=1.0, baudrate=921600, handshake=True,
   link_timeout=2.0, sync_interval=1.0, reopen_on_reset=False,
-  rx_coalesce=0.005) -> Board`; `Board(transport, ...)` for a transport
+  rx_coalesce=0.005, rx_coalesce_unwatched=0.02) -> Board`; `Board(transport, ...)` for a transport
   opened by hand. The session is here; the receive side (bulk decode,
   batches, subscriptions) in rotorlink.rx, the typed commands in
   rotorlink.commands, the clock fit in rotorlink.clock.
@@ -75,11 +75,14 @@ false timeouts; a silent link still fails after `timeout` (or
 starved host; a command's wait is bounded in wall time by BUSY_LINK_FACTOR).
 
 Intake: the reader decodes each read in bulk (rotorlink.rx). When nobody
-waits for an answer or a sample, it lets `rx_coalesce` seconds of bytes
-gather between reads (one wake-up per 5 ms instead of per emulator write:
-the cost per frame then is a few hundred ns); a pending command, TIMESYNC,
-or handshake wakes it at once, and so does a `get()` waiting on a
-`subscribe(..., low_latency=True)` queue. `rx_coalesce=0` turns it off.
+waits for an answer or a sample, it lets `rx_coalesce` seconds (5 ms) of
+bytes gather between reads (one wake-up per 5 ms instead of per emulator
+write: the cost per frame then is a few hundred ns), and
+`rx_coalesce_unwatched` (20 ms) while no subscription is open (taps only:
+a recorder such as `log`; a wake-up costs more than a read's decode); a
+pending command, TIMESYNC, or handshake wakes it at once, and so does a
+`get()` waiting on a `subscribe(..., low_latency=True)` queue.
+`rx_coalesce=0` turns both off (the forwarder does: its taps are live).
 
 A reset the host did not ask for (a boot HELLO, a STATUS whose uptime went
 back or whose session flag cleared) raises BoardReset with the board's
@@ -183,7 +186,14 @@ SYNC_WINDOW = 64
 """Round trips the clock fit keeps (about a minute at SYNC_INTERVAL)."""
 HELLO_ATTEMPTS = 3
 RX_COALESCE = 0.005
-"""Seconds the reader lets bytes gather between reads when nobody waits."""
+"""Seconds the reader lets bytes gather between reads when nobody waits: the
+latency bound of a subscription's samples."""
+RX_COALESCE_UNWATCHED = 0.02
+"""The same while no subscription is open (only taps, a recorder's path, or
+nobody): nobody looks at the samples live, and each wake-up costs more than
+decoding a read (about 100 us of CPU on a 2-core VM against 0.6 us a frame),
+so a quarter of the wake-ups halves the intake's CPU. 20 ms at 921600 baud is
+1.8 KB, under a pty's or tty's 4 KB read buffer."""
 WAIT_SLICE = 0.02
 """Seconds between a waiter's looks at the link (is anything still unread?)."""
 FLUSH_WAIT = 10.0
@@ -263,6 +273,34 @@ class BoardInfo:
         )
 
 
+class _Wake:
+    """The reader's nudge: `set()` ends the current or next `wait()` early.
+
+    A bare lock rather than threading.Event: the reader waits once per read
+    (the coalescing pause), and Event.wait builds a Condition and a waiter
+    lock each time, which costs more than the read's decode on this path.
+    The lock is held while no nudge is pending; set() releases it, wait()
+    takes it back (and so consumes the nudge)."""
+
+    __slots__ = ("_lock",)
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._lock.acquire()
+
+    def set(self) -> None:
+        with contextlib.suppress(RuntimeError):  # already set: one nudge is enough
+            self._lock.release()
+
+    def clear(self) -> None:
+        """Drop a pending nudge (one for a wait that has been served)."""
+        self._lock.acquire(blocking=False)
+
+    def wait(self, timeout: float) -> bool:
+        """Up to `timeout` s; True if nudged (the nudge is consumed)."""
+        return self._lock.acquire(timeout=timeout)
+
+
 class _Pending:
     __slots__ = ("event", "msg_id", "name", "reply", "rx_ns")
 
@@ -298,6 +336,7 @@ class Board(Commands):
         sync_interval: float = SYNC_INTERVAL,
         reopen_on_reset: bool = False,
         rx_coalesce: float = RX_COALESCE,
+        rx_coalesce_unwatched: float = RX_COALESCE_UNWATCHED,
     ) -> None:
         self.transport = transport
         self.timeout = timeout
@@ -305,6 +344,7 @@ class Board(Commands):
         self.sync_interval = sync_interval
         self.reopen_on_reset = reopen_on_reset
         self.rx_coalesce = rx_coalesce
+        self.rx_coalesce_unwatched = rx_coalesce_unwatched
         self._info: BoardInfo | None = None
         self._clock: ClockSync | None = None
         self.status: Message | None = None
@@ -356,7 +396,7 @@ class Board(Commands):
         # (no coalescing then), since when it sits in read() with nothing
         # left to work through (None while it works)
         self._waiters = 0
-        self._wake = threading.Event()
+        self._wake = _Wake()
         self._idle_since: float | None = None
         self._flush_req = threading.Event()
         self._flush_done = threading.Event()
@@ -875,11 +915,26 @@ class Board(Commands):
                 log.exception("reader failed")
                 self._set_lost(BoardLost(f"host reader failed: {exc!r}"))
                 return
-            if data and self.rx_coalesce > 0 and not self._waiters \
-                    and not self._flush_req.is_set():
+            if not data:
+                continue
+            # A nudge left from a waiter this read already served must not cut
+            # the pause short; one that comes after the clear either shows in
+            # the checks below or ends the pause (waiters count, then nudge).
+            wake.clear()
+            if not self._waiters and not self._flush_req.is_set() and not self._closing:
                 # nobody waits: let a few ms of bytes gather, read them in one go
-                wake.wait(self.rx_coalesce)
-                wake.clear()
+                pause = self._coalesce()
+                if pause > 0:
+                    wake.wait(pause)
+
+    def _coalesce(self) -> float:
+        """The reader's pause between reads while nobody waits: rx_coalesce
+        while a subscription is open, else (taps only) rx_coalesce_unwatched;
+        rx_coalesce=0 turns both off."""
+        c = self.rx_coalesce
+        if c <= 0 or self._subs:
+            return c
+        return max(c, self.rx_coalesce_unwatched)
 
     def _watch_silence(self) -> None:
         """Once per reader turn: count the link's quiet time, declare the board
@@ -896,7 +951,7 @@ class Board(Commands):
         if self._last_rx >= turn_start:  # a valid frame in this turn
             self._quiet_s = now - self._last_rx
         else:
-            cap = self.transport.read_timeout + self.rx_coalesce + SILENCE_TURN_SLACK
+            cap = self.transport.read_timeout + self._coalesce() + SILENCE_TURN_SLACK
             self._quiet_s += min(now - turn_start, cap)
         if self._info is None or self._lost is not None or self._closing or self._quiet:
             return
@@ -1055,6 +1110,7 @@ def connect(
     sync_interval: float = SYNC_INTERVAL,
     reopen_on_reset: bool = False,
     rx_coalesce: float = RX_COALESCE,
+    rx_coalesce_unwatched: float = RX_COALESCE_UNWATCHED,
 ) -> Board:
     """Open `url` (see `rotorlink.transport`) and start a session on it."""
     transport = open_transport(url, baudrate=baudrate)
@@ -1067,6 +1123,7 @@ def connect(
             sync_interval=sync_interval,
             reopen_on_reset=reopen_on_reset,
             rx_coalesce=rx_coalesce,
+            rx_coalesce_unwatched=rx_coalesce_unwatched,
         )
     except BaseException:
         transport.close()

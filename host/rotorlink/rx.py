@@ -40,7 +40,7 @@ from __future__ import annotations
 import threading
 import time
 import zlib
-from collections import Counter, deque
+from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from itertools import compress
@@ -387,9 +387,10 @@ class Receiver:
             self.synced = True
             c.frames_ok += len(ids)
             by = c.by_message
-            for mid, n in Counter(ids).items():
+            count = ids.count
+            for mid in set(ids):  # a handful of distinct ids a read: C-level counts
                 name = _NAME[mid]
-                by[name] = by.get(name, 0) + n
+                by[name] = by.get(name, 0) + count(mid)
             c.seq_gaps = self._decoder.seq_gaps
             if ids.translate(self._special_mask).count(1):
                 for m in batch._pick(self._special_mask):
