@@ -143,7 +143,9 @@ static size_t tq_pop_due(tq *q, uint64_t now, uint8_t *dst, size_t max)
     size_t at = q->tail % TQ_SIZE;
     size_t first = TQ_SIZE - at < k ? TQ_SIZE - at : k;
     memcpy(dst, q->b + at, first);
-    memcpy(dst + first, q->b, k - first);
+    if (k > first) { /* the wrap: rare, and a call even for 0 bytes */
+        memcpy(dst + first, q->b, k - first);
+    }
     q->tail += (uint32_t)k;
     return k;
 }
@@ -180,8 +182,25 @@ static void rq_copy_in(rq *q, const uint8_t *src, size_t n)
     size_t at = q->head % TQ_SIZE;
     size_t first = TQ_SIZE - at < n ? TQ_SIZE - at : n;
     memcpy(q->b + at, src, first);
-    memcpy(q->b, src + first, n - first);
+    if (n > first) {
+        memcpy(q->b, src + first, n - first);
+    }
     q->head += (uint32_t)n;
+}
+
+/* The run of the k clean bytes just added at the queue's head. */
+static void rq_run_clean(rq *q, size_t k, uint64_t t0_ns, uint64_t bn)
+{
+    rq_run *r = &q->run[q->run_head % TQ_SIZE];
+    r->t0_ns = t0_ns;
+    r->floor_us = q->t_last;
+    r->bn = (uint32_t)bn;
+    r->n = (uint32_t)k;
+    q->run_head++;
+    uint64_t t = (t0_ns + (uint64_t)k * bn + 999u) / 1000u; /* the last byte's */
+    if (t > q->t_last) {
+        q->t_last = t;
+    }
 }
 
 /* m clean bytes, the first ending at ceil((t0_ns + bn) / 1000) us; those
@@ -196,16 +215,7 @@ static void rq_push_clean(rq *q, const uint8_t *src, size_t m, uint64_t t0_ns, u
         return;
     }
     rq_copy_in(q, src, k);
-    rq_run *r = &q->run[q->run_head % TQ_SIZE];
-    r->t0_ns = t0_ns;
-    r->floor_us = q->t_last;
-    r->bn = (uint32_t)bn;
-    r->n = (uint32_t)k;
-    q->run_head++;
-    uint64_t t = (t0_ns + (uint64_t)k * bn + 999u) / 1000u; /* the last byte's */
-    if (t > q->t_last) {
-        q->t_last = t;
-    }
+    rq_run_clean(q, k, t0_ns, bn);
 }
 
 /* One byte due at t_us (raised to the last time queued). */
@@ -266,7 +276,9 @@ static size_t rq_pop_due(rq *q, uint64_t now, uint8_t *dst, size_t max)
         size_t at = q->tail % TQ_SIZE;
         size_t first = TQ_SIZE - at < take ? TQ_SIZE - at : take;
         memcpy(dst + k, q->b + at, first);
-        memcpy(dst + k + first, q->b, take - first);
+        if (take > first) {
+            memcpy(dst + k + first, q->b, take - first);
+        }
         q->tail += (uint32_t)take;
         k += take;
         q->run_done += (uint32_t)take;
@@ -513,13 +525,18 @@ SIM_API uint64_t sim_link_rx_done_us(void) { return E.host_in.t_last; }
 
 SIM_API size_t sim_link_tx(uint8_t *dst, size_t max) { return rq_pop_due(&E.host_out, hp_time_now(), dst, max); }
 
+/* The host line's byte time and idle-line window, fixed for a sim_run
+ * (set at its start: a floating compare and conversion per pass showed in
+ * profiles, issue 15). */
+static uint64_t s_pump_bn, s_pump_idle_ns;
+
 static void link_tx_pump(uint64_t now)
 {
     static uint8_t buf[4096], rs[8192];
     uint64_t now_ns = now * 1000u;
-    uint64_t bn = link_byte_ns();
-    if (E.host_out_wire_ns + 4u * 1000u * (uint64_t)g_par.tick_us < now_ns) {
-        E.host_out_wire_ns = now_ns - 4u * 1000u * (uint64_t)g_par.tick_us; /* idle line */
+    uint64_t bn = s_pump_bn;
+    if (E.host_out_wire_ns + s_pump_idle_ns < now_ns) {
+        E.host_out_wire_ns = now_ns - s_pump_idle_ns; /* idle line */
     }
     if (hp_stream_tx_pending(HP_STREAM_HOST) == 0) {
         /* most passes: nothing to send; what the drain below would leave
@@ -534,7 +551,30 @@ static void link_tx_pump(uint64_t now)
     if (avail == 0) {
         return;
     }
-    size_t n = hp_stream_drain(HP_STREAM_HOST, buf, avail < sizeof buf ? (size_t)avail : sizeof buf);
+    size_t want = avail < sizeof buf ? (size_t)avail : sizeof buf;
+    rq *q = &E.host_out;
+    if (!E.f[SIM_F_BAUD].on && !E.f[SIM_F_LINK_DROP].on && !E.f[SIM_F_CORRUPT].on &&
+        !E.f[SIM_F_LATENCY].on && TQ_SIZE - rq_len(q) >= want) {
+        /* clean and room for all: drained straight into the queue's ring
+         * (what the copy through buf and rq_push_clean would leave) */
+        size_t at = q->head % TQ_SIZE;
+        size_t first = TQ_SIZE - at < want ? TQ_SIZE - at : want;
+        size_t n = hp_stream_drain(HP_STREAM_HOST, q->b + at, first);
+        if (n == first && want > first) {
+            n += hp_stream_drain(HP_STREAM_HOST, q->b, want - first);
+        }
+        if (n == 0) {
+            E.host_out_wire_ns = now_ns;
+            return;
+        }
+        uint64_t t0 = E.host_out_wire_ns;
+        E.host_out_wire_ns += n * bn;
+        q->head += (uint32_t)n;
+        rq_run_clean(q, n, t0, bn);
+        E.link_bytes_out += n;
+        return;
+    }
+    size_t n = hp_stream_drain(HP_STREAM_HOST, buf, want);
     if (n == 0) {
         E.host_out_wire_ns = now_ns;
         return;
@@ -964,6 +1004,8 @@ SIM_API int sim_run(uint64_t n_us)
     uint64_t tick = (uint64_t)g_par.tick_us;
     uint64_t phys = (uint64_t)g_par.phys_us;
     uint64_t last_in_run = end / tick * tick;
+    s_pump_bn = link_byte_ns();
+    s_pump_idle_ns = 4u * 1000u * tick;
     /* Passes run on a fixed grid of board time (multiples of tick_us), whatever
      * the caller's chunks and however far hal_delay_us moved the clock inside
      * a pass, so a run is the same for a seed however it is cut into calls. */

@@ -169,6 +169,15 @@ void icm_xfer(icm_model *m, uint64_t now_us, const uint8_t *tx, uint8_t *rx, siz
     if (rx) {
         rx[0] = 0;
     }
+    if (rd && rx && m->bank == 0 && (size_t)addr + n - 1u <= sizeof m->bank0 &&
+        !(addr <= ICM_REG_INT_STATUS && ICM_REG_INT_STATUS < addr + n - 1u) &&
+        !(addr <= ICM_REG_BANK_SEL && ICM_REG_BANK_SEL < addr + n - 1u)) {
+        /* a burst of plain registers (the data block of every sample): no
+         * wrap, no clear-on-read, no bank register in it, so one copy */
+        memcpy(rx + 1, m->bank0 + addr, n - 1u);
+        m->reads += (uint32_t)(n - 1u);
+        return;
+    }
     if (rd && rx && m->bank == 0) {
         /* the burst read of every sample (issue 15): read_reg's bank-0 path
          * with the count kept in a local (stores through rx may alias the

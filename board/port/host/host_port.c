@@ -132,7 +132,9 @@ static size_t ring_put(hp_ring *r, const uint8_t *src, size_t n)
     }
     size_t first = r->size - r->head < k ? r->size - r->head : k;
     memcpy(r->buf + r->head, src, first);
-    memcpy(r->buf, src + first, k - first);
+    if (k > first) { /* the wrap: rare, and a libc call even for 0 bytes */
+        memcpy(r->buf, src + first, k - first);
+    }
     r->head = (r->head + k) % r->size;
     r->count += k;
     return k;
@@ -146,7 +148,9 @@ static size_t ring_get(hp_ring *r, uint8_t *dst, size_t max)
     }
     size_t first = r->size - r->tail < k ? r->size - r->tail : k;
     memcpy(dst, r->buf + r->tail, first);
-    memcpy(dst + first, r->buf, k - first);
+    if (k > first) {
+        memcpy(dst + first, r->buf, k - first);
+    }
     r->tail = (r->tail + k) % r->size;
     r->count -= k;
     return k;
@@ -192,6 +196,9 @@ static size_t op_read(const hal_stream *st, uint8_t *dst, size_t max)
 {
     hp_uart *u = uart_of(st);
     u->rx_used = true;
+    if (u->rx.count == 0) {
+        return 0; /* most reads (the core polls every stream each pass) */
+    }
     size_t n = ring_get(&u->rx, dst, max);
     u->rx_taken += n;
     return n;
