@@ -205,7 +205,11 @@ def test_rc_loss(emulator_factory, link_factory):
 def test_scenario_file_schedules_faults_by_board_time(emulator_factory, link_factory, tmp_path):
     sc = tmp_path / "s.toml"
     sc.write_text('[[fault]]\nat_ms = 1500\nduration_ms = 1000\nkind = "sonar_no_echo"\n')
-    emu = emulator_factory(rig="still", seed=25, extra_args=["--scenario", str(sc)])
+    # --wait-client: board time starts when the link client connects; at speed max
+    # with nobody connected the board runs seconds ahead (250 ms engine calls) and
+    # a late client would miss the fault at 1.5 s (seen: 2.5-4.5 s before its first byte)
+    emu = emulator_factory(rig="still", seed=25,
+                           extra_args=["--scenario", str(sc), "--wait-client"])
     ln = link_factory(emu.url)
     ranges = []
     deadline = time.monotonic() + 120  # a hang guard, not a deadline
