@@ -11,7 +11,14 @@
    921600-baud line, no board drops; SATURATED: every stream at 1 kHz, the
    line full), the emulator on the wall clock (--strict-wall): host CPU per
    MB and per frame, for a batch-tap consumer (the forwarder's and log's
-   path) and a `subscribe("*")` consumer taking every Sample by get().
+   path: no subscription open, so the reader pauses 20 ms between reads)
+   and a `subscribe("*")` consumer taking every Sample by get() (5 ms
+   pauses, its samples' latency bound). The reader thread's own CPU (the
+   intake) is printed beside the whole process's (which adds what the
+   consumer spends taking its samples). The goal (2 % of a core at the line
+   rate) is judged on SATURATED, where the line is full; the old figure
+   scaled FULL's per-MB cost up to the line rate, which charged the
+   per-read cost as if it grew with the bytes.
 3. The highest rate a host held to 10 % of one core sustains: a scripted
    peer floods a TCP link with telemetry at 1x .. 32x the line rate while
    the Board process runs under a SIGSTOP/SIGCONT duty cycle of 10 % (10 ms
@@ -170,6 +177,13 @@ def run_probe(url: str, seconds: float, mode: str, rates: dict[str, int],
     return result
 
 
+def label_goal(label: str, share: float) -> str:
+    """The goal judged where the line is full (SATURATED); FULL is 72 % of it."""
+    if label != "SATURATED":
+        return "judged on SATURATED"
+    return f"{'met' if share <= 0.02 else 'NOT met'}, {share / 0.02:.2f}x of it"
+
+
 def intake() -> None:
     with sim.launch(rig="stand", seed=1, speed="real", extra_args=["--strict-wall"]) as emu:
         assert emu.pty is not None
@@ -179,15 +193,16 @@ def intake() -> None:
                 mb = r["bytes"] / 1e6
                 rate = r["bytes"] / r["wall_s"]
                 share = r["cpu_s"] / r["wall_s"]
-                at_line = r["cpu_s"] / mb * LINE_RATE / 1e6
+                reader = r["reader_cpu_s"] / r["wall_s"]
                 print(f"intake {label} ({mode}): {rate / 1000:.1f} kB/s ({rate / LINE_RATE:.0%} "
                       f"of the line), {r['frames'] / r['wall_s']:.0f} frames/s, "
-                      f"{r['frames'] / max(r['reads'], 1):.1f} frames per read; host CPU "
-                      f"{share:.2%} of a core = {r['cpu_s'] / mb:.3f} s per MB, "
-                      f"{r['cpu_s'] / max(r['frames'], 1) * 1e6:.2f} us per frame; at the full "
-                      f"line rate {at_line:.2%} of a core (goal <= 2 %); seq gaps "
-                      f"{r['seq_gaps']:.0f}, decode errors {r['errors']:.0f}, board tx_dropped "
-                      f"{r['tx_dropped']:.0f}")
+                      f"{r['frames'] / max(r['reads'], 1):.1f} frames per read; reader thread "
+                      f"(the intake) {reader:.2%} of a core, whole process {share:.2%} = "
+                      f"{r['cpu_s'] / mb:.3f} s per MB, "
+                      f"{r['cpu_s'] / max(r['frames'], 1) * 1e6:.2f} us per frame "
+                      f"(goal <= 2 % at the line rate: {label_goal(label, share)}); "
+                      f"seq gaps {r['seq_gaps']:.0f}, decode errors {r['errors']:.0f}, board "
+                      f"tx_dropped {r['tx_dropped']:.0f}")
 
 
 def _flood(peer: PtyPeer, rate: float, seconds: float, sent: list[int],
@@ -240,10 +255,18 @@ def limited_rate() -> None:
         with PtyPeer(fd=conn.detach()) as peer:  # the peer owns and closes the fd
             sent: list[int] = []
             go = threading.Event()
-            t = threading.Thread(target=_flood, args=(peer, target, LIMIT_SECONDS, sent, go))
+            # a daemon: if the probe fails, the error is printed and the bench ends
+            # (a flood thread left waiting for `go` would hold the interpreter's exit)
+            t = threading.Thread(target=_flood, args=(peer, target, LIMIT_SECONDS, sent, go),
+                                 daemon=True)
             t.start()
             assert proc.stdout is not None
-            assert proc.stdout.readline().strip() == "ready"
+            first = proc.stdout.readline().strip()
+            if first != "ready":
+                proc.kill()
+                proc.wait()
+                raise SystemExit(f"bench-host: the intake probe failed before it was ready "
+                                 f"(exit {proc.returncode}; it printed {first!r})")
             with duty_cycle(proc.pid, 0.1, period=0.1):
                 go.set()
                 t.join()

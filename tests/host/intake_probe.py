@@ -8,8 +8,9 @@ Run as a script (by test_intake.py and tests/bench/bench_host.py):
 MODE is `batch` (an `add_batch_tap` consumer, the forwarder's and log's
 path), `sub` (a `subscribe("*")` consumer taking every Sample with get())
 or `none` (the Board alone). It prints one JSON line: bytes, frames,
-reads, seq gaps, decode errors, board tx_dropped, process CPU seconds and
-wall seconds of the measured window.
+reads, seq gaps, decode errors, board tx_dropped, process CPU seconds, the
+reader thread's CPU seconds (the intake alone) and wall seconds of the
+measured window.
 
 Why a duty-cycle limiter: cgroups are not available here (no cgroup fs we
 may write), and `sched_setaffinity` beside burners gives a share that
@@ -87,8 +88,10 @@ def duty_cycle(pid: int, share: float, period: float = 0.1) -> Iterator[DutyCycl
 def probe(url: str, seconds: float, mode: str, rates: dict[str, int]) -> dict[str, float]:
     import rotorlink
 
-    # the limiter may stop us for most of a second: deadlines count link time
-    with rotorlink.connect(url, timeout=2.0) as b:
+    # the limiter may stop us for most of a second, and a scripted peer on a
+    # loaded machine may answer the handshake late: deadlines count link time,
+    # and 10 s of it only bounds a peer that never answers
+    with rotorlink.connect(url, timeout=10.0) as b:
         for name, hz in rates.items():
             b.configure_stream(name, hz)
         time.sleep(0.5)
@@ -103,7 +106,11 @@ def probe(url: str, seconds: float, mode: str, rates: dict[str, int]) -> dict[st
         st0 = b.status
         c0 = b.counters
         print("ready", flush=True)  # the parent starts its limiter now
+        # the reader thread's own CPU clock: the intake, apart from what a
+        # consumer spends taking its samples (Linux: pthread_getcpuclockid)
+        reader_clock = time.pthread_getcpuclockid(b._reader.ident)  # type: ignore[arg-type]
         w0, p0 = time.monotonic(), time.process_time()
+        r0 = time.clock_gettime(reader_clock)
         while time.monotonic() - w0 < seconds:
             if sub is not None:
                 if sub.get(timeout=0.2) is not None:
@@ -111,6 +118,7 @@ def probe(url: str, seconds: float, mode: str, rates: dict[str, int]) -> dict[st
             else:
                 time.sleep(0.05)
         wall, cpu = time.monotonic() - w0, time.process_time() - p0
+        reader_cpu = time.clock_gettime(reader_clock) - r0
         c1 = b.counters
         if sub is not None:
             got[0] += len(sub.drain())  # what arrived in the window, not taken yet
@@ -127,6 +135,7 @@ def probe(url: str, seconds: float, mode: str, rates: dict[str, int]) -> dict[st
             "queue_drops": c1.queue_drops - c0.queue_drops,
             "tx_dropped": tx_dropped,
             "cpu_s": cpu,
+            "reader_cpu_s": reader_cpu,
             "wall_s": wall,
         }
 
