@@ -1,21 +1,28 @@
 """The forwarder: board telemetry to N UDP destinations, and (only when
 turned on) authenticated commands back.
 
-Forwarding runs inside the Board's reader thread, on its batch intake
-(`Board.add_batch_tap`, rotorlink.rx): once per read of the link, with the
-read's whole frames as received and the same frames decoded once, in bulk,
-by the Board. No queue, no extra thread, no waiting, and the work is per
-read, not per frame, so a reader that was starved and then reads a large
-chunk catches up in one pass instead of building a backlog. While attached
+Forwarding runs inside the Board's reader thread, once per read of the
+link. No queue, no extra thread, no waiting, and the work is per read, not
+per frame, so a reader that was starved and then reads a large chunk
+catches up in one pass instead of building a backlog. While attached
 (`low_latency`, the default) the Board does not coalesce reads: each read is
-forwarded as it arrives. Raw: the frames of each read go out as one
-datagram per destination (split at frame boundaries to stay under
-MAX_DATAGRAM); only per-stream rate limits look at single frames. MAVLink:
-the read's messages are translated into one list of packed messages (each
-packed once), cut into as few datagrams as fit, and the same datagrams go
-to every destination (with rate limits: each destination the messages it
-wants now). A send never blocks: a full socket buffer drops the datagram, an ICMP
-unreachable is counted, both per destination.
+forwarded as it arrives. Raw: on the Board's chunk tap (`add_tap(...,
+frames=False)`), which sees each read before the Board decodes it, so raw
+frames leave without waiting for the Board's decode (about a quarter of the
+added latency at full telemetry: a raw forwarder sends bytes as received
+and needs no decoded message). The read's whole frames (cut at its last
+delimiter, the rest held for the next read) go out as one datagram per
+destination (split at frame boundaries to stay under MAX_DATAGRAM); only
+per-stream rate limits look at single frames. MAVLink: on the Board's batch
+intake (`Board.add_batch_tap`, rotorlink.rx), the read's frames decoded once,
+in bulk, by the Board; its messages are translated into one list of packed
+messages (each packed once), cut into as few datagrams as fit, and the same
+datagrams go to every destination (with rate limits: each destination the
+messages it wants now). So a datagram holds several whole MAVLink messages
+(at most MAX_DATAGRAM bytes), as a byte stream does: pymavlink's udpin and
+the viewer parse every message of it. A send never blocks: a full socket
+buffer drops the datagram, an ICMP unreachable is counted, both per
+destination.
 
 MAVLink output has one sequence counter: telemetry, the 1 Hz HEARTBEAT (a
 timer in the inbound thread, not tied to STATUS) and every COMMAND_ACK are
@@ -201,6 +208,10 @@ class Forwarder:
         """With record_latency: per chunk, ns from its read to its last datagram sent."""
         self.busy_ns = 0
         """With record_latency: ns spent forwarding (the cost the forwarder adds)."""
+        self.cpu_ns = 0
+        """With record_latency: CPU ns of the reader thread spent in the forwarder's
+        own code (its taps: translation, packing, the sends' system calls), the
+        part of the process's CPU that is not the Board's intake."""
         self.translator = MavlinkTranslator(
             system_id=system_id, imu=imu, signing_key=key) if fmt == "mavlink" else None
         self._now_ns = 0
@@ -248,10 +259,11 @@ class Forwarder:
         # a byte stream opened mid-frame: what comes before its first
         # delimiter is the tail of a frame sent before we listened
         self._align = not board.transport.aligned
-        # the Board's bulk intake: once per read, its whole frames, decoded once
         if self.format == "raw":
-            self._detach.append(board.add_batch_tap(self._on_batch_raw))
+            # each read as it arrives, before the Board decodes it (module docstring)
+            self._detach.append(board.add_tap(self._on_chunk, frames=False))
         else:
+            # the Board's bulk intake: once per read, its whole frames, decoded once
             self._synced = board.transport.aligned
             self._detach.append(board.add_batch_tap(self._on_batch_mavlink))
             self._next_heartbeat_ns = time.monotonic_ns()  # announce ourselves at once
@@ -302,7 +314,14 @@ class Forwarder:
     # ---------------------------------------------------------- outbound
 
     def _on_chunk(self, data: bytes, t_host_ns: int) -> None:
-        t_in = time.time_ns() if self.latency_ns is not None else 0
+        if self.latency_ns is not None:
+            c0 = time.thread_time_ns()
+            self._forward_chunk(data, t_host_ns, time.time_ns())
+            self.cpu_ns += time.thread_time_ns() - c0
+        else:
+            self._forward_chunk(data, t_host_ns, 0)
+
+    def _forward_chunk(self, data: bytes, t_host_ns: int, t_in: int) -> None:
         if self._align:
             buf = self._partial + data
             end = buf.find(b"\x00")
@@ -356,17 +375,17 @@ class Forwarder:
                 for part in _split_frames(b"".join(keep)):
                     d.send(part)
 
-    def _on_batch_raw(self, batch: Any) -> None:
-        self._on_chunk(batch.data, batch.t_host_ns)
-
     def _on_batch_mavlink(self, batch: Any) -> None:
         """One read of the link, decoded once by the Board (rotorlink.rx.RxBatch)."""
+        c0 = time.thread_time_ns() if self.latency_ns is not None else 0
         t_in = time.time_ns() if self.latency_ns is not None else 0
         if batch.errors and self._synced:
             self.decode_errors += len(batch.errors)
         if batch.messages:
             self._synced = True
             self._forward_samples(batch.samples(), batch.t_host_ns, t_in)
+        if self.latency_ns is not None:
+            self.cpu_ns += time.thread_time_ns() - c0
 
     def _forward_samples(self, samples: Sequence[Sample], t_host_ns: int, t_in: int) -> None:
         """Translate a whole read's samples into one list of packed messages,
@@ -447,6 +466,11 @@ class Forwarder:
         self.board_resets += 1
         if self.translator is not None:
             self.translator.reset()
+        if self.format == "raw" and not self._board.transport.aligned:
+            # the Board flushes its input when it re-opens the session: the
+            # next read may start inside a frame. Held bytes that the next read
+            # completes into a valid frame are kept, others dropped (counted)
+            self._align = True
         cause = sample.msg.field("reset_cause")
         self.on_event(f"board reset (reset cause {enum_name('reset_cause', cause)})")
         self.reset_seen.set()

@@ -17,9 +17,11 @@ from dataclasses import dataclass, field
 
 from rotorlink.forward.errors import BadDestination, BadRateSpec
 
-MAX_DATAGRAM = 1472
-"""Payload bytes of one datagram: a 1500-byte Ethernet MTU less the IPv4
-and UDP headers (RFC 791, RFC 768), so raw batches are never fragmented."""
+MAX_DATAGRAM = 1452
+"""Payload bytes of one datagram: a 1500-byte Ethernet MTU less the IPv6
+(40 bytes, RFC 8200) and UDP (8, RFC 768) headers, so no batch is
+fragmented to an IPv6 destination either (IPv4's 20-byte header would
+allow 1472)."""
 
 _DROP_ERRNOS = (errno.EAGAIN, errno.EWOULDBLOCK, errno.ENOBUFS)
 _DOWN_ERRNOS = (errno.ECONNREFUSED, errno.EHOSTUNREACH, errno.ENETUNREACH, errno.EHOSTDOWN)
