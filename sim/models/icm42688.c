@@ -170,11 +170,14 @@ void icm_xfer(icm_model *m, uint64_t now_us, const uint8_t *tx, uint8_t *rx, siz
         rx[0] = 0;
     }
     if (rd && rx && m->bank == 0 && (size_t)addr + n - 1u <= sizeof m->bank0 &&
-        !(addr <= ICM_REG_INT_STATUS && ICM_REG_INT_STATUS < addr + n - 1u) &&
         !(addr <= ICM_REG_BANK_SEL && ICM_REG_BANK_SEL < addr + n - 1u)) {
-        /* a burst of plain registers (the data block of every sample): no
-         * wrap, no clear-on-read, no bank register in it, so one copy */
+        /* a burst that neither wraps nor holds the bank register (the data
+         * block of every sample, TEMP_DATA1 to INT_STATUS): each register
+         * read once, so one copy, then INT_STATUS's clear-on-read */
         memcpy(rx + 1, m->bank0 + addr, n - 1u);
+        if (addr <= ICM_REG_INT_STATUS && ICM_REG_INT_STATUS < addr + n - 1u) {
+            m->bank0[ICM_REG_INT_STATUS] = 0;
+        }
         m->reads += (uint32_t)(n - 1u);
         return;
     }

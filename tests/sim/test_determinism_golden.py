@@ -140,3 +140,60 @@ def test_idle_passes_are_skipped(engine: Engine, rig: str) -> None:
     assert polls + skips == pytest.approx(8000, abs=20)
     assert polls < 0.65 * 8000, (polls, skips)
     assert polls > 2000  # the IMU's data-ready alone wakes it 1,000 times a second
+
+
+# The link faults, pinned the same way: the board->host queue keeps its byte
+# times per run of bytes (issue 15), and only under link faults (latency and
+# jitter, corruption, drops, a baud mismatch) do those times differ from the
+# moment a byte leaves the line, so the scenario above cannot see them. The
+# hash covers each call's byte count too, so a byte delivered one call early
+# or late changes it. Golden computed with the library before that change
+# (commit 541d5a6, one stored time per byte) and unchanged since.
+FAULTED_GOLDEN = "17001560a8f30734e4d9eb1ec2c10cbf4b54252c7188fc4440e08ff221ce8372"
+FAULTED_CHUNKS_US = (250, 777, 1234, 90, 5000)
+# board time (us) -> (fault kind, on, a, b, c, d); kinds as in sim_api.h
+FAULTED_PLAN: dict[int, list[tuple[int, bool, float, float, float, float]]] = {
+    300_000: [(3, True, 2.0, 3.0, 0, 0)],            # latency 2 ms, jitter 3 ms
+    700_000: [(1, True, 0.02, 1, 0, 2)],             # + insertions board->host
+    1_000_000: [(3, False, 0, 0, 0, 0), (1, True, 0.01, 3, 5, 0)],  # bursts, no latency
+    1_300_000: [(1, False, 0, 0, 0, 0), (2, True, 1.03, 0, 0, 0)],  # 3 % baud mismatch
+    1_600_000: [(2, False, 0, 0, 0, 0), (0, True, 2, 0, 0, 0)],     # board->host dropped
+    1_700_000: [(0, False, 0, 0, 0, 0), (3, True, 0.5, 0.5, 0, 0)],
+}
+
+
+def _faulted_scenario(eng: Engine, seed: int) -> str:
+    eng.start("stand", seed)
+    eng.flash_load(image.default_image())
+    enc = Encoder()
+    hello = b"\0" + enc.encode("HELLO_REQ", proto_version=PROTOCOL_VERSION,
+                               catalogue_hash=CATALOGUE_HASH)
+    plan = dict(FAULTED_PLAN)
+    h = hashlib.sha256()
+    calls = 0
+    while eng.time_us() < 2_200_000:
+        now = eng.time_us()
+        for t in sorted(k for k in plan if k <= now):
+            for kind, on, a, b, c, d in plan.pop(t):
+                eng.fault(kind, on, a, b, c, d)
+        if calls % 400 == 0:  # a host talking now and then, through the same faults
+            eng.link_rx(hello)
+        eng.run(FAULTED_CHUNKS_US[calls % len(FAULTED_CHUNKS_US)])
+        data = eng.link_tx()
+        h.update(len(data).to_bytes(4, "little"))
+        h.update(data)
+        calls += 1
+    st = eng.stats()
+    for k in ("link_bytes_out", "link_corrupted", "link_dropped", "link_queue_dropped"):
+        h.update(f"{k}={st[k]:.0f};".encode())
+    return h.hexdigest()
+
+
+def test_a_seed_gives_the_golden_bytes_through_link_faults(engine: Engine) -> None:
+    digest = _faulted_scenario(engine, 2)
+    if os.environ.get("ROTORLINK_PRINT_GOLDEN"):
+        print(f"\n    faulted: {digest!r}")
+        pytest.fail("ROTORLINK_PRINT_GOLDEN is set: digests printed, not checked")
+    st = engine.stats()
+    assert st["link_corrupted"] > 0 and st["link_dropped"] > 0, st  # the faults acted
+    assert digest == FAULTED_GOLDEN, f"the bytes of seed 2 through link faults changed ({digest})"

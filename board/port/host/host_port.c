@@ -164,12 +164,9 @@ static uint64_t s_now_for_uarts(void);
 
 /* Paced UART: moves the characters the line rate allows since the last
  * update from the transmit ring onto the line. */
-static void uart_progress(hp_uart *u)
+static void uart_progress_paced(hp_uart *u)
 {
     uint64_t now = s_now_for_uarts();
-    if (!u->paced) {
-        return;
-    }
     uint64_t el = now >= u->t_pace ? now - u->t_pace : 0; /* time set back: no credit */
     u->t_pace = now;
     if (u->tx.count == 0 || u->baud == 0) {
@@ -189,6 +186,15 @@ static void uart_progress(hp_uart *u)
     }
     if (u->tx.count == 0) {
         u->credit = 0;
+    }
+}
+
+/* Only paced streams move on their own; the others' check inline (every
+ * time advance looks at each stream: a call apiece showed in profiles). */
+static inline void uart_progress(hp_uart *u)
+{
+    if (u->paced) {
+        uart_progress_paced(u);
     }
 }
 
