@@ -3,8 +3,10 @@
 1. Added latency, end to end, measured, in one run, quiet and with two CPU
    burners (`while :; do :; done`) running beside it, interleaved case by
    case: a producer process plays a board over TCP (what the emulator's
-   link is) and stamps every frame's board time with the host's
-   CLOCK_MONOTONIC microseconds at the moment it writes it; a forwarder
+   link is) and stamps every IMU frame's board time with the host's
+   wall-clock microseconds (`time.time_ns()`, what the receiver's kernel
+   arrival stamp SO_TIMESTAMPNS uses) as the last thing before the write
+   (the tick's other frames are encoded before the stamp); a forwarder
    process (`Board(handshake=False)` with the Forwarder in its reader, the
    code `rotorlink forward` runs) forwards to 4 destinations in a receiver
    process, which reads the stamp back (raw: the IMU frame's t_us; MAVLink:
@@ -16,7 +18,11 @@
    1,200 frames/s). Median, p99, max, and whether latency grows over the
    run (last third against first third: a backlog would). Also the
    forwarder process's CPU per forwarded message (its whole process: the
-   Board's intake included) and the in-process share (read -> last send).
+   Board's intake included), the part of it spent in the forwarder's own
+   code (its taps' thread CPU time: translation, packing, the sends' system
+   calls), and the in-process share of the latency (read -> last send
+   returned; that can include time the receiver, woken by the last send,
+   ran on this CPU).
    Goal (issue 15): p99 <= 250 us for raw and for MAVLink at full telemetry
    on a quiet machine.
 2. Maximum sustained forward rate without loss, 4 destinations, against
@@ -115,6 +121,7 @@ BOARD_END = """\
     srv = socket.socket()
     srv.bind(("127.0.0.1", 0)); srv.listen(1)
     print(srv.getsockname()[1], flush=True)
+    srv.settimeout(120.0)  # a forwarder that died at start-up ends the run, not hangs it
     conn, _ = srv.accept()
     conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
     conn.sendall(b"\\x00")  # a lone delimiter: the stream starts on a frame boundary
@@ -216,19 +223,25 @@ STAMP_PRODUCER = textwrap.dedent("""
         now = time.monotonic() - t0
         if now >= seconds:
             break
-        out = []
+        parts = {}
         for name, hz in rates.items():
             k = int(now * hz) - due[name]
             if k > 0:
                 due[name] += k
-                stamp = (time.time_ns() // 1000) & 0xFFFFFFFF
+                parts[name] = k
+        if parts:
+            # the measured stamp (IMU t_us) is taken last, just before the write:
+            # the other streams' frames are encoded first, so the time this
+            # process spends encoding them is not counted as the forwarder's
+            out = {}
+            for name in sorted(parts, key=lambda n: n == "IMU"):
                 fields = dict(zeros[name])
                 if "t_us" in fields:
-                    fields["t_us"] = stamp
-                out.extend(enc.encode(name, **fields) for _ in range(k))
-        if out:
-            conn.sendall(b"".join(out))
-            sent += len(out)
+                    fields["t_us"] = (time.time_ns() // 1000) & 0xFFFFFFFF
+                out[name] = b"".join(enc.encode(name, **fields) for _ in range(parts[name]))
+            # written in the catalogue-rate order as before (IMU first)
+            conn.sendall(b"".join(out[name] for name in rates if name in out))
+            sent += sum(parts.values())
         time.sleep(0.0002)
     print(sent, flush=True)
     time.sleep(1.0)
@@ -248,16 +261,15 @@ STAMP_RECEIVER = textwrap.dedent("""
         socks.append(s)
     print(" ".join(str(s.getsockname()[1]) for s in socks), flush=True)
     # latency to the 4th destination (the last one served), by the kernel's
-    # arrival time of each datagram: this process's own scheduling is not counted
+    # arrival time of each datagram: this process's own scheduling is not
+    # counted. During the run it only takes the datagrams and their arrival
+    # times (it shares 2 cores with the forwarder: parsing here would take
+    # CPU from the process measured); it parses them all afterwards.
     last = socks[-1]
     last.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
     sel = selectors.DefaultSelector()
     sel.register(last, selectors.EVENT_READ)
-    lat = []; seen = None
-    dec = StreamDecoder()
-    if fmt == "mavlink":
-        from pymavlink.dialects.v20 import common as mavlink
-        mav = mavlink.MAVLink(None)
+    got = []; seen = None
     while True:
         ev = sel.select(timeout=0.2)
         if not ev:
@@ -270,23 +282,28 @@ STAMP_RECEIVER = textwrap.dedent("""
                 d, anc, _, _ = last.recvmsg(65535, 64)
             except BlockingIOError:
                 break
-            now = None
-            for level, kind, value in anc:
-                if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS:
-                    sec, nsec = struct.unpack("qq", value[:16])
-                    now = ((sec * 1_000_000_000 + nsec) // 1000) & 0xFFFFFFFF
-            if now is None:
-                now = (time.time_ns() // 1000) & 0xFFFFFFFF
-            if fmt == "raw":
-                for m in dec.feed(d):
-                    if getattr(m, "name", "") == "IMU":
-                        lat.append((now - m.t_us) & 0xFFFFFFFF)
-            else:
-                for m in mav.parse_buffer(d) or []:
-                    if m.get_type() == "HIGHRES_IMU":
-                        lat.append((now - m.time_usec) & 0xFFFFFFFF)
+            got.append((d, anc, time.time_ns()))
     for s in socks:
         s.close()
+    lat = []
+    dec = StreamDecoder()
+    if fmt == "mavlink":
+        from pymavlink.dialects.v20 import common as mavlink
+        mav = mavlink.MAVLink(None)
+    for d, anc, t_ns in got:
+        now = (t_ns // 1000) & 0xFFFFFFFF  # no kernel stamp: when this process read it
+        for level, kind, value in anc:
+            if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS:
+                sec, nsec = struct.unpack("qq", value[:16])
+                now = ((sec * 1_000_000_000 + nsec) // 1000) & 0xFFFFFFFF
+        if fmt == "raw":
+            for m in dec.feed(d):
+                if getattr(m, "name", "") == "IMU":
+                    lat.append((now - m.t_us) & 0xFFFFFFFF)
+        else:
+            for m in mav.parse_buffer(d) or []:
+                if m.get_type() == "HIGHRES_IMU":
+                    lat.append((now - m.time_usec) & 0xFFFFFFFF)
     print(json.dumps(lat), flush=True)
 """)
 
@@ -316,7 +333,7 @@ STAMP_FORWARDER = textwrap.dedent("""
     print(json.dumps({"cpu_s": c1 - c0, "frames": fwd.frames, "messages": fwd.messages,
                       "inproc_p50_us": lat[len(lat) // 2] / 1e3,
                       "inproc_p99_us": lat[min(len(lat) - 1, int(0.99 * len(lat)))] / 1e3,
-                      "busy_s": fwd.busy_ns / 1e9}), flush=True)
+                      "busy_s": fwd.busy_ns / 1e9, "fwd_cpu_s": fwd.cpu_ns / 1e9}), flush=True)
 """)
 
 
@@ -371,6 +388,8 @@ def end_to_end(fmt: str, mix: str, seconds: float) -> dict[str, float]:
         "growth_us": float(last[len(last) // 2] - first[len(first) // 2]),
         "cpu_us_per_msg": 1e6 * f["cpu_s"] / max(1, f["messages"] if fmt == "mavlink"
                                                     else f["frames"]),
+        "fwd_cpu_us_per_msg": 1e6 * f["fwd_cpu_s"] / max(1, f["messages"] if fmt == "mavlink"
+                                                         else f["frames"]),
         "cpu_share": f["cpu_s"] / (seconds + 1.0),
         "inproc_p50_us": f["inproc_p50_us"], "inproc_p99_us": f["inproc_p99_us"],
         "per_s": (f["messages"] if fmt == "mavlink" else f["frames"]) / seconds,
@@ -393,7 +412,8 @@ def latency(seconds: float) -> dict[str, dict[str, float]]:
                       f"median {r['median_us']:6.0f} us  p99 {r['p99_us']:6.0f} us  "
                       f"max {r['max_us']:7.0f} us  growth {r['growth_us']:+6.0f} us  "
                       f"CPU {r['cpu_us_per_msg']:5.1f} us/msg ({100 * r['cpu_share']:.1f} % "
-                      f"of a core)  in-process p50/p99 {r['inproc_p50_us']:.0f}/"
+                      f"of a core; forwarder's own code {r['fwd_cpu_us_per_msg']:.1f})  "
+                      f"in-process p50/p99 {r['inproc_p50_us']:.0f}/"
                       f"{r['inproc_p99_us']:.0f} us  (load {r['loadavg_1min']:.1f})",
                       flush=True)
     return out
