@@ -7,6 +7,7 @@ group, a path that is not a terminal says so."""
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import importlib.util
 import os
@@ -114,6 +115,11 @@ class SerialTransport(Transport):
         fd = getattr(self._ser, "fd", None)
         self._fd: int | None = fd if is_device and isinstance(fd, int) and os.name == "posix" \
             else None
+        # pyserial opens a POSIX device O_NONBLOCK: a read can be tried before
+        # any select (the Board's reader pauses between reads, so bytes mostly
+        # wait by then)
+        self._read_first = self._fd is not None and \
+            bool(fcntl.fcntl(self._fd, fcntl.F_GETFL) & os.O_NONBLOCK)
         sock = getattr(self._ser, "_socket", None)
         self._sock: socket.socket | None = sock if isinstance(sock, socket.socket) else None
         if self._sock is not None:
@@ -180,8 +186,15 @@ class SerialTransport(Transport):
 
     def _read_serial(self) -> bytes:
         if self._fd is not None:
-            # a POSIX device: one select and one read per chunk, where
-            # pyserial's read(1) + in_waiting + read(n) costs five calls
+            # a POSIX device: one read when bytes wait, else one select and one
+            # read, where pyserial's read(1) + in_waiting + read(n) costs five calls
+            if self._read_first:
+                # nothing waiting gives EAGAIN, or b"" (a raw tty with VMIN 0):
+                # then the select below waits, and judges an empty read after it
+                with contextlib.suppress(BlockingIOError):
+                    chunk = os.read(self._fd, READ_SIZE)
+                    if chunk:
+                        return chunk
             ready, _, _ = select.select([self._fd], [], [], self.read_timeout)
             if not ready:
                 return b""
