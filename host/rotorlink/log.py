@@ -91,6 +91,7 @@ def record(
     recording goes on (a Board made with `reopen_on_reset=True` also opens a
     new session). `on_ready` runs once the session is open."""
     rec = _Recorder(writer)
+    resets_before = board.counters.board_resets
     remove = board.add_batch_tap(rec)
     if not board.connected:
         board.handshake()
@@ -125,6 +126,12 @@ def record(
     with rec.lock:
         writer.close()
     c = board.counters
+    # a reset the reader judged but no check() reported: the duration ended
+    # first, or Ctrl-C came while check() was opening the new session
+    for _ in range(c.board_resets - resets_before - len(events)):
+        events.append(LogEvent(time.time_ns(), "board_reset",
+                               "board reset seen by the reader as the recording ended "
+                               "(not yet reported by the session)"))
     return LogSummary(
         writer.path,
         writer.records,

@@ -57,3 +57,29 @@ def test_garbage_without_delimiter_is_written_past_the_cap(tmp_path: Path) -> No
         rx.feed(b"\x01\x02", 3)  # an unfinished frame: never received whole
         assert written() == 1
     assert sum(len(r.data) for r in LogReader(path)) == MAX_HELD
+
+
+def test_a_reset_no_check_reported_is_still_an_event(tmp_path: Path) -> None:
+    # the recording ends (duration 0 here; Ctrl-C during a reopen alike) after
+    # the reader judged a reset but before any check() raised it
+    import time
+
+    import rotorlink
+    from peer import PtyPeer, hello_fields
+    from rotorlink.log import record
+    from rotorlink.protocol.catalogue import CATALOGUE_HASH, PROTOCOL_VERSION
+
+    with PtyPeer() as peer, rotorlink.connect(peer.path, sync_interval=3600.0,
+                                              link_timeout=3600.0) as board:
+        def reset_now() -> None:  # once the recording runs: a reset, judged
+            boot = hello_fields(CATALOGUE_HASH, PROTOCOL_VERSION, 0)
+            boot["reset_cause"] = 3
+            peer.send("HELLO", **boot)  # a boot HELLO: the board reset on its own
+            end = time.monotonic() + 120.0  # a hang guard
+            while board.counters.board_resets == 0:
+                assert time.monotonic() < end, "the reader never judged the boot HELLO"
+                time.sleep(0.005)
+
+        summary = record(board, LogWriter(tmp_path / "r.rlog"), duration=0.0,
+                         on_ready=reset_now)
+    assert [e.kind for e in summary.events] == ["board_reset"]
