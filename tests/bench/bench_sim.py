@@ -90,19 +90,20 @@ def _process_run(rig: str, seconds: float, record: Path) -> tuple[float, float, 
     return float(m.group(1)) / float(m.group(2)), wall, cpu
 
 
-def process_speed(rig: str, seconds: float, record: Path) -> tuple[float, float, float]:
+def process_speed(rig: str, seconds: float, record: Path,
+                  rounds: int = ROUNDS) -> tuple[float, float, list[float]]:
     """(per wall second of the run loop, as the emulator logs it; per CPU
     second including the process start; per CPU second with the start-up
-    removed: a 2 s run's CPU subtracted from a 2 s + `seconds` run's)."""
+    removed, one figure per round: a 2 s run's CPU subtracted from a
+    2 s + `seconds` run's)."""
     runs, with_start, without = [], [], []
-    for _ in range(ROUNDS):  # medians: a busy machine's scheduling noise is in each CPU figure
+    for _ in range(rounds):  # medians: a busy machine's scheduling noise is in each CPU figure
         _, _, cpu_short = _process_run(rig, 2.0, record)
         run, _, cpu_long = _process_run(rig, 2.0 + seconds, record)
         runs.append(run)
         with_start.append((2.0 + seconds) / cpu_long)
         without.append(seconds / max(cpu_long - cpu_short, 1e-9))
-    return (statistics.median(runs), statistics.median(with_start),
-            statistics.median(without))
+    return statistics.median(runs), statistics.median(with_start), without
 
 
 def _spread(xs: list[float]) -> str:
@@ -179,6 +180,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=BOARD_S, help="board seconds per run")
     ap.add_argument("--process-seconds", type=float, default=PROCESS_S,
                     help="board seconds of the whole-process runs (start-up removed)")
+    ap.add_argument("--process-rounds", type=int, default=ROUNDS,
+                    help="pairs of whole-process runs per rig (median and spread)")
     args = ap.parse_args(argv)
     build(strict=True)
     eng = Engine(build_first=False)
@@ -202,11 +205,12 @@ def main(argv: list[str] | None = None) -> int:
                 line += (f"; baseline {_spread(before)}; "
                          f"{statistics.median(now) / statistics.median(before):.2f}x faster")
             print(line)
-            run, pc_with, pc = process_speed(rig, max(secs, args.process_seconds),
-                                             tmp / f"{rig}.bin")
+            run, pc_with, pcs = process_speed(rig, max(secs, args.process_seconds),
+                                              tmp / f"{rig}.bin", args.process_rounds)
+            pc = statistics.median(pcs)
             goal = GOALS[rig]
             print(f"bench-sim: {rig:8s} emulator process (python -m rotorlink.sim --speed max): "
-                  f"{pc:6.0f}x real time per CPU s, start-up removed = {pc / goal:.2f} x goal "
+                  f"{_spread(pcs)} real time per CPU s, start-up removed = {pc / goal:.2f} x goal "
                   f"({goal:.0f}x); {pc_with:.0f}x with its start-up; run loop {run:.0f}x per "
                   f"wall s; vs PX4 SITL ~10x: {pc / 10:.0f}x")
         print(f"bench-sim: load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs "
