@@ -215,3 +215,40 @@ def test_mavproxy_sees_the_vehicle(coaxial: Any, tmp_path: Path) -> None:
     assert st["inbound"]["datagrams"] > 0
     assert st["inbound"]["ignored"] == st["inbound"]["datagrams"]
     assert st["inbound"]["forwarded"] == 0
+
+
+def test_pymavlink_udpin_reads_every_message_of_each_datagram(
+        coaxial: Any, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A datagram carries a whole read's MAVLink messages (several when the
+    board's streams coincide): pymavlink's own `udpin` connection, what
+    ground stations and MAVProxy read with, gets every one of them, in
+    sequence, none lost at a datagram's end."""
+    from pymavlink import mavutil
+
+    monkeypatch.setenv("MAVLINK20", "1")  # what MAVProxy sets: mavutil's MAVLink 2 dialect
+    port = free_udp_port()
+    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", dialect="common",
+                                      source_system=255)
+    got: list[Any] = []
+
+    def drain() -> None:
+        while (m := conn.recv_msg()) is not None:
+            got.append(m)
+
+    try:
+        with rotorlink.connect(coaxial.url) as board, \
+                forward.attach(board, [f"127.0.0.1:{port}"], "mavlink") as fwd:
+            wait_until(lambda: (drain(), len(got) >= 3000)[1], "3000 messages through udpin")
+        st = fwd.stats()  # closed: nothing more is sent
+        sent = st.destinations[f"127.0.0.1:{port}"]
+        wait_until(lambda: (drain(), len(got) >= st.messages)[1],
+                   f"{st.messages} messages in {sent['datagrams']} datagrams")
+    finally:
+        conn.close()
+    ours = [m for m in got if m.get_srcSystem() == 1]
+    assert len(ours) == len(got) == st.messages
+    assert sent["datagrams"] < st.messages  # several messages to a datagram, not one each
+    seqs = [m.get_seq() for m in ours]
+    assert all((b - a) & 0xFF == 1 for a, b in itertools.pairwise(seqs))
+    assert {"HEARTBEAT", "SCALED_IMU", "ATTITUDE", "SYS_STATUS", "SERVO_OUTPUT_RAW"} <= \
+        {m.get_type() for m in ours}
