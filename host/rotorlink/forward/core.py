@@ -8,9 +8,10 @@ catches up in one pass instead of building a backlog. While attached
 (`low_latency`, the default) the Board does not coalesce reads: each read is
 forwarded as it arrives. Raw: on the Board's chunk tap (`add_tap(...,
 frames=False)`), which sees each read before the Board decodes it, so raw
-frames leave without waiting for the Board's decode (about a quarter of the
-added latency at full telemetry: a raw forwarder sends bytes as received
-and needs no decoded message). The read's whole frames (cut at its last
+frames leave without waiting for the Board's decode (a raw forwarder sends
+bytes as received and needs no decoded message; the decode before the taps
+took a median 20-25 us, p99 about 45 us, of the added latency at full
+telemetry in bench-forward). The read's whole frames (cut at its last
 delimiter, the rest held for the next read) go out as one datagram per
 destination (split at frame boundaries to stay under MAX_DATAGRAM); only
 per-stream rate limits look at single frames. MAVLink: on the Board's batch
