@@ -53,7 +53,7 @@ INCLUDE_DIRS = ("board/hal", "board/core", "board/drivers", "board/port/host", "
 # other warnings) must not fail the install over a warning the repository's
 # own -Werror build would already have stopped.
 CFLAGS = ["-std=c11", "-Wall", "-Wextra", "-Wshadow", "-Wconversion", "-Wno-sign-conversion",
-          "-O3", "-flto=auto", "-fPIC",  # as mk/sim.mk (issue 15: measured there)
+          "-O3", "-flto=auto", "-fno-math-errno", "-fPIC",  # as mk/sim.mk (issue 15)
           # only the SIM_API symbols of sim/engine/sim_api.h are exported, so no
           # firmware name (glibc exports `step`) binds to another library's
           "-fvisibility=hidden"]
