@@ -354,6 +354,14 @@ class Emulator:
         if self.tcp.server in r and self.tcp.accept():
             print(f"rotorlink-sim: link client connected (tcp, #{self.tcp.connects})",
                   file=self.log, flush=True)
+            if self.opts.wait_client and self.tcp.connects == 1:
+                # board time starts with this client: its connect counts as its
+                # first frame for --pace-lead-ms, so the board runs at most the
+                # lead past it until the client's first frame (for --pace-wait-s).
+                # Free, the board ran as far as the host's set-up took wall time
+                # (0.2-5.5 board s at speed max before a lockstep flight's HELLO_REQ)
+                self.last_frame_us = self.eng.time_us()
+                self.last_frame_wall = time.monotonic()
         if self.control in r:
             try:
                 conn, _ = self.control.accept()

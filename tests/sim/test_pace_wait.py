@@ -125,3 +125,23 @@ def test_lockstep_steps_one_period_per_frame_with_no_timeout() -> None:
 def test_waits_and_leads_must_be_positive(args: tuple[str, str]) -> None:
     with pytest.raises(sim.SimError, match=args[0]), sim.launch(rig="still", extra_args=args):
         pass
+
+
+def test_wait_client_counts_the_connect_as_the_first_frame() -> None:
+    """With --wait-client, board time starts at the client's connect and, in a
+    fast mode with frame pacing, runs at most the lead past it until the
+    client's first frame (here held 0.5 s of wall time without one: at speed
+    max a free board would have run hundreds of board seconds). Then the first
+    frame lets it run on: where a lockstep flight's set-up starts no longer
+    depends on how long the host took to send its HELLO_REQ."""
+    with sim.launch(rig="still", seed=3, speed="max", strict_wall=True,
+                    extra_args=("--wait-client", "--no-pty", "--pace-wait-s", "3600")) as emu:
+        s = _connect(emu.url)
+        try:
+            _drain(s, 0.5)
+            held = emu.board_time()
+            s.sendall(b"\x00" + Encoder().encode("TIMESYNC_REQ", host_time_ns=0))
+            emu.wait_board_time(held + LEAD_US)
+        finally:
+            s.close()
+    assert 0 < held <= LEAD_US + 1000, held
