@@ -76,9 +76,11 @@ def test_down_destination_counted_others_unaffected(coaxial: Any, tmp_path: Path
         down = st["destinations"][f"127.0.0.1:{dead}"]
         up = st["destinations"][live.addr]
         wait_until(lambda: len(live.received) >= up["datagrams"], "every datagram read")
-        # every ICMP port unreachable is reported once, on the next send or receive
+        # every ICMP port unreachable is reported once, on the next send or receive:
+        # which of the two comes first is the scheduler's choice (the inbound
+        # thread's recv takes the report, or the reader's next send fails with
+        # it), so the datagrams refused at send time may be any number, 0 too
         assert down["unreachable"] > 100
-        assert down["not_sent"] > 0
         assert down["datagrams"] + down["not_sent"] == up["datagrams"]
         assert up["datagrams"] == len(live.datagrams)
         names, dec = decode_datagrams(live.datagrams)
