@@ -184,7 +184,8 @@ class Forwarder:
         self.low_latency = low_latency
         """While attached, the Board reads without coalescing (its rx_coalesce
         is 0): each read is forwarded as soon as it arrives. False keeps the
-        Board's coalescing (fewer wake-ups, up to rx_coalesce more latency)."""
+        Board's coalescing (fewer wake-ups; up to the Board's rx_coalesce_unwatched,
+        20 ms, more latency while no subscription is open, rx_coalesce with one)."""
         self.allow_commands = allow_commands
         self.allow_arm = allow_arm
         self.on_event = on_event or (lambda _text: None)
