@@ -48,6 +48,21 @@ def _read_some(fd: int, pump: Callable[[], None]) -> bytes:
     raise AssertionError("nothing reached the client")
 
 
+def _read_exactly(fd: int, n: int) -> bytes:
+    """n bytes from fd (non-blocking): what the master wrote reaches the slave
+    through the flip buffer, which a kworker pushes, so one read may return
+    fewer than are on their way (seen under load). 120 s hang guard."""
+    poll = select.poll()
+    poll.register(fd, select.POLLIN)
+    got = bytearray()
+    end = time.monotonic() + 120
+    while len(got) < n:
+        assert time.monotonic() < end, f"only {len(got)} of {n} bytes reached the reader"
+        if poll.poll(10):
+            got += os.read(fd, n - len(got))
+    return bytes(got)
+
+
 # ---------------------------------------------------------------- the pty alone
 
 @pytest.mark.parametrize("host_paced", [True, False])
@@ -68,7 +83,11 @@ def test_nothing_from_before_a_reset_reaches_a_client_that_opens_and_flushes(
     try:
         link.write(bytes([STALE]) * 50_000)  # far more than the kernel takes (10-22 kB here)
         link.flush()
-        # both places hold bytes (host paced, a reader that is gone keeps 16 kB queued)
+        # both places hold bytes (host paced, a reader that is gone keeps 16 kB queued).
+        # What the master wrote reaches the slave's n_tty buffer (FIONREAD) through
+        # the flip buffer, pushed by a kworker: poll() on the slave waits for that
+        # (strict-wall mode's flush does not poll; a loaded machine showed 0 here)
+        select.select([link.slave], [], [], 0)
         assert link.kernel_unread() > 0 and link.pending
         keep = len(link.pending) + 1000 if keep_all else 1000
         dropped = link.reset_line(keep)
@@ -100,17 +119,14 @@ def test_a_reset_keeps_exactly_the_unread_tail_for_a_reader_that_stays(host_pace
         link.write(data)
         link.flush()
         assert link.pending and link.flushed == 0
-        first = os.read(fd, 3000)  # the reader takes the oldest 3000
+        first = _read_exactly(fd, 3000)  # the reader takes the oldest 3000
         assert first == data[:3000]
         dropped = link.reset_line(1500)
         assert dropped == len(data) - 3000 - 1500
-        got = bytearray()
-        while True:
-            try:
-                got += os.read(fd, 65536)
-            except BlockingIOError:
-                break
-        assert bytes(got) == data[-1500:]
+        got = _read_exactly(fd, 1500)
+        assert got == data[-1500:]
+        # nothing more (poll() waits for the flip buffer: an empty answer is exact)
+        assert not select.select([fd], [], [], 0)[0]
         link.flush()
         assert link.unread() == 0  # all read: the count comes down
     finally:
