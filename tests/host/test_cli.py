@@ -197,21 +197,28 @@ def test_log_ctrl_c_keeps_a_valid_file(still: Any, tmp_path: Path) -> None:
     assert reader.ignored_bytes == 0 and len(reader) > 0
 
 
+FULL_DISK_BYTES = 16000
+"""The "disk" the full-disk log test writes to. Small against what the still
+rig sends (about 3 kB of log a second: records are compressed, and with the
+reader's 20 ms pauses each is larger and packs better, 57 kB in 20 s), and the
+run is long (120 s): it ends when the write fails, however fast the log grows."""
+
+
 def _limit_file_size() -> None:
     signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-    resource.setrlimit(resource.RLIMIT_FSIZE, (60000, 60000))
+    resource.setrlimit(resource.RLIMIT_FSIZE, (FULL_DISK_BYTES, FULL_DISK_BYTES))
 
 
 def test_log_full_disk_says_so_and_keeps_valid_records(still: Any, tmp_path: Path) -> None:
     log = tmp_path / "full.rlog"
-    r = run_cli(["log", still.url, "-o", str(log), "--duration", "20"],
+    r = run_cli(["log", still.url, "-o", str(log), "--duration", "120"],
                 preexec_fn=_limit_file_size)
     line = one_error_line(r)
     assert f"{log}: write failed: File too large" in line
     assert "valid up to its last whole record" in line
     reader = LogReader(log)
     assert len(reader) > 0
-    assert log.stat().st_size <= 60000
+    assert log.stat().st_size <= FULL_DISK_BYTES
     r = run_cli(["decode", str(log)])
     assert r.returncode == 0, r.stderr
 
