@@ -23,7 +23,10 @@ what a static configuration cannot say:
 - the streaming decoder's C helper, rotorlink.protocol._fastdecode (a
   CPython extension; `make proto-ext` builds it in the checkout). The codec
   falls back to its pure-Python paths where it is missing, with the same
-  results, so a failed compile of it alone does not fail the install.
+  results, so a failed compile of it alone does not fail the install;
+- the forwarder's C IMU path, rotorlink.forward._fastmav (the attitude
+  filter and the IMU's MAVLink packing; `make forward-ext`), optional in the
+  same way: attitude.py and mavlink.py fall back to their Python code.
 
 The wheel is tagged for the building Python (cpXY-cpXY-PLATFORM): the helper
 uses the CPython API beyond the stable ABI (it reads the decoder's instance
@@ -42,6 +45,9 @@ from setuptools.command.build_ext import build_ext
 SIM_EXT = "rotorlink.sim._lib.librotorlink_sim"
 FAST_EXT = "rotorlink.protocol._fastdecode"
 FAST_SRC = "host/rotorlink/protocol/_fastdecode.c"
+MAV_EXT = "rotorlink.forward._fastmav"
+MAV_SRC = "host/rotorlink/forward/_fastmav.c"
+OPTIONAL_EXTS = {FAST_EXT: "the decoder's C helper", MAV_EXT: "the forwarder's C IMU path"}
 LIB_NAME = "librotorlink_sim.so"
 
 # The source folders of mk/sim.mk (SIM_C_SRCS, SIM_FW_SRCS), in its order.
@@ -95,14 +101,14 @@ class BuildSimLib(build_ext):
         return [] if self._skip() else super().get_outputs()
 
     def build_extension(self, ext: Extension) -> None:
-        if ext.name != FAST_EXT:
+        if ext.name not in OPTIONAL_EXTS:
             super().build_extension(ext)
             return
         try:
             super().build_extension(ext)
         except Exception as exc:  # the Python paths do its work
-            print(f"rotorlink: the decoder's C helper did not build ({exc}); the pure-Python "
-                  "decoder is used (same results, slower)", file=sys.stderr)
+            print(f"rotorlink: {OPTIONAL_EXTS[ext.name]} did not build ({exc}); its pure-Python "
+                  "code is used (same results, slower)", file=sys.stderr)
 
     def get_ext_filename(self, fullname: str) -> str:
         # called with the dotted name and (by get_ext_fullpath) with its last part
@@ -113,7 +119,7 @@ class BuildSimLib(build_ext):
         return super().get_ext_filename(fullname)
 
     def get_export_symbols(self, ext: Extension) -> list[str]:
-        if ext.name == FAST_EXT:
+        if ext.name in OPTIONAL_EXTS:
             return super().get_export_symbols(ext)
         return []  # the emulator library is no Python module: no PyInit_ to export
 
@@ -139,6 +145,11 @@ setup(
         FAST_EXT,
         sources=[FAST_SRC],
         extra_compile_args=["-std=c11", "-Wall", "-Wextra", "-O2"],
+    ), Extension(
+        MAV_EXT,
+        sources=[MAV_SRC],
+        extra_compile_args=["-std=c11", "-Wall", "-Wextra", "-O2", "-fno-math-errno"],
+        libraries=["m"],
     )],
     cmdclass={"build_ext": BuildSimLib},
     # setuptools' scratch space beside make's in the shared build/ folder, not over it

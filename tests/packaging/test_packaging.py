@@ -173,6 +173,7 @@ def test_wheel_holds_the_library_and_the_package_data(dists: dict[str, Path]) ->
         meta = z.read(next(n for n in names if n.endswith(".dist-info/METADATA"))).decode()
     assert "rotorlink/sim/_lib/librotorlink_sim.so" in names
     assert [n for n in names if re.fullmatch(r"rotorlink/protocol/_fastdecode\.cpython-.*\.so", n)]
+    assert [n for n in names if re.fullmatch(r"rotorlink/forward/_fastmav\.cpython-.*\.so", n)]
     assert {"rotorlink/py.typed", "rotorlink/sim/py.typed", "rotorlink/fly/coaxial.toml",
             "rotorlink/fly/reference_mission.waypoints",
             "rotorlink/bench/profiles/step.toml"} <= names

@@ -13,11 +13,17 @@ Frames (sim/README.md "Frames"): body FRD, world NED. At rest the
 accelerometer measures the specific force (0, 0, -g): the negated
 accelerometer reading is the world's "down" seen in the body frame, which
 is what the filter compares with the estimate's third row.
+
+`Mahony` is the C version of the forwarder's helper (`_fastmav.c`, `make
+forward-ext`) where it is built, else `PyMahony`: the reference, which the C
+follows operation for operation, so both give the same bits (the tests run
+both on the same samples).
 """
 
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 DEFAULT_KP = 2.0
 """Proportional gain (rad/s per unit of direction error): a crossover near
@@ -33,7 +39,7 @@ free fall or a hard manoeuvre)."""
 G = 9.80665
 
 
-class Mahony:
+class PyMahony:
     """Quaternion (w, x, y, z), body to world."""
 
     __slots__ = ("_t_us", "bx", "by", "bz", "ki", "kp", "q0", "q1", "q2", "q3", "samples")
@@ -97,7 +103,9 @@ class Mahony:
         if not ACCEL_TRUST[0] * G < norm < ACCEL_TRUST[1] * G:
             return
         roll = math.atan2(-ay, -az)
-        pitch = math.atan2(ax, math.hypot(ay, az))
+        # sqrt, not math.hypot: CPython's own hypot is not C's, and the C
+        # filter must give the same bits
+        pitch = math.atan2(ax, math.sqrt(ay * ay + az * az))
         cr, sr = math.cos(roll / 2), math.sin(roll / 2)
         cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
         self.q0, self.q1, self.q2, self.q3 = cr * cp, sr * cp, cr * sp, -sr * sp
@@ -119,3 +127,12 @@ class Mahony:
     def rates(self, gx: float, gy: float, gz: float) -> tuple[float, float, float]:
         """Body rates with the estimated gyro bias removed."""
         return gx - self.bx, gy - self.by, gz - self.bz
+
+
+if TYPE_CHECKING:
+    Mahony = PyMahony
+else:
+    try:
+        from rotorlink.forward._fastmav import Mahony
+    except ImportError:  # the helper is not built: the reference does the work
+        Mahony = PyMahony

@@ -21,9 +21,20 @@ messages (each packed once), cut into as few datagrams as fit, and the same
 datagrams go to every destination (with rate limits: each destination the
 messages it wants now). So a datagram holds several whole MAVLink messages
 (at most MAX_DATAGRAM bytes), as a byte stream does: pymavlink's udpin and
-the viewer parse every message of it. A send never blocks: a full socket
-buffer drops the datagram, an ICMP unreachable is counted, both per
-destination.
+the viewer parse every message of it.
+
+IMU first: the IMU stream (SCALED_IMU or HIGHRES_IMU and ATTITUDE) is what a
+remote controller closes its loop on and what an attitude display shows, at
+1 kHz; the other streams run at 10-50 Hz. A read that holds both is sent in
+two steps: its IMU samples are translated and sent first, then the rest. So
+an IMU sample never waits for the translation of a STATUS, GPS or RC_INPUT
+that arrived in the same read (on a quiet 2-core VM their translation took
+about 140 us in situ, against the IMU's 20). It costs one more datagram per
+destination on those reads only (about 5 % of the reads at full telemetry).
+Sequence numbers stay in the order the messages are packed, without gaps.
+
+A send never blocks: a full socket buffer drops the datagram, an ICMP
+unreachable is counted, both per destination.
 
 MAVLink output has one sequence counter: telemetry, the 1 Hz HEARTBEAT (a
 timer in the inbound thread, not tied to STATUS) and every COMMAND_ACK are
@@ -72,6 +83,9 @@ from rotorlink.protocol.catalogue import MESSAGES, MESSAGES_BY_ID
 from rotorlink.protocol.codec import DecodeError, StreamDecoder, decode_frame
 
 FORMATS = ("raw", "mavlink")
+_IMU_ID_SET = frozenset(MESSAGES[n].msg_id for n in ("IMU", "IMU_BATCH"))
+_IMU_IDS = bytes(sorted(_IMU_ID_SET))
+"""The board messages whose MAVLink leaves first in a read (IMU first)."""
 RAW_STREAMS = tuple(MESSAGES)
 COMMANDS = ("SET_OUTPUTS", "DISARM")
 """What an authenticated sender may command; ARM needs allow_arm as well."""
@@ -390,31 +404,51 @@ class Forwarder:
             self.cpu_ns += time.thread_time_ns() - c0
 
     def _forward_samples(self, samples: Sequence[Sample], t_host_ns: int, t_in: int) -> None:
-        """Translate a whole read's samples into one list of packed messages,
-        then send it: the per-message work is the translation alone."""
+        """Translate a read's samples into packed messages and send them: the
+        per-message work is the translation alone. The IMU's messages leave
+        first: a read that holds IMU samples and others too (a 10-50 Hz
+        stream's turn) is sent in two steps, its IMU samples translated and
+        sent before the rest is translated (module docstring, "IMU first")."""
         tr = self.translator
         assert tr is not None
         now = time.monotonic_ns()
         self._now_ns = now
         want = self._want if self._limited else _want_all
-        out: Packed = []
+        first: Sequence[Sample] = samples
+        rest: Sequence[Sample] = ()
+        if len(samples) > 1:
+            ids = bytes([s.msg[1] for s in samples])
+            n_imu = len(ids) - len(ids.translate(None, _IMU_IDS))
+            if 0 < n_imu < len(ids):
+                first = [s for s in samples if s.msg[1] in _IMU_ID_SET]
+                rest = [s for s in samples if s.msg[1] not in _IMU_ID_SET]
         with self._tx:
             tr.begin()
-            for sample in samples:
-                try:
-                    tr.translate_into(sample, want, now, out)
-                except Exception as exc:  # a bad value must not stop the board's reader
-                    self.translate_errors += 1
-                    if self.translate_errors == 1:
-                        self.on_event(f"cannot translate {sample.msg.name} to MAVLink: {exc!r}")
+            self._translate_send(first, want, now)
+            if rest:
+                self._translate_send(rest, want, now)
             self.frames += len(samples)
-            if out:
-                self.messages += len(out)
-                self._send_packed(out, now)
         if self.latency_ns is not None:
             done = time.time_ns()
             self.latency_ns.append(done - t_host_ns)
             self.busy_ns += done - t_in
+
+    def _translate_send(self, samples: Sequence[Sample], want: Callable[[str], bool],
+                        now: int) -> None:
+        """Samples translated into one list of packed messages, then sent (_tx held)."""
+        tr = self.translator
+        assert tr is not None
+        out: Packed = []
+        for sample in samples:
+            try:
+                tr.translate_into(sample, want, now, out)
+            except Exception as exc:  # a bad value must not stop the board's reader
+                self.translate_errors += 1
+                if self.translate_errors == 1:
+                    self.on_event(f"cannot translate {sample.msg.name} to MAVLink: {exc!r}")
+        if out:
+            self.messages += len(out)
+            self._send_packed(out, now)
 
     def _want(self, name: str) -> bool:
         """Does any destination take `name` now (asked before a message is built)?"""

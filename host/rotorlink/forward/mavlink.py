@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import re
 import struct
 from collections.abc import Callable
 from typing import Any
@@ -50,6 +51,7 @@ from fastcrc import crc16
 from pymavlink.dialects.v20 import common as mavlink
 
 from rotorlink.board import Sample
+from rotorlink.forward import attitude as _attitude
 from rotorlink.forward.attitude import Mahony
 from rotorlink.forward.auth import mavlink_now
 from rotorlink.protocol.catalogue import ENUMS, message_spec
@@ -126,6 +128,43 @@ def _clamp16(v: float) -> int:
 
 Packed = list[tuple[str, bytes]]
 
+_IMU_KIND = {"SCALED_IMU": 1, "HIGHRES_IMU": 2}
+"""The message codes of _fastmav.imu (0: no IMU message)."""
+_FAST_FORMATS = {
+    mavlink.MAVLink_scaled_imu_message: "<Ihhhhhhhhhh",
+    mavlink.MAVLink_highres_imu_message: "<Q13fHB",
+    mavlink.MAVLink_attitude_message: "<I6f",
+}
+"""The payload layouts _fastmav.c writes: its path is taken only if
+pymavlink's definitions are these."""
+
+
+def _expand(fmt: str) -> str:
+    """A struct format with its repeat counts written out ("<I2f" -> "<Iff")."""
+    return re.sub(r"(\d+)(\D)", lambda m: m[2] * int(m[1]), fmt)
+
+
+def _load_fast_imu() -> Callable[..., tuple[bytes | None, bytes | None, int, int]] | None:
+    """The C IMU path (_fastmav.imu), set up from pymavlink's definitions, or
+    None (not built, or a pymavlink whose layouts it does not know)."""
+    if Mahony is _attitude.PyMahony:
+        return None
+    try:
+        from rotorlink.forward import _fastmav
+    except ImportError:
+        return None
+    if any(_expand(cls.unpacker.format) != _expand(fmt) for cls, fmt in _FAST_FORMATS.items()):
+        return None
+    _fastmav.setup(
+        *((cls.id, cls.crc_extra) for cls in _FAST_FORMATS),
+        (_ACC_MG, _GYRO_MRAD, _ACC_SCALE, _GYRO_SCALE, _TEMP_SCALE, _TEMP_OFFSET),
+        HIGHRES_FIELDS)
+    imu: Callable[..., tuple[bytes | None, bytes | None, int, int]] = _fastmav.imu
+    return imu
+
+
+_FAST_IMU = _load_fast_imu()
+
 
 class FastPack:
     """MAVLink 2 packing of one message type from pymavlink's own definition
@@ -190,6 +229,9 @@ class MavlinkTranslator:
             sg.timestamp = mavlink_now()
         self.imu = imu
         self.attitude = Mahony()
+        self._fast_imu = _FAST_IMU if signing_key is None else None
+        """The C IMU path (unsigned output only), or None: the Python one."""
+        self._imu_kind = _IMU_KIND[imu]
         self._battery: tuple[int, int] | None = None
         self._state: tuple[int, int, int] | None = None
         """From the latest STATUS: HEARTBEAT's base_mode, custom_mode, system_status."""
@@ -330,6 +372,19 @@ class MavlinkTranslator:
     def _imu_one(self, t_ms: int, t_us: int, ax: int, ay: int, az: int, gx: int, gy: int,
                  gz: int, temp: int, want: Callable[[str], bool], out: Packed) -> None:
         imu = self.imu
+        fast = self._fast_imu
+        if fast is not None:
+            # the same messages, bytes and filter state as the code below (tests compare)
+            mav = self.mav
+            fi, fa, yaw, mav.seq = fast(
+                self.attitude, self._imu_kind if want(imu) else 0, want("ATTITUDE"), mav.seq,
+                mav.srcSystem, mav.srcComponent, t_ms, t_us, ax, ay, az, gx, gy, gz, temp)
+            if fi is not None:
+                out.append((imu, fi))
+            if fa is not None:
+                self._yaw_cdeg = yaw
+                out.append(("ATTITUDE", fa))
+            return
         if want(imu):
             if imu == "SCALED_IMU":
                 out.append((imu, self._fast_scaled(
