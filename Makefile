@@ -22,6 +22,19 @@ SAN_FLAGS    := -fsanitize=address,undefined -fno-sanitize-recover=all
 C_INCLUDES   := -I$(ROOT)/board/hal -I$(ROOT)/board/core -I$(ROOT)/board/drivers \
                 -I$(ROOT)/board/port/host
 
+# $(call py_ext,SOURCE,OUTPUT,EXTRA_CFLAGS): an optional CPython extension
+# (OUTPUT without its suffix) built in place for the venv's Python when its
+# source is newer; the package falls back to its Python code without it.
+define py_ext
+@inc=$$($(PY) -c 'import sysconfig; print(sysconfig.get_paths()["include"])') && \
+suf=$$($(PY) -c 'import sysconfig; print(sysconfig.get_config_var("EXT_SUFFIX"))') && \
+out=$(2)$$suf && \
+if [ ! -e "$$out" ] || [ $(1) -nt "$$out" ]; then \
+  $(HOST_CC) -std=c11 -Wall -Wextra -Werror -Wshadow -Wconversion -Wno-sign-conversion \
+    -O2 $(3) -fPIC -shared -I"$$inc" $(1) -o "$$out.tmp" -lm && mv "$$out.tmp" "$$out"; \
+fi
+endef
+
 C_TESTS   :=
 TEST_TARGETS :=
 GENERATED :=

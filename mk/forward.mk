@@ -17,12 +17,5 @@ bench-forward: bootstrap
 FORWARD_EXT_SRC := host/rotorlink/forward/_fastmav.c
 .PHONY: forward-ext
 forward-ext: bootstrap
-	@inc=$$($(PY) -c 'import sysconfig; print(sysconfig.get_paths()["include"])') && \
-	suf=$$($(PY) -c 'import sysconfig; print(sysconfig.get_config_var("EXT_SUFFIX"))') && \
-	out=host/rotorlink/forward/_fastmav$$suf && \
-	if [ ! -e "$$out" ] || [ $(FORWARD_EXT_SRC) -nt "$$out" ]; then \
-	  $(HOST_CC) -std=c11 -Wall -Wextra -Werror -Wshadow -Wconversion -Wno-sign-conversion \
-	    -O2 -fno-math-errno -fPIC -shared -I"$$inc" $(FORWARD_EXT_SRC) -o "$$out.tmp" -lm && \
-	  mv "$$out.tmp" "$$out"; \
-	fi
+	$(call py_ext,$(FORWARD_EXT_SRC),host/rotorlink/forward/_fastmav,-fno-math-errno)
 bench-forward test-py: forward-ext

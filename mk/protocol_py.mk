@@ -26,11 +26,5 @@ check-generated: check-protocol-py
 PROTO_EXT_SRC := host/rotorlink/protocol/_fastdecode.c
 .PHONY: proto-ext
 proto-ext: bootstrap
-	@inc=$$($(PY) -c 'import sysconfig; print(sysconfig.get_paths()["include"])') && \
-	suf=$$($(PY) -c 'import sysconfig; print(sysconfig.get_config_var("EXT_SUFFIX"))') && \
-	out=host/rotorlink/protocol/_fastdecode$$suf && \
-	if [ ! -e "$$out" ] || [ $(PROTO_EXT_SRC) -nt "$$out" ]; then \
-	  $(HOST_CC) -std=c11 -Wall -Wextra -Werror -Wshadow -Wconversion -Wno-sign-conversion \
-	    -O2 -fPIC -shared -I"$$inc" $(PROTO_EXT_SRC) -o "$$out.tmp" && mv "$$out.tmp" "$$out"; \
-	fi
+	$(call py_ext,$(PROTO_EXT_SRC),host/rotorlink/protocol/_fastdecode)
 bench-protocol-py test-py: proto-ext
