@@ -19,6 +19,7 @@
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 
+#include <stddef.h>
 #include <stdint.h>
 #include <string.h>
 
@@ -31,7 +32,7 @@ typedef struct {
     uint8_t raw_len;             /* decoded frame bytes, seq..CRC */
     uint8_t nvals;               /* values after seq and id */
     char codes[MAX_VALUES];      /* one code per value: B b H h I i Q q f; x skips */
-    uint8_t skip[MAX_VALUES];    /* pad bytes before each value */
+    uint8_t off[MAX_VALUES];     /* where each value starts in the decoded frame */
 } layout_t;
 
 static layout_t layouts[256];
@@ -82,13 +83,34 @@ static int value_size(char code) {
     }
 }
 
+/* Every int of 8 and 16-bit fields, made once and shared (ints are immutable:
+ * CPython shares -5..256 the same way). Most values a board sends are 16-bit
+ * (accel, gyro, temperature, pulse widths, millivolts), so a decoded message
+ * costs one allocation, not one per value. At most 98304 objects (about 3 MiB)
+ * if a stream held every value; the table itself is 768 KiB of zeroed pointers,
+ * paged in as values are seen. Index: value + 32768 (int16 -32768 .. uint16 65535). */
+#define INT_CACHE_MIN (-32768)
+#define INT_CACHE_MAX 65535
+static PyObject *int_cache[INT_CACHE_MAX - INT_CACHE_MIN + 1];
+
+static PyObject *cached_int(long v) {
+    PyObject **slot = &int_cache[v - INT_CACHE_MIN];
+    PyObject *o = *slot;
+    if (!o) {
+        if (!(o = PyLong_FromLong(v))) return NULL;
+        *slot = o;    /* the table's own reference, for the life of the process */
+    }
+    Py_INCREF(o);
+    return o;
+}
+
 /* One Python value of the given code at p (little-endian). */
 static PyObject *value_at(char code, const uint8_t *p) {
     switch (code) {
-    case 'B': return PyLong_FromLong(p[0]);
-    case 'b': return PyLong_FromLong((int8_t)p[0]);
-    case 'H': return PyLong_FromLong((long)(p[0] | (p[1] << 8)));
-    case 'h': return PyLong_FromLong((int16_t)(uint16_t)(p[0] | (p[1] << 8)));
+    case 'B': return cached_int(p[0]);
+    case 'b': return cached_int((int8_t)p[0]);
+    case 'H': return cached_int((long)(p[0] | (p[1] << 8)));
+    case 'h': return cached_int((int16_t)(uint16_t)(p[0] | (p[1] << 8)));
     case 'I': case 'i': case 'f': {
         uint32_t u = (uint32_t)p[0] | ((uint32_t)p[1] << 8) | ((uint32_t)p[2] << 16)
                      | ((uint32_t)p[3] << 24);
@@ -136,7 +158,7 @@ static PyObject *fd_setup(PyObject *self, PyObject *args) {
             goto fail;
         }
         layout_t *lay = &layouts[mid];
-        int size = 2, count = 0, pad = 0;
+        int size = 2, count = 0;
         for (const char *c = fmt; *c; c++) {
             if (*c == '<') continue;
             int rep = 0;
@@ -144,7 +166,6 @@ static PyObject *fd_setup(PyObject *self, PyObject *args) {
             if (!*c) break;
             if (rep == 0) rep = 1;
             if (*c == 'x') {
-                pad += rep;
                 size += rep;
                 continue;
             }
@@ -154,9 +175,12 @@ static PyObject *fd_setup(PyObject *self, PyObject *args) {
                 goto fail;
             }
             for (int k = 0; k < rep; k++) {
+                if (size + vs > MAX_COLLECTED - 1 - 4) {
+                    PyErr_Format(PyExc_ValueError, "_fastdecode.setup: format %s", fmt);
+                    goto fail;
+                }
                 lay->codes[count] = *c;
-                lay->skip[count] = (uint8_t)pad;
-                pad = 0;
+                lay->off[count] = (uint8_t)size;
                 count++;
                 size += vs;
             }
@@ -186,225 +210,374 @@ fail:
 
 /* The message of one decoded frame, or NULL (an exception set) */
 static PyObject *build(const layout_t *lay, const uint8_t *raw) {
-    PyObject *t = lay->cls->tp_alloc(lay->cls, 2 + lay->nvals);
+    /* Allocated untracked and not zeroed (PyType_GenericAlloc would clear it and
+     * hand it to the collector, which has nothing to find in ints and floats):
+     * every item is set below before anything can fail. */
+    Py_ssize_t n = 2 + lay->nvals;
+    PyTupleObject *t = PyObject_GC_NewVar(PyTupleObject, lay->cls, n);
     if (!t) return NULL;
-    PyObject *v;
-    if (!(v = PyLong_FromLong(raw[0]))) goto fail;
-    PyTuple_SET_ITEM(t, 0, v);
-    if (!(v = PyLong_FromLong(raw[1]))) goto fail;
-    PyTuple_SET_ITEM(t, 1, v);
-    const uint8_t *p = raw + 2;
-    for (int k = 0; k < lay->nvals; k++) {
-        char code = lay->codes[k];
-        p += lay->skip[k];
-        if (!(v = value_at(code, p))) goto fail;
-        PyTuple_SET_ITEM(t, 2 + k, v);
-        p += value_size(code);
+    PyObject **item = t->ob_item;
+    for (Py_ssize_t j = 0; j < n; j++) {
+        PyObject *v = j < 2 ? cached_int(raw[j])   /* seq and id */
+                            : value_at(lay->codes[j - 2], raw + lay->off[j - 2]);
+        if (!v) {
+            for (; j < n; j++) item[j] = NULL;
+            Py_DECREF(t);
+            return NULL;
+        }
+        item[j] = v;
     }
-    /* it holds only ints and floats, so it can be in no reference cycle: the
-     * collector need not look at it (CPython untracks such tuples itself, later) */
-    PyObject_GC_UnTrack(t);
-    return t;
+    return (PyObject *)t;
+}
+
+/* The decoder's own state (StreamDecoder's base class where this module is built):
+ * the frame in progress, whether an oversized one is being discarded, the next
+ * expected sequence number and the two counters this module moves. Held in C so
+ * that a read costs no dict lookup and no bytes object for the frame in
+ * progress; the Python paths read and write the same fields as attributes
+ * (_pend, _over, _expected, frames_ok, seq_gaps), with the same values the
+ * pure-Python decoder keeps in its instance dict. */
+typedef struct {
+    PyObject_HEAD
+    Py_ssize_t pend_len;
+    Py_ssize_t frames_ok;
+    Py_ssize_t seq_gaps;
+    int over;      /* discarding an oversized frame up to the next 0x00 */
+    int expected;  /* -1 until the first valid frame, then 0..255 */
+    uint8_t pend[MAX_COLLECTED];
+} state_t;
+
+static PyTypeObject state_type;
+
+static PyObject *state_new(PyTypeObject *type, PyObject *args, PyObject *kwds) {
+    (void)args;
+    (void)kwds;
+    state_t *s = (state_t *)type->tp_alloc(type, 0);
+    if (s) s->expected = -1;
+    return (PyObject *)s;
+}
+
+static int no_delete(PyObject *value, const char *name) {
+    if (value) return 0;
+    PyErr_Format(PyExc_AttributeError, "cannot delete the decoder's %s", name);
+    return -1;
+}
+
+static PyObject *get_pend(PyObject *self, void *closure) {
+    (void)closure;
+    state_t *s = (state_t *)self;
+    return PyBytes_FromStringAndSize((const char *)s->pend, s->pend_len);
+}
+
+static int set_pend(PyObject *self, PyObject *value, void *closure) {
+    (void)closure;
+    if (no_delete(value, "_pend") < 0) return -1;
+    state_t *s = (state_t *)self;
+    if (!PyBytes_Check(value)) {
+        PyErr_SetString(PyExc_TypeError, "the frame in progress (_pend) must be bytes");
+        return -1;
+    }
+    Py_ssize_t n = PyBytes_GET_SIZE(value);
+    if (n > MAX_COLLECTED) {
+        PyErr_Format(PyExc_ValueError, "the frame in progress (_pend) holds at most %d "
+                     "bytes, not %zd", MAX_COLLECTED, n);
+        return -1;
+    }
+    memcpy(s->pend, PyBytes_AS_STRING(value), (size_t)n);
+    s->pend_len = n;
+    return 0;
+}
+
+static PyObject *get_over(PyObject *self, void *closure) {
+    (void)closure;
+    return PyBool_FromLong(((state_t *)self)->over);
+}
+
+static int set_over(PyObject *self, PyObject *value, void *closure) {
+    (void)closure;
+    if (no_delete(value, "_over") < 0) return -1;
+    int t = PyObject_IsTrue(value);
+    if (t < 0) return -1;
+    ((state_t *)self)->over = t;
+    return 0;
+}
+
+static PyObject *get_expected(PyObject *self, void *closure) {
+    (void)closure;
+    return PyLong_FromLong(((state_t *)self)->expected);
+}
+
+static int set_expected(PyObject *self, PyObject *value, void *closure) {
+    (void)closure;
+    if (no_delete(value, "_expected") < 0) return -1;
+    if (!PyLong_Check(value)) {
+        PyErr_SetString(PyExc_TypeError, "the expected sequence number must be an int");
+        return -1;
+    }
+    long v = PyLong_AsLong(value);
+    if (v == -1 && PyErr_Occurred()) return -1;
+    if (v < -1 || v > 255) {
+        PyErr_Format(PyExc_ValueError, "the expected sequence number is -1 or 0..255, "
+                     "not %ld", v);
+        return -1;
+    }
+    ((state_t *)self)->expected = (int)v;
+    return 0;
+}
+
+/* frames_ok and seq_gaps: closure is the field's offset */
+static PyObject *get_count(PyObject *self, void *closure) {
+    return PyLong_FromSsize_t(*(Py_ssize_t *)(void *)((char *)self + (size_t)closure));
+}
+
+static int set_count(PyObject *self, PyObject *value, void *closure) {
+    if (no_delete(value, "counter") < 0) return -1;
+    if (!PyLong_Check(value)) {
+        PyErr_SetString(PyExc_TypeError, "a decoder counter must be an int");
+        return -1;
+    }
+    Py_ssize_t v = PyLong_AsSsize_t(value);
+    if (v == -1 && PyErr_Occurred()) return -1;
+    *(Py_ssize_t *)(void *)((char *)self + (size_t)closure) = v;
+    return 0;
+}
+
+static PyGetSetDef state_getset[] = {
+    {"_pend", get_pend, set_pend, "the frame in progress (at most 247 bytes)", NULL},
+    {"_over", get_over, set_over, "discarding an oversized frame", NULL},
+    {"_expected", get_expected, set_expected, "the next expected seq, -1 before the first",
+     NULL},
+    {"frames_ok", get_count, set_count, "frames delivered as messages",
+     (void *)offsetof(state_t, frames_ok)},
+    {"seq_gaps", get_count, set_count, "frames missed by sequence number",
+     (void *)offsetof(state_t, seq_gaps)},
+    {NULL, NULL, NULL, NULL, NULL},
+};
+
+static PyTypeObject state_type = {
+    PyVarObject_HEAD_INIT(NULL, 0)
+    .tp_name = "rotorlink.protocol._fastdecode.State",
+    .tp_basicsize = sizeof(state_t),
+    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_BASETYPE,
+    .tp_doc = "The streaming decoder's state in C (StreamDecoder's base class).",
+    .tp_getset = state_getset,
+    .tp_new = state_new,
+};
+
+/* Messages of one read, gathered on the stack (a read completes a few frames)
+ * and made a list of the exact size at the end. */
+typedef struct {
+    PyObject *list;          /* NULL until more than fit on the stack */
+    Py_ssize_t n;
+    PyObject *items[32];
+} gather_t;
+
+static int gather_add(gather_t *g, PyObject *m) {
+    if (g->n == (Py_ssize_t)(sizeof g->items / sizeof g->items[0])) {
+        if (!g->list && !(g->list = PyList_New(0))) goto fail;
+        for (Py_ssize_t i = 0; i < g->n; i++) {
+            if (PyList_Append(g->list, g->items[i]) < 0) goto fail;
+            Py_CLEAR(g->items[i]);
+        }
+        g->n = 0;
+    }
+    g->items[g->n++] = m;
+    return 0;
 fail:
-    Py_DECREF(t);
-    return NULL;
+    Py_DECREF(m);
+    return -1;
 }
 
-static PyObject *s_pend, *s_over, *s_expected, *s_frames_ok, *s_seq_gaps, *empty;
+static void gather_clear(gather_t *g) {
+    for (Py_ssize_t i = 0; i < g->n; i++) Py_CLEAR(g->items[i]);
+    g->n = 0;
+    Py_CLEAR(g->list);
+}
 
-/* The decoder's state lives in its instance dict: read and written there
- * directly (a dict lookup of an interned name), not through attribute lookup. */
-static PyObject *get(PyObject *dict, PyObject *name) {
-    PyObject *v = PyDict_GetItemWithError(dict, name);
-    if (!v) {
-        if (!PyErr_Occurred()) PyErr_SetObject(PyExc_AttributeError, name);
-        return NULL;
+/* The list of everything gathered (g is left empty), or NULL */
+static PyObject *gather_list(gather_t *g) {
+    PyObject *out;
+    if (!g->list) {
+        out = PyList_New(g->n);
+        if (!out) {
+            gather_clear(g);
+            return NULL;
+        }
+        for (Py_ssize_t i = 0; i < g->n; i++) PyList_SET_ITEM(out, i, g->items[i]);
+        g->n = 0;
+        return out;
     }
-    Py_INCREF(v);
-    return v;
+    for (Py_ssize_t i = 0; i < g->n; i++) {
+        if (PyList_Append(g->list, g->items[i]) < 0) {
+            gather_clear(g);
+            return NULL;
+        }
+        Py_CLEAR(g->items[i]);
+    }
+    g->n = 0;
+    out = g->list;
+    g->list = NULL;
+    return out;
 }
 
-/* dict[name] += add */
-static int add_to(PyObject *dict, PyObject *name, long add) {
-    PyObject *v = get(dict, name);
-    if (!v) return -1;
-    PyObject *a = PyLong_FromLong(add);
-    PyObject *sum = a ? PyNumber_Add(v, a) : NULL;
-    Py_DECREF(v);
-    Py_XDECREF(a);
-    if (!sum) return -1;
-    int rc = PyDict_SetItem(dict, name, sum);
-    Py_DECREF(sum);
-    return rc;
+/* COBS-decode the n encoded bytes at p (no 0x00 among them) into raw; the
+ * decoded length, or -1 if they are not valid COBS: code c, then c-1 data
+ * bytes, then a 0x00 unless c is 0xFF or the block ends the frame. */
+static Py_ssize_t cobs_decode(const uint8_t *p, Py_ssize_t n, uint8_t *raw) {
+    Py_ssize_t i = 0, r = 0;
+    while (i < n) {
+        unsigned code = p[i++];
+        Py_ssize_t blk = (Py_ssize_t)code - 1;
+        if (i + blk > n) return -1;
+        while (blk--) raw[r++] = p[i++];   /* blocks are short: no memcpy call */
+        if (i < n && code != 0xFF) raw[r++] = 0;
+    }
+    return r;
 }
 
-static PyObject *feed_state(PyObject *st, PyObject *data);
+/* The message of one frame of n encoded bytes if it is a healthy fixed-size
+ * frame (a new reference, *m); *m NULL if it is any other frame; -1 on error. */
+static int healthy(const uint8_t *p, Py_ssize_t n, PyObject **m, int *seq) {
+    uint8_t raw[MAX_COLLECTED];
+    *m = NULL;
+    if (n < MIN_FRAME + 1 || n > MAX_COLLECTED) return 0;
+    Py_ssize_t r = cobs_decode(p, n, raw);
+    if (r < 2) return 0;
+    const layout_t *lay = &layouts[raw[1]];
+    if (!lay->cls || r != lay->raw_len
+        || crc32_update(crc_init, raw, (size_t)r) != crc_residue)
+        return 0;
+    if (!(*m = build(lay, raw))) return -1;
+    *seq = raw[0];
+    return 0;
+}
 
 /* feed(decoder, data) -> list | (list, rest) | None
  *
- * The StreamDecoder's fast path for one read of bytes, on the decoder's own state
- * (_pend, _over, _expected, frames_ok, seq_gaps):
+ * The StreamDecoder's fast path for one read of bytes, on the decoder's state:
  * - None: nothing was changed and the Python path must take the read (the
- *   sequence is not known yet, an oversized frame is being discarded, or the
- *   frame in progress would outgrow 247 bytes);
+ *   sequence is not known yet, or an oversized frame is being discarded and
+ *   the read ends it);
  * - a list: every frame the read completes was a healthy fixed-size frame, all
- *   delivered, and _pend holds the frame in progress;
- * - (list, rest): the frames before rest were delivered (state updated, _pend
- *   emptied); rest starts with a frame that the Python path must judge. */
+ *   delivered, and the frame in progress is kept (cut to 247 bytes, with the
+ *   decoder then discarding, if it outgrows them: what the Python path does);
+ * - (list, rest): the frames before rest were delivered (state updated, the
+ *   frame in progress emptied); rest starts with a frame that the Python path
+ *   must judge, or is a frame in progress longer than any frame. */
+static PyObject *feed_state(state_t *st, PyObject *data) {
+    Py_ssize_t dn = PyBytes_GET_SIZE(data);
+    const uint8_t *dp = (const uint8_t *)PyBytes_AS_STRING(data);
+    const uint8_t *z = memchr(dp, 0, (size_t)dn);
+    if (st->over) {
+        if (z) Py_RETURN_NONE;
+        return PyList_New(0);    /* still discarding: nothing to keep */
+    }
+    Py_ssize_t pn = st->pend_len;
+    if (!z) {
+        Py_ssize_t keep = dn;
+        if (pn + dn > MAX_COLLECTED) {
+            st->over = 1;
+            keep = MAX_COLLECTED - pn;
+        }
+        memcpy(st->pend + pn, dp, (size_t)keep);
+        st->pend_len = pn + keep;
+        return PyList_New(0);
+    }
+    if (st->expected < 0) Py_RETURN_NONE;
+    gather_t g;
+    g.list = NULL;
+    g.n = 0;
+    long gaps = 0, frames = 0;
+    int exp = st->expected, seq = 0;
+    PyObject *m;
+    /* the first frame: the one in progress and the read up to its first 0x00 */
+    Py_ssize_t first = z - dp, pos = 0;     /* pos: where the next frame starts in data */
+    int stopped = 1;
+    if (pn + first <= MAX_COLLECTED) {
+        uint8_t frame[MAX_COLLECTED];
+        const uint8_t *f = dp;
+        if (pn) {
+            memcpy(frame, st->pend, (size_t)pn);
+            memcpy(frame + pn, dp, (size_t)first);
+            f = frame;
+        }
+        if (healthy(f, pn + first, &m, &seq) < 0) goto error;
+        if (m) {
+            if (gather_add(&g, m) < 0) goto error;
+            gaps += (seq - exp) & 0xFF;
+            exp = (seq + 1) & 0xFF;
+            frames++;
+            pos = first + 1;
+            stopped = 0;
+        }
+    }
+    if (!stopped) {
+        for (;;) {
+            const uint8_t *q = memchr(dp + pos, 0, (size_t)(dn - pos));
+            if (!q) break;
+            Py_ssize_t end = q - dp;
+            if (healthy(dp + pos, end - pos, &m, &seq) < 0) goto error;
+            if (!m) {
+                stopped = 1;
+                break;
+            }
+            if (gather_add(&g, m) < 0) goto error;
+            gaps += (seq - exp) & 0xFF;
+            exp = (seq + 1) & 0xFF;
+            frames++;
+            pos = end + 1;
+        }
+        if (!stopped && dn - pos > MAX_COLLECTED) stopped = 1;  /* Python sets _over */
+    }
+    PyObject *rest = NULL;
+    if (stopped) {
+        if (frames == 0 && pn) {    /* rest is the frame in progress and the whole read */
+            rest = PyBytes_FromStringAndSize(NULL, pn + dn);
+            if (!rest) goto error;
+            memcpy(PyBytes_AS_STRING(rest), st->pend, (size_t)pn);
+            memcpy(PyBytes_AS_STRING(rest) + pn, dp, (size_t)dn);
+        } else if (pos == 0) {
+            rest = data;
+            Py_INCREF(rest);
+        } else {
+            rest = PyBytes_FromStringAndSize((const char *)dp + pos, dn - pos);
+            if (!rest) goto error;
+        }
+        st->pend_len = 0;
+    } else {
+        memcpy(st->pend, dp + pos, (size_t)(dn - pos));
+        st->pend_len = dn - pos;
+    }
+    if (frames) {
+        st->expected = exp;
+        st->frames_ok += frames;
+        st->seq_gaps += gaps;
+    }
+    PyObject *out = gather_list(&g);
+    if (!out) {
+        Py_XDECREF(rest);
+        return NULL;
+    }
+    if (!stopped) return out;
+    return Py_BuildValue("(NN)", out, rest);
+error:
+    gather_clear(&g);
+    return NULL;
+}
+
 static PyObject *fd_feed(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
-    if (nargs != 2 || !PyBytes_CheckExact(args[1])) {
-        PyErr_SetString(PyExc_TypeError, "_fastdecode.feed(decoder, bytes)");
+    if (nargs != 2 || !PyObject_TypeCheck(args[0], &state_type)
+        || !PyBytes_CheckExact(args[1])) {
+        PyErr_SetString(PyExc_TypeError, "_fastdecode.feed(decoder, bytes): the decoder "
+                        "must be a StreamDecoder built on _fastdecode.State");
         return NULL;
     }
     if (!ready) {
         PyErr_SetString(PyExc_RuntimeError, "_fastdecode.feed before setup");
         return NULL;
     }
-    PyObject *dict = PyObject_GenericGetDict(args[0], NULL);
-    if (!dict) return NULL;
-    PyObject *r = feed_state(dict, args[1]);
-    Py_DECREF(dict);
-    return r;
-}
-
-static PyObject *feed_state(PyObject *st, PyObject *data) {
-    PyObject *pend = NULL, *buf = NULL, *out = NULL, *rest = NULL;
-    PyObject *over = get(st, s_over);
-    if (!over) return NULL;
-    int is_over = PyObject_IsTrue(over);
-    Py_DECREF(over);
-    if (is_over < 0) return NULL;
-    Py_ssize_t dn = PyBytes_GET_SIZE(data);
-    const char *dp = PyBytes_AS_STRING(data);
-    int has_zero = memchr(dp, 0, (size_t)dn) != NULL;
-    if (is_over) {
-        if (has_zero) Py_RETURN_NONE;
-        return PyList_New(0);    /* still discarding: nothing to keep */
-    }
-    pend = get(st, s_pend);
-    if (!pend) return NULL;
-    if (!PyBytes_CheckExact(pend)) {
-        Py_DECREF(pend);
-        Py_RETURN_NONE;
-    }
-    Py_ssize_t pn = PyBytes_GET_SIZE(pend);
-    if (!has_zero) {
-        if (pn + dn > MAX_COLLECTED) {
-            Py_DECREF(pend);
-            Py_RETURN_NONE;
-        }
-        PyObject *np = pn ? PyBytes_FromStringAndSize(NULL, pn + dn) : (Py_INCREF(data), data);
-        if (np && pn) {
-            memcpy(PyBytes_AS_STRING(np), PyBytes_AS_STRING(pend), (size_t)pn);
-            memcpy(PyBytes_AS_STRING(np) + pn, dp, (size_t)dn);
-        }
-        Py_DECREF(pend);
-        if (!np) return NULL;
-        int rc = PyDict_SetItem(st, s_pend, np);
-        Py_DECREF(np);
-        return rc < 0 ? NULL : PyList_New(0);
-    }
-    PyObject *e = get(st, s_expected);
-    if (!e) goto error;
-    long expected = PyLong_AsLong(e);
-    Py_DECREF(e);
-    if (expected == -1 && PyErr_Occurred()) goto error;
-    if (expected < 0 || expected > 255) {
-        Py_DECREF(pend);
-        Py_RETURN_NONE;
-    }
-    const uint8_t *p;
-    Py_ssize_t n;
-    uint8_t stack[2048];   /* the frame in progress and a small read, joined */
-    if (pn && pn + dn <= (Py_ssize_t)sizeof stack) {
-        memcpy(stack, PyBytes_AS_STRING(pend), (size_t)pn);
-        memcpy(stack + pn, dp, (size_t)dn);
-        p = stack;
-        n = pn + dn;
-    } else if (pn) {
-        buf = PyBytes_FromStringAndSize(NULL, pn + dn);
-        if (!buf) goto error;
-        memcpy(PyBytes_AS_STRING(buf), PyBytes_AS_STRING(pend), (size_t)pn);
-        memcpy(PyBytes_AS_STRING(buf) + pn, dp, (size_t)dn);
-        p = (const uint8_t *)PyBytes_AS_STRING(buf);
-        n = pn + dn;
-    } else {
-        p = (const uint8_t *)dp;
-        n = dn;
-    }
-    Py_ssize_t pos = 0;
-    long gaps = 0, frames = 0;
-    int exp = (int)expected, stopped = 0;
-    out = PyList_New(0);
-    if (!out) goto error;
-    uint8_t raw[MAX_COLLECTED];
-    for (;;) {
-        const uint8_t *q = memchr(p + pos, 0, (size_t)(n - pos));
-        if (!q) break;
-        Py_ssize_t end = q - p, len = end - pos;
-        stopped = 1;
-        if (len < MIN_FRAME + 1 || len > MAX_COLLECTED) break;
-        /* COBS: code c, then c-1 data bytes, then a 0x00 unless c is 0xFF or the
-         * block ends the frame. The input holds no 0x00 (cut at them). */
-        Py_ssize_t i = pos, r = 0;
-        int ok = 1;
-        while (i < end) {
-            unsigned code = p[i++];
-            Py_ssize_t blk = (Py_ssize_t)code - 1;
-            if (i + blk > end) {
-                ok = 0;
-                break;
-            }
-            memcpy(raw + r, p + i, (size_t)blk);
-            r += blk;
-            i += blk;
-            if (i < end && code != 0xFF) raw[r++] = 0;
-        }
-        if (!ok || r < 2) break;
-        const layout_t *lay = &layouts[raw[1]];
-        if (!lay->cls || r != lay->raw_len
-            || crc32_update(crc_init, raw, (size_t)r) != crc_residue)
-            break;
-        PyObject *m = build(lay, raw);
-        if (!m) goto error;
-        if (PyList_Append(out, m) < 0) {
-            Py_DECREF(m);
-            goto error;
-        }
-        Py_DECREF(m);
-        gaps += (raw[0] - exp) & 0xFF;
-        exp = (raw[0] + 1) & 0xFF;
-        frames++;
-        pos = end + 1;
-        stopped = 0;
-    }
-    if (!stopped && n - pos > MAX_COLLECTED) stopped = 1;  /* Python sets _over */
-    rest = PyBytes_FromStringAndSize((const char *)p + pos, n - pos);
-    if (!rest) goto error;
-    if (frames) {
-        PyObject *x = PyLong_FromLong(exp);
-        if (!x) goto error;
-        int rc = PyDict_SetItem(st, s_expected, x);
-        Py_DECREF(x);
-        if (rc < 0 || add_to(st, s_frames_ok, frames) < 0
-            || (gaps && add_to(st, s_seq_gaps, gaps) < 0))
-            goto error;
-    }
-    if (PyDict_SetItem(st, s_pend, stopped ? empty : rest) < 0) goto error;
-    Py_DECREF(pend);
-    Py_XDECREF(buf);
-    if (!stopped) {
-        Py_DECREF(rest);
-        return out;
-    }
-    return Py_BuildValue("(NN)", out, rest);
-error:
-    Py_XDECREF(pend);
-    Py_XDECREF(buf);
-    Py_XDECREF(out);
-    Py_XDECREF(rest);
-    return NULL;
+    return feed_state((state_t *)args[0], args[1]);
 }
 
 static PyObject *s_feed_py, *s_resume;
@@ -620,18 +793,18 @@ static struct PyModuleDef module = {
 };
 
 PyMODINIT_FUNC PyInit__fastdecode(void) {
-    if (!(s_pend = PyUnicode_InternFromString("_pend"))
-        || !(s_over = PyUnicode_InternFromString("_over"))
-        || !(s_expected = PyUnicode_InternFromString("_expected"))
-        || !(s_frames_ok = PyUnicode_InternFromString("frames_ok"))
-        || !(s_seq_gaps = PyUnicode_InternFromString("seq_gaps"))
-        || !(s_feed_py = PyUnicode_InternFromString("_feed_py"))
-        || !(s_resume = PyUnicode_InternFromString("_resume"))
-        || !(empty = PyBytes_FromStringAndSize(NULL, 0)))
+    if (!(s_feed_py = PyUnicode_InternFromString("_feed_py"))
+        || !(s_resume = PyUnicode_InternFromString("_resume")))
         return NULL;
-    if (PyType_Ready(&field_type) < 0) return NULL;
+    if (PyType_Ready(&field_type) < 0 || PyType_Ready(&state_type) < 0) return NULL;
     PyObject *mod = PyModule_Create(&module);
     if (!mod) return NULL;
+    Py_INCREF(&state_type);
+    if (PyModule_AddObject(mod, "State", (PyObject *)&state_type) < 0) {
+        Py_DECREF(&state_type);
+        Py_DECREF(mod);
+        return NULL;
+    }
     Py_INCREF(&field_type);
     if (PyModule_AddObject(mod, "field", (PyObject *)&field_type) < 0) {
         Py_DECREF(&field_type);

@@ -9,7 +9,7 @@ from enum import StrEnum
 from itertools import pairwise, repeat
 from operator import call, itemgetter
 from types import ModuleType
-from typing import Any, Final
+from typing import TYPE_CHECKING, Any, Final
 
 from cobs.cobs import DecodeError as _CobsDecodeError
 from cobs.cobs import decode as _cobs_decode
@@ -222,6 +222,8 @@ def _load_fast() -> ModuleType | None:
         mod = importlib.import_module("rotorlink.protocol._fastdecode")
     except ImportError:
         return None
+    if not hasattr(mod, "State"):   # built from an older source: rebuild (make proto-ext)
+        return None
     mod.setup(CRC_INIT, CRC_RESIDUE, [
         (s.msg_id, BY_ID[s.msg_id], s.frame_size, s.payload_struct.format)
         for s in MESSAGES.values() if not s.max_tail])
@@ -270,13 +272,20 @@ def _tail_message(ent: _Entry, raw: bytes) -> Message | None:
     return ent[1]((raw[0], raw[1], *fixed, bytes(raw[lo - 4:n - 4])))
 
 
+# Where the helper is built, the decoder's state (_pend, _over, _expected,
+# frames_ok, seq_gaps) is a C struct, its base class: the helper reads and moves
+# it with no dict lookup and no bytes object per read; the Python paths see the
+# same attributes with the same values.
+_StateBase = object if TYPE_CHECKING or _FAST is None else _FAST.State
+
+
 def _as_bytes(data: object) -> bytes:
     if not isinstance(data, bytes | bytearray | memoryview):
         raise ProtocolError(f"StreamDecoder.feed takes bytes, not {type(data).__name__}")
     return bytes(data)
 
 
-class StreamDecoder:
+class StreamDecoder(_StateBase):
     """Turns a received byte stream into messages and error events (SPEC.md section 2).
 
     Feed it bytes in chunks of any size; it keeps at most 247 bytes between
