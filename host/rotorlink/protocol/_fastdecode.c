@@ -617,6 +617,24 @@ static PyMethodDef method_def = {
     "feed", (PyCFunction)(void (*)(void))fd_method, METH_FASTCALL,
     "feed(data): decode data; return the messages and errors of every frame it completes."};
 
+/* One frame of L encoded bytes (no 0x00 among them) COBS-decoded into row as a
+ * frame of L-1 bytes: 1 if it is one, else 0 (row then undefined). The same
+ * verdict as batch._cobs_crc_block, frame by frame (cobs_rows uses it too). */
+static int cobs_row(const uint8_t *f, Py_ssize_t L, uint8_t *row) {
+    Py_ssize_t i = 0, r = 0, n = L - 1;
+    while (i < L) {
+        unsigned code = f[i++];
+        Py_ssize_t blk = (Py_ssize_t)code - 1;
+        if (code == 0 || i + blk > L) return 0;
+        while (blk--) row[r++] = f[i++];
+        if (i < L) {
+            if (code == 0xFF || r >= n) return 0;   /* cannot be a frame of L-1 bytes */
+            row[r++] = 0;
+        }
+    }
+    return r == n;
+}
+
 /* cobs_rows(buf, starts, L) -> (dec, ok, crc), for batch.py: the k frames of L
  * encoded bytes at starts (int64) in buf, COBS-decoded into k rows of L-1 bytes
  * (dec), whether each is valid COBS (ok, 0 or 1: its last block ends exactly at
@@ -649,27 +667,7 @@ static PyObject *fd_cobs_rows(PyObject *self, PyObject *args) {
         }
         const uint8_t *f = p + s0;
         uint8_t *row = dp + j * n;
-        Py_ssize_t i = 0, r = 0;
-        int valid = 1;
-        while (i < L) {
-            unsigned code = f[i++];
-            Py_ssize_t blk = (Py_ssize_t)code - 1;
-            if (code == 0 || i + blk > L) {
-                valid = 0;
-                break;
-            }
-            memcpy(row + r, f + i, (size_t)blk);
-            r += blk;
-            i += blk;
-            if (i < L) {
-                if (code == 0xFF || r >= n) {    /* cannot be a frame of L-1 bytes */
-                    valid = 0;
-                    break;
-                }
-                row[r++] = 0;
-            }
-        }
-        if (valid && r != n) valid = 0;
+        int valid = cobs_row(f, L, row);
         if (!valid) memset(row, 0, (size_t)n);
         okp[j] = (uint8_t)valid;
         cp[j] = valid ? crc32_update(crc_init, row, (size_t)n) : 0;
@@ -684,6 +682,240 @@ done:
     PyBuffer_Release(&b);
     PyBuffer_Release(&sb);
     return NULL;
+}
+
+/* ---- batch decode (batch.py's decode_log): one pass over a whole capture ---- */
+
+/* scan_plan columns, one row of int32 per message id (batch._scan_plan) */
+enum { P_KNOWN, P_WANT, P_ITEMSIZE, P_PAY, P_FIXED, P_TAIL, P_TAILLEN, P_THOST, P_COLS };
+
+/* A growing bytearray (rows of one message, or the frames left to batch.py) */
+typedef struct {
+    PyObject *ba;
+    Py_ssize_t len, cap;
+} grow_t;
+
+static uint8_t *grow(grow_t *g, Py_ssize_t add) {
+    if (g->len + add > g->cap) {
+        Py_ssize_t cap = g->cap ? g->cap : 4096;
+        while (cap < g->len + add) cap *= 2;
+        if (!g->ba) {
+            if (!(g->ba = PyByteArray_FromStringAndSize(NULL, cap))) return NULL;
+        } else if (PyByteArray_Resize(g->ba, cap) < 0) {
+            return NULL;
+        }
+        g->cap = cap;
+    }
+    uint8_t *p = (uint8_t *)PyByteArray_AS_STRING(g->ba) + g->len;
+    g->len += add;
+    return p;
+}
+
+/* the bytearray cut to its length (a new reference; an empty one if none) */
+static PyObject *grown(grow_t *g) {
+    if (!g->ba) return PyByteArray_FromStringAndSize(NULL, 0);
+    if (PyByteArray_Resize(g->ba, g->len) < 0) return NULL;
+    PyObject *r = g->ba;
+    g->ba = NULL;
+    return r;
+}
+
+static void put_i64(uint8_t *p, int64_t v) {
+    uint64_t u = (uint64_t)v;
+    for (int k = 0; k < 8; k++) p[k] = (uint8_t)(u >> (8 * k));
+}
+
+static uint64_t get_u64(const uint8_t *p) {
+    uint64_t u = 0;
+    for (int k = 7; k >= 0; k--) u = (u << 8) | p[k];
+    return u;
+}
+
+static uint32_t get_u32(const uint8_t *p) {
+    return (uint32_t)p[0] | ((uint32_t)p[1] << 8) | ((uint32_t)p[2] << 16)
+           | ((uint32_t)p[3] << 24);
+}
+
+typedef struct {
+    const int32_t (*plan)[P_COLS];
+    int host_time;
+    grow_t rows[256];
+    grow_t other, other_off, other_t;
+    Py_ssize_t frames_ok, seq_gaps;
+    int last_seq;     /* -1 before the first frame with a good CRC */
+} scan_t;
+
+/* One frame: L encoded bytes at f (at most 248 of them held when L is longer),
+ * starting at stream offset off, its delimiter received at t. */
+static int scan_frame(scan_t *s, const uint8_t *f, Py_ssize_t L, int64_t off, int64_t t) {
+    uint8_t raw[MAX_COLLECTED];
+    if (L <= MAX_COLLECTED && L - 1 >= MIN_FRAME && cobs_row(f, L, raw)
+        && crc32_update(crc_init, raw, (size_t)(L - 1)) == crc_residue) {
+        Py_ssize_t n = L - 1;
+        int seq = raw[0];
+        if (s->last_seq >= 0) s->seq_gaps += (seq - s->last_seq - 1) & 0xFF;
+        s->last_seq = seq;
+        const int32_t *p = s->plan[raw[1]];
+        Py_ssize_t lo = p[P_FIXED] + MIN_FRAME;
+        if (p[P_KNOWN] && n >= lo && n <= lo + p[P_TAIL]) {
+            s->frames_ok++;
+            if (!p[P_WANT]) return 0;
+            uint8_t *row = grow(&s->rows[raw[1]], p[P_ITEMSIZE]);
+            if (!row) return -1;
+            memset(row, 0, (size_t)p[P_ITEMSIZE]);
+            put_i64(row, off);
+            row[8] = (uint8_t)seq;
+            if (p[P_THOST] >= 0) put_i64(row + p[P_THOST], t);
+            memcpy(row + p[P_PAY], raw + 2, (size_t)(n - 6));   /* payload and tail */
+            if (p[P_TAIL]) row[p[P_TAILLEN]] = (uint8_t)(n - lo);
+            return 0;
+        }
+    }
+    /* anything else is batch.py's to judge: its bytes (an oversized run cut to
+     * 248, which is all its verdict needs), where it was and when */
+    Py_ssize_t keep = L > MAX_COLLECTED + 1 ? MAX_COLLECTED + 1 : L;
+    uint8_t *o = grow(&s->other, keep + 1);
+    uint8_t *oo = o ? grow(&s->other_off, 8) : NULL;
+    uint8_t *ot = oo ? grow(&s->other_t, 8) : NULL;
+    if (!ot) return -1;
+    memcpy(o, f, (size_t)keep);
+    o[keep] = 0;
+    put_i64(oo, off);
+    put_i64(ot, t);
+    return 0;
+}
+
+/* scan(buf, segments, plan, host_time) -> (rows, other, other_off, other_t,
+ *                                          frames_ok, seq_gaps, pending)
+ *
+ * The capture is the concatenation of the segments of buf, each four int64
+ * (data offset, data length, index offset, records): a log's blocks (a record
+ * index of 12-byte entries, u64 receive time and u32 length, at the index
+ * offset), or one segment of raw bytes with no records. Every frame that is a
+ * message (good COBS, CRC, a known id of its length, a tail within its room)
+ * becomes a row of its message's dtype, laid out as plan says (batch.py builds
+ * plan from message_dtype): rows maps id to a bytearray of them. Every other
+ * non-empty frame is left to batch.py: its bytes, each followed by a 0x00, in
+ * other, with its stream offset (other_off) and receive time (other_t, int64).
+ * seq_gaps counts over every frame with a good CRC, in stream order. */
+static PyObject *fd_scan(PyObject *self, PyObject *args) {
+    (void)self;
+    Py_buffer b, sg, pl;
+    int host_time;
+    if (!PyArg_ParseTuple(args, "y*y*y*p", &b, &sg, &pl, &host_time)) return NULL;
+    PyObject *result = NULL, *rows = NULL;
+    scan_t *s = PyMem_Calloc(1, sizeof *s);
+    if (!s) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    if (!ready || sg.len % 32 || pl.len != 256 * P_COLS * 4) {
+        PyErr_SetString(PyExc_ValueError, "_fastdecode.scan: bad arguments");
+        goto done;
+    }
+    s->plan = (const int32_t (*)[P_COLS])pl.buf;
+    s->host_time = host_time;
+    s->last_seq = -1;
+    for (int i = 0; i < 256; i++) {
+        const int32_t *p = s->plan[i];
+        if (p[P_KNOWN] && (p[P_ITEMSIZE] < 9 || p[P_FIXED] < 0 || p[P_TAIL] < 0
+                           || p[P_PAY] < 9 || p[P_PAY] + p[P_FIXED] + p[P_TAIL] > p[P_ITEMSIZE]
+                           || p[P_FIXED] + p[P_TAIL] + MIN_FRAME > MAX_COLLECTED - 1
+                           || (p[P_TAIL] && (p[P_TAILLEN] < 9
+                                             || p[P_TAILLEN] >= p[P_ITEMSIZE]))
+                           || (host_time ? p[P_THOST] < 9 || p[P_THOST] + 8 > p[P_ITEMSIZE]
+                                         : p[P_THOST] >= 0))) {
+            PyErr_Format(PyExc_ValueError, "_fastdecode.scan: bad plan for id %d", i);
+            goto done;
+        }
+    }
+    const uint8_t *buf = b.buf;
+    const int64_t *seg = sg.buf;
+    Py_ssize_t nseg = sg.len / 32;
+    uint8_t carry[MAX_COLLECTED + 1];   /* a frame cut by a segment's end */
+    Py_ssize_t carry_len = 0;           /* its length so far (more than it holds) */
+    int64_t carry_off = 0, stream = 0;
+    for (Py_ssize_t j = 0; j < nseg; j++) {
+        int64_t d0 = seg[4 * j], dn = seg[4 * j + 1], i0 = seg[4 * j + 2], k = seg[4 * j + 3];
+        if (d0 < 0 || dn < 0 || d0 > b.len - dn
+            || (host_time && (k < 1 || i0 < 0 || k > (b.len - i0) / 12))) {
+            PyErr_SetString(PyExc_ValueError, "_fastdecode.scan: segment out of range");
+            goto done;
+        }
+        const uint8_t *d = buf + d0;
+        const uint8_t *rec = host_time ? buf + i0 : NULL;
+        int64_t r = 0, rec_end = 0, t = 0;   /* the record holding the next 0x00 */
+        if (rec) {
+            rec_end = get_u32(rec + 8);
+            t = (int64_t)get_u64(rec);
+        }
+        Py_ssize_t pos = 0;
+        for (;;) {
+            const uint8_t *q = memchr(d + pos, 0, (size_t)(dn - pos));
+            if (!q) break;
+            Py_ssize_t z = q - d;
+            if (rec) {
+                while (rec_end <= z) {
+                    if (++r >= k) {
+                        PyErr_SetString(PyExc_ValueError,
+                                        "_fastdecode.scan: records do not cover a block");
+                        goto done;
+                    }
+                    rec_end += get_u32(rec + 12 * r + 8);
+                    t = (int64_t)get_u64(rec + 12 * r);
+                }
+            }
+            int rc;
+            if (carry_len) {
+                Py_ssize_t room = (Py_ssize_t)sizeof carry - carry_len, add = z - pos;
+                if (room > 0) memcpy(carry + carry_len, d + pos, (size_t)(add < room ? add : room));
+                carry_len += add;
+                rc = carry_len ? scan_frame(s, carry, carry_len, carry_off, t) : 0;
+                carry_len = 0;
+            } else {
+                rc = z > pos ? scan_frame(s, d + pos, z - pos, stream + pos, t) : 0;
+            }
+            if (rc < 0) goto done;
+            pos = z + 1;
+        }
+        if (pos < dn) {          /* the frame goes on in the next segment */
+            if (!carry_len) carry_off = stream + pos;
+            Py_ssize_t room = (Py_ssize_t)sizeof carry - carry_len, add = dn - pos;
+            if (room > 0) memcpy(carry + carry_len, d + pos, (size_t)(add < room ? add : room));
+            carry_len += add;
+        }
+        stream += dn;
+    }
+    if (!(rows = PyDict_New())) goto done;
+    for (int i = 0; i < 256; i++) {
+        if (!s->rows[i].ba) continue;
+        PyObject *key = PyLong_FromLong(i), *val = grown(&s->rows[i]);
+        int rc = key && val ? PyDict_SetItem(rows, key, val) : -1;
+        Py_XDECREF(key);
+        Py_XDECREF(val);
+        if (rc < 0) goto done;
+    }
+    PyObject *o = grown(&s->other), *oo = o ? grown(&s->other_off) : NULL;
+    PyObject *ot = oo ? grown(&s->other_t) : NULL;
+    if (ot)
+        result = Py_BuildValue("(OOOOnnn)", rows, o, oo, ot, s->frames_ok, s->seq_gaps,
+                               carry_len);
+    Py_XDECREF(o);
+    Py_XDECREF(oo);
+    Py_XDECREF(ot);
+done:
+    Py_XDECREF(rows);
+    if (s) {
+        for (int i = 0; i < 256; i++) Py_XDECREF(s->rows[i].ba);
+        Py_XDECREF(s->other.ba);
+        Py_XDECREF(s->other_off.ba);
+        Py_XDECREF(s->other_t.ba);
+        PyMem_Free(s);
+    }
+    PyBuffer_Release(&b);
+    PyBuffer_Release(&sg);
+    PyBuffer_Release(&pl);
+    return result;
 }
 
 /* field(index, count, doc): a read-only descriptor for a message field, the
@@ -781,6 +1013,8 @@ static PyMethodDef methods[] = {
     {"setup", fd_setup, METH_VARARGS, "Per-id layouts and the CRC constants."},
     {"cobs_rows", fd_cobs_rows, METH_VARARGS,
      "COBS-decode and CRC k frames of one encoded length (batch.py)."},
+    {"scan", fd_scan, METH_VARARGS,
+     "Decode a whole capture's messages into rows (batch.py; see the source)."},
     {"feed", (PyCFunction)(void (*)(void))fd_feed, METH_FASTCALL,
      "The StreamDecoder's fast path for one read (see the comment in the source)."},
     {NULL, NULL, 0, NULL},

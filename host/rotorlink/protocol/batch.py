@@ -219,6 +219,87 @@ def _c_block(a: np.ndarray, starts: np.ndarray, L: int, n: int, ours: int
     return dec, np.ones(k, bool), np.full(k, ours ^ CRC_RESIDUE, np.uint32)
 
 
+#: The C helper's scan (see _fastdecode.c): every healthy frame of a capture
+#: straight into its message's rows, the rest left to the numpy passes; None
+#: where the helper is not built (the numpy passes then judge every frame, with
+#: the same outcome: the tests run both).
+_scan: Callable[..., tuple[Any, ...]] | None = None if _FAST is None else _FAST.scan
+
+# scan plan columns (P_KNOWN... in _fastdecode.c)
+_PLAN_COLS: Final = 8
+
+
+@cache
+def _scan_plan(host_time: bool, only: frozenset[int] | None) -> bytes:
+    """Per message id, where scan puts a frame's values in its row: known, wanted,
+    itemsize, payload position, fixed payload bytes, most tail bytes, position of
+    the tail length, position of t_host_ns (-1 without), as int32 (256 rows)."""
+    plan = np.zeros((256, _PLAN_COLS), np.int32)
+    for spec in MESSAGES.values():
+        dt = message_dtype(spec, host_time)
+        f = dt.fields or {}
+        tail = spec.tail
+        # the layout _assemble writes: offset, seq, [t_host_ns], payload, [tail, its length]
+        if f["offset"][1] != 0 or f["seq"][1] != 8 or spec.max_tail != (tail.count if tail
+                                                                       else 0):
+            raise AssertionError(f"{spec.name}: row layout not as scan writes it")
+        pay = f[spec.fields[0].attr][1] if spec.fields else dt.itemsize
+        plan[spec.msg_id] = (1, only is None or spec.msg_id in only, dt.itemsize, pay,
+                             spec.fixed_size, spec.max_tail,
+                             f[tail.attr + "_len"][1] if tail is not None else 0,
+                             f["t_host_ns"][1] if host_time else -1)
+    return plan.tobytes()
+
+
+def _error_dtype(host_time: bool) -> np.dtype[Any]:
+    return ERROR_DTYPE if not host_time else np.dtype([*ERROR_DTYPE.descr,
+                                                       ("t_host_ns", "<i8")])
+
+
+def _decode_scan(scan: Callable[..., tuple[Any, ...]], buf: Any, segs: np.ndarray,
+                 host_time: bool, only: frozenset[int] | None) -> Capture:
+    """:func:`_decode`'s capture from the C helper's one pass: the healthy frames'
+    rows as it builds them; every other frame judged by :func:`_decode` on a
+    stream of those frames alone (each is judged on its own bytes), its offsets
+    and receive times mapped back. Sequence gaps are the helper's, counted over
+    every frame with a good CRC in stream order, as :func:`_assemble` counts them."""
+    rows, other, o_off, o_t, frames_ok, seq_gaps, pending = scan(
+        buf, segs, _scan_plan(host_time, only), host_time)
+    arrays = {MESSAGES_BY_ID[mid].name: np.frombuffer(rows[mid], message_dtype(
+        MESSAGES_BY_ID[mid], host_time)) for mid in sorted(rows)}
+    counters = {"frames_ok": frames_ok, "cobs_errors": 0, "too_short": 0, "oversize": 0,
+                "crc_errors": 0, "wrong_version": 0, "unknown_id": 0, "bad_length": 0,
+                "seq_gaps": seq_gaps}
+    if not other:
+        return Capture(arrays, np.empty(0, _error_dtype(host_time)), counters, host_time,
+                       pending, None, None)
+    offs = np.frombuffer(o_off, np.int64)
+    ends = np.flatnonzero(np.frombuffer(other, np.uint8) == 0) + 1
+    sub = _decode(other, ends if host_time else None,
+                  np.frombuffer(o_t, np.int64) if host_time else None, only)
+    starts = np.empty(len(ends), np.int64)
+    starts[0] = 0
+    starts[1:] = ends[:-1]
+
+    def real(off: np.ndarray) -> np.ndarray:
+        return offs[np.searchsorted(starts, off)]
+
+    errors = sub.errors.copy()
+    errors["offset"] = real(errors["offset"])
+    for name in sub.names():       # none where the two agree on what is healthy
+        extra = sub[name].copy()
+        extra["offset"] = real(extra["offset"])
+        if name in arrays:
+            both = np.concatenate([arrays[name], extra])
+            extra = both[np.argsort(both["offset"], kind="stable")]
+        arrays[name] = extra
+    arrays = {n: arrays[n] for n in sorted(arrays, key=lambda n: message_spec(n).msg_id)}
+    counters.update({k: v for k, v in sub.counters.items() if k not in ("frames_ok",
+                                                                        "seq_gaps")})
+    counters["frames_ok"] += sub.counters["frames_ok"]
+    return Capture(arrays, errors, counters, host_time, pending, None, None)
+
+
 class _Collector:
     def __init__(self) -> None:
         self.err_idx: list[np.ndarray] = []
@@ -389,7 +470,7 @@ def _assemble(col: _Collector, starts: np.ndarray, t_frame: np.ndarray | None,
     else:
         s = vseq.astype(np.int16)
     seq_gaps = int(((s[1:] - s[:-1] - 1) & 0xFF).sum()) if len(s) > 1 else 0
-    edt = ERROR_DTYPE if not host_time else np.dtype([*ERROR_DTYPE.descr, ("t_host_ns", "<i8")])
+    edt = _error_dtype(host_time)
     eidx = _cat(col.err_idx, np.int64)
     errors = np.empty(len(eidx), edt)
     codes = _cat(col.err_kind, np.uint8)
@@ -433,7 +514,11 @@ def decode_log(source: bytes | bytearray | memoryview | str | os.PathLike[str], 
     after the last delimiter are an unfinished frame: ``Capture.pending_bytes``.
     """
     only = None if messages is None else frozenset(message_spec(m).msg_id for m in messages)
+    scan = _scan
     if isinstance(source, bytes | bytearray | memoryview):
+        if scan is not None:
+            whole = np.array([[0, memoryview(source).nbytes, -1, 0]], np.int64)
+            return _decode_scan(scan, source, whole, False, only)
         return _decode(source, None, None, only)
     reader = LogReader(source)
     h = reader.header
@@ -441,8 +526,12 @@ def decode_log(source: bytes | bytearray | memoryview | str | os.PathLike[str], 
                                                                       CATALOGUE_HASH):
         raise CatalogueMismatch(PROTOCOL_VERSION, CATALOGUE_HASH, h.protocol_version,
                                 h.catalogue_hash)
-    data, ends, times = reader.stream()
-    cap = _decode(data, ends, times, only)
+    if scan is not None:
+        buf, segs = reader.segments()
+        cap = _decode_scan(scan, buf, segs, True, only)
+    else:
+        data, ends, times = reader.stream()
+        cap = _decode(data, ends, times, only)
     cap.protocol_version = h.protocol_version
     cap.catalogue_hash = h.catalogue_hash
     return cap

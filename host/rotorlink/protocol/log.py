@@ -341,6 +341,15 @@ class LogReader:
                 yield LogRecord(t, buf[pos:pos + n])
                 pos += n
 
+    def segments(self) -> tuple[bytes, np.ndarray]:
+        """The file's bytes and where its records are, without copying them: one row
+        per block, (data offset, data length, index offset, records), int64. The
+        received stream is the blocks' data in order; a block's index holds its
+        records' (u64 receive time, u32 length), 12 bytes each."""
+        rows = [(b.data_off, b.data_len, b.data_off - _IDX.size * len(b.index), len(b.index))
+                for b in self._blocks]
+        return self._buf, np.array(rows, np.int64).reshape(len(rows), 4)
+
     def stream(self) -> tuple[bytes, np.ndarray, np.ndarray]:
         """All received bytes concatenated, each record's end offset in them, and its time."""
         buf = memoryview(self._buf)
