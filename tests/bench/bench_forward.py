@@ -23,6 +23,12 @@
    calls), and the in-process share of the latency (read -> last send
    returned; that can include time the receiver, woken by the last send,
    ran on this CPU).
+   At full telemetry the 50 Hz OUTPUTS stream's latency is printed too
+   (OUTPUTS' t_us, SERVO_OUTPUT_RAW.time_usec: the other message with
+   microseconds): the forwarder sends a read's IMU messages first, so what
+   shares a read with an IMU sample waits for the IMU's datagram; its stamp
+   is taken when it is encoded, a few us before the IMU's, so its figure
+   includes those.
    Goal (issue 15): p99 <= 250 us for raw and for MAVLink at full telemetry
    on a quiet machine.
 2. Maximum sustained forward rate without loss, 4 destinations, against
@@ -285,7 +291,7 @@ STAMP_RECEIVER = textwrap.dedent("""
             got.append((d, anc, time.time_ns()))
     for s in socks:
         s.close()
-    lat = []
+    lat = []; other = []
     dec = StreamDecoder()
     if fmt == "mavlink":
         from pymavlink.dialects.v20 import common as mavlink
@@ -298,13 +304,19 @@ STAMP_RECEIVER = textwrap.dedent("""
                 now = ((sec * 1_000_000_000 + nsec) // 1000) & 0xFFFFFFFF
         if fmt == "raw":
             for m in dec.feed(d):
-                if getattr(m, "name", "") == "IMU":
+                name = getattr(m, "name", "")
+                if name == "IMU":
                     lat.append((now - m.t_us) & 0xFFFFFFFF)
+                elif name == "OUTPUTS":
+                    other.append((now - m.t_us) & 0xFFFFFFFF)
         else:
             for m in mav.parse_buffer(d) or []:
-                if m.get_type() == "HIGHRES_IMU":
+                kind = m.get_type()
+                if kind == "HIGHRES_IMU":
                     lat.append((now - m.time_usec) & 0xFFFFFFFF)
-    print(json.dumps(lat), flush=True)
+                elif kind == "SERVO_OUTPUT_RAW":
+                    other.append((now - m.time_usec) & 0xFFFFFFFF)
+    print(json.dumps({"imu": lat, "other": other}), flush=True)
 """)
 
 STAMP_FORWARDER = textwrap.dedent("""
@@ -366,7 +378,8 @@ def end_to_end(fmt: str, mix: str, seconds: float) -> dict[str, float]:
         fwd.stdin.flush()
         f = json.loads(fwd.stdout.readline())
         fwd.wait(timeout=30)
-        lat = json.loads(rx.communicate(timeout=60)[0])
+        got = json.loads(rx.communicate(timeout=60)[0])
+        lat, other = got["imu"], got["other"]
     except (ValueError, subprocess.TimeoutExpired) as exc:
         raise BenchError(f"{fmt}/{mix}: a helper process failed ({exc})") from exc
     finally:
@@ -381,7 +394,10 @@ def end_to_end(fmt: str, mix: str, seconds: float) -> dict[str, float]:
     third = max(1, len(body) // 3)
     first, last = sorted(body[:third]), sorted(body[-third:])
     srt = sorted(body)
+    oth = sorted(other[len(other) // 10:]) or [0]
     return {
+        "other_n": len(oth) if other else 0, "other_median_us": float(oth[len(oth) // 2]),
+        "other_p99_us": float(oth[int(0.99 * len(oth))]), "other_max_us": float(oth[-1]),
         "sent": sent, "measured": len(body),
         "median_us": float(srt[len(srt) // 2]), "p99_us": float(srt[int(0.99 * len(srt))]),
         "max_us": float(srt[-1]),
@@ -416,6 +432,12 @@ def latency(seconds: float) -> dict[str, dict[str, float]]:
                       f"in-process p50/p99 {r['inproc_p50_us']:.0f}/"
                       f"{r['inproc_p99_us']:.0f} us  (load {r['loadavg_1min']:.1f})",
                       flush=True)
+                if r["other_n"]:
+                    print(f"  {'':8s} {'':8s} {'':7s} the 50 Hz OUTPUTS stream ("
+                          f"{'OUTPUTS' if fmt == 'raw' else 'SERVO_OUTPUT_RAW'}, "
+                          f"{r['other_n']} messages): median {r['other_median_us']:6.0f} us  "
+                          f"p99 {r['other_p99_us']:6.0f} us  max {r['other_max_us']:7.0f} us",
+                          flush=True)
     return out
 
 

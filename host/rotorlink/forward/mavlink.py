@@ -114,11 +114,20 @@ STREAMS = (
 
 
 def _sensor_mask(bits: int) -> int:
-    mask = 0
-    for name, mav in _SENSOR_TO_MAV.items():
-        if bits >> _SENSOR[name] & 1:
-            mask |= mav
+    """SYS_STATUS's MAV_SYS_STATUS_SENSOR bits of the board's sensor bits
+    (memoised: a board's sensor bits take a few values over a run)."""
+    mask = _MASKS.get(bits)
+    if mask is None:
+        mask = 0
+        for name, mav in _SENSOR_TO_MAV.items():
+            if bits >> _SENSOR[name] & 1:
+                mask |= mav
+        if len(_MASKS) < 4096:
+            _MASKS[bits] = mask
     return mask
+
+
+_MASKS: dict[int, int] = {}
 
 
 def _clamp16(v: float) -> int:
@@ -155,8 +164,9 @@ def _load_fast_imu() -> Callable[..., tuple[bytes | None, bytes | None, int, int
         return None
     if any(_expand(cls.unpacker.format) != _expand(fmt) for cls, fmt in _FAST_FORMATS.items()):
         return None
+    scaled, highres, att = ((cls.id, cls.crc_extra) for cls in _FAST_FORMATS)
     _fastmav.setup(
-        *((cls.id, cls.crc_extra) for cls in _FAST_FORMATS),
+        scaled, highres, att,
         (_ACC_MG, _GYRO_MRAD, _ACC_SCALE, _GYRO_SCALE, _TEMP_SCALE, _TEMP_OFFSET),
         HIGHRES_FIELDS)
     imu: Callable[..., tuple[bytes | None, bytes | None, int, int]] = _fastmav.imu
@@ -322,35 +332,35 @@ class MavlinkTranslator:
 
     def _status(self, s: Sample, want: Callable[[str], bool], out: Packed) -> None:
         m: Any = s.msg
-        armed = m.field("arm_state") == _ARMED
+        armed = m.arm_state == _ARMED
         base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
         if armed:
             base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-        if m.field("failsafe") != _FAILSAFE_NONE:
+        if m.failsafe != _FAILSAFE_NONE:
             state = mavlink.MAV_STATE_CRITICAL
         else:
             state = mavlink.MAV_STATE_ACTIVE if armed else mavlink.MAV_STATE_STANDBY
-        self._state = (base, m.field("output_source"), state)
+        self._state = (base, m.output_source, state)
         if want("SYS_STATUS"):
-            present = _sensor_mask(m.field("sensors_present"))
-            healthy = _sensor_mask(m.field("sensors_healthy"))
+            present = _sensor_mask(m.sensors_present)
+            healthy = _sensor_mask(m.sensors_healthy)
             if self._battery is not None:
                 mv, ca = self._battery
             else:
-                mv, ca = m.field("battery_mv") or UINT16_MAX, -1
-            errors = (m.field("crc_errors") + m.field("decode_errors")) & 0xFFFF
+                mv, ca = m.battery_mv or UINT16_MAX, -1
+            errors = (m.crc_errors + m.decode_errors) & 0xFFFF
             # wire order: sensors present, enabled, health, load, voltage, current,
             # drop_rate_comm, errors_comm, errors_count1..4, battery_remaining (-1:
             # unknown), the three extended sensor masks
             out.append(("SYS_STATUS", self._fast_sys_status(
-                present, present, healthy, min(m.field("load_permille"), 1000), mv, ca,
-                0, errors, m.field("imu_errors"), m.field("gps_errors"),
-                m.field("range_errors"), m.field("rc_errors"), -1, 0, 0, 0)))
+                present, present, healthy, min(m.load_permille, 1000), mv, ca,
+                0, errors, m.imu_errors, m.gps_errors,
+                m.range_errors, m.rc_errors, -1, 0, 0, 0)))
 
     def _power(self, s: Sample, want: Callable[[str], bool], out: Packed) -> None:
         m: Any = s.msg
-        cur = m.field("current")  # 0.01 A: the cA SYS_STATUS wants
-        self._battery = (min(m.field("voltage"), UINT16_MAX - 1), cur)
+        cur = m.current  # 0.01 A: the cA SYS_STATUS wants
+        self._battery = (min(m.voltage, UINT16_MAX - 1), cur)
 
     def _imu(self, s: Sample, want: Callable[[str], bool], out: Packed) -> None:
         m: Any = s.msg
@@ -409,7 +419,7 @@ class MavlinkTranslator:
 
     def _gps(self, s: Sample, want: Callable[[str], bool], out: Packed) -> None:
         m: Any = s.msg
-        fix = _FIX_TO_MAV.get(m.field("fix_type"), mavlink.GPS_FIX_TYPE_NO_FIX)
+        fix = _FIX_TO_MAV.get(m.fix_type, mavlink.GPS_FIX_TYPE_NO_FIX)
         vn, ve, vd = m.vel_n, m.vel_e, m.vel_d
         speed_mm = math.hypot(vn, ve)
         cog = int(math.degrees(math.atan2(ve, vn)) * 100.0) % 36000 if speed_mm > 0 else UINT16_MAX
@@ -435,7 +445,7 @@ class MavlinkTranslator:
         if not want("DISTANCE_SENSOR"):
             return
         m: Any = s.msg
-        if m.field("status") == _RANGE_OK:
+        if m.status == _RANGE_OK:
             cm = min(round(m.distance / 10.0), UINT16_MAX - 1)
         else:
             cm = SONAR_MAX_CM + 1  # MAVLink: max_distance + 1 means out of range
@@ -448,7 +458,8 @@ class MavlinkTranslator:
 
     def _outputs(self, s: Sample, want: Callable[[str], bool], out: Packed) -> None:
         if want("SERVO_OUTPUT_RAW"):
-            p = s.msg.field("pulse_us")
+            m: Any = s.msg
+            p = m.pulse_us
             # wire order: time_usec, servo1..8_raw, port, servo9..16_raw (unused: 0)
             out.append(("SERVO_OUTPUT_RAW", self._fast_servo(
                 (s.t_board_us or 0) & 0xFFFFFFFF, *p, 0, *_ZERO8)))
@@ -456,7 +467,7 @@ class MavlinkTranslator:
     def _rc(self, s: Sample, want: Callable[[str], bool], out: Packed) -> None:
         if want("RC_CHANNELS"):
             m: Any = s.msg
-            count = min(m.field("count"), 16)
+            count = min(m.field("count"), 16)  # m.count is the tuple's method
             ch = [m.channels[i] if i < count else UINT16_MAX for i in range(16)]
             rssi = 0 if m.signal == _RC_NONE else 255
             # wire order: time_boot_ms, chan1..18_raw, chancount, rssi
@@ -465,7 +476,8 @@ class MavlinkTranslator:
 
     def _loadcell(self, s: Sample, want: Callable[[str], bool], out: Packed) -> None:
         if want("NAMED_VALUE_FLOAT"):
-            v = s.msg.field("value")
+            m: Any = s.msg
+            v = m.value
             t = self._ms(s)
             enc = self._fast_named  # wire order: time_boot_ms, value, name
             out.append(("NAMED_VALUE_FLOAT", enc(t, v[0], b"thrust")))
@@ -473,7 +485,8 @@ class MavlinkTranslator:
 
     def _rpm(self, s: Sample, want: Callable[[str], bool], out: Packed) -> None:
         if want("NAMED_VALUE_FLOAT"):
-            r = s.msg.field("rpm")
+            m: Any = s.msg
+            r = m.rpm
             t = self._ms(s)
             enc = self._fast_named  # wire order: time_boot_ms, value, name
             out.append(("NAMED_VALUE_FLOAT", enc(t, r[0], b"rpm0")))

@@ -1,0 +1,26 @@
+# Types of the forwarder's optional C helper (_fastmav.c).
+class Mahony:
+    q0: float
+    q1: float
+    q2: float
+    q3: float
+    bx: float
+    by: float
+    bz: float
+    kp: float
+    ki: float
+    samples: int
+    def __init__(self, kp: float = ..., ki: float = ...) -> None: ...
+    @property
+    def t_us(self) -> int | None: ...
+    def reset(self) -> None: ...
+    def update(self, t_us: int, ax: float, ay: float, az: float, gx: float, gy: float,
+               gz: float) -> None: ...
+    def euler(self) -> tuple[float, float, float]: ...
+    def rates(self, gx: float, gy: float, gz: float) -> tuple[float, float, float]: ...
+
+def setup(scaled: tuple[int, int], highres: tuple[int, int], attitude: tuple[int, int],
+          scales: tuple[float, float, float, float, float, float], highres_fields: int) -> None: ...
+def imu(att: Mahony, kind: int, want_attitude: bool, seq: int, sysid: int, compid: int,
+        t_ms: int, t_us: int, ax: int, ay: int, az: int, gx: int, gy: int, gz: int,
+        temp: int) -> tuple[bytes | None, bytes | None, int, int]: ...
