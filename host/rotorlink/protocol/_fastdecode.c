@@ -1,20 +1,26 @@
-/* The streaming decoder's healthy-frame path in C (optional: codec.py falls back
- * to its pure-Python paths when this module is not built; `make proto-ext`).
+/* The decoders' healthy-frame paths in C (optional: codec.py and batch.py fall
+ * back to their pure-Python and numpy paths when this module is not built;
+ * `make proto-ext`).
  *
  * method(decoder, data), installed as StreamDecoder.feed, takes a read on the
- * decoder's own state (_pend, _over, _expected, frames_ok, seq_gaps) and builds
- * the typed message of every frame the read completes that is a fixed-size
- * catalogue message of its length with a good CRC: COBS decode, CRC-32 (zlib's),
- * then the message class's tuple filled straight from the bytes by the per-id
- * layout codec.py passes to setup(). It stops at the first frame that is anything
- * else and hands the rest to the Python decoder, which judges that frame (and
- * counts its error) exactly as it would have: this module only ever delivers
- * what the Python path would deliver, with the same counters.
+ * decoder's own state (State, its base class: _pend, _over, _expected,
+ * frames_ok, seq_gaps) and builds the typed message of every frame the read
+ * completes that is a fixed-size catalogue message of its length with a good
+ * CRC: COBS decode, CRC-32 (zlib's), then the message class's tuple filled
+ * straight from the bytes by the per-id layout codec.py passes to setup(). It
+ * stops at the first frame that is anything else and hands the rest to the
+ * Python decoder, which judges that frame (and counts its error) exactly as it
+ * would have: this module only ever delivers what the Python path would
+ * deliver, with the same counters.
+ *
+ * scan(), for batch.py's decode_log, does the same for a whole capture in one
+ * pass, writing each healthy frame (tail messages too) straight into its
+ * message's numpy rows, and leaves every other frame to the numpy passes.
  *
  * Why C: at the reads a serial port or a CAN bus hands over (8 to 64 bytes, one
  * or two frames), a frame costs about ten Python-level calls and a tuple copy
  * (struct.unpack, then the class) and a read a Python frame; here a read is one
- * C call.
+ * C call, with no dict lookup, and no allocation but the messages'.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -420,19 +426,34 @@ static PyObject *gather_list(gather_t *g) {
     return out;
 }
 
-/* COBS-decode the n encoded bytes at p (no 0x00 among them) into raw; the
- * decoded length, or -1 if they are not valid COBS: code c, then c-1 data
- * bytes, then a 0x00 unless c is 0xFF or the block ends the frame. */
-static Py_ssize_t cobs_decode(const uint8_t *p, Py_ssize_t n, uint8_t *raw) {
-    Py_ssize_t i = 0, r = 0;
-    while (i < n) {
-        unsigned code = p[i++];
-        Py_ssize_t blk = (Py_ssize_t)code - 1;
-        if (i + blk > n) return -1;
-        while (blk--) raw[r++] = p[i++];   /* blocks are short: no memcpy call */
-        if (i < n && code != 0xFF) raw[r++] = 0;
+/* memcpy for the few dozen bytes of a frame: 8 at a time (fixed-size copies are
+ * plain moves), where a variable-size memcpy may become a string instruction
+ * whose start-up costs more than such a copy. */
+static void copy_short(uint8_t *dst, const uint8_t *src, Py_ssize_t n) {
+    Py_ssize_t i = 0;
+    for (; i + 8 <= n; i += 8) memcpy(dst + i, src + i, 8);
+    for (; i < n; i++) dst[i] = src[i];
+}
+
+/* COBS-decode a frame of L encoded bytes (1 <= L <= MAX_COLLECTED + 1, no 0x00
+ * among them) into row as L-1 bytes: 1 if they are valid COBS, else 0 (row then
+ * undefined). Code c is followed by c-1 data bytes, then a 0x00 unless its block
+ * ends the frame; a block of code 0xFF (no 0x00 after it) needs 254 data bytes,
+ * more than such a frame holds, so every valid frame decodes to exactly L-1
+ * bytes, each at its input position minus one, and the decoder only has to
+ * follow the chain of codes and zero where each one was: one copy and a step
+ * per block, not per byte. The same verdict as the block-by-block decoders
+ * (the streaming decoder's cobs.decode, batch._cobs_crc_block). */
+static int cobs_row(const uint8_t *f, Py_ssize_t L, uint8_t *row) {
+    copy_short(row, f + 1, L - 1);
+    Py_ssize_t c = 0;
+    for (;;) {
+        unsigned code = f[c];
+        if (code == 0) return 0;
+        c += code;
+        if (c >= L) return c == L;
+        row[c - 1] = 0;
     }
-    return r;
 }
 
 /* The message of one frame of n encoded bytes if it is a healthy fixed-size
@@ -441,8 +462,8 @@ static int healthy(const uint8_t *p, Py_ssize_t n, PyObject **m, int *seq) {
     uint8_t raw[MAX_COLLECTED];
     *m = NULL;
     if (n < MIN_FRAME + 1 || n > MAX_COLLECTED) return 0;
-    Py_ssize_t r = cobs_decode(p, n, raw);
-    if (r < 2) return 0;
+    if (!cobs_row(p, n, raw)) return 0;
+    Py_ssize_t r = n - 1;
     const layout_t *lay = &layouts[raw[1]];
     if (!lay->cls || r != lay->raw_len
         || crc32_update(crc_init, raw, (size_t)r) != crc_residue)
@@ -617,24 +638,6 @@ static PyMethodDef method_def = {
     "feed", (PyCFunction)(void (*)(void))fd_method, METH_FASTCALL,
     "feed(data): decode data; return the messages and errors of every frame it completes."};
 
-/* One frame of L encoded bytes (no 0x00 among them) COBS-decoded into row as a
- * frame of L-1 bytes: 1 if it is one, else 0 (row then undefined). The same
- * verdict as batch._cobs_crc_block, frame by frame (cobs_rows uses it too). */
-static int cobs_row(const uint8_t *f, Py_ssize_t L, uint8_t *row) {
-    Py_ssize_t i = 0, r = 0, n = L - 1;
-    while (i < L) {
-        unsigned code = f[i++];
-        Py_ssize_t blk = (Py_ssize_t)code - 1;
-        if (code == 0 || i + blk > L) return 0;
-        while (blk--) row[r++] = f[i++];
-        if (i < L) {
-            if (code == 0xFF || r >= n) return 0;   /* cannot be a frame of L-1 bytes */
-            row[r++] = 0;
-        }
-    }
-    return r == n;
-}
-
 /* cobs_rows(buf, starts, L) -> (dec, ok, crc), for batch.py: the k frames of L
  * encoded bytes at starts (int64) in buf, COBS-decoded into k rows of L-1 bytes
  * (dec), whether each is valid COBS (ok, 0 or 1: its last block ends exactly at
@@ -720,6 +723,24 @@ static PyObject *grown(grow_t *g) {
     return r;
 }
 
+#if defined(__BYTE_ORDER__) && __BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__
+/* little-endian host: the file's and the rows' integers are plain loads and stores */
+static void put_i64(uint8_t *p, int64_t v) {
+    memcpy(p, &v, 8);
+}
+
+static uint64_t get_u64(const uint8_t *p) {
+    uint64_t u;
+    memcpy(&u, p, 8);
+    return u;
+}
+
+static uint32_t get_u32(const uint8_t *p) {
+    uint32_t u;
+    memcpy(&u, p, 4);
+    return u;
+}
+#else
 static void put_i64(uint8_t *p, int64_t v) {
     uint64_t u = (uint64_t)v;
     for (int k = 0; k < 8; k++) p[k] = (uint8_t)(u >> (8 * k));
@@ -735,6 +756,7 @@ static uint32_t get_u32(const uint8_t *p) {
     return (uint32_t)p[0] | ((uint32_t)p[1] << 8) | ((uint32_t)p[2] << 16)
            | ((uint32_t)p[3] << 24);
 }
+#endif
 
 typedef struct {
     const int32_t (*plan)[P_COLS];
@@ -766,7 +788,7 @@ static int scan_frame(scan_t *s, const uint8_t *f, Py_ssize_t L, int64_t off, in
             put_i64(row, off);
             row[8] = (uint8_t)seq;
             if (p[P_THOST] >= 0) put_i64(row + p[P_THOST], t);
-            memcpy(row + p[P_PAY], raw + 2, (size_t)(n - 6));   /* payload and tail */
+            copy_short(row + p[P_PAY], raw + 2, n - 6);   /* payload and tail */
             if (p[P_TAIL]) row[p[P_TAILLEN]] = (uint8_t)(n - lo);
             return 0;
         }
@@ -854,16 +876,16 @@ static PyObject *fd_scan(PyObject *self, PyObject *args) {
             const uint8_t *q = memchr(d + pos, 0, (size_t)(dn - pos));
             if (!q) break;
             Py_ssize_t z = q - d;
-            if (rec) {
-                while (rec_end <= z) {
+            if (rec && rec_end <= z) {
+                do {
                     if (++r >= k) {
                         PyErr_SetString(PyExc_ValueError,
                                         "_fastdecode.scan: records do not cover a block");
                         goto done;
                     }
                     rec_end += get_u32(rec + 12 * r + 8);
-                    t = (int64_t)get_u64(rec + 12 * r);
-                }
+                } while (rec_end <= z);
+                t = (int64_t)get_u64(rec + 12 * r);
             }
             int rc;
             if (carry_len) {

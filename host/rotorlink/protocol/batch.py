@@ -1,11 +1,18 @@
 """Batch decode of a recorded byte stream into numpy, vectorised (SPEC.md section 2).
 
-The stream is cut at every 0x00; frames are grouped by their encoded length,
-and each group is COBS-decoded and CRC-checked column by column across all
-its frames at once (the CRC by per-position lookup tables, which CRC-32's
-linearity allows), in blocks small enough to stay in cache. No Python code
-runs per frame. The outcome of every frame is exactly the streaming
-decoder's: a test runs every golden vector through both.
+Where the C helper is built (``_fastdecode.c``), one pass over the capture as
+it lies (a log's blocks in the file, not joined) writes every healthy frame
+straight into its message's rows, timed by the log's record index as it goes;
+the numpy passes below judge only the frames it leaves (errors, unknown ids,
+bad lengths), on a stream of those frames alone.
+
+The numpy passes (the whole job where the helper is not built): the stream is
+cut at every 0x00; frames are grouped by their encoded length, and each group
+is COBS-decoded and CRC-checked column by column across all its frames at
+once (the CRC by per-position lookup tables, which CRC-32's linearity allows),
+in blocks small enough to stay in cache. No Python code runs per frame. The
+outcome of every frame is exactly the streaming decoder's: a test runs every
+golden vector through both, and another requires the same capture from each path.
 """
 
 from __future__ import annotations
