@@ -171,3 +171,60 @@ def test_sixteen_bit_values_at_every_edge(monkeypatch: pytest.MonkeyPatch) -> No
     seen = {v for t in got for v in t[2:]}
     assert set(i16) | set(u16) <= seen
     assert all(type(v) is int for t in got for v in t)
+
+
+@pytest.mark.parametrize("how", ["copy", "deepcopy", "pickle"])
+def test_a_copied_decoder_goes_on_as_the_original(how: str) -> None:
+    """Mid-frame, mid-sequence: a copy holds the whole state (part of it in C)."""
+    import copy
+    import pickle
+    stream = record_stand(100)
+    d = StreamDecoder()
+    d.feed(stream[:5013])
+    assert d.buffered > 0 and d._expected >= 0
+    c = {"copy": copy.copy, "deepcopy": copy.deepcopy,
+         "pickle": lambda x: pickle.loads(pickle.dumps(x))}[how](d)
+    assert type(c) is StreamDecoder and _state(c) == _state(d)
+    rest = stream[5013:]
+    assert [tuple(m) for m in c.feed(rest)] == [tuple(m) for m in d.feed(rest)]
+    assert _state(c) == _state(d)
+
+
+_WITHOUT_HELPER = """
+import sys, tempfile, pathlib
+
+class Block:
+    def find_spec(self, name, path, target=None):
+        if name == "rotorlink.protocol._fastdecode":
+            raise ImportError("blocked by the test")
+        return None
+
+sys.meta_path.insert(0, Block())
+sys.path.insert(0, "tests/protocol")
+from protocol_testutil import record_stand
+from rotorlink.protocol import LogWriter, StreamDecoder, batch, codec, decode_log
+assert codec._FAST is None and batch._scan is None and StreamDecoder.__bases__ == (object,)
+stream = record_stand(300)
+d = StreamDecoder()
+n = sum(len(d.feed(stream[i:i + 8])) for i in range(0, len(stream), 8))
+assert n == d.frames_ok > 300 and d._expected >= 0 and "_pend" in vars(d)
+with tempfile.TemporaryDirectory() as tmp:
+    log = pathlib.Path(tmp) / "can.rlog"
+    with LogWriter(log, max_block=100) as w:
+        for i in range(0, len(stream), 8):
+            w.write(stream[i:i + 8], t_ns=i)
+    cap = decode_log(log)
+    assert cap.counters == d.counters() and cap.host_time
+    print(len(cap), n)
+"""
+
+
+def test_without_the_helper_the_python_paths_decode_streams_and_logs() -> None:
+    """An interpreter that cannot import the helper: the decoder's state is plain
+    attributes and decode_log the numpy passes, giving the same counts."""
+    import sys
+    res = subprocess.run([sys.executable, "-c", _WITHOUT_HELPER], capture_output=True,
+                         text=True, check=False, cwd=ROOT)
+    assert res.returncode == 0, res.stderr
+    total, n = map(int, res.stdout.split())
+    assert total == n

@@ -222,8 +222,8 @@ def _load_fast() -> ModuleType | None:
         mod = importlib.import_module("rotorlink.protocol._fastdecode")
     except ImportError:
         return None
-    if not hasattr(mod, "State"):   # built from an older source: rebuild (make proto-ext)
-        return None
+    if not all(hasattr(mod, a) for a in ("State", "scan", "cobs_rows", "method", "field")):
+        return None     # built from an older source: make proto-ext rebuilds it
     mod.setup(CRC_INIT, CRC_RESIDUE, [
         (s.msg_id, BY_ID[s.msg_id], s.frame_size, s.payload_struct.format)
         for s in MESSAGES.values() if not s.max_tail])
@@ -279,6 +279,9 @@ def _tail_message(ent: _Entry, raw: bytes) -> Message | None:
 _StateBase = object if TYPE_CHECKING or _FAST is None else _FAST.State
 
 
+_STATE_ATTRS: Final = ("_pend", "_over", "_expected", "frames_ok", "seq_gaps")
+
+
 def _as_bytes(data: object) -> bytes:
     if not isinstance(data, bytes | bytearray | memoryview):
         raise ProtocolError(f"StreamDecoder.feed takes bytes, not {type(data).__name__}")
@@ -311,6 +314,17 @@ class StreamDecoder(_StateBase):
         self.unknown_id = 0
         self.bad_length = 0
         self.seq_gaps = 0
+
+    def __getstate__(self) -> dict[str, Any]:
+        # where the C helper is built part of the state lives outside __dict__: a
+        # copy or a pickle carries all of it
+        state = dict(self.__dict__)
+        state.update({k: getattr(self, k) for k in _STATE_ATTRS})
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        for k, v in state.items():
+            setattr(self, k, v)
 
     def counters(self) -> dict[str, int]:
         """All nine counters by name."""
