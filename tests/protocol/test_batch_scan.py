@@ -15,14 +15,18 @@ oversized run) anywhere, reads of every size from 1 to 64 bytes, a message filte
 from __future__ import annotations
 
 import random
+import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from types import ModuleType
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from protocol_testutil import load_vectors
 from rotorlink.protocol import Capture, LogWriter, StreamDecoder, batch, decode_log
+from test_fuzz import mutated
 from test_split_reads import _helper, damaged, stand  # noqa: F401 (fixtures)
 
 VECTORS = load_vectors()
@@ -159,3 +163,22 @@ def test_scan_refuses_bad_arguments() -> None:
     data = rec + b"\x01\x01\x01\x01\0"
     with pytest.raises(ValueError, match="records do not cover"):
         mod.scan(data, np.array([[12, 5, 0, 1]], np.int64), plan, True)
+
+
+@settings(max_examples=200, deadline=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(mutated(), st.lists(st.integers(1, 80), min_size=1, max_size=30),
+       st.integers(1, 300))
+def test_mutated_logs_give_the_same_capture_on_every_path(
+        monkeypatch: pytest.MonkeyPatch, stream: bytes, sizes: list[int],
+        max_block: int) -> None:
+    cuts: list[int] = []
+    pos = 0
+    while pos < len(stream):
+        pos += sizes[len(cuts) % len(sizes)]
+        cuts.append(pos)
+    with tempfile.TemporaryDirectory() as tmp:
+        log = _log(Path(tmp) / "m.rlog", stream, [c for c in cuts if c < len(stream)],
+                   max_block=max_block)
+        _same(_all(monkeypatch, lambda: decode_log(log)))
+    _same(_all(monkeypatch, lambda: decode_log(stream)))
