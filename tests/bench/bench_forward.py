@@ -6,7 +6,10 @@
    link is) and stamps every IMU frame's board time with the host's
    wall-clock microseconds (`time.time_ns()`, what the receiver's kernel
    arrival stamp SO_TIMESTAMPNS uses) as the last thing before the write
-   (the tick's other frames are encoded before the stamp); a forwarder
+   (the tick's other frames are encoded before the stamp); the IMU frame's
+   own encoding after its stamp (Python, 15-50 us) is the producer's, not
+   the forwarder's: the producer notes the time just before the write for
+   every stamp and the figure counts from there; a forwarder
    process (`Board(handshake=False)` with the Forwarder in its reader, the
    code `rotorlink forward` runs) forwards to 4 destinations in a receiver
    process, which reads the stamp back (raw: the IMU frame's t_us; MAVLink:
@@ -206,7 +209,7 @@ def pct(values: list[int], q: float) -> float:
 
 
 STAMP_PRODUCER = textwrap.dedent("""
-    import socket, sys, time
+    import json, socket, sys, time
     from rotorlink.protocol import Encoder
     from rotorlink.protocol.catalogue import message_spec
     mix, seconds = sys.argv[1], float(sys.argv[2])
@@ -224,7 +227,7 @@ STAMP_PRODUCER = textwrap.dedent("""
         zeros["GPS"].update(fix_type=3, num_sv=12, lat=473977418, lon=85455938, hmsl=500000)
 """ + BOARD_END + """\
     time.sleep(0.3)
-    t0 = time.monotonic(); due = {n: 0 for n in rates}; sent = 0
+    t0 = time.monotonic(); due = {n: 0 for n in rates}; sent = 0; own = {}
     while True:
         now = time.monotonic() - t0
         if now >= seconds:
@@ -240,16 +243,25 @@ STAMP_PRODUCER = textwrap.dedent("""
             # the other streams' frames are encoded first, so the time this
             # process spends encoding them is not counted as the forwarder's
             out = {}
+            stamps = []
             for name in sorted(parts, key=lambda n: n == "IMU"):
                 fields = dict(zeros[name])
                 if "t_us" in fields:
-                    fields["t_us"] = (time.time_ns() // 1000) & 0xFFFFFFFF
+                    fields["t_us"] = stamp = (time.time_ns() // 1000) & 0xFFFFFFFF
+                    stamps.append((name, stamp))
                 out[name] = b"".join(enc.encode(name, **fields) for _ in range(parts[name]))
             # written in the catalogue-rate order as before (IMU first)
-            conn.sendall(b"".join(out[name] for name in rates if name in out))
+            data = b"".join(out[name] for name in rates if name in out)
+            # what this process spent between a stamp and the write (the
+            # frame's own encoding, in Python) is not the forwarder's
+            t_write = (time.time_ns() // 1000) & 0xFFFFFFFF
+            for name, stamp in stamps:
+                own[f"{name} {stamp}"] = (t_write - stamp) & 0xFFFFFFFF
+            conn.sendall(data)
             sent += sum(parts.values())
         time.sleep(0.0002)
     print(sent, flush=True)
+    print(json.dumps(own), flush=True)
     time.sleep(1.0)
     conn.close()
 """)
@@ -306,16 +318,16 @@ STAMP_RECEIVER = textwrap.dedent("""
             for m in dec.feed(d):
                 name = getattr(m, "name", "")
                 if name == "IMU":
-                    lat.append((now - m.t_us) & 0xFFFFFFFF)
+                    lat.append((m.t_us, (now - m.t_us) & 0xFFFFFFFF))
                 elif name == "OUTPUTS":
-                    other.append((now - m.t_us) & 0xFFFFFFFF)
+                    other.append((m.t_us, (now - m.t_us) & 0xFFFFFFFF))
         else:
             for m in mav.parse_buffer(d) or []:
                 kind = m.get_type()
                 if kind == "HIGHRES_IMU":
-                    lat.append((now - m.time_usec) & 0xFFFFFFFF)
+                    lat.append((m.time_usec & 0xFFFFFFFF, (now - m.time_usec) & 0xFFFFFFFF))
                 elif kind == "SERVO_OUTPUT_RAW":
-                    other.append((now - m.time_usec) & 0xFFFFFFFF)
+                    other.append((m.time_usec & 0xFFFFFFFF, (now - m.time_usec) & 0xFFFFFFFF))
     print(json.dumps({"imu": lat, "other": other}), flush=True)
 """)
 
@@ -373,13 +385,17 @@ def end_to_end(fmt: str, mix: str, seconds: float) -> dict[str, float]:
         fwd = _py(STAMP_FORWARDER, port, fmt, ",".join(ports), stdin=subprocess.PIPE)
         assert fwd.stdin is not None and fwd.stdout is not None
         sent = int(prod.stdout.readline())
+        own = json.loads(prod.stdout.readline())
         prod.wait(timeout=30)
         fwd.stdin.write("done\n")
         fwd.stdin.flush()
         f = json.loads(fwd.stdout.readline())
         fwd.wait(timeout=30)
         got = json.loads(rx.communicate(timeout=60)[0])
-        lat, other = got["imu"], got["other"]
+        # from the write, not the stamp: the producer's time between them is its own
+        lat = [d - own.get(f"IMU {t}", 0) for t, d in got["imu"]]
+        other = [d - own.get(f"OUTPUTS {t}", 0) for t, d in got["other"]]
+        own_us = sorted(own.values()) or [0]
     except (ValueError, subprocess.TimeoutExpired) as exc:
         raise BenchError(f"{fmt}/{mix}: a helper process failed ({exc})") from exc
     finally:
@@ -396,6 +412,7 @@ def end_to_end(fmt: str, mix: str, seconds: float) -> dict[str, float]:
     srt = sorted(body)
     oth = sorted(other[len(other) // 10:]) or [0]
     return {
+        "producer_own_median_us": float(own_us[len(own_us) // 2]),
         "other_n": len(oth) if other else 0, "other_median_us": float(oth[len(oth) // 2]),
         "other_p99_us": float(oth[int(0.99 * len(oth))]), "other_max_us": float(oth[-1]),
         "sent": sent, "measured": len(body),
@@ -430,7 +447,9 @@ def latency(seconds: float) -> dict[str, dict[str, float]]:
                       f"CPU {r['cpu_us_per_msg']:5.1f} us/msg ({100 * r['cpu_share']:.1f} % "
                       f"of a core; forwarder's own code {r['fwd_cpu_us_per_msg']:.1f})  "
                       f"in-process p50/p99 {r['inproc_p50_us']:.0f}/"
-                      f"{r['inproc_p99_us']:.0f} us  (load {r['loadavg_1min']:.1f})",
+                      f"{r['inproc_p99_us']:.0f} us  (producer's own stamp-to-write, "
+                      f"not counted: median {r['producer_own_median_us']:.0f} us)  "
+                      f"(load {r['loadavg_1min']:.1f})",
                       flush=True)
                 if r["other_n"]:
                     print(f"  {'':8s} {'':8s} {'':7s} the 50 Hz OUTPUTS stream ("
