@@ -77,6 +77,9 @@ def test_c_filter_rejects_bad_arguments_with_a_clear_error() -> None:
         m.update("0", 0.0, 0.0, -G, 0.0, 0.0, 0.0)
     with pytest.raises(TypeError):
         _fastmav.imu(PyMahony(), *([0] * 14))  # the C path takes its own filter only
+    # a negative board time is refused as the Python path's struct.pack refuses it
+    with pytest.raises(OverflowError):
+        _fastmav.imu(m, 2, 1, 0, 1, 1, 0, -1, 0, 0, 0, 0, 0, 0, 0)
 
 
 def _imu_samples(rng: random.Random, n: int, batch: bool) -> list[Sample]:

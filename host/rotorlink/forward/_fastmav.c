@@ -316,6 +316,10 @@ static PyObject *imu(PyObject *Py_UNUSED(mod), PyObject *const *args, Py_ssize_t
         for (int i = 0; i < 10; i++) put_u16(p + 4 + 2 * i, (uint16_t)w[i]);
         fi = frame(&msg_scaled, p, 24, &seq, sysid, compid);
     } else if (kind == 2) {
+        if (t_us < 0) { /* as struct.pack("<Q", ...) refuses it on the Python path */
+            PyErr_SetString(PyExc_OverflowError, "HIGHRES_IMU.time_usec: negative board time");
+            return NULL;
+        }
         /* HIGHRES_IMU, wire order: time_usec, 13 floats (acc, gyro, mag, abs and diff
          * pressure, pressure_alt, temperature), fields_updated, id */
         memset(p, 0, 63);
