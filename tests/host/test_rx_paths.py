@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import json
 import random
-import subprocess
 import sys
 import threading
 from collections.abc import Iterator
@@ -33,7 +32,7 @@ from rotorlink.protocol.message import Message
 from rotorlink.rx import LinkCounters, Receiver, RxBatch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "protocol"))
-from protocol_testutil import record_stand
+from protocol_testutil import fast_helper, record_stand
 
 ROOT = Path(__file__).resolve().parents[2]
 ARM_MAGIC = 0x214D5241
@@ -63,16 +62,8 @@ def damaged() -> bytes:
 
 def _helper() -> ModuleType:
     """The C helper, built first if this checkout has not built it yet."""
-    mod = codec._load_fast()
-    if mod is None and (ROOT / "mk" / "protocol_py.mk").exists():
-        res = subprocess.run(["make", "--no-print-directory", "-C", str(ROOT), "proto-ext"],
-                             capture_output=True, text=True, check=False)
-        assert res.returncode == 0, f"make proto-ext failed:\n{res.stdout}{res.stderr}"
-        mod = codec._load_fast()
-    if mod is None:
-        pytest.skip("not a checkout and the C helper is not installed: the Python path "
-                    "is tested alone (tests/host/test_rx.py)")
-    return mod
+    return fast_helper("not a checkout and the C helper is not installed: the Python path "
+                       "is tested alone (tests/host/test_rx.py)")
 
 
 def _use(monkeypatch: pytest.MonkeyPatch, mod: ModuleType | None) -> None:

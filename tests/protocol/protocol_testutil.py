@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import subprocess
 from pathlib import Path
 from types import ModuleType
 from typing import Any
 
+import pytest
 from rotorlink.protocol import (
     CATALOGUE_HASH,
     MESSAGES,
@@ -16,10 +18,38 @@ from rotorlink.protocol import (
     DecodeError,
     Encoder,
     Message,
+    codec,
 )
 
 ROOT = Path(__file__).resolve().parents[2]
 VECTOR_DIR = ROOT / "protocol" / "vectors"
+
+BLOCK_HELPER = """
+import sys
+
+class Block:
+    def find_spec(self, name, path, target=None):
+        if name == "rotorlink.protocol._fastdecode":
+            raise ImportError("blocked by the test")
+        return None
+
+sys.meta_path.insert(0, Block())
+"""
+"""The start of a script (`python -c`) that runs without the decoder's C helper."""
+
+
+def fast_helper(skip: str = "not a checkout and the C helper is not installed") -> ModuleType:
+    """The decoder's C helper, built first if this checkout has not built it
+    yet; outside a checkout without it, the test is skipped with `skip`."""
+    mod = codec._load_fast()
+    if mod is None and (ROOT / "mk" / "protocol_py.mk").exists():
+        res = subprocess.run(["make", "--no-print-directory", "-C", str(ROOT), "proto-ext"],
+                             capture_output=True, text=True, check=False)
+        assert res.returncode == 0, f"make proto-ext failed:\n{res.stdout}{res.stderr}"
+        mod = codec._load_fast()
+    if mod is None:
+        pytest.skip(skip)
+    return mod
 
 
 def load_vectors() -> list[tuple[str, dict[str, Any]]]:

@@ -18,22 +18,14 @@ from types import ModuleType
 from typing import Any
 
 import pytest
-from protocol_testutil import load_vectors, record_stand
+from protocol_testutil import BLOCK_HELPER, fast_helper, load_vectors, record_stand
 from rotorlink.protocol import Encoder, Message, StreamDecoder, codec
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
 def _helper() -> ModuleType:
-    mod = codec._load_fast()
-    if mod is None and (ROOT / "mk" / "protocol_py.mk").exists():
-        res = subprocess.run(["make", "--no-print-directory", "-C", str(ROOT), "proto-ext"],
-                             capture_output=True, text=True, check=False)
-        assert res.returncode == 0, f"make proto-ext failed:\n{res.stdout}{res.stderr}"
-        mod = codec._load_fast()
-    if mod is None:
-        pytest.skip("not a checkout and the C helper is not installed")
-    return mod
+    return fast_helper()
 
 
 def _use(monkeypatch: pytest.MonkeyPatch, mod: ModuleType | None) -> None:
@@ -190,16 +182,8 @@ def test_a_copied_decoder_goes_on_as_the_original(how: str) -> None:
     assert _state(c) == _state(d)
 
 
-_WITHOUT_HELPER = """
-import sys, tempfile, pathlib
-
-class Block:
-    def find_spec(self, name, path, target=None):
-        if name == "rotorlink.protocol._fastdecode":
-            raise ImportError("blocked by the test")
-        return None
-
-sys.meta_path.insert(0, Block())
+_WITHOUT_HELPER = BLOCK_HELPER + """
+import tempfile, pathlib
 sys.path.insert(0, "tests/protocol")
 from protocol_testutil import record_stand
 from rotorlink.protocol import LogWriter, StreamDecoder, batch, codec, decode_log

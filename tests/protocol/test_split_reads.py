@@ -24,7 +24,7 @@ from types import ModuleType
 from typing import Any
 
 import pytest
-from protocol_testutil import load_vectors, record_stand
+from protocol_testutil import BLOCK_HELPER, fast_helper, load_vectors, record_stand
 from rotorlink.protocol import (
     DecodeError,
     Message,
@@ -58,16 +58,8 @@ def damaged(stand: bytes) -> bytes:
 
 def _helper() -> ModuleType:
     """The C helper, built first if this checkout has not built it yet."""
-    mod = codec._load_fast()
-    if mod is None and (ROOT / "mk" / "protocol_py.mk").exists():
-        res = subprocess.run(["make", "--no-print-directory", "-C", str(ROOT), "proto-ext"],
-                             capture_output=True, text=True, check=False)
-        assert res.returncode == 0, f"make proto-ext failed:\n{res.stdout}{res.stderr}"
-        mod = codec._load_fast()
-    if mod is None:
-        pytest.skip("not a checkout and the C helper is not installed: the Python path "
-                    "is tested alone")
-    return mod
+    return fast_helper("not a checkout and the C helper is not installed: the Python path "
+                       "is tested alone")
 
 
 def _use(monkeypatch: pytest.MonkeyPatch, mod: ModuleType | None) -> None:
@@ -218,16 +210,7 @@ def test_fields_read_the_same_through_the_c_descriptors(damaged: bytes) -> None:
         IMU((1, 2)).t_us    # noqa: B018 (a bare tuple of the wrong length)
 
 
-_WITHOUT_HELPER = """
-import sys
-
-class Block:
-    def find_spec(self, name, path, target=None):
-        if name == "rotorlink.protocol._fastdecode":
-            raise ImportError("blocked by the test")
-        return None
-
-sys.meta_path.insert(0, Block())
+_WITHOUT_HELPER = BLOCK_HELPER + """
 from rotorlink.protocol import Encoder, StreamDecoder, batch, codec, decode_log
 from rotorlink.protocol.messages import IMU
 assert codec._FAST is None and codec._fast_feed is None and batch._cobs_rows is None
