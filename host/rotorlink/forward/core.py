@@ -29,7 +29,8 @@ remote controller closes its loop on and what an attitude display shows, at
 two steps: its IMU samples are translated and sent first, then the rest. So
 an IMU sample never waits for the translation of a STATUS, GPS or RC_INPUT
 that arrived in the same read (on a quiet 2-core VM their translation took
-about 140 us in situ, against the IMU's 20). It costs one more datagram per
+about 140 us in situ, against the IMU's 20 in Python and 8 through the C
+path, rotorlink.forward._fastmav). It costs one more datagram per
 destination on those reads only (about 5 % of the reads at full telemetry).
 Sequence numbers stay in the order the messages are packed, without gaps.
 
