@@ -31,6 +31,13 @@ READ_S = 20.0
 def test_a_frozen_machine_does_not_fail_a_load_cell_reading() -> None:
     started: list[subprocess.Popen[bytes]] = []
     with stand(seed=8) as (emu, board):
+        # the reading starts once the cells stream: the emulated HX711 gives its
+        # first sample some 60-110 ms of board time after boot (its settling at
+        # 80 SPS and the driver's start), and a reading opened before that holds
+        # fewer than 20 s of samples (1598 a cell once, with a loaded machine's
+        # host reaching it sooner in board time); 60 s is a hang guard only
+        with board.subscribe(["LOADCELL"]) as first:
+            assert first.get(timeout=60.0) is not None, "no LOADCELL sample at all"
         seen = [0]
 
         def tap(batch: Any) -> None:
