@@ -69,6 +69,13 @@ def test_c_filter_matches_the_reference_bit_for_bit(kp: float, ki: float) -> Non
     assert (c.q0, c.q1) == (py.q0, py.q1) == (1.0, 0.0)
 
 
+def test_c_filter_defaults_are_the_references() -> None:
+    from rotorlink.forward.attitude import DEFAULT_KI, DEFAULT_KP
+
+    m = _fastmav.Mahony()
+    assert (m.kp, m.ki) == (DEFAULT_KP, DEFAULT_KI) == (PyMahony().kp, PyMahony().ki)
+
+
 def test_c_filter_rejects_bad_arguments_with_a_clear_error() -> None:
     m = _fastmav.Mahony()
     with pytest.raises(TypeError, match="update"):

@@ -114,7 +114,7 @@ static void mahony_euler(const Mahony *m, double *roll, double *pitch, double *y
 
 static int Mahony_init(Mahony *self, PyObject *args, PyObject *kwds) {
     static char *kwlist[] = {"kp", "ki", NULL};
-    double kp = 2.0, ki = 0.05; /* attitude.DEFAULT_KP, DEFAULT_KI (the Python passes its own) */
+    double kp = 2.0, ki = 0.05; /* attitude.DEFAULT_KP, DEFAULT_KI: a test holds them equal */
     if (!PyArg_ParseTupleAndKeywords(args, kwds, "|dd", kwlist, &kp, &ki)) return -1;
     self->kp = kp;
     self->ki = ki;

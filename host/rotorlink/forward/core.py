@@ -85,7 +85,6 @@ from rotorlink.protocol.codec import DecodeError, StreamDecoder, decode_frame
 
 FORMATS = ("raw", "mavlink")
 _IMU_ID_SET = frozenset(MESSAGES[n].msg_id for n in ("IMU", "IMU_BATCH"))
-_IMU_IDS = bytes(sorted(_IMU_ID_SET))
 """The board messages whose MAVLink leaves first in a read (IMU first)."""
 RAW_STREAMS = tuple(MESSAGES)
 COMMANDS = ("SET_OUTPUTS", "DISARM")
@@ -418,10 +417,9 @@ class Forwarder:
         first: Sequence[Sample] = samples
         rest: Sequence[Sample] = ()
         if len(samples) > 1:
-            ids = bytes([s.msg[1] for s in samples])
-            n_imu = len(ids) - len(ids.translate(None, _IMU_IDS))
-            if 0 < n_imu < len(ids):
-                first = [s for s in samples if s.msg[1] in _IMU_ID_SET]
+            imu = [s for s in samples if s.msg[1] in _IMU_ID_SET]
+            if imu and len(imu) < len(samples):
+                first = imu
                 rest = [s for s in samples if s.msg[1] not in _IMU_ID_SET]
         with self._tx:
             tr.begin()
